@@ -1,0 +1,17 @@
+"""Adaptive laws: theta_hat_i (21)/(31)/(45)/(53) and the single chi_hat (54)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from fxt_jax.numerics import sig
+
+
+def theta_hat_rate(vartheta_i, tau_next, basis_i, theta_hat_i, gamma_i):
+    """theta_hat_i' = sig^(2 - tau_{i+1})(vartheta_i) varphi_i - gamma_i theta_hat_i, (21)."""
+    return sig(vartheta_i, 2.0 - tau_next) * basis_i - gamma_i * theta_hat_i
+
+
+def chi_hat_rate(vartheta, chi_hat, ell, mu, psi):
+    """chi_hat' = ell sum_i vartheta_i^2 - mu psi chi_hat, eq. (54)."""
+    return ell * jnp.sum(jnp.square(vartheta)) - mu * psi * chi_hat

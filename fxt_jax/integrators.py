@@ -1,0 +1,34 @@
+"""Fixed-step integrators as tiny pure functions over pytree states.
+
+Each takes ``f(t, y) -> (dy, aux)`` and returns ``(y_next, aux)`` where ``aux`` is what
+``f`` reported at the start of the step (the controller's signals at ``(t, y)``), so the
+first stage's work is reused for the recorded outputs.
+"""
+
+from __future__ import annotations
+
+import jax
+
+
+def _axpy(a, x, y):
+    """y + a x, leafwise over pytrees."""
+    return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
+
+
+def euler_step(f, t, y, dt):
+    """Explicit Euler: y + dt f(t, y)."""
+    k1, aux = f(t, y)
+    return _axpy(dt, k1, y), aux
+
+
+def rk4_step(f, t, y, dt):
+    """Classical fourth-order Runge-Kutta."""
+    k1, aux = f(t, y)
+    k2, _ = f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y))
+    k3, _ = f(t + 0.5 * dt, _axpy(0.5 * dt, k2, y))
+    k4, _ = f(t + dt, _axpy(dt, k3, y))
+    incr = jax.tree_util.tree_map(lambda a, b, c, d: a + 2.0 * b + 2.0 * c + d, k1, k2, k3, k4)
+    return _axpy(dt / 6.0, incr, y), aux
+
+
+INTEGRATORS = {"rk4": rk4_step, "euler": euler_step}

@@ -1,0 +1,82 @@
+"""Built-in parameter sets.
+
+``paper-case1`` and ``paper-case2`` are Section 4's two cases exactly as printed: observer as
+printed (observer_damping 0), Psi_hat(0) = 0, gamma_2 = 1 and, since the paper does not give
+it, gamma_1 = 1. The ``-damped`` variants add the critically damping k_i = 2 sqrt(delta_i)
+(see :func:`fxt_jax.params.with_damped_observer`). ``chain3`` exercises n = 3; with the
+paper's gains it does not settle (it ends in a bounded oscillation of amplitude ~0.2-0.6:
+the design has no term for the virtual controls' derivatives beyond chi_hat, which stays
+small), and from x0 = [0.5, -0.5, 0.2] it diverges within 10 ms. It is there to exercise
+and test the order-n recursion, not as a showcase.
+"""
+
+from __future__ import annotations
+
+import math
+
+from fxt_jax.params import ParamSet, from_dict
+
+DEFAULT_FUZZY = {"centers": [-2.0, -1.0, 0.0, 1.0, 2.0], "width": 1.0, "rules": "shared"}
+
+_CASE1 = {
+    "schema": 1,
+    "plant": "one-link-arm",
+    "controller": "fixed-time",
+    "psi": 1 / 16,
+    "ell": 0.5,
+    "mu": 16.0,
+    "b": -2 / 7,
+    "beta": 1.1,
+    "gamma": [1.0, 1.0],
+    "delta": [2.0, 2.0],
+    "observer_damping": [0.0, 0.0],
+    "chi_hat0": 0.04,
+    "x0": [0.5, -1.5],
+    "psi_hat0": [0.0, 0.0],
+    "fuzzy": DEFAULT_FUZZY,
+}
+
+_CASE2 = {**_CASE1, "ell": 0.4, "b": -2 / 5, "chi_hat0": 0.02, "x0": [-0.5, 1.5]}
+
+_CHAIN3 = {
+    **_CASE1,
+    "plant": "third-order-chain",
+    "b": -0.1,
+    "gamma": [1.0, 1.0, 1.0],
+    "delta": [2.0, 2.0, 2.0],
+    "observer_damping": [2 * math.sqrt(2.0)] * 3,
+    "x0": [0.1, 0.0, 0.0],
+    "psi_hat0": [0.0, 0.0, 0.0],
+}
+
+_DAMPED = {"observer_damping": [2 * math.sqrt(2.0), 2 * math.sqrt(2.0)]}
+
+PRESETS = {
+    "paper-case1": _CASE1,
+    "paper-case2": _CASE2,
+    "paper-case1-damped": {**_CASE1, **_DAMPED},
+    "paper-case2-damped": {**_CASE2, **_DAMPED},
+    "chain3": _CHAIN3,
+}
+
+DESCRIPTIONS = {
+    "paper-case1": "Section 4, case 1 as printed (one-link arm, b = -2/7, x0 = [0.5, -1.5])",
+    "paper-case2": "Section 4, case 2 as printed (one-link arm, b = -2/5, x0 = [-0.5, 1.5])",
+    "paper-case1-damped": "case 1 with observer damping k_i = 2 sqrt(delta_i)",
+    "paper-case2-damped": "case 2 with observer damping k_i = 2 sqrt(delta_i)",
+    "chain3": "third-order chain (n = 3), b = -0.1, damped observers (oscillates: not_settled)",
+}
+
+
+def as_dict(name: str) -> dict:
+    """The JSON-style dict of preset ``name`` (a fresh copy)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    import copy
+
+    return copy.deepcopy(PRESETS[name])
+
+
+def get(name: str) -> ParamSet:
+    """The validated :class:`ParamSet` of preset ``name``."""
+    return from_dict(as_dict(name))

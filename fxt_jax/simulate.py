@@ -1,0 +1,162 @@
+"""The scan: the closed loop stepped under ``lax.scan``, jitted once per shape.
+
+``rollout`` is the one place that scans. Structure (plant, controller, rule layout, number
+of steps, integrator, whether to store the trajectory) is static; every number (gains, x0,
+dt, t0, eps, blow-up bound) is traced, so changing them does not recompile.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from fxt_jax import metrics
+from fxt_jax.closed_loop import LoopState, cast_params, dynamics, initial_state
+from fxt_jax.integrators import INTEGRATORS
+from fxt_jax.numerics import is_exploded, select_tree, zero_nonfinite_cotangent
+
+DEFAULT_BLOWUP = 1e6
+TRACE_COUNT = {"rollout": 0}  # incremented each time the scan is traced (retracing tests)
+
+
+class Trajectory(NamedTuple):
+    """A stored closed-loop trajectory at t_k = t0 + k dt, k = 0..N (N + 1 samples).
+
+    Arrays: t (N+1,), x (N+1, n), u (N+1,), chi_hat (N+1,), psi_hat (N+1, n),
+    phi (N+1, n), vartheta (N+1, n), theta_norm (N+1, n) (||theta_hat_i||),
+    effort (N+1,) (running integral of u^2), alive (N+1,) (False after divergence; the
+    state is frozen at its last good value there); summary: :class:`metrics.Summary`.
+    """
+
+    t: jnp.ndarray
+    x: jnp.ndarray
+    u: jnp.ndarray
+    chi_hat: jnp.ndarray
+    psi_hat: jnp.ndarray
+    phi: jnp.ndarray
+    vartheta: jnp.ndarray
+    theta_norm: jnp.ndarray
+    effort: jnp.ndarray
+    alive: jnp.ndarray
+    summary: metrics.Summary
+
+
+def default_dtype():
+    """float64 when ``jax_enable_x64`` is on, else float32."""
+    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+
+
+def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
+    """Number of steps N with t0 + N dt = t1; ValueError unless dt divides the horizon."""
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt = {dt!r}: must be a positive number")
+    if not t1 > t0:
+        raise ValueError(f"t1 = {t1!r}: must be greater than t0 = {t0!r}")
+    n = round((t1 - t0) / dt)
+    if n < 1 or abs(n * dt - (t1 - t0)) > 1e-9 * max(1.0, abs(t1 - t0)):
+        raise ValueError(f"dt = {dt!r} does not divide the horizon t1 - t0 = {t1 - t0!r} into whole steps")
+    return n
+
+
+def _augmented(p):
+    """f(t, (y, effort)) -> ((y', u^2), signals): the loop plus the effort quadrature."""
+
+    def f(t, z):
+        y, _ = z
+        dy, signals = dynamics(t, y, p)
+        return (dy, jnp.square(signals.u)), signals
+
+    return f
+
+
+def _record(y: LoopState, signals, effort, alive):
+    return {
+        "x": y.x,
+        "u": signals.u,
+        "chi_hat": y.chi_hat,
+        "psi_hat": y.psi_hat,
+        "phi": y.phi,
+        "vartheta": signals.vartheta,
+        "theta_norm": jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat]),
+        "effort": effort,
+        "alive": alive,
+    }
+
+
+def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: bool, dtype):
+    TRACE_COUNT["rollout"] += 1
+    p = cast_params(p, dtype)
+    dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
+    step = INTEGRATORS[integrator]
+    f = _augmented(p)
+    tail_start = t0 + 0.9 * n_steps * dt
+    y0 = initial_state(p, dtype)
+    effort0 = jnp.zeros((), dtype)
+
+    def body(carry, k):
+        y, effort, acc = carry
+        t = t0 + k.astype(dtype) * dt
+        (y_next, effort_next), signals = step(f, t, zero_nonfinite_cotangent((y, effort)), dt)
+        acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
+        failed = is_exploded((y_next, effort_next), blowup)
+        keep = acc.alive & ~failed
+        out = _record(y, signals, effort, acc.alive) if save else None
+        acc = metrics.record_failure(acc, failed, t + dt)
+        y_next, effort_next = select_tree(keep, (y_next, effort_next), (y, effort))
+        return (y_next, effort_next, acc), out
+
+    acc0 = metrics.init_accumulator(p.n, dtype)
+    ks = jnp.arange(n_steps, dtype=jnp.int32)
+    (y_n, effort_n, acc), outs = jax.lax.scan(body, (y0, effort0, acc0), ks)
+    signals_n = dynamics(t0 + n_steps * dt, y_n, p)[1]
+    acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, eps)
+    summary = metrics.finalize(acc, effort_n, n_steps, t0, dt)
+    if not save:
+        return summary
+    last = _record(y_n, signals_n, effort_n, acc.alive)
+    stacked = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), outs, last)
+    t = t0 + jnp.arange(n_steps + 1, dtype=dtype) * dt
+    return Trajectory(t=t, summary=summary, **stacked)
+
+
+rollout = jax.jit(_rollout, static_argnames=("n_steps", "integrator", "save", "dtype"))
+rollout.__doc__ = """Jitted scan of the closed loop; see :func:`simulate` for the arguments."""
+
+
+def _check_integrator(integrator):
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator = {integrator!r}: choose one of {sorted(INTEGRATORS)}")
+
+
+def simulate(params, t1: float = 20.0, dt: float = 1e-3, *, t0: float = 0.0, integrator: str = "rk4",
+             eps: float = 0.02, blowup: float = DEFAULT_BLOWUP, dtype=None) -> Trajectory:
+    """Simulate the closed loop of ``params`` from t0 to t1 and store the trajectory.
+
+    Differentiable in every float leaf of ``params`` (``jax.grad`` of any scalar function of
+    the result works); callable under ``jit``/``vmap`` with ``t1``, ``dt`` as Python floats.
+
+    Args:
+      params: a :class:`fxt_jax.params.ParamSet`.
+      t1, dt, t0: horizon and fixed step (dt must divide t1 - t0).
+      integrator: ``"rk4"`` (default) or ``"euler"``.
+      eps: settling band for the metrics.
+      blowup: a state component beyond this magnitude counts as divergence.
+      dtype: float64 or float32 (default: float64 if x64 is enabled).
+
+    Returns:
+      :class:`Trajectory` with ``summary`` metrics.
+    """
+    _check_integrator(integrator)
+    return rollout(params, dt, t0, eps, blowup, n_steps=n_steps_for(t1, dt, t0), integrator=integrator,
+                   save=True, dtype=jnp.dtype(dtype or default_dtype()))
+
+
+def summarize(params, t1: float = 20.0, dt: float = 1e-3, *, t0: float = 0.0, integrator: str = "rk4",
+              eps: float = 0.02, blowup: float = DEFAULT_BLOWUP, dtype=None) -> metrics.Summary:
+    """Like :func:`simulate` but keeps only the in-scan metrics (memory O(1) in the horizon)."""
+    _check_integrator(integrator)
+    return rollout(params, dt, t0, eps, blowup, n_steps=n_steps_for(t1, dt, t0), integrator=integrator,
+                   save=False, dtype=jnp.dtype(dtype or default_dtype()))
