@@ -80,7 +80,7 @@ def load_params(args):
 
 
 def _check_sim_options(args) -> None:
-    from fxt_jax.simulate import n_steps_for
+    from fxt_jax.simulation import n_steps_for
 
     if not args.eps > 0:
         raise CLIError(f"--eps {args.eps!r}: must be > 0")
@@ -123,7 +123,7 @@ def cmd_simulate(args) -> None:
     from fxt_jax import plotting
     from fxt_jax.metrics import summary_to_dict
     from fxt_jax.params import to_dict
-    from fxt_jax.simulate import simulate
+    from fxt_jax.simulation import simulate
 
     params = load_params(args)
     _check_sim_options(args)

@@ -69,25 +69,3 @@ def select_tree(pred, on_true, on_false):
     """Leafwise ``where(pred, on_true, on_false)`` for two pytrees of one structure."""
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
-
-@jax.custom_vjp
-def zero_nonfinite_cotangent(x):
-    """Identity; on the way back, replaces non-finite cotangents with 0.
-
-    Placed on the state entering a step whose result may be discarded (a trajectory that
-    diverged in that step): its discarded branch gets a zero cotangent, but 0 times the
-    step's non-finite partials would still be NaN. A diverged sample then contributes
-    nothing, instead of NaN, to a batched gradient.
-    """
-    return x
-
-
-def _znc_fwd(x):
-    return x, None
-
-
-def _znc_bwd(_, ct):
-    return (jax.tree_util.tree_map(lambda c: jnp.where(jnp.isfinite(c), c, jnp.zeros_like(c)), ct),)
-
-
-zero_nonfinite_cotangent.defvjp(_znc_fwd, _znc_bwd)

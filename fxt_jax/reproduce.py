@@ -10,7 +10,7 @@ import os
 from fxt_jax import plotting, presets
 from fxt_jax.metrics import summary_to_dict
 from fxt_jax.params import with_damped_observer
-from fxt_jax.simulate import simulate
+from fxt_jax.simulation import simulate
 
 PAPER_CLAIMS = {
     "settles_within": 4.0,  # "converge to near-zero within 4 s" (both cases, Figs. 2-3, 6-7)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from fxt_jax import metrics
 from fxt_jax.closed_loop import LoopState, cast_params, dynamics, initial_state
 from fxt_jax.integrators import INTEGRATORS
-from fxt_jax.numerics import is_exploded, select_tree, zero_nonfinite_cotangent
+from fxt_jax.numerics import is_exploded, select_tree
 
 DEFAULT_BLOWUP = 1e6
 TRACE_COUNT = {"rollout": 0}  # incremented each time the scan is traced (retracing tests)
@@ -95,11 +95,15 @@ def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: boo
     tail_start = t0 + 0.9 * n_steps * dt
     y0 = initial_state(p, dtype)
     effort0 = jnp.zeros((), dtype)
+    resting = jax.tree_util.tree_map(jnp.zeros_like, (y0, effort0))
 
     def body(carry, k):
         y, effort, acc = carry
         t = t0 + k.astype(dtype) * dt
-        (y_next, effort_next), signals = step(f, t, zero_nonfinite_cotangent((y, effort)), dt)
+        # double where: a diverged trajectory steps from the resting state (finite everywhere),
+        # so its discarded step has finite partials and adds 0, not NaN, to any gradient
+        z = select_tree(acc.alive, (y, effort), resting)
+        (y_next, effort_next), signals = step(f, t, z, dt)
         acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
         failed = is_exploded((y_next, effort_next), blowup)
         keep = acc.alive & ~failed

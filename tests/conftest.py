@@ -1,0 +1,15 @@
+"""Test configuration: float64 everywhere and no implicit rank promotion (diffrax's habit).
+
+x64 is set once here, never flipped inside a test; float32 runs go through a subprocess or
+an explicit dtype argument.
+"""
+
+import os
+import sys
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
+sys.path.insert(0, os.path.dirname(__file__))

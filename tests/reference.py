@@ -1,0 +1,131 @@
+"""An independent numpy/scipy implementation of the paper's closed loop, for the tests.
+
+Written from the paper's equations, not from fxt_jax: it reads a parameter set in its JSON
+form (a plain dict), uses a flat state vector and scalar loops, and integrates with
+scipy's ``solve_ivp`` at tight tolerances. Nothing here imports fxt_jax.
+
+State layout: [x (n), theta_hat_1 (l_1), ..., theta_hat_n (l_n), Psi_hat (n), phi (n),
+chi_hat, effort].
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+def sig(v, a):
+    return np.sign(v) * np.abs(v) ** a
+
+
+def plant_terms(name, c, t, x):
+    """(f(x) + d(t, x), input gain) of eq. (1) for the built-in plants, from their equations."""
+    if name == "one-link-arm":
+        # N q'' + M q' + m g L sin q = F, x1 = q, x2 = q'; d1 = 0.1 cos x1 sin x2, d2 = sin(0.01 t)
+        f = [0.1 * np.cos(x[0]) * np.sin(x[1]),
+             -(c["M"] * x[1] + c["m"] * c["g"] * c["L"] * np.sin(x[0])) / c["N"] + np.sin(0.01 * t)]
+        return np.array(f), 1.0 / c["N"]
+    if name == "third-order-chain":
+        a, k, e = c["a"], c["k"], c["e"]
+        f = [a * np.sin(x[0]) + e * np.sin(t),
+             -a * x[1] + a * np.sin(x[0]) * np.cos(x[1]) + e * np.cos(x[0]) * np.sin(0.5 * t),
+             -x[2] - k * np.sin(x[0]) + np.sin(0.01 * t)]
+        return np.array(f), 1.0
+    raise KeyError(name)
+
+
+def fuzzy_basis(xbar, centers, width, rules):
+    """Eq. (12) with Gaussian memberships exp(-(x - c)^2 / (2 w^2))."""
+    mu = [[np.exp(-((xj - ck) ** 2) / (2 * width**2)) for ck in centers] for xj in xbar]
+    if rules == "shared":
+        combos = [[k] * len(xbar) for k in range(len(centers))]
+    else:
+        combos = list(itertools.product(range(len(centers)), repeat=len(xbar)))
+    firing = np.array([np.prod([mu[j][combo[j]] for j in range(len(xbar))]) for combo in combos])
+    return firing / firing.sum()
+
+
+class Loop:
+    """The closed loop of a JSON-style parameter dict ``P``."""
+
+    def __init__(self, P, constants):
+        self.P = P
+        self.c = constants
+        self.n = len(P["x0"])
+        m = len(P["fuzzy"]["centers"])
+        self.l = [m if P["fuzzy"]["rules"] == "shared" else m ** (i + 1) for i in range(self.n)]
+
+    def unpack(self, z):
+        n = self.n
+        x = z[:n]
+        thetas, k = [], n
+        for li in self.l:
+            thetas.append(z[k:k + li])
+            k += li
+        psi_hat, phi = z[k:k + n], z[k + n:k + 2 * n]
+        return x, thetas, psi_hat, phi, z[k + 2 * n]
+
+    def initial(self):
+        P = self.P
+        parts = [np.array(P["x0"], float)] + [np.zeros(li) for li in self.l]
+        parts += [np.array(P.get("psi_hat0", [0.0] * self.n), float), np.array(P["x0"], float)]
+        return np.concatenate(parts + [np.array([P["chi_hat0"], 0.0])])
+
+    def control(self, z):
+        """Backstepping recursion: returns u, varthetas, bases, theta^T phi (eqs. 15, 20, 52)."""
+        P, n = self.P, self.n
+        x, thetas, psi_hat, _, chi = self.unpack(z)
+        b, beta, ell, psi = P["b"], P["beta"], P["ell"], P["psi"]
+        eta = beta * (2 - b)
+        fixed = P["controller"] == "fixed-time"
+        sigma = 0.0
+        varthetas, bases, tphis = [], [], []
+        for i in range(n):
+            tau_i, tau_next = 1 + i * b, 1 + (i + 1) * b
+            v = sig(x[i], 1 / tau_i) - sig(sigma, 1 / tau_i)
+            phi_i = fuzzy_basis(x[: i + 1], P["fuzzy"]["centers"], P["fuzzy"]["width"], P["fuzzy"]["rules"])
+            tphi = float(thetas[i] @ phi_i)
+            one = 1.0 if i < n - 1 else 0.0
+            new = -sig(v, tau_next) * (ell * chi + one + psi) - 0.25 * sig(v, 2 - tau_next) - tphi
+            if fixed:
+                # |v|^eta * sig^(tau-2)(v), written as the paper prints it (v != 0 here)
+                term = abs(v) ** eta * sig(v, tau_next - 2) if v != 0 else 0.0
+                new += -psi_hat[i] - 2 ** (3 * beta - 2) * term
+            varthetas.append(v)
+            bases.append(phi_i)
+            tphis.append(tphi)
+            sigma = new
+        return sigma, np.array(varthetas), bases, np.array(tphis)
+
+    def rhs(self, t, z):
+        P, n = self.P, self.n
+        x, thetas, psi_hat, phi, chi = self.unpack(z)
+        u, v, bases, tphi = self.control(z)
+        fd, g = plant_terms(P["plant"], self.c, t, x)
+        xnext = np.append(x[1:], u)
+        dx = fd + xnext
+        dx[-1] = fd[-1] + g * u
+        dtheta = [sig(v[i], 2 - (1 + (i + 1) * P["b"])) * bases[i] - P["gamma"][i] * thetas[i] for i in range(n)]
+        e = x - phi
+        dpsi = np.array(P["delta"]) * e
+        dphi = xnext + tphi + psi_hat + np.array(P["observer_damping"]) * e
+        dchi = P["ell"] * np.sum(v**2) - P["mu"] * P["psi"] * chi
+        return np.concatenate([dx, *dtheta, dpsi, dphi, [dchi, u**2]])
+
+
+def simulate(P, constants, t1, dt, rtol=1e-11, atol=1e-12, method="DOP853"):
+    """Solve the loop with solve_ivp; returns (t, x (N+1, n), chi_hat, psi_hat, effort, u)."""
+    loop = Loop(P, constants)
+    n_steps = int(round(t1 / dt))
+    t_eval = np.arange(n_steps + 1) * dt
+    sol = solve_ivp(loop.rhs, (0.0, t_eval[-1]), loop.initial(), method=method, t_eval=t_eval,
+                    rtol=rtol, atol=atol)
+    assert sol.success, sol.message
+    z = sol.y.T
+    n = loop.n
+    k = n + sum(loop.l)
+    u = np.array([loop.control(zi)[0] for zi in z])
+    return {"t": sol.t, "x": z[:, :n], "psi_hat": z[:, k:k + n], "phi": z[:, k + n:k + 2 * n],
+            "chi_hat": z[:, k + 2 * n], "effort": z[:, k + 2 * n + 1], "u": u}

@@ -1,0 +1,154 @@
+"""The scan: gradients, transformations, dtypes, retracing, divergence and metrics."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from fxt_jax import presets
+from fxt_jax import simulation as sim
+from fxt_jax.closed_loop import initial_state
+from fxt_jax.controller import control
+from fxt_jax.metrics import DIVERGED, SETTLED, summary_to_dict
+
+BASE = presets.get("paper-case1-damped")
+
+
+def _scalar_of(p, t1=0.1, dt=1e-3):
+    tr = sim.simulate(p, t1=t1, dt=dt)
+    return jnp.sum(tr.x[-1] ** 2) + 0.1 * tr.effort[-1] + tr.chi_hat[-1]
+
+
+def test_check_grads_fwd_rev_finite_differences_on_short_horizon():
+    def f(psi, ell, b, delta, x0):
+        return _scalar_of(BASE.replace(psi=psi, ell=ell, b=b, delta=delta, x0=x0))
+
+    args = (jnp.float64(1 / 16), jnp.float64(0.5), jnp.float64(-2 / 7), jnp.array([2.0, 2.0]), jnp.array([0.5, -1.5]))
+    check_grads(f, args, order=1, modes=("fwd", "rev"), eps=1e-6, atol=1e-5, rtol=1e-5)
+
+
+def test_grad_of_whole_param_set_is_finite_and_nonzero():
+    g = jax.grad(_scalar_of)(BASE)
+    leaves = jax.tree_util.tree_leaves(g)
+    assert all(np.all(np.isfinite(np.asarray(leaf))) for leaf in leaves)
+    assert float(jnp.abs(g.psi)) > 0 and float(jnp.linalg.norm(g.x0)) > 0 and float(jnp.abs(g.b)) > 0
+
+
+def _all_finite(tree):
+    return all(np.all(np.isfinite(np.asarray(leaf))) for leaf in jax.tree_util.tree_leaves(tree))
+
+
+def test_gradients_finite_at_state_exactly_zero():
+    p = BASE.replace(x0=np.zeros(2))
+    assert _all_finite(jax.grad(_scalar_of)(p))
+    assert _all_finite(jax.jacfwd(lambda x0: sim.simulate(BASE.replace(x0=x0), 0.05, 1e-3).x[-1])(jnp.zeros(2)))
+
+
+def test_gradients_finite_when_an_error_variable_is_exactly_zero():
+    # choose x_2(0) = sigma_2(0) so that vartheta_2(0) == 0 exactly
+    sigma2 = control(initial_state(BASE.replace(x0=np.array([0.5, 0.0]))), BASE).sigma[1]
+    sigma2 = control(initial_state(BASE.replace(x0=np.array([0.5, 0.0]))), BASE.replace(x0=np.array([0.5, 0.0])))
+    s2 = float(sigma2.sigma[1])
+    p = BASE.replace(x0=np.array([0.5, s2]))
+    v = control(initial_state(p), p).vartheta
+    assert float(v[1]) == 0.0
+    assert _all_finite(jax.grad(_scalar_of)(p))
+
+
+def test_vmap_over_x0_equals_loop():
+    x0s = jnp.array([[0.5, -1.5], [-0.3, 0.8], [0.0, 0.0], [1.0, 0.2]])
+    batched = jax.vmap(lambda x0: sim.summarize(BASE.replace(x0=x0), 2.0, 1e-3))(x0s)
+    for i, x0 in enumerate(x0s):
+        one = sim.summarize(BASE.replace(x0=x0), 2.0, 1e-3)
+        for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(batched)):
+            np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=1e-12, atol=1e-14)
+
+
+def test_vmap_over_parameters_equals_loop():
+    psis = jnp.array([0.05, 0.1, 0.3])
+    batched = jax.vmap(lambda psi: sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1])(psis)
+    for i, psi in enumerate(psis):
+        np.testing.assert_allclose(batched[i], sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1], rtol=1e-12)
+
+
+def test_jit_equals_no_jit():
+    jitted = sim.simulate(BASE, 0.03, 1e-3)
+    with jax.disable_jit():
+        plain = sim.simulate(BASE, 0.03, 1e-3)
+    np.testing.assert_allclose(np.asarray(plain.x), np.asarray(jitted.x), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(plain.u), np.asarray(jitted.u), rtol=1e-12, atol=1e-14)
+
+
+def test_float32_close_to_float64_and_dtype_preserved():
+    t64 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float64)
+    t32 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float32)
+    assert t32.x.dtype == jnp.float32 and t64.x.dtype == jnp.float64 and t32.summary.effort.dtype == jnp.float32
+    assert np.max(np.abs(np.asarray(t32.x, np.float64) - np.asarray(t64.x))) < 1e-3
+    assert int(t32.summary.status) == int(t64.summary.status) == SETTLED
+    assert abs(float(t32.summary.settling_time) - float(t64.summary.settling_time)) < 0.05
+
+
+def test_no_retracing_for_same_shape_new_values():
+    sim.summarize(BASE, 0.5, 1e-3)
+    before = sim.TRACE_COUNT["rollout"]
+    sim.summarize(BASE.replace(psi=np.float64(0.2), x0=np.array([0.1, 0.2])), 0.5, 2e-3 / 2)
+    sim.summarize(presets.get("paper-case2-damped"), 0.5, 1e-3)
+    assert sim.TRACE_COUNT["rollout"] == before
+    sim.summarize(BASE, 0.6, 1e-3)  # another number of steps is another shape
+    assert sim.TRACE_COUNT["rollout"] == before + 1
+
+
+def test_euler_integrator_runs_and_is_first_order_close():
+    rk = sim.simulate(BASE, 1.0, 1e-4)
+    eu = sim.simulate(BASE, 1.0, 1e-4, integrator="euler")
+    assert np.max(np.abs(np.asarray(eu.x) - np.asarray(rk.x))) < 5e-3
+    with pytest.raises(ValueError, match="integrator"):
+        sim.simulate(BASE, 1.0, 1e-3, integrator="rk45")
+
+
+def test_bad_horizon_is_an_error():
+    with pytest.raises(ValueError, match="does not divide"):
+        sim.n_steps_for(1.0, 0.3)
+    with pytest.raises(ValueError, match="positive"):
+        sim.n_steps_for(1.0, 0.0)
+
+
+def test_divergence_is_detected_reported_and_kept_out_of_gradients():
+    p = BASE.replace(x0=np.array([2.0, 2.0]))  # chi_hat runs away: finite-time escape near 0.03 s
+    tr = sim.simulate(p, 1.0, 1e-3)
+    s = summary_to_dict(tr.summary)
+    assert s["status"] == "diverged" and 0.0 < s["diverged_at"] < 0.1
+    assert np.all(np.isfinite(np.asarray(tr.x))) and not bool(tr.alive[-1]) and bool(tr.alive[0])
+    assert all(np.isfinite(v) for v in (s["effort"], s["peak_u"], s["settling_time"]))
+    g = jax.grad(lambda q: sim.summarize(q, 1.0, 1e-3).effort)(p)
+    assert _all_finite(g)
+    # a batch with a diverged sample still has a finite gradient
+    x0s = jnp.array([[2.0, 2.0], [0.5, -1.5]])
+    gb = jax.grad(lambda psi: jnp.sum(jax.vmap(lambda x0: sim.summarize(p.replace(psi=psi, x0=x0), 1.0, 1e-3).effort)(x0s)))(p.psi)
+    assert np.isfinite(float(gb)) and float(gb) != 0.0
+    assert int(sim.summarize(p, 1.0, 1e-3).status) == DIVERGED
+
+
+def test_in_scan_metrics_match_stored_trajectory():
+    tr = sim.simulate(BASE, 10.0, 1e-3)
+    t, x, u = np.asarray(tr.t), np.asarray(tr.x), np.asarray(tr.u)
+    outside = np.nonzero(np.max(np.abs(x), axis=1) > 0.02)[0]
+    s = tr.summary
+    assert float(s.settling_time) == pytest.approx(t[outside[-1] + 1])
+    assert float(s.peak_u) == pytest.approx(np.max(np.abs(u)))
+    np.testing.assert_allclose(np.asarray(s.final_abs), np.abs(x[-1]))
+    np.testing.assert_allclose(np.asarray(s.tail_max), np.max(np.abs(x[t >= 9.0 - 1e-9]), axis=0))
+    trapezoid = np.sum((u[1:] ** 2 + u[:-1] ** 2) / 2) * 1e-3
+    assert float(s.effort) == pytest.approx(trapezoid, rel=1e-3)
+
+
+def test_not_settled_reports_horizon():
+    s = sim.summarize(presets.get("paper-case2"), 20.0, 1e-3)
+    assert summary_to_dict(s)["status"] == "not_settled" and float(s.settling_time) == 20.0
+
+
+def test_third_order_plant_runs_and_differentiates():
+    p = presets.get("chain3")
+    assert _all_finite(jax.grad(lambda q: sim.summarize(q, 0.2, 1e-3).effort)(p))
+    assert sim.simulate(p, 0.2, 1e-3).x.shape == (201, 3)
