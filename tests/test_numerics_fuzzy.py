@@ -14,7 +14,8 @@ from fxt_jax import fuzzy
 from fxt_jax.numerics import sig
 
 
-@given(x=st.floats(-1e3, 1e3), a=st.floats(0.05, 5.0))
+# XLA on CPU flushes subnormal inputs to zero, so they are left out of the comparison
+@given(x=st.floats(-1e3, 1e3).filter(lambda v: v == 0 or abs(v) > 1e-300), a=st.floats(0.05, 5.0))
 @settings(max_examples=200, deadline=None)
 def test_sig_value_matches_definition(x, a):
     expected = np.sign(x) * abs(x) ** a
