@@ -166,6 +166,123 @@ def cmd_bound(args) -> None:
         print(format_report(report))
 
 
+def _sampling(args):
+    from fxt_jax.montecarlo import Sampling
+
+    def numbers(flag, text, count):
+        try:
+            vals = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise CLIError(f"{flag} {text}: expected {count} comma-separated number(s)") from None
+        if len(vals) not in count if isinstance(count, tuple) else len(vals) != count:
+            raise CLIError(f"{flag} {text}: expected {count} comma-separated number(s)")
+        return vals
+
+    if args.x0_file:
+        return Sampling("file", path=args.x0_file)
+    if args.grid:
+        r, per_axis = numbers("--grid", args.grid, 2)
+        if not (r > 0 and per_axis >= 2 and per_axis == int(per_axis)):
+            raise CLIError(f"--grid {args.grid}: expected R > 0 and N >= 2 points per axis (whole number)")
+        return Sampling("grid", r1=r, per_axis=int(per_axis))
+    if args.ball:
+        vals = numbers("--ball", args.ball, (1, 2))
+        r0, r1 = (0.0, vals[0]) if len(vals) == 1 else vals
+        if not 0 <= r0 < r1:
+            raise CLIError(f"--ball {args.ball}: expected R (ball) or R0,R1 with 0 <= R0 < R1 (shell)")
+        return Sampling("ball", r1=r1, r0=r0)
+    r = args.box if args.box is not None else 1.0
+    if not r > 0:
+        raise CLIError(f"--box {r!r}: must be > 0")
+    return Sampling("box", r1=r)
+
+
+def _perturbation(text, count, seed, params):
+    """--perturb m=0.2,L=0.1: per-sample factors uniform in [1 - s, 1 + s] (own seed stream)."""
+    import numpy as np
+
+    if not text:
+        return None
+    factors, rng = {}, np.random.default_rng([seed, 1])
+    for item in text.split(","):
+        key, _, spread = item.partition("=")
+        key = key.strip()
+        if key not in params.plant_constants:
+            raise CLIError(f"--perturb {item}: unknown constant; the plant has {', '.join(params.plant_constants)}")
+        try:
+            s = float(spread)
+        except ValueError:
+            raise CLIError(f"--perturb {item}: expected NAME=SPREAD with SPREAD in [0, 1)") from None
+        if not 0 <= s < 1:
+            raise CLIError(f"--perturb {item}: spread must be in [0, 1)")
+        factors[key] = rng.uniform(1 - s, 1 + s, count)
+    return factors
+
+
+def cmd_montecarlo(args) -> None:
+    import numpy as np
+
+    from fxt_jax import plotting
+    from fxt_jax.metrics import STATUS_NAMES
+    from fxt_jax.closed_loop import component_names
+    from fxt_jax.montecarlo import montecarlo, sample_initial_states
+
+    params = load_params(args)
+    _check_sim_options(args)
+    sampling = _sampling(args)
+    if args.n < 1:
+        raise CLIError(f"--n {args.n}: must be >= 1")
+    if args.chunk < 1:
+        raise CLIError(f"--chunk {args.chunk}: must be >= 1")
+    try:
+        count = len(sample_initial_states(sampling, params.n, args.n, args.seed))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    factors = _perturbation(args.perturb, count, args.seed, params)
+    out = montecarlo(params, sampling, count=args.n, seed=args.seed, t1=args.t1, dt=args.dt, eps=args.eps,
+                     compare_finite_time=args.compare_finite_time, chunk=args.chunk, dtype=_dtype(args),
+                     plant_factors=factors, n_bins=args.bins, progress=print)
+    labels = [k for k in ("fixed-time", "finite-time") if k in out]
+    names = component_names(params.n)
+    arrays = {"x0": out["x0"]}
+    for label in labels:
+        res, prefix = out[label]["results"], "" if label == labels[0] else "finite_time_"
+        arrays[prefix + "status"] = np.array([STATUS_NAMES[k] for k in res["status"]])
+        for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs", "tail_max"):
+            arrays[prefix + key] = res[key]
+        arrays[prefix + "runaway"] = np.array([names[k] if k >= 0 else "" for k in res["runaway"]])
+    if factors:
+        for key, val in factors.items():
+            arrays[f"factor_{key}"] = val
+    summary = {"sampling": out["sampling"], "controller": labels[0], "theory": out["theory"],
+               "perturb": args.perturb, "dtype": args.dtype,
+               **{label: out[label]["summary"] for label in labels}}
+    runs = {label: out[label]["results"] for label in labels}
+    with staged_output(args.out) as tmp:
+        np.savez_compressed(os.path.join(tmp, "samples.npz"), **arrays)
+        with open(os.path.join(tmp, "summary.json"), "w", encoding="utf-8") as fh:
+            json.dump(summary, fh, indent=2)
+        plotting.save(plotting.settling_vs_norm_figure(out["x0"], runs, args.t1, out["theory"]["T"]),
+                      os.path.join(tmp, "settling_vs_norm.png"))
+        if params.n == 2:
+            plotting.save(plotting.region_figure(out["x0"], runs, args.t1,
+                                                 sampling.per_axis if sampling.kind == "grid" else 0),
+                          os.path.join(tmp, "region.png"))
+    for label in labels:
+        s = out[label]["summary"]
+        st = s["settling_time"]
+        print(f"{label}: {s['counts']}; settling time over settled samples: "
+              + (f"max {st['max']:.3f} s, p95 {st['p95']:.3f} s, median {st['median']:.3f} s" if st else "none settled"))
+        print(f"  verdict: {s['verdict']['text']}")
+        if s["runaway"]:
+            print(f"  runaway component of diverged samples: {s['runaway']}")
+        print(f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on {len(s['devices'])} device(s)")
+    t_bound = out["theory"]["T"]
+    print(f"Theorem 1 bound: {t_bound:.4g} s" if t_bound else
+          f"Theorem 1 bound: none (fails: {'; '.join(out['theory']['failing'])})")
+    print(f"wrote {args.out}/samples.npz, summary.json, settling_vs_norm.png" + (", region.png" if params.n == 2 else ""))
+
+
 # --- parser ------------------------------------------------------------------------------------
 
 DESCRIPTION = """\
@@ -175,6 +292,8 @@ as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
   fxt simulate --preset paper-case1-damped     one trajectory: npz, metrics.json, plot
   fxt reproduce                                the paper's Section 4, figures and REPORT.md
   fxt bound --preset paper-case1               Theorem 1's settling-time bound, or why none
+  fxt montecarlo --preset paper-case1-damped --box 3 --n 10000 --compare-finite-time
+                                               is settling time independent of x0?
 """
 
 
@@ -215,6 +334,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="c_1 as derived from (56) (default) or as printed in Theorem 1")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_bound)
+
+    p = sub.add_parser("montecarlo", help="vmapped Monte-Carlo over initial states: check the fixed-time claim",
+                       description="Run the closed loop from many initial states (vmapped, sharded over all "
+                       "JAX devices, metrics accumulated in the scan, processed in chunks) and report the "
+                       "status of every sample, statistics over the settled ones, and a verdict on "
+                       "settling time against ||x0||: bounded and flat, growing, or not stable beyond a "
+                       "radius. Writes DIR/samples.npz, DIR/summary.json, DIR/settling_vs_norm.png and, "
+                       "for 2-D plants, DIR/region.png.")
+    _add_param_source(p)
+    _add_sim_options(p, t1=10.0)
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--box", type=float, metavar="R", help="uniform in [-R, R]^n (the default, R = 1)")
+    where.add_argument("--ball", metavar="R|R0,R1", help="uniform in the ball ||x|| <= R, or the shell R0 <= ||x|| <= R1")
+    where.add_argument("--grid", metavar="R,N", help="regular grid of N points per axis on [-R, R]^n (N^n samples)")
+    where.add_argument("--x0-file", metavar="FILE", help="initial states from a CSV or .npy file, one per row")
+    p.add_argument("--n", type=int, default=1000, help="number of samples for --box/--ball (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--compare-finite-time", action="store_true",
+                   help="also run the finite-time controller of Section 4 on the same samples")
+    p.add_argument("--perturb", metavar="NAME=S,...",
+                   help="robustness axis: multiply plant constants by per-sample factors uniform in [1-S, 1+S], "
+                   "e.g. --perturb m=0.2,L=0.1")
+    p.add_argument("--chunk", type=int, default=4096, help="samples per compiled call (default 4096)")
+    p.add_argument("--bins", type=int, default=8, help="number of ||x0|| bins for the verdict (default 8)")
+    p.add_argument("--out", metavar="DIR", default="out/montecarlo", help="output folder (default out/montecarlo)")
+    p.set_defaults(func=cmd_montecarlo)
     return parser
 
 

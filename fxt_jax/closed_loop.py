@@ -72,6 +72,19 @@ def vector_field(t, y: LoopState, p) -> LoopState:
     return dynamics(t, y, p)[0]
 
 
+def component_names(n: int) -> tuple:
+    """Names of the entries of :func:`component_magnitudes` for order ``n``."""
+    return (tuple(f"x_{i + 1}" for i in range(n)) + ("chi_hat",)
+            + tuple(f"theta_hat_{i + 1}" for i in range(n)) + tuple(f"psi_hat_{i + 1}" for i in range(n))
+            + tuple(f"phi_{i + 1}" for i in range(n)))
+
+
+def component_magnitudes(y: LoopState):
+    """|x_i|, |chi_hat|, ||theta_hat_i||, |Psi_hat_i|, |phi_i| as one vector (3n + 1 + n,)."""
+    theta = jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat])
+    return jnp.concatenate([jnp.abs(y.x), jnp.abs(y.chi_hat)[None], theta, jnp.abs(y.psi_hat), jnp.abs(y.phi)])
+
+
 def cast_params(p, dtype):
     """``p`` with every float leaf cast to ``dtype`` (static fields untouched)."""
     return jax.tree_util.tree_map(lambda leaf: jnp.asarray(leaf, dtype), p)

@@ -12,6 +12,9 @@ Definitions (eps = 0.02 by default; samples at t_k = t0 + k dt, k = 0..N):
 * status: ``settled`` | ``not_settled`` | ``diverged``; ``t_fail`` is the time of the first
   state that is non-finite or exceeds the blow-up bound (inf if none). After a failure the
   state is frozen and later samples count for nothing.
+* runaway: for a diverged trajectory, the state component that grew most, relative to its
+  start, by the last good state: argmax |v(t_fail-)| / (1 + |v(0)|) over x_i, chi_hat,
+  ||theta_hat_i||, Psi_hat_i, phi_i (``closed_loop.component_names``); -1 otherwise.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+
+from fxt_jax.closed_loop import component_names
 
 STATUS_NAMES = ("settled", "not_settled", "diverged")
 SETTLED, NOT_SETTLED, DIVERGED = range(3)
@@ -34,6 +39,7 @@ class Accumulator(NamedTuple):
     peak_u: jnp.ndarray
     tail_max: jnp.ndarray  # (n,)
     final_abs: jnp.ndarray  # (n,)
+    runaway: jnp.ndarray  # int32 index into closed_loop.component_names, -1 if none
 
 
 class Summary(NamedTuple):
@@ -46,6 +52,7 @@ class Summary(NamedTuple):
     final_abs: jnp.ndarray  # (n,)
     tail_max: jnp.ndarray  # (n,)
     t_fail: jnp.ndarray
+    runaway: jnp.ndarray
 
 
 def init_accumulator(n: int, dtype) -> Accumulator:
@@ -56,6 +63,7 @@ def init_accumulator(n: int, dtype) -> Accumulator:
         peak_u=jnp.asarray(0.0, dtype),
         tail_max=jnp.zeros((n,), dtype),
         final_abs=jnp.zeros((n,), dtype),
+        runaway=jnp.asarray(-1, jnp.int32),
     )
 
 
@@ -72,10 +80,17 @@ def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps) -> Accumulator:
     )
 
 
-def record_failure(acc: Accumulator, failed_now, t_next) -> Accumulator:
-    """Mark the trajectory diverged at ``t_next`` if ``failed_now`` and it was alive."""
+def record_failure(acc: Accumulator, failed_now, t_next, growth) -> Accumulator:
+    """Mark the trajectory diverged at ``t_next`` if ``failed_now`` and it was alive.
+
+    ``growth`` is the vector |v| / (1 + |v(0)|) of the last good state's components.
+    """
     newly = acc.alive & failed_now
-    return acc._replace(alive=acc.alive & ~failed_now, t_fail=jnp.where(newly, t_next, acc.t_fail))
+    return acc._replace(
+        alive=acc.alive & ~failed_now,
+        t_fail=jnp.where(newly, t_next, acc.t_fail),
+        runaway=jnp.where(newly, jnp.argmax(growth).astype(jnp.int32), acc.runaway),
+    )
 
 
 def finalize(acc: Accumulator, effort, n_steps: int, t0, dt) -> Summary:
@@ -92,6 +107,7 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt) -> Summary:
         final_abs=acc.final_abs,
         tail_max=acc.tail_max,
         t_fail=acc.t_fail,
+        runaway=acc.runaway,
     )
 
 
@@ -99,6 +115,8 @@ def summary_to_dict(s: Summary) -> dict:
     """JSON-ready metrics of one trajectory (snake_case keys, status as a string)."""
     status = STATUS_NAMES[int(s.status)]
     t_fail = float(s.t_fail)
+    runaway = int(s.runaway)
+    names = component_names(int(np.shape(s.final_abs)[0]))
     return {
         "status": status,
         "settling_time": float(s.settling_time),
@@ -107,4 +125,5 @@ def summary_to_dict(s: Summary) -> dict:
         "final_abs": [float(v) for v in np.asarray(s.final_abs)],
         "tail_max": [float(v) for v in np.asarray(s.tail_max)],
         "diverged_at": t_fail if np.isfinite(t_fail) else None,
+        "runaway": names[runaway] if runaway >= 0 else None,
     }

@@ -92,3 +92,63 @@ def save(fig, path) -> None:
     """Save ``fig`` as PNG at 120 dpi and close it."""
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
+    """Settling time against ||x0|| for each controller; diverged samples marked at the top.
+
+    ``runs`` maps a label to the per-sample result arrays of ``montecarlo.run_batch``.
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    norms = np.linalg.norm(np.asarray(x0s), axis=1)
+    for k, (label, res) in enumerate(runs.items()):
+        status = np.asarray(res["status"])
+        ok = status == 0
+        ax.scatter(norms[ok], np.asarray(res["settling_time"])[ok], s=6, alpha=0.6, color=f"C{k}",
+                   label=f"{label}: settled ({ok.sum()})")
+        bad = status != 0
+        if bad.any():
+            ax.scatter(norms[bad], np.full(bad.sum(), t1 * (1.02 + 0.04 * k)), s=10, marker="x", color=f"C{k}",
+                       alpha=0.7, label=f"{label}: not settled / diverged ({bad.sum()})")
+    if bound is not None and bound <= 3 * t1:
+        ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"Theorem 1 bound {bound:.3g} s")
+    ax.set_xlabel(r"$\|x_0\|$")
+    ax.set_ylabel("settling time [s]")
+    ax.set_title("settling time against initial-state norm")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def region_figure(x0s, runs: dict, t1: float, per_axis: int = 0):
+    """Region of attraction of a 2-D system: settling time over x0, diverged cells marked.
+
+    With ``per_axis`` > 0 (a regular grid) the panels are heatmaps; otherwise scatters.
+    """
+    x0s = np.asarray(x0s)
+    fig, axes = plt.subplots(1, len(runs), figsize=(5.2 * len(runs), 4.4), squeeze=False)
+    for ax, (label, res) in zip(axes[0], runs.items()):
+        status = np.asarray(res["status"])
+        st = np.where(status == 0, np.asarray(res["settling_time"]), np.nan)
+        if per_axis:
+            extent = [x0s[:, 1].min(), x0s[:, 1].max(), x0s[:, 0].min(), x0s[:, 0].max()]
+            img = ax.imshow(st.reshape(per_axis, per_axis), origin="lower", extent=extent, aspect="auto",
+                            cmap="viridis", vmin=0, vmax=t1)
+            dead = (status == 2).reshape(per_axis, per_axis)
+            ax.contourf(np.linspace(extent[0], extent[1], per_axis), np.linspace(extent[2], extent[3], per_axis),
+                        dead.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
+            ax.set_xlabel("$x_2(0)$")
+            ax.set_ylabel("$x_1(0)$")
+        else:
+            img = ax.scatter(x0s[:, 0], x0s[:, 1], c=st, s=8, cmap="viridis", vmin=0, vmax=t1)
+            dead = status == 2
+            ax.scatter(x0s[dead, 0], x0s[dead, 1], s=10, marker="x", color="r", label="diverged")
+            ax.set_xlabel("$x_1(0)$")
+            ax.set_ylabel("$x_2(0)$")
+            if dead.any():
+                ax.legend(fontsize=8, loc="upper right")
+        ax.set_title(f"{label}: settled {int(np.sum(status == 0))}/{status.size}")
+        fig.colorbar(img, ax=ax, label="settling time [s] (blank/hatched: not settled/diverged)")
+    fig.tight_layout()
+    return fig

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from fxt_jax import metrics
-from fxt_jax.closed_loop import LoopState, cast_params, dynamics, initial_state
+from fxt_jax.closed_loop import LoopState, cast_params, component_magnitudes, dynamics, initial_state
 from fxt_jax.integrators import INTEGRATORS
 from fxt_jax.numerics import is_exploded, select_tree
 
@@ -96,6 +96,7 @@ def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: boo
     y0 = initial_state(p, dtype)
     effort0 = jnp.zeros((), dtype)
     resting = jax.tree_util.tree_map(jnp.zeros_like, (y0, effort0))
+    scale0 = 1.0 + component_magnitudes(y0)
 
     def body(carry, k):
         y, effort, acc = carry
@@ -105,10 +106,11 @@ def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: boo
         z = select_tree(acc.alive, (y, effort), resting)
         (y_next, effort_next), signals = step(f, t, z, dt)
         acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
-        failed = is_exploded((y_next, effort_next), blowup)
+        # effort is a running integral, not a state: only a non-finite value counts there
+        failed = is_exploded(y_next, blowup) | ~jnp.isfinite(effort_next)
         keep = acc.alive & ~failed
         out = _record(y, signals, effort, acc.alive) if save else None
-        acc = metrics.record_failure(acc, failed, t + dt)
+        acc = metrics.record_failure(acc, failed, t + dt, component_magnitudes(y) / scale0)
         y_next, effort_next = select_tree(keep, (y_next, effort_next), (y, effort))
         return (y_next, effort_next, acc), out
 

@@ -37,13 +37,18 @@ def plant_terms(name, c, t, x):
 
 
 def fuzzy_basis(xbar, centers, width, rules):
-    """Eq. (12) with Gaussian memberships exp(-(x - c)^2 / (2 w^2))."""
-    mu = [[np.exp(-((xj - ck) ** 2) / (2 * width**2)) for ck in centers] for xj in xbar]
+    """Eq. (12) with Gaussian memberships exp(-(x - c)^2 / (2 w^2)).
+
+    The ratio of products is evaluated with every exponent shifted by the largest one (the
+    same ratio), so that it stays defined when all memberships underflow far from the centres.
+    """
+    expo = [[-((xj - ck) ** 2) / (2 * width**2) for ck in centers] for xj in xbar]
     if rules == "shared":
         combos = [[k] * len(xbar) for k in range(len(centers))]
     else:
         combos = list(itertools.product(range(len(centers)), repeat=len(xbar)))
-    firing = np.array([np.prod([mu[j][combo[j]] for j in range(len(xbar))]) for combo in combos])
+    total = np.array([sum(expo[j][combo[j]] for j in range(len(xbar))) for combo in combos])
+    firing = np.exp(total - total.max())
     return firing / firing.sum()
 
 
@@ -115,17 +120,39 @@ class Loop:
         return np.concatenate([dx, *dtheta, dpsi, dphi, [dchi, u**2]])
 
 
-def simulate(P, constants, t1, dt, rtol=1e-11, atol=1e-12, method="DOP853"):
-    """Solve the loop with solve_ivp; returns (t, x (N+1, n), chi_hat, psi_hat, effort, u)."""
+def simulate(P, constants, t1, dt, rtol=1e-11, atol=1e-12, method="DOP853", blowup=1e6):
+    """Solve the loop with solve_ivp; returns t, x (N+1, n), chi_hat, psi_hat, phi, effort, u.
+
+    Integration stops (``diverged_at``) when a state component other than the effort
+    integral leaves [-blowup, blowup].
+    """
     loop = Loop(P, constants)
     n_steps = int(round(t1 / dt))
     t_eval = np.arange(n_steps + 1) * dt
+
+    def escape(t, z):
+        return blowup - np.max(np.abs(z[:-1]))
+
+    escape.terminal = True
     sol = solve_ivp(loop.rhs, (0.0, t_eval[-1]), loop.initial(), method=method, t_eval=t_eval,
-                    rtol=rtol, atol=atol)
-    assert sol.success, sol.message
+                    rtol=rtol, atol=atol, events=escape)
+    assert sol.status in (0, 1), sol.message
     z = sol.y.T
     n = loop.n
     k = n + sum(loop.l)
     u = np.array([loop.control(zi)[0] for zi in z])
     return {"t": sol.t, "x": z[:, :n], "psi_hat": z[:, k:k + n], "phi": z[:, k + n:k + 2 * n],
-            "chi_hat": z[:, k + 2 * n], "effort": z[:, k + 2 * n + 1], "u": u}
+            "chi_hat": z[:, k + 2 * n], "effort": z[:, k + 2 * n + 1], "u": u,
+            "diverged_at": float(sol.t_events[0][0]) if sol.status == 1 else None}
+
+
+def settling(ref, t1, eps=0.02):
+    """(status, settling time) from a reference solution, with the library's definitions."""
+    if ref["diverged_at"] is not None:
+        return "diverged", t1
+    outside = np.nonzero(np.max(np.abs(ref["x"]), axis=1) > eps)[0]
+    if outside.size == 0:
+        return "settled", 0.0
+    if outside[-1] == len(ref["t"]) - 1:
+        return "not_settled", t1
+    return "settled", float(ref["t"][outside[-1] + 1])

@@ -1,0 +1,285 @@
+"""Monte-Carlo over initial states: is the settling time bounded independently of x0?
+
+The paper's claim (Theorem 1, Remark 3) is that the settling time does not depend on the
+initial state. This module samples initial states, runs the closed loop for each one
+(vmapped, metrics accumulated inside the scan, no trajectory stored), sharded over
+``jax.devices()``, and reports statuses, statistics over the settled samples, and a verdict
+on settling time against ||x0||.
+
+Samples are drawn on the host from ``numpy.random.default_rng(seed)`` before any chunking,
+so the same seed gives the same samples, and per-sample results do not depend on the chunk
+size or the number of devices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from fxt_jax.closed_loop import component_names
+from fxt_jax.metrics import DIVERGED, NOT_SETTLED, SETTLED, STATUS_NAMES
+from fxt_jax.simulation import DEFAULT_BLOWUP, default_dtype, n_steps_for, rollout
+
+# --- sampling --------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Sampling:
+    """How initial states are drawn.
+
+    kind: ``box`` (uniform in [-r1, r1]^n), ``ball`` (uniform in the shell r0 <= ||x|| <= r1;
+    r0 = 0 is the ball), ``grid`` (``per_axis`` points per axis on [-r1, r1]^n) or ``file``.
+    """
+
+    kind: str = "box"
+    r1: float = 1.0
+    r0: float = 0.0
+    per_axis: int = 0
+    path: str = ""
+
+
+def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> np.ndarray:
+    """Initial states, shape (N, n) float64, reproducible from ``seed``."""
+    rng = np.random.default_rng(seed)
+    if sampling.kind == "box":
+        return rng.uniform(-sampling.r1, sampling.r1, size=(count, n))
+    if sampling.kind == "ball":
+        direction = rng.standard_normal((count, n))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        # radius with density proportional to r^(n-1) between r0 and r1 (uniform in volume)
+        u = rng.uniform(size=(count, 1))
+        radius = (sampling.r0**n + u * (sampling.r1**n - sampling.r0**n)) ** (1.0 / n)
+        return direction * radius
+    if sampling.kind == "grid":
+        axis = np.linspace(-sampling.r1, sampling.r1, sampling.per_axis)
+        mesh = np.meshgrid(*([axis] * n), indexing="ij")
+        return np.stack([m.reshape(-1) for m in mesh], axis=1)
+    if sampling.kind == "file":
+        return load_x0_file(sampling.path, n)
+    raise ValueError(f"sampling kind {sampling.kind!r}: choose box, ball, grid or file")
+
+
+def load_x0_file(path: str, n: int) -> np.ndarray:
+    """Initial states from a CSV (comma-separated, '#' comments) or .npy file, one per row."""
+    try:
+        data = np.load(path) if str(path).endswith(".npy") else np.loadtxt(path, delimiter=",", ndmin=2)
+    except OSError as exc:
+        raise ValueError(f"--x0-file {path}: cannot read ({exc})") from None
+    except ValueError as exc:
+        raise ValueError(f"--x0-file {path}: not a table of numbers ({exc})") from None
+    data = np.asarray(data, dtype=np.float64)
+    if data.ndim == 1:
+        data = data[None, :]
+    if data.ndim != 2 or data.shape[1] != n or data.shape[0] == 0:
+        raise ValueError(f"--x0-file {path}: expected rows of {n} values (one initial state each), got shape {data.shape}")
+    if not np.all(np.isfinite(data)):
+        raise ValueError(f"--x0-file {path}: contains non-finite values")
+    return data
+
+
+# --- the batched run -------------------------------------------------------------------------
+
+
+def _mesh(devices):
+    return Mesh(np.asarray(devices), ("batch",))
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "integrator", "dtype", "factor_keys"))
+def _batch_summaries(params, x0s, factors, dt, eps, blowup, *, n_steps, integrator, dtype, factor_keys):
+    """vmap of the scan over initial states (and plant-constant factors); metrics only."""
+
+    def one(x0, factor):
+        constants = dict(params.plant_constants)
+        for j, key in enumerate(factor_keys):
+            constants[key] = constants[key] * factor[j]
+        p = params.replace(x0=x0, plant_constants=constants)
+        return rollout(p, dt, 0.0, eps, blowup, n_steps=n_steps, integrator=integrator, save=False, dtype=dtype)
+
+    return jax.vmap(one)(x0s, factors)
+
+
+def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0.02,
+              blowup: float = DEFAULT_BLOWUP, integrator: str = "rk4", dtype=None, chunk: int = 4096,
+              devices=None, plant_factors: dict | None = None, progress=None) -> dict:
+    """Per-sample metrics for every initial state in ``x0s`` (N, n), as numpy arrays.
+
+    Args:
+      params: the ParamSet (its x0 is replaced by each sample).
+      x0s: initial states, shape (N, n).
+      chunk: samples per compiled call (rounded up to a multiple of the device count);
+        the last chunk is padded, so every call has one shape and compiles once.
+      devices: the devices to shard the sample axis over (default ``jax.devices()``).
+      plant_factors: optional {constant name: (N,) multiplicative factors}, a robustness
+        axis over plant parameters (e.g. m and L perturbed per sample).
+      progress: callable receiving one line per chunk.
+
+    Returns:
+      dict with status (N,) int, settling_time, effort, peak_u, t_fail (N,),
+      final_abs, tail_max (N, n), runaway (N,) int, and the run's devices/seconds.
+    """
+    x0s = np.asarray(x0s, np.float64)
+    count, n = x0s.shape
+    if n != params.n:
+        raise ValueError(f"initial states have {n} components, the plant has n = {params.n}")
+    devices = list(devices or jax.devices())
+    dtype = jnp.dtype(dtype or default_dtype())
+    n_steps = n_steps_for(t1, dt)
+    chunk = max(len(devices), -(-min(chunk, count) // len(devices)) * len(devices))
+    keys = tuple(sorted(plant_factors or {}))
+    factors = np.ones((count, len(keys)))
+    for j, key in enumerate(keys):
+        if key not in params.plant_constants:
+            raise ValueError(f"plant factor {key!r}: the plant has constants {sorted(params.plant_constants)}")
+        factors[:, j] = np.asarray(plant_factors[key], np.float64).reshape(count)
+    mesh = _mesh(devices)
+    sample_sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    params_dev = jax.device_put(params, replicated)
+    parts, start = [], time.perf_counter()
+    for lo in range(0, count, chunk):
+        hi = min(lo + chunk, count)
+        pad = chunk - (hi - lo)
+        x_chunk = np.concatenate([x0s[lo:hi], np.repeat(x0s[lo:lo + 1], pad, axis=0)])
+        f_chunk = np.concatenate([factors[lo:hi], np.repeat(factors[lo:lo + 1], pad, axis=0)])
+        out = _batch_summaries(
+            params_dev, jax.device_put(x_chunk.astype(dtype), sample_sharding),
+            jax.device_put(f_chunk.astype(dtype), sample_sharding), dt, eps, blowup,
+            n_steps=n_steps, integrator=integrator, dtype=dtype, factor_keys=keys)
+        parts.append(jax.tree_util.tree_map(lambda a, m=hi - lo: np.asarray(a)[:m], out))
+        if progress:
+            elapsed = time.perf_counter() - start
+            rate = hi * n_steps / elapsed
+            progress(f"  {hi}/{count} samples, {elapsed:.1f} s, {rate:.3g} trajectory-steps/s")
+    joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in parts[0]._fields}
+    joined["seconds"] = time.perf_counter() - start
+    joined["devices"] = [str(d) for d in devices]
+    joined["n_steps"] = n_steps
+    return joined
+
+
+# --- statistics and the verdict --------------------------------------------------------------
+
+
+def _stats(values):
+    values = np.asarray(values, np.float64)
+    if values.size == 0:
+        return None
+    return {"max": float(np.max(values)), "p95": float(np.percentile(values, 95)),
+            "median": float(np.median(values)), "mean": float(np.mean(values)), "min": float(np.min(values))}
+
+
+def statistics(results: dict) -> dict:
+    """Counts by status; settling time and effort over the settled samples only."""
+    status = results["status"]
+    settled = status == SETTLED
+    counts = {name: int(np.sum(status == k)) for k, name in enumerate(STATUS_NAMES)}
+    n = results["final_abs"].shape[1]
+    names = component_names(n)
+    runaway = results["runaway"][status == DIVERGED]
+    return {
+        "count": int(status.size),
+        "counts": counts,
+        "fraction_settled": float(np.mean(settled)) if status.size else 0.0,
+        "settling_time": _stats(results["settling_time"][settled]),
+        "effort": _stats(results["effort"][settled]),
+        "peak_u": _stats(results["peak_u"][settled]),
+        "first_divergence_time": _stats(results["t_fail"][status == DIVERGED]),
+        "runaway": {names[k]: int(np.sum(runaway == k)) for k in np.unique(runaway)} if runaway.size else {},
+    }
+
+
+def norm_bins(x0s, results, n_bins: int = 8) -> list:
+    """Settling time against ||x0||: equal-width bins from the smallest to the largest norm."""
+    norms = np.linalg.norm(np.asarray(x0s), axis=1)
+    edges = np.linspace(norms.min(), norms.max(), n_bins + 1) if norms.size else np.zeros(n_bins + 1)
+    which = np.clip(np.searchsorted(edges, norms, side="right") - 1, 0, n_bins - 1)
+    status = results["status"]
+    out = []
+    for b in range(n_bins):
+        sel = which == b
+        settled = sel & (status == SETTLED)
+        st = results["settling_time"][settled]
+        out.append({
+            "lo": float(edges[b]), "hi": float(edges[b + 1]), "count": int(sel.sum()),
+            "settled": int(settled.sum()), "not_settled": int((sel & (status == NOT_SETTLED)).sum()),
+            "diverged": int((sel & (status == DIVERGED)).sum()),
+            "max_settling_time": float(st.max()) if st.size else None,
+            "median_settling_time": float(np.median(st)) if st.size else None,
+        })
+    return out
+
+
+def verdict(x0s, results, n_bins: int = 8, flat_tolerance: float = 1.25) -> dict:
+    """Bounded and flat, growing, or not stable beyond a radius; in plain words.
+
+    growth = worst settling time in the largest-norm bin with settled samples over that in
+    the smallest-norm one. ``flat`` means growth <= ``flat_tolerance`` and every sample
+    settled. The failure radius is the smallest ||x0|| of a sample that did not settle.
+    """
+    bins = norm_bins(x0s, results, n_bins)
+    with_settled = [b for b in bins if b["max_settling_time"] is not None]
+    growth = (with_settled[-1]["max_settling_time"] / max(with_settled[0]["max_settling_time"], 1e-12)
+              if len(with_settled) >= 2 else None)
+    norms = np.linalg.norm(np.asarray(x0s), axis=1)
+    failed = results["status"] != SETTLED
+    radius = float(norms[failed].min()) if failed.any() else None
+    all_settled_radius = float(norms[~failed].max()) if (~failed).any() and not failed.any() else radius
+    if failed.any():
+        kind = "not stable beyond a radius"
+        n_div = int(np.sum(results["status"] == DIVERGED))
+        text = (f"not stable beyond ||x0|| = {radius:.3g}: {int(failed.sum())} of {failed.size} samples did not "
+                f"settle ({n_div} diverged)")
+    elif growth is not None and growth <= flat_tolerance:
+        kind, text = "bounded and flat", f"bounded and flat: worst settling time grows x{growth:.2f} from the smallest to the largest ||x0|| bin"
+    elif growth is not None:
+        kind, text = "growing", f"growing: worst settling time grows x{growth:.2f} from the smallest to the largest ||x0|| bin"
+    else:
+        kind, text = "undetermined", "too few settled samples to compare bins"
+    if failed.any() and growth is not None:
+        text += f"; among settled samples the worst settling time grows x{growth:.2f} across ||x0|| bins"
+    return {"kind": kind, "text": text, "growth": growth, "failure_radius": radius,
+            "all_settled_radius": all_settled_radius, "bins": bins}
+
+
+# --- the library call ------------------------------------------------------------------------
+
+
+def montecarlo(params, sampling: Sampling = Sampling(), *, count: int = 1000, seed: int = 0, t1: float = 10.0,
+               dt: float = 1e-3, eps: float = 0.02, compare_finite_time: bool = False, chunk: int = 4096,
+               dtype=None, devices=None, plant_factors: dict | None = None, n_bins: int = 8,
+               progress=None) -> dict:
+    """Sample initial states, run them, and summarise (the ``fxt montecarlo`` library call).
+
+    Returns:
+      {"x0": (N, n), "results": per-sample arrays, "summary": counts, statistics, verdict,
+       devices, throughput; and "finite_time": the same for the Section 4 controller when
+       ``compare_finite_time``}.
+    """
+    from fxt_jax.theory import theorem1
+
+    x0s = sample_initial_states(sampling, params.n, count, seed)
+    runs = {"fixed-time": params} if params.controller == "fixed-time" else {params.controller: params}
+    if compare_finite_time and params.controller != "finite-time":
+        runs["finite-time"] = params.replace(controller="finite-time")
+    out = {"x0": x0s}
+    for label, p in runs.items():
+        if progress:
+            progress(f"{label}: {len(x0s)} initial states, {t1:g} s at dt = {dt:g}")
+        res = run_batch(p, x0s, t1=t1, dt=dt, eps=eps, chunk=chunk, dtype=dtype, devices=devices,
+                        plant_factors=plant_factors, progress=progress)
+        summary = statistics(res)
+        summary["verdict"] = verdict(x0s, res, n_bins)
+        summary["devices"] = res["devices"]
+        summary["seconds"] = res["seconds"]
+        summary["trajectory_steps_per_second"] = len(x0s) * res["n_steps"] / res["seconds"]
+        out[label] = {"results": res, "summary": summary}
+    bound = theorem1(params)
+    out["theory"] = {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
+    out["sampling"] = dataclasses.asdict(sampling) | {"count": len(x0s), "seed": seed, "t1": t1, "dt": dt, "eps": eps}
+    return out

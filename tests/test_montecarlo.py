@@ -1,0 +1,156 @@
+"""Monte-Carlo: sampling, statuses against the reference, chunk/device invariance, verdict, CLI."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import reference
+from fxt_jax import params as fparams
+from fxt_jax import presets
+from fxt_jax.cli import main
+from fxt_jax.metrics import STATUS_NAMES
+from fxt_jax.montecarlo import Sampling, montecarlo, run_batch, sample_initial_states, statistics, verdict
+
+P = presets.get("paper-case1-damped")
+
+
+def test_samplers_shapes_ranges_and_reproducibility(tmp_path):
+    box = sample_initial_states(Sampling("box", 2.0), 2, 500, 3)
+    assert box.shape == (500, 2) and np.abs(box).max() <= 2.0
+    np.testing.assert_array_equal(box, sample_initial_states(Sampling("box", 2.0), 2, 500, 3))
+    assert not np.array_equal(box, sample_initial_states(Sampling("box", 2.0), 2, 500, 4))
+    shell = sample_initial_states(Sampling("ball", 3.0, 1.0), 3, 2000, 0)
+    norms = np.linalg.norm(shell, axis=1)
+    assert norms.min() >= 1.0 - 1e-12 and norms.max() <= 3.0 + 1e-12
+    # uniform in volume: P(||x|| <= 2) = (8 - 1) / (27 - 1)
+    assert abs(np.mean(norms <= 2.0) - 7 / 26) < 0.04
+    grid = sample_initial_states(Sampling("grid", 1.0, per_axis=5), 2, 0, 0)
+    assert grid.shape == (25, 2) and set(np.unique(grid)) == {-1.0, -0.5, 0.0, 0.5, 1.0}
+    csv = tmp_path / "x0.csv"
+    csv.write_text("# x1, x2\n0.1, 0.2\n-0.3, 0.4\n")
+    np.testing.assert_array_equal(sample_initial_states(Sampling("file", path=str(csv)), 2, 0, 0),
+                                  [[0.1, 0.2], [-0.3, 0.4]])
+    npy = tmp_path / "x0.npy"
+    np.save(npy, np.ones((3, 2)))
+    assert sample_initial_states(Sampling("file", path=str(npy)), 2, 0, 0).shape == (3, 2)
+    with pytest.raises(ValueError, match="expected rows of 3"):
+        sample_initial_states(Sampling("file", path=str(csv)), 3, 0, 0)
+
+
+def test_statuses_and_settling_times_agree_with_independent_reference():
+    """Initial states drawn here at random, never looked at while writing the library."""
+    x0s = sample_initial_states(Sampling("box", 3.0), 2, 6, seed=2024)
+    res = run_batch(P, x0s, t1=10.0, dt=1e-3)
+    d = fparams.to_dict(P)
+    statuses = []
+    for i, x0 in enumerate(x0s):
+        ref = reference.simulate({**d, "x0": list(x0)}, d["plant_constants"], 10.0, 1e-3, rtol=1e-9, atol=1e-10)
+        status, t_settle = reference.settling(ref, 10.0)
+        statuses.append(status)
+        assert STATUS_NAMES[res["status"][i]] == status, f"x0 = {x0}"
+        if status == "settled":
+            assert abs(res["settling_time"][i] - t_settle) <= 2e-3 + 1e-12
+        if status == "diverged":
+            assert abs(res["t_fail"][i] - ref["diverged_at"]) < 2e-3
+    assert {"settled", "diverged"} <= set(statuses)  # the draw exercises both outcomes
+
+
+def test_results_do_not_depend_on_chunk_size():
+    x0s = sample_initial_states(Sampling("box", 2.5), 2, 37, seed=5)
+    a = run_batch(P, x0s, t1=3.0, dt=1e-3, chunk=64)
+    b = run_batch(P, x0s, t1=3.0, dt=1e-3, chunk=8)
+    np.testing.assert_array_equal(a["status"], b["status"])
+    for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs"):
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=0)
+
+
+def test_two_forced_host_devices_equal_one_device(tmp_path):
+    script = textwrap.dedent("""
+        import json, sys
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        import numpy as np
+        from fxt_jax import presets
+        from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states
+        assert len(jax.devices()) == 2, jax.devices()
+        p = presets.get("paper-case1-damped")
+        x0s = sample_initial_states(Sampling("box", 2.5), 2, 21, seed=9)
+        two = run_batch(p, x0s, t1=3.0, dt=1e-3, chunk=8)
+        one = run_batch(p, x0s, t1=3.0, dt=1e-3, chunk=8, devices=jax.devices()[:1])
+        keys = ("status", "settling_time", "effort", "peak_u", "t_fail", "final_abs")
+        json.dump({"devices": two["devices"], **{k: [np.asarray(two[k]).tolist(), np.asarray(one[k]).tolist()] for k in keys}}, sys.stdout)
+    """)
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert len(out["devices"]) == 2
+    for key in ("status", "settling_time", "effort", "peak_u", "t_fail", "final_abs"):
+        two, one = out[key]
+        np.testing.assert_allclose(np.asarray(two, float), np.asarray(one, float), rtol=1e-12, atol=0, err_msg=key)
+
+
+def test_statistics_and_verdict_use_only_settled_samples():
+    res = {
+        "status": np.array([0, 0, 2, 1, 0]), "settling_time": np.array([1.0, 2.0, 10.0, 10.0, 3.0]),
+        "effort": np.array([1.0, 2.0, 1e9, 5.0, 3.0]), "peak_u": np.ones(5), "t_fail": np.array([np.inf, np.inf, 0.1, np.inf, np.inf]),
+        "final_abs": np.zeros((5, 2)), "runaway": np.array([-1, -1, 2, -1, -1]),
+    }
+    s = statistics(res)
+    assert s["counts"] == {"settled": 3, "not_settled": 1, "diverged": 1}
+    assert s["settling_time"]["max"] == 3.0 and s["effort"]["max"] == 3.0 and s["runaway"] == {"chi_hat": 1}
+    x0s = np.array([[0.1, 0], [0.5, 0], [3.0, 0], [2.0, 0], [1.0, 0]])
+    v = verdict(x0s, res, n_bins=3)
+    assert v["kind"] == "not stable beyond a radius" and v["failure_radius"] == 2.0
+    flat = {**res, "status": np.zeros(5, int), "settling_time": np.array([3.0, 3.1, 3.05, 2.9, 3.0])}
+    assert verdict(x0s, flat, n_bins=3)["kind"] == "bounded and flat"
+    grow = {**flat, "settling_time": np.array([1.0, 1.2, 6.0, 4.0, 2.0])}
+    assert verdict(x0s, grow, n_bins=3)["kind"] == "growing"
+
+
+def test_plant_factors_change_results_and_are_validated():
+    x0s = np.array([[0.5, -1.5]] * 3)
+    res = run_batch(P, x0s, t1=2.0, dt=1e-3, plant_factors={"m": np.array([0.8, 1.0, 1.2])})
+    assert len(set(np.round(res["effort"], 9))) == 3
+    with pytest.raises(ValueError, match="plant factor"):
+        run_batch(P, x0s, t1=2.0, dt=1e-3, plant_factors={"q": np.ones(3)})
+
+
+def test_library_call_with_finite_time_comparison():
+    out = montecarlo(P, Sampling("box", 0.5), count=8, t1=5.0, compare_finite_time=True)
+    assert set(out) >= {"x0", "fixed-time", "finite-time", "theory", "sampling"}
+    assert out["fixed-time"]["summary"]["counts"]["settled"] == 8
+    assert out["theory"]["T"] is None and out["theory"]["failing"]
+
+
+def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
+    out = tmp_path / "mc"
+    rc = main(["montecarlo", "--preset", "paper-case1-damped", "--grid", "2.5,4", "--t1", "3",
+               "--compare-finite-time", "--chunk", "8", "--out", str(out)])
+    stdout = capsys.readouterr().out
+    assert rc == 0 and "verdict" in stdout and "samples" in stdout
+    data = np.load(out / "samples.npz")
+    assert data["x0"].shape == (16, 2) and set(data["status"]) <= set(STATUS_NAMES)
+    assert {"settling_time", "effort", "finite_time_status"} <= set(data.files)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fixed-time"]["counts"]["settled"] + summary["fixed-time"]["counts"]["diverged"] + \
+        summary["fixed-time"]["counts"]["not_settled"] == 16
+    assert "verdict" in summary["fixed-time"] and summary["fixed-time"]["devices"]
+    assert (out / "region.png").exists() and (out / "settling_vs_norm.png").exists()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--box", "-1"], "--box"), (["--grid", "2"], "--grid"), (["--grid", "2,1"], "--grid"),
+    (["--ball", "3,1"], "--ball"), (["--x0-file", "/nope.csv"], "cannot read"), (["--n", "0"], "--n"),
+    (["--perturb", "q=0.1"], "--perturb"), (["--perturb", "m=1.5"], "spread"),
+])
+def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
+    out = tmp_path / "never"
+    rc = main(["montecarlo", "--preset", "paper-case1-damped", *argv, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and err.count("\n") == 1 and not out.exists()
