@@ -283,6 +283,122 @@ def cmd_montecarlo(args) -> None:
     print(f"wrote {args.out}/samples.npz, summary.json, settling_vs_norm.png" + (", region.png" if params.n == 2 else ""))
 
 
+def _tune_config(args, effort_weight):
+    from fxt_jax.metrics import SoftSettings
+    from fxt_jax.montecarlo import Sampling
+    from tuning.objective import Objective
+    from tuning.space import check_names
+    from tuning.tuner import TuneConfig
+
+    try:
+        names = check_names(t.strip() for t in args.tune.split(","))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    for flag, value, ok in (("--n", args.n, args.n >= 1), ("--steps", args.steps, args.steps >= 1),
+                            ("--lr", args.lr, args.lr > 0), ("--effort-weight", effort_weight, effort_weight >= 0),
+                            ("--peak-weight", args.peak_weight, args.peak_weight >= 0),
+                            ("--temperature", args.temperature, args.temperature > 0),
+                            ("--holdout-n", args.holdout_n, args.holdout_n >= 1),
+                            ("--box", args.box, args.box is None or args.box > 0)):
+        if not ok:
+            raise CLIError(f"{flag} {value!r}: out of range")
+    sampling = Sampling("file", path=args.x0_file) if args.x0_file else Sampling("box", args.box or 3.0)
+    objective = Objective(t1=args.t1, dt=args.dt, integrator=args.integrator, eps=args.eps, effort_weight=effort_weight,
+                          peak_weight=args.peak_weight, aggregate=args.aggregate, temperature=args.temperature,
+                          soft=SoftSettings())
+    return TuneConfig(tune=names, sampling=sampling, n=args.n, steps=args.steps, lr=args.lr, seed=args.seed,
+                      fresh_batch=not args.fixed_batch, patience=args.patience, holdout_n=args.holdout_n,
+                      objective=objective)
+
+
+def _run_tune(args, params, out_path, effort_weight):
+    from fxt_jax import plotting
+    from fxt_jax.params import save_json
+    from tuning.tuner import provenance, tune, write_history
+
+    cfg = _tune_config(args, effort_weight)
+    if cfg.sampling.kind == "file":
+        from fxt_jax.montecarlo import load_x0_file
+
+        try:
+            load_x0_file(cfg.sampling.path, params.n)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+    ckpt = f"{out_path}.ckpt.npz"
+    print(f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, batch {cfg.n} from "
+          f"{cfg.sampling.kind} {cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
+          f"{args.t1:g} s at dt = {args.dt:g}, effort weight {effort_weight:g}, aggregate {args.aggregate}")
+    result = tune(params, cfg, checkpoint_path=ckpt, resume=args.resume, progress=print, dtype=_dtype(args))
+    origin = f"preset {args.preset}" if args.preset else f"file {args.params}"
+    save_json(result["params"], out_path, provenance=provenance(result, origin), force=True)
+    stem = os.path.splitext(out_path)[0]
+    write_history(f"{stem}.history.json", result["history"])
+    fig = plotting.settling_vs_norm_figure(result["holdout"], result["holdout_results"], cfg.holdout_t1)
+    fig.axes[0].set_title(f"held-out initial states: before (start) and after tuning")
+    plotting.save(fig, f"{stem}.png")
+    if os.path.exists(ckpt):
+        os.unlink(ckpt)
+    b, a = result["before"], result["after"]
+    for label, m in (("before", b), ("after", a)):
+        print(f"{label}: settled {m['settled']}/{m['count']} (diverged {m['diverged']}), worst settling "
+              f"{m['worst_settling_time']} s, median effort {m['median_effort']}")
+    print(f"wrote {out_path}, {stem}.history.json, {stem}.png")
+    return result
+
+
+def cmd_tune(args) -> None:
+    params = load_params(args)
+    _check_sim_options(args)
+    if args.sweep:
+        try:
+            weights = [float(w) for w in args.sweep.split(",")]
+        except ValueError:
+            raise CLIError(f"--sweep {args.sweep}: expected comma-separated effort weights") from None
+        if any(w < 0 for w in weights) or not weights:
+            raise CLIError(f"--sweep {args.sweep}: weights must be >= 0")
+        stem = os.path.splitext(args.out)[0]
+        outs = [f"{stem}_w{w:g}.json" for w in weights]
+    else:
+        weights, outs = [args.effort_weight], [args.out]
+    for path in outs + ([f"{os.path.splitext(args.out)[0]}_front.csv"] if args.sweep else []):
+        if os.path.exists(path) and not args.force and not args.resume:
+            raise CLIError(f"{path} exists; pass --force to overwrite (or --resume to continue)")
+    front = []
+    for w, path in zip(weights, outs):
+        r = _run_tune(args, params, path, w)
+        front.append((w, r["after"], path))
+    if args.sweep:
+        _write_front(os.path.splitext(args.out)[0], front)
+
+
+def _write_front(stem, front) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fxt_jax.params import write_atomic
+
+    rows = ["effort_weight,worst_settling_time,median_effort,settled,count,file"]
+    rows += [f"{w:g},{m['worst_settling_time']},{m['median_effort']},{m['settled']},{m['count']},{p}" for w, m, p in front]
+    write_atomic(f"{stem}_front.csv", "\n".join(rows) + "\n")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    pts = [(m["median_effort"], m["worst_settling_time"], w) for w, m, _ in front if m["worst_settling_time"] is not None]
+    if pts:
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-")
+        for e, s_, w in pts:
+            ax.annotate(f"w={w:g}", (e, s_), fontsize=8, xytext=(4, 4), textcoords="offset points")
+    ax.set_xlabel("median effort (integral of u^2), held out")
+    ax.set_ylabel("worst settling time [s], held out")
+    ax.set_title("trade-off front of fxt tune --sweep")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(f"{stem}_front.png", dpi=120)
+    plt.close(fig)
+    print("\n".join(rows))
+    print(f"wrote {stem}_front.csv, {stem}_front.png")
+
+
 # --- parser ------------------------------------------------------------------------------------
 
 DESCRIPTION = """\
@@ -294,6 +410,7 @@ as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
   fxt bound --preset paper-case1               Theorem 1's settling-time bound, or why none
   fxt montecarlo --preset paper-case1-damped --box 3 --n 10000 --compare-finite-time
                                                is settling time independent of x0?
+  fxt tune                                     tune psi, ell, b, delta for [-3, 3]^2 -> tuned.json
 """
 
 
@@ -360,12 +477,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bins", type=int, default=8, help="number of ||x0|| bins for the verdict (default 8)")
     p.add_argument("--out", metavar="DIR", default="out/montecarlo", help="output folder (default out/montecarlo)")
     p.set_defaults(func=cmd_montecarlo)
+
+    p = sub.add_parser("tune", help="gradient-based tuning of psi, ell, b, delta (the main job)",
+                       description="Minimise a smooth surrogate of settling time plus a weighted control effort "
+                       "over a batch of initial states with Adam (optax), differentiating through the "
+                       "checkpointed scan. Constraints are kept by reparameterisation (psi, ell, delta > 0, "
+                       "b in (-1/n, 0), beta > 1). Writes a parameter set that fxt simulate/montecarlo "
+                       "--params take as is, with provenance and exact before/after metrics on held-out "
+                       "initial states, plus FILE-stem.history.json and FILE-stem.png. With no arguments: "
+                       "from paper-case1-damped over the box [-3, 3]^2, writing tuned.json.")
+    _add_param_source(p, default_preset="paper-case1-damped")
+    _add_sim_options(p, t1=4.0, dt=2e-3)
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--box", type=float, metavar="R", help="training/held-out states uniform in [-R, R]^n (default 3)")
+    where.add_argument("--x0-file", metavar="FILE", help="training/held-out states drawn from this CSV/.npy file")
+    p.add_argument("--n", type=int, default=32, help="initial states per step (default 32)")
+    p.add_argument("--steps", type=int, default=150, help="optimiser steps (default 150)")
+    p.add_argument("--lr", type=float, default=0.1, help="Adam learning rate on the unconstrained scale (default 0.1)")
+    p.add_argument("--effort-weight", type=float, default=1e-3, help="weight of the effort integral (default 1e-3)")
+    p.add_argument("--peak-weight", type=float, default=0.0, help="weight of a soft peak |u| penalty (default 0)")
+    p.add_argument("--aggregate", choices=("mean", "softmax", "cvar"), default="softmax",
+                   help="batch aggregate: mean, soft worst case (log-sum-exp, default) or CVaR")
+    p.add_argument("--temperature", type=float, default=0.25, help="soft worst-case temperature in s (default 0.25)")
+    p.add_argument("--tune", default="psi,ell,b,delta",
+                   help="keys to tune, from psi,ell,b,delta,observer_damping,beta,gamma,mu (default psi,ell,b,delta)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the batches and the held-out set (default 0)")
+    p.add_argument("--fixed-batch", action="store_true", help="reuse one batch of initial states every step")
+    p.add_argument("--patience", type=int, default=40, help="early stop after this many steps without improvement")
+    p.add_argument("--holdout-n", type=int, default=400, help="held-out initial states for the before/after check")
+    p.add_argument("--sweep", metavar="W,W,...", help="tune for each effort weight and write the front (FILE-stem_front.csv/.png)")
+    p.add_argument("--out", metavar="FILE", default="tuned.json", help="output parameter set (default tuned.json)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--resume", action="store_true", help="continue from FILE.ckpt.npz left by an interrupted run")
+    p.set_defaults(func=cmd_tune)
     return parser
+
+
+BATCHED_COMMANDS = ("montecarlo", "tune")
+
+
+def use_all_host_cores() -> None:
+    """Expose every CPU core as a JAX host device (for batched commands), unless XLA_FLAGS
+    already says how many; the sample axis is then sharded over them. Must run before JAX
+    initialises its backend; on GPU hosts it only affects the (unused) CPU platform."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        count = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command in BATCHED_COMMANDS:
+        use_all_host_cores()
     import jax
 
     jax.config.update("jax_enable_x64", getattr(args, "dtype", "float64") == "float64")

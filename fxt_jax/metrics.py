@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -127,3 +128,51 @@ def summary_to_dict(s: Summary) -> dict:
         "diverged_at": t_fail if np.isfinite(t_fail) else None,
         "runaway": names[runaway] if runaway >= 0 else None,
     }
+
+
+# --- smooth surrogates (for gradient-based tuning) ------------------------------------------
+
+
+class SoftSettings(NamedTuple):
+    """Softness of the surrogates; all traced floats.
+
+    band: width, in e-folds of max_i |x_i| / eps, of the sigmoid that softens
+      "max_i |x_i| > eps" (log scale, so that a state resting well inside the band has an
+      indicator of ~0: over thousands of steps a linear-scale tail would add up).
+    alive_level, alive_width: a state is softly alive while log(1 + max magnitude) is below
+      log(alive_level), with a sigmoid of width ``alive_width`` (in e-folds).
+    u_temperature: kappa of the log-sum-exp soft peak of |u|.
+    """
+
+    band: float = 0.03
+    alive_level: float = 1e3
+    alive_width: float = 1.0
+    u_temperature: float = 5.0
+
+
+class SoftAccumulator(NamedTuple):
+    last_outside: jnp.ndarray  # soft time of the last sample outside the band
+    alive_time: jnp.ndarray  # soft time spent before blowing up
+    log_peak_u: jnp.ndarray  # running log-sum-exp of kappa |u|
+
+
+def init_soft(dtype) -> SoftAccumulator:
+    return SoftAccumulator(jnp.zeros((), dtype), jnp.zeros((), dtype), jnp.asarray(-jnp.inf, dtype))
+
+
+def soft_accumulate(sacc: SoftAccumulator, alive, t_k, dt, x_k, magnitude, u_k, eps, soft: SoftSettings):
+    """Fold sample k into the smooth surrogates (frozen once the trajectory has diverged).
+
+    The soft last exceedance follows L_k = L_{k-1} (1 - o_k) + t_k o_k with
+    o_k = sigmoid(log(max_i |x_i| / eps) / band): with a hard o it is exactly the time of the
+    last sample outside the band, so L + dt is the settling time; soft, it is differentiable.
+    """
+    r = jnp.max(jnp.abs(x_k))
+    o = jax.nn.sigmoid((jnp.log(r + 1e-9 * eps) - jnp.log(eps)) / soft.band)
+    a = jax.nn.sigmoid((jnp.log(soft.alive_level) - jnp.log1p(magnitude)) / soft.alive_width)
+    new = SoftAccumulator(
+        last_outside=sacc.last_outside * (1 - o) + t_k * o,
+        alive_time=sacc.alive_time + dt * a,
+        log_peak_u=jnp.logaddexp(sacc.log_peak_u, soft.u_temperature * jnp.abs(u_k)),
+    )
+    return jax.tree_util.tree_map(lambda n, o_: jnp.where(alive, n, o_), new, sacc)

@@ -86,7 +86,11 @@ def _record(y: LoopState, signals, effort, alive):
     }
 
 
-def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: bool, dtype):
+def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str, save: bool, dtype,
+             checkpoint: bool = False):
+    """The scan. With ``soft`` (a :class:`metrics.SoftSettings`) it also returns the smooth
+    surrogates; with ``checkpoint`` the body is rematerialised in the backward pass, so
+    reverse-mode memory is the carry per step, not the step's intermediates."""
     TRACE_COUNT["rollout"] += 1
     p = cast_params(p, dtype)
     dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
@@ -99,12 +103,14 @@ def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: boo
     scale0 = 1.0 + component_magnitudes(y0)
 
     def body(carry, k):
-        y, effort, acc = carry
+        y, effort, acc, sacc = carry
         t = t0 + k.astype(dtype) * dt
         # double where: a diverged trajectory steps from the resting state (finite everywhere),
         # so its discarded step has finite partials and adds 0, not NaN, to any gradient
         z = select_tree(acc.alive, (y, effort), resting)
         (y_next, effort_next), signals = step(f, t, z, dt)
+        if soft is not None:
+            sacc = metrics.soft_accumulate(sacc, acc.alive, t, dt, y.x, _runaway_magnitude(y), signals.u, eps, soft)
         acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
         # effort is a running integral, not a state: only a non-finite value counts there
         failed = is_exploded(y_next, blowup) | ~jnp.isfinite(effort_next)
@@ -112,14 +118,21 @@ def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: boo
         out = _record(y, signals, effort, acc.alive) if save else None
         acc = metrics.record_failure(acc, failed, t + dt, component_magnitudes(y) / scale0)
         y_next, effort_next = select_tree(keep, (y_next, effort_next), (y, effort))
-        return (y_next, effort_next, acc), out
+        return (y_next, effort_next, acc, sacc), out
 
     acc0 = metrics.init_accumulator(p.n, dtype)
+    sacc0 = metrics.init_soft(dtype) if soft is not None else None
     ks = jnp.arange(n_steps, dtype=jnp.int32)
-    (y_n, effort_n, acc), outs = jax.lax.scan(body, (y0, effort0, acc0), ks)
-    signals_n = dynamics(t0 + n_steps * dt, y_n, p)[1]
+    scan_body = jax.checkpoint(body) if checkpoint else body
+    (y_n, effort_n, acc, sacc), outs = jax.lax.scan(scan_body, (y0, effort0, acc0, sacc0), ks)
+    t_n = t0 + n_steps * dt
+    signals_n = dynamics(t_n, y_n, p)[1]
+    if soft is not None:
+        sacc = metrics.soft_accumulate(sacc, acc.alive, t_n, dt, y_n.x, _runaway_magnitude(y_n), signals_n.u, eps, soft)
     acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, eps)
     summary = metrics.finalize(acc, effort_n, n_steps, t0, dt)
+    if soft is not None:
+        return summary, sacc
     if not save:
         return summary
     last = _record(y_n, signals_n, effort_n, acc.alive)
@@ -128,7 +141,12 @@ def _rollout(p, dt, t0, eps, blowup, *, n_steps: int, integrator: str, save: boo
     return Trajectory(t=t, summary=summary, **stacked)
 
 
-rollout = jax.jit(_rollout, static_argnames=("n_steps", "integrator", "save", "dtype"))
+def _runaway_magnitude(y: LoopState):
+    """max(|x_i|, |chi_hat|): what grows without bound when the loop escapes (DESIGN.md)."""
+    return jnp.maximum(jnp.max(jnp.abs(y.x)), jnp.abs(y.chi_hat))
+
+
+rollout = jax.jit(_rollout, static_argnames=("n_steps", "integrator", "save", "dtype", "checkpoint"))
 rollout.__doc__ = """Jitted scan of the closed loop; see :func:`simulate` for the arguments."""
 
 

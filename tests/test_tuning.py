@@ -1,0 +1,108 @@
+"""The tuner: reparameterisation, surrogate vs exact, finite gradients, resume, CLI."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fxt_jax import params as fparams
+from fxt_jax import presets
+from fxt_jax.cli import main
+from fxt_jax.metrics import SoftSettings
+from fxt_jax.montecarlo import Sampling
+from tuning.objective import Objective, aggregate, loss, per_sample
+from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
+from tuning.tuner import TuneConfig, tune
+
+BASE = presets.get("paper-case1-damped")
+SMALL = Objective(t1=1.0, dt=2e-3)
+
+
+def test_reparameterisation_round_trip_and_constraints():
+    p = BASE.replace(beta=np.float64(1.3))
+    z = to_unconstrained(p, TUNABLE)
+    q = from_unconstrained(p, {k: jnp.asarray(v) for k, v in z.items()})
+    for k in TUNABLE:
+        if k == "observer_damping" or k == "gamma" or k == "delta":
+            np.testing.assert_allclose(np.asarray(getattr(q, k)), np.maximum(np.asarray(getattr(p, k)), 1e-3), rtol=1e-12)
+        else:
+            np.testing.assert_allclose(np.asarray(getattr(q, k)), np.asarray(getattr(p, k)), rtol=1e-12)
+    for big in (-50.0, 50.0):  # constraints hold for any z
+        r = from_unconstrained(p, {"b": jnp.float64(big), "beta": jnp.float64(big / 10), "psi": jnp.float64(big / 10)})
+        assert -1 / 2 <= float(r.b) <= 0 and float(r.beta) > 1 and float(r.psi) > 0
+    fparams.from_dict(fparams.to_dict(q))  # still a valid parameter set
+    with pytest.raises(ValueError, match="choose from"):
+        check_names(["psi", "zeta"])
+
+
+def test_soft_settling_tracks_exact_settling():
+    x0s = jnp.array([[0.5, -1.5], [-0.4, 0.9], [1.0, 0.0]])
+    obj = Objective(t1=6.0, dt=1e-3, soft=SoftSettings(band=0.002))
+    costs, summary, soft = per_sample(BASE, x0s, obj)
+    np.testing.assert_allclose(np.asarray(soft.last_outside) + obj.dt, np.asarray(summary.settling_time), atol=0.05)
+    assert np.all(np.abs(np.asarray(soft.alive_time) - 6.0) < 0.01)
+
+
+def test_aggregates():
+    c = jnp.array([1.0, 2.0, 3.0, 10.0])
+    assert float(aggregate(c, Objective(aggregate="mean"))) == pytest.approx(4.0)
+    assert 4.0 < float(aggregate(c, Objective(aggregate="softmax", temperature=0.5))) <= 10.0
+    assert float(aggregate(c, Objective(aggregate="cvar", cvar_alpha=0.25))) == pytest.approx(10.0)
+
+
+def test_loss_and_gradient_finite_with_diverging_samples():
+    x0s = jnp.array([[2.5, 2.5], [0.5, -1.5], [0.0, 0.0]])  # the first one diverges in ~20 ms
+    z = {k: jnp.asarray(v) for k, v in to_unconstrained(BASE, ("psi", "ell", "b", "delta")).items()}
+    (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0s, SMALL), has_aux=True)(z)
+    assert int(summary.status[0]) == 2 and np.isfinite(float(value))
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
+    assert any(float(jnp.abs(v).sum()) > 0 for v in g.values())
+
+
+CFG = TuneConfig(sampling=Sampling("box", 1.5), n=4, steps=4, holdout_n=6, holdout_t1=2.0, objective=SMALL,
+                 patience=100)
+
+
+def test_resume_continues_where_it_stopped(tmp_path):
+    straight = tune(BASE, CFG, progress=lambda s: None)
+    ckpt = str(tmp_path / "run.ckpt.npz")
+    tune(BASE, CFG._replace(steps=2), checkpoint_path=ckpt, progress=lambda s: None)
+    resumed = tune(BASE, CFG, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
+    assert [h["step"] for h in resumed["history"]] == [0, 1, 2, 3]
+    np.testing.assert_allclose([h["loss"] for h in resumed["history"]], [h["loss"] for h in straight["history"]], rtol=1e-10)
+    for k in ("psi", "ell", "b", "delta"):
+        np.testing.assert_allclose(np.asarray(getattr(resumed["params"], k)), np.asarray(getattr(straight["params"], k)), rtol=1e-10)
+    assert straight["after"]["count"] == 6 and "worst_settling_time" in straight["before"]
+
+
+def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
+    out = tmp_path / "t.json"
+    argv = ["tune", "--box", "1.5", "--n", "4", "--steps", "2", "--t1", "1", "--holdout-n", "4", "--out", str(out)]
+    assert main(argv) == 0
+    stdout = capsys.readouterr().out
+    assert "step    1/2" in stdout and "before:" in stdout and "after:" in stdout
+    d = json.loads(out.read_text())
+    prov = d["provenance"]
+    assert prov["start"] == "preset paper-case1-damped" and prov["config"]["tune"] == ["psi", "ell", "b", "delta"]
+    assert {"jax", "optax", "numpy"} <= set(prov["versions"]) and prov["holdout_after"]["count"] == 4
+    assert (tmp_path / "t.history.json").exists() and (tmp_path / "t.png").exists()
+    assert not (tmp_path / "t.json.ckpt.npz").exists()
+    assert main(["simulate", "--params", str(out), "--t1", "1", "--out", str(tmp_path / "sim")]) == 0
+    capsys.readouterr()
+    # an existing file is not overwritten without --force
+    before = out.read_text()
+    assert main(argv) == 2
+    assert "--force" in capsys.readouterr().err and out.read_text() == before
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--tune", "psi,zeta"], "choose from"), (["--n", "0"], "--n"), (["--lr", "-1"], "--lr"),
+    (["--sweep", "a,b"], "--sweep"), (["--x0-file", "/none.csv"], "cannot read"), (["--dt", "0.3"], "does not divide"),
+])
+def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
+    out = tmp_path / "never.json"
+    assert main(["tune", *argv, "--steps", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and not out.exists()

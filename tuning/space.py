@@ -1,0 +1,66 @@
+"""The search space: constraints kept by reparameterisation, never by clipping.
+
+Each tunable key maps to an unconstrained array z:
+
+=================  ==============================  ==========================
+key                parameter from z                keeps
+=================  ==============================  ==========================
+psi, ell, mu       exp(z)                          > 0
+delta, gamma       exp(z) (per state)              > 0
+observer_damping   exp(z) (per state)              > 0 (a 0 start becomes 1e-3)
+beta               1 + exp(z)                      > 1
+b                  -(1/n) sigmoid(z)               in (-1/n, 0)
+=================  ==============================  ==========================
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+TUNABLE = ("psi", "ell", "b", "delta", "observer_damping", "beta", "gamma", "mu")
+DEFAULT_TUNE = ("psi", "ell", "b", "delta")
+_POSITIVE = ("psi", "ell", "mu", "delta", "gamma", "observer_damping")
+_FLOOR = 1e-3  # a zero observer_damping has no logarithm; it starts from this instead
+
+
+def check_names(names) -> tuple:
+    """Validate a list of tunable keys; returns it as a tuple."""
+    names = tuple(names)
+    unknown = [k for k in names if k not in TUNABLE]
+    if unknown or not names:
+        raise ValueError(f"--tune {','.join(names)}: choose from {', '.join(TUNABLE)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--tune {','.join(names)}: a key is repeated")
+    return names
+
+
+def to_unconstrained(params, names) -> dict:
+    """z for each tunable key of ``params`` (float64 numpy arrays)."""
+    z = {}
+    n = params.n
+    for k in names:
+        v = np.asarray(getattr(params, k), np.float64)
+        if k in _POSITIVE:
+            z[k] = np.log(np.maximum(v, _FLOOR))
+        elif k == "beta":
+            z[k] = np.log(v - 1.0)
+        elif k == "b":
+            s = -v * n  # in (0, 1)
+            z[k] = np.log(s) - np.log1p(-s)
+    return z
+
+
+def from_unconstrained(params, z: dict):
+    """``params`` with each key in ``z`` replaced by its constrained value (differentiable)."""
+    n = params.n
+    changes = {}
+    for k, zk in z.items():
+        if k in _POSITIVE:
+            changes[k] = jnp.exp(zk)
+        elif k == "beta":
+            changes[k] = 1.0 + jnp.exp(zk)
+        elif k == "b":
+            changes[k] = -jax.nn.sigmoid(zk) / n
+    return params.replace(**changes)
