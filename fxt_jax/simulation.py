@@ -61,11 +61,17 @@ def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
     return n
 
 
-def _augmented(p):
-    """f(t, (y, effort)) -> ((y', u^2), signals): the loop plus the effort quadrature."""
+def _augmented(p, blowup):
+    """f(t, (y, effort)) -> ((y', u^2), signals): the loop plus the effort quadrature.
+
+    The state entering each evaluation is clipped to [-blowup, blowup]. That changes nothing
+    for a trajectory that stays below the bound; inside a step in which a trajectory blows
+    up, it keeps the Runge-Kutta stages finite, so the discarded step has finite partials
+    and contributes 0, not 0 * inf = NaN, to a gradient.
+    """
 
     def f(t, z):
-        y, _ = z
+        y = jax.tree_util.tree_map(lambda v: jnp.clip(v, -blowup, blowup), z[0])
         dy, signals = dynamics(t, y, p)
         return (dy, jnp.square(signals.u)), signals
 
@@ -95,7 +101,7 @@ def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str
     p = cast_params(p, dtype)
     dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
     step = INTEGRATORS[integrator]
-    f = _augmented(p)
+    f = _augmented(p, blowup)
     tail_start = t0 + 0.9 * n_steps * dt
     y0 = initial_state(p, dtype)
     effort0 = jnp.zeros((), dtype)

@@ -106,3 +106,15 @@ def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
     assert main(["tune", *argv, "--steps", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not out.exists()
+
+
+def test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges():
+    """Regression: this sample blows up at t = 0.018 s; without clipping the stage inputs,
+    the discarded step's intermediates overflowed and d loss / d ell was 0 * inf = NaN."""
+    z = {"b": jnp.float64(0.2376820738257888), "delta": jnp.array([0.643149935192055, 0.7431469748243194]),
+         "ell": jnp.float64(-0.7431471800231355), "psi": jnp.float64(-2.822588580879477)}
+    x0 = jnp.array([[2.7586708156255764, 1.5495781036179146]])
+    obj = Objective(aggregate="mean", effort_weight=1e-3)
+    (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0, obj), has_aux=True)(z)
+    assert int(summary.status[0]) == 2 and np.isfinite(float(value))
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())

@@ -1,0 +1,98 @@
+"""Random search against the gradient tuner, at the same simulated trajectory-seconds.
+
+    python benchmarks/random_search.py --tuned tuned.json [--json out/bench_random_search.json]
+
+The tuner's budget is steps x batch x t1 trajectory-seconds of forward simulation (its
+backward pass comes on top and is not counted, which favours random search). Random search
+spends the same trajectory-seconds on candidates drawn log-uniformly over the same space
+(psi, ell, delta in [1e-3, 10] x start, b uniform in (-1/n, 0)), each scored on a fresh
+batch from the same box with the same horizon and step by the exact objective
+(worst settling time of the batch, diverged = 2 t1, plus effort weight x median effort),
+vmapped over candidates. The best candidate and the tuned set are then measured on the
+same held-out initial states (10 s at dt = 1e-3, exact metrics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import table, write_json  # noqa: E402
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fxt_jax import load_json  # noqa: E402
+from fxt_jax.metrics import DIVERGED, SETTLED  # noqa: E402
+from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
+from fxt_jax.params import from_dict  # noqa: E402
+from fxt_jax.simulation import DEFAULT_BLOWUP, n_steps_for, rollout  # noqa: E402
+from tuning.tuner import exact_metrics  # noqa: E402
+
+
+def score(params, cands, x0s, t1, dt, w):
+    """Exact objective of each candidate (K,) on its batch x0s (K, B, n), vmapped."""
+    n_steps = n_steps_for(t1, dt)
+
+    def one(c, batch):
+        p = params.replace(psi=c[0], ell=c[1], b=c[2], delta=c[3:])
+        s = jax.vmap(lambda x0: rollout(p.replace(x0=x0), dt, 0.0, 0.02, DEFAULT_BLOWUP, n_steps=n_steps,
+                                        integrator="rk4", save=False, dtype=jnp.float64))(batch)
+        settle = jnp.where(s.status == DIVERGED, 2 * t1, s.settling_time)
+        effort = jnp.median(jnp.where(s.status == SETTLED, s.effort, jnp.nan)[jnp.argsort(s.status)][: batch.shape[0]])
+        return jnp.max(settle) + w * jnp.nan_to_num(effort, nan=1e6)
+
+    return jax.jit(jax.vmap(one))(cands, x0s)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tuned", default="tuned.json", help="a parameter set written by fxt tune")
+    ap.add_argument("--json", default="out/bench_random_search.json")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    tuned, raw = load_json(args.tuned)
+    prov = raw["provenance"]
+    cfg = prov["config"]
+    start = from_dict({k: v for k, v in __import__("fxt_jax").presets.as_dict(prov["start"].split()[-1]).items()}) \
+        if prov["start"].startswith("preset") else load_json(prov["start"].split(maxsplit=1)[1])[0]
+    obj = cfg["objective"]
+    t1, dt, w, batch = obj["t1"], obj["dt"], obj["effort_weight"], cfg["n"]
+    budget = prov["steps_run"] * batch * t1  # trajectory-seconds the tuner simulated forward
+    k = max(1, int(budget // (batch * t1)))
+    rng = np.random.default_rng(args.seed)
+    n = start.n
+    base = np.array([float(start.psi), float(start.ell)] + list(np.asarray(start.delta)))
+    logs = rng.uniform(np.log(1e-3), np.log(10.0), size=(k, 2 + n)) + np.log(base)
+    cands = np.concatenate([np.exp(logs[:, :2]), rng.uniform(-1 / n, 0, (k, 1)) * 0.999, np.exp(logs[:, 2:])], axis=1)
+    sampling = Sampling(**cfg["sampling"])
+    x0s = np.stack([sample_initial_states(sampling, n, batch, args.seed * 100_000 + i) for i in range(k)])
+    t = time.perf_counter()
+    scores = np.concatenate([np.asarray(score(start, jnp.asarray(cands[i:i + 16]), jnp.asarray(x0s[i:i + 16]), t1, dt, w))
+                             for i in range(0, k, 16)])
+    seconds = time.perf_counter() - t
+    best = cands[int(np.argmin(scores))]
+    best_p = start.replace(psi=np.float64(best[0]), ell=np.float64(best[1]), b=np.float64(best[2]), delta=best[3:])
+    holdout = sample_initial_states(sampling, n, prov["holdout"]["count"], prov["holdout"]["seed"])
+    rows, record = [], {}
+    for label, p in (("start", start), ("random search best", best_p), ("gradient tuner", tuned)):
+        m = exact_metrics(run_batch(p, holdout, t1=prov["holdout"]["t1"], dt=prov["holdout"]["dt"]))
+        record[label] = m
+        rows.append([label, f"{m['settled']}/{m['count']}", m["worst_settling_time"], m["median_settling_time"],
+                     None if m["median_effort"] is None else round(m["median_effort"], 1)])
+    print(f"budget: {budget:g} trajectory-seconds = {k} random candidates x {batch} states x {t1:g} s ({seconds:.1f} s)")
+    print(table(rows, ["parameters", "settled", "worst settling [s]", "median settling [s]", "median effort"]))
+    write_json(args.json, {"benchmark": "random_search", "budget_trajectory_seconds": budget, "candidates": k,
+                           "random_search_seconds": seconds, "best_candidate": best.tolist(), "holdout": record,
+                           "tuned_file": args.tuned, "tuned_config": json.loads(json.dumps(cfg))})
+
+
+if __name__ == "__main__":
+    main()
