@@ -29,10 +29,9 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fxt_jax import load_json  # noqa: E402
+from fxt_jax import load_json, presets  # noqa: E402
 from fxt_jax.metrics import DIVERGED, SETTLED  # noqa: E402
 from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
-from fxt_jax.params import from_dict  # noqa: E402
 from fxt_jax.simulation import DEFAULT_BLOWUP, n_steps_for, rollout  # noqa: E402
 from tuning.tuner import exact_metrics  # noqa: E402
 
@@ -46,7 +45,7 @@ def score(params, cands, x0s, t1, dt, w):
         s = jax.vmap(lambda x0: rollout(p.replace(x0=x0), dt, 0.0, 0.02, DEFAULT_BLOWUP, n_steps=n_steps,
                                         integrator="rk4", save=False, dtype=jnp.float64))(batch)
         settle = jnp.where(s.status == DIVERGED, 2 * t1, s.settling_time)
-        effort = jnp.median(jnp.where(s.status == SETTLED, s.effort, jnp.nan)[jnp.argsort(s.status)][: batch.shape[0]])
+        effort = jnp.nanmedian(jnp.where(s.status == SETTLED, s.effort, jnp.nan))
         return jnp.max(settle) + w * jnp.nan_to_num(effort, nan=1e6)
 
     return jax.jit(jax.vmap(one))(cands, x0s)
@@ -61,8 +60,8 @@ def main() -> None:
     tuned, raw = load_json(args.tuned)
     prov = raw["provenance"]
     cfg = prov["config"]
-    start = from_dict({k: v for k, v in __import__("fxt_jax").presets.as_dict(prov["start"].split()[-1]).items()}) \
-        if prov["start"].startswith("preset") else load_json(prov["start"].split(maxsplit=1)[1])[0]
+    kind, origin = prov["start"].split(maxsplit=1)
+    start = presets.get(origin) if kind == "preset" else load_json(origin)[0]
     obj = cfg["objective"]
     t1, dt, w, batch = obj["t1"], obj["dt"], obj["effort_weight"], cfg["n"]
     budget = prov["steps_run"] * batch * t1  # trajectory-seconds the tuner simulated forward

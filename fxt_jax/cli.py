@@ -169,19 +169,19 @@ def cmd_bound(args) -> None:
 def _sampling(args):
     from fxt_jax.montecarlo import Sampling
 
-    def numbers(flag, text, count):
+    def numbers(flag, text, counts):
         try:
             vals = [float(v) for v in text.split(",")]
         except ValueError:
-            raise CLIError(f"{flag} {text}: expected {count} comma-separated number(s)") from None
-        if len(vals) not in count if isinstance(count, tuple) else len(vals) != count:
-            raise CLIError(f"{flag} {text}: expected {count} comma-separated number(s)")
+            vals = []
+        if len(vals) not in counts:
+            raise CLIError(f"{flag} {text}: expected {' or '.join(map(str, counts))} comma-separated number(s)")
         return vals
 
     if args.x0_file:
         return Sampling("file", path=args.x0_file)
     if args.grid:
-        r, per_axis = numbers("--grid", args.grid, 2)
+        r, per_axis = numbers("--grid", args.grid, (2,))
         if not (r > 0 and per_axis >= 2 and per_axis == int(per_axis)):
             raise CLIError(f"--grid {args.grid}: expected R > 0 and N >= 2 points per axis (whole number)")
         return Sampling("grid", r1=r, per_axis=int(per_axis))
@@ -298,6 +298,7 @@ def _tune_config(args, effort_weight):
                             ("--lr", args.lr, args.lr > 0), ("--effort-weight", effort_weight, effort_weight >= 0),
                             ("--peak-weight", args.peak_weight, args.peak_weight >= 0),
                             ("--temperature", args.temperature, args.temperature > 0),
+                            ("--cvar-alpha", args.cvar_alpha, 0 < args.cvar_alpha <= 1),
                             ("--holdout-n", args.holdout_n, args.holdout_n >= 1),
                             ("--box", args.box, args.box is None or args.box > 0)):
         if not ok:
@@ -305,6 +306,7 @@ def _tune_config(args, effort_weight):
     sampling = Sampling("file", path=args.x0_file) if args.x0_file else Sampling("box", args.box or 3.0)
     objective = Objective(t1=args.t1, dt=args.dt, integrator=args.integrator, eps=args.eps, effort_weight=effort_weight,
                           peak_weight=args.peak_weight, aggregate=args.aggregate, temperature=args.temperature,
+                          cvar_alpha=args.cvar_alpha,
                           soft=SoftSettings())
     return TuneConfig(tune=names, sampling=sampling, n=args.n, steps=args.steps, lr=args.lr, seed=args.seed,
                       fresh_batch=not args.fixed_batch, patience=args.patience, holdout_n=args.holdout_n,
@@ -491,14 +493,15 @@ def build_parser() -> argparse.ArgumentParser:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--box", type=float, metavar="R", help="training/held-out states uniform in [-R, R]^n (default 3)")
     where.add_argument("--x0-file", metavar="FILE", help="training/held-out states drawn from this CSV/.npy file")
-    p.add_argument("--n", type=int, default=32, help="initial states per step (default 32)")
+    p.add_argument("--n", type=int, default=48, help="initial states per step (default 48)")
     p.add_argument("--steps", type=int, default=150, help="optimiser steps (default 150)")
-    p.add_argument("--lr", type=float, default=0.1, help="Adam learning rate on the unconstrained scale (default 0.1)")
+    p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate on the unconstrained scale (default 0.05)")
     p.add_argument("--effort-weight", type=float, default=1e-3, help="weight of the effort integral (default 1e-3)")
     p.add_argument("--peak-weight", type=float, default=0.0, help="weight of a soft peak |u| penalty (default 0)")
-    p.add_argument("--aggregate", choices=("mean", "softmax", "cvar"), default="softmax",
-                   help="batch aggregate: mean, soft worst case (log-sum-exp, default) or CVaR")
+    p.add_argument("--aggregate", choices=("mean", "softmax", "cvar"), default="mean",
+                   help="batch aggregate: mean (default), soft worst case (log-sum-exp) or CVaR")
     p.add_argument("--temperature", type=float, default=0.25, help="soft worst-case temperature in s (default 0.25)")
+    p.add_argument("--cvar-alpha", type=float, default=0.2, help="CVaR fraction of worst samples (default 0.2)")
     p.add_argument("--tune", default="psi,ell,b,delta",
                    help="keys to tune, from psi,ell,b,delta,observer_damping,beta,gamma,mu (default psi,ell,b,delta)")
     p.add_argument("--seed", type=int, default=0, help="seed of the batches and the held-out set (default 0)")
@@ -529,6 +532,8 @@ def use_all_host_cores() -> None:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(line_buffering=True)  # progress lines appear as they happen, piped too
     if args.command in BATCHED_COMMANDS:
         use_all_host_cores()
     import jax

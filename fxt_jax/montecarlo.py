@@ -104,6 +104,14 @@ def _batch_summaries(params, x0s, factors, dt, eps, blowup, *, n_steps, integrat
     return jax.vmap(one)(x0s, factors)
 
 
+def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
+    """The chunk size actually used: as even as possible across ceil(count / chunk) calls
+    (so the last chunk is not mostly padding), rounded up to a multiple of the devices."""
+    calls = -(-count // max(1, chunk))
+    per_call = -(-count // calls)
+    return -(-per_call // n_devices) * n_devices
+
+
 def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0.02,
               blowup: float = DEFAULT_BLOWUP, integrator: str = "rk4", dtype=None, chunk: int = 4096,
               devices=None, plant_factors: dict | None = None, progress=None) -> dict:
@@ -112,8 +120,9 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
     Args:
       params: the ParamSet (its x0 is replaced by each sample).
       x0s: initial states, shape (N, n).
-      chunk: samples per compiled call (rounded up to a multiple of the device count);
-        the last chunk is padded, so every call has one shape and compiles once.
+      chunk: at most this many samples per compiled call (balanced across calls and rounded
+        up to a multiple of the device count, see :func:`balanced_chunk`); the last chunk
+        is padded, so every call has one shape and compiles once.
       devices: the devices to shard the sample axis over (default ``jax.devices()``).
       plant_factors: optional {constant name: (N,) multiplicative factors}, a robustness
         axis over plant parameters (e.g. m and L perturbed per sample).
@@ -130,7 +139,7 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(dtype or default_dtype())
     n_steps = n_steps_for(t1, dt)
-    chunk = max(len(devices), -(-min(chunk, count) // len(devices)) * len(devices))
+    chunk = balanced_chunk(count, chunk, len(devices))
     keys = tuple(sorted(plant_factors or {}))
     factors = np.ones((count, len(keys)))
     for j, key in enumerate(keys):

@@ -154,3 +154,10 @@ def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
     rc = main(["montecarlo", "--preset", "paper-case1-damped", *argv, "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and message in err and err.count("\n") == 1 and not out.exists()
+
+
+def test_balanced_chunk_limits_padding():
+    from fxt_jax.montecarlo import balanced_chunk
+
+    assert balanced_chunk(10_000, 4096, 2) == 3334  # 3 calls of 3334, not 3 of 4096
+    assert balanced_chunk(37, 64, 1) == 37 and balanced_chunk(5, 8, 2) == 6 and balanced_chunk(1, 4096, 2) == 2

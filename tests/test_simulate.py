@@ -47,9 +47,8 @@ def test_gradients_finite_at_state_exactly_zero():
 
 def test_gradients_finite_when_an_error_variable_is_exactly_zero():
     # choose x_2(0) = sigma_2(0) so that vartheta_2(0) == 0 exactly
-    sigma2 = control(initial_state(BASE.replace(x0=np.array([0.5, 0.0]))), BASE).sigma[1]
-    sigma2 = control(initial_state(BASE.replace(x0=np.array([0.5, 0.0]))), BASE.replace(x0=np.array([0.5, 0.0])))
-    s2 = float(sigma2.sigma[1])
+    start = BASE.replace(x0=np.array([0.5, 0.0]))
+    s2 = float(control(initial_state(start), start).sigma[1])
     p = BASE.replace(x0=np.array([0.5, s2]))
     v = control(initial_state(p), p).vartheta
     assert float(v[1]) == 0.0

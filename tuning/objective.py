@@ -36,7 +36,7 @@ class Objective(NamedTuple):
     dt: float = 2e-3
     integrator: str = "rk4"
     eps: float = 0.02
-    effort_weight: float = 2e-3
+    effort_weight: float = 1e-3
     peak_weight: float = 0.0
     aggregate: str = "mean"
     temperature: float = 0.5

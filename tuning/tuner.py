@@ -31,9 +31,9 @@ class TuneConfig(NamedTuple):
 
     tune: tuple = DEFAULT_TUNE
     sampling: Sampling = Sampling("box", 3.0)
-    n: int = 64
+    n: int = 48
     steps: int = 150
-    lr: float = 0.08
+    lr: float = 0.05
     clip: float = 1.0
     seed: int = 0
     fresh_batch: bool = True
