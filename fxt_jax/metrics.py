@@ -40,7 +40,6 @@ class Accumulator(NamedTuple):
     peak_u: jnp.ndarray
     tail_max: jnp.ndarray  # (n,)
     final_abs: jnp.ndarray  # (n,)
-    runaway: jnp.ndarray  # int32 index into closed_loop.component_names, -1 if none
 
 
 class Summary(NamedTuple):
@@ -64,7 +63,6 @@ def init_accumulator(n: int, dtype) -> Accumulator:
         peak_u=jnp.asarray(0.0, dtype),
         tail_max=jnp.zeros((n,), dtype),
         final_abs=jnp.zeros((n,), dtype),
-        runaway=jnp.asarray(-1, jnp.int32),
     )
 
 
@@ -81,21 +79,18 @@ def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps) -> Accumulator:
     )
 
 
-def record_failure(acc: Accumulator, failed_now, t_next, growth) -> Accumulator:
-    """Mark the trajectory diverged at ``t_next`` if ``failed_now`` and it was alive.
-
-    ``growth`` is the vector |v| / (1 + |v(0)|) of the last good state's components.
-    """
+def record_failure(acc: Accumulator, failed_now, t_next) -> Accumulator:
+    """Mark the trajectory diverged at ``t_next`` if ``failed_now`` and it was alive."""
     newly = acc.alive & failed_now
-    return acc._replace(
-        alive=acc.alive & ~failed_now,
-        t_fail=jnp.where(newly, t_next, acc.t_fail),
-        runaway=jnp.where(newly, jnp.argmax(growth).astype(jnp.int32), acc.runaway),
-    )
+    return acc._replace(alive=acc.alive & ~failed_now, t_fail=jnp.where(newly, t_next, acc.t_fail))
 
 
-def finalize(acc: Accumulator, effort, n_steps: int, t0, dt) -> Summary:
-    """Turn the running accumulator into a :class:`Summary` (statuses as ints)."""
+def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
+    """Turn the running accumulator into a :class:`Summary` (statuses as ints).
+
+    ``growth`` is |v| / (1 + |v(0)|) for the components of the final state, which for a
+    diverged trajectory is its last good state (it is frozen there).
+    """
     settled = acc.last_outside < n_steps
     status = jnp.where(~acc.alive, DIVERGED, jnp.where(settled, SETTLED, NOT_SETTLED)).astype(jnp.int32)
     settling = t0 + (acc.last_outside + 1).astype(effort.dtype) * dt
@@ -108,7 +103,7 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt) -> Summary:
         final_abs=acc.final_abs,
         tail_max=acc.tail_max,
         t_fail=acc.t_fail,
-        runaway=acc.runaway,
+        runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
     )
 
 

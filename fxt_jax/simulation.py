@@ -122,7 +122,7 @@ def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str
         failed = is_exploded(y_next, blowup) | ~jnp.isfinite(effort_next)
         keep = acc.alive & ~failed
         out = _record(y, signals, effort, acc.alive) if save else None
-        acc = metrics.record_failure(acc, failed, t + dt, component_magnitudes(y) / scale0)
+        acc = metrics.record_failure(acc, failed, t + dt)
         y_next, effort_next = select_tree(keep, (y_next, effort_next), (y, effort))
         return (y_next, effort_next, acc, sacc), out
 
@@ -136,7 +136,8 @@ def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str
     if soft is not None:
         sacc = metrics.soft_accumulate(sacc, acc.alive, t_n, dt, y_n.x, _runaway_magnitude(y_n), signals_n.u, eps, soft)
     acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, eps)
-    summary = metrics.finalize(acc, effort_n, n_steps, t0, dt)
+    # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
+    summary = metrics.finalize(acc, effort_n, n_steps, t0, dt, component_magnitudes(y_n) / scale0)
     if soft is not None:
         return summary, sacc
     if not save:
