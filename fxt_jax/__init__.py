@@ -11,11 +11,18 @@ Library calls (one per CLI command)::
     fxt_jax.reproduce("out/reproduce")                 # fxt reproduce
 """
 
-from fxt_jax import metrics, params, presets, theory
-from fxt_jax.params import ParamSet, from_dict, load_json, save_json, to_dict, with_damped_observer
-from fxt_jax.reproduce import reproduce
-from fxt_jax.simulation import Trajectory, simulate, summarize
-from fxt_jax.theory import theorem1 as bound
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("fxt-jax")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "unknown"
+
+from fxt_jax import metrics, params, presets, theory  # noqa: E402
+from fxt_jax.params import ParamSet, from_dict, load_json, save_json, to_dict, with_damped_observer  # noqa: E402
+from fxt_jax.reproduce import reproduce  # noqa: E402
+from fxt_jax.simulation import Trajectory, simulate, summarize  # noqa: E402
+from fxt_jax.theory import theorem1 as bound  # noqa: E402
 
 __all__ = [
     "ParamSet", "Trajectory", "bound", "from_dict", "load_json", "metrics", "params", "presets",

@@ -15,6 +15,7 @@ import shutil
 import sys
 import tempfile
 
+import fxt_jax
 from fxt_jax import presets
 
 EXIT_BAD_INPUT = 2
@@ -22,15 +23,6 @@ EXIT_BAD_INPUT = 2
 
 class CLIError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("fxt-jax")
-    except PackageNotFoundError:  # running from a source tree
-        return "unknown"
 
 
 # --- shared pieces -----------------------------------------------------------------------------
@@ -336,7 +328,7 @@ def _run_tune(args, params, out_path, effort_weight):
     stem = os.path.splitext(out_path)[0]
     write_history(f"{stem}.history.json", result["history"])
     fig = plotting.settling_vs_norm_figure(result["holdout"], result["holdout_results"], cfg.holdout_t1)
-    fig.axes[0].set_title(f"held-out initial states: before (start) and after tuning")
+    fig.axes[0].set_title("held-out initial states: before (start) and after tuning")
     plotting.save(fig, f"{stem}.png")
     if os.path.exists(ckpt):
         os.unlink(ckpt)
@@ -419,7 +411,7 @@ as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fxt", description=DESCRIPTION,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--version", action="version", version=f"fxt-jax {_version()}")
+    parser.add_argument("--version", action="version", version=f"fxt-jax {fxt_jax.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 

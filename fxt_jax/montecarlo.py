@@ -238,7 +238,8 @@ def verdict(x0s, results, n_bins: int = 8, flat_tolerance: float = 1.25) -> dict
     norms = np.linalg.norm(np.asarray(x0s), axis=1)
     failed = results["status"] != SETTLED
     radius = float(norms[failed].min()) if failed.any() else None
-    all_settled_radius = float(norms[~failed].max()) if (~failed).any() and not failed.any() else radius
+    # every sample with a smaller norm settled: the failure radius, or the largest norm tried
+    all_settled_radius = radius if failed.any() else float(norms.max())
     if failed.any():
         kind = "not stable beyond a radius"
         n_div = int(np.sum(results["status"] == DIVERGED))

@@ -64,10 +64,8 @@ def verdicts(results, t1):
     claim_t = PAPER_CLAIMS["settles_within"]
     fx, ft = PAPER_CLAIMS["precision_fixed_time"], PAPER_CLAIMS["precision_finite_time"]
     for case in (1, 2):
-        for variant in VARIANTS:
+        for variant in (v for v in VARIANTS if v.startswith("fixed")):
             s = summary_to_dict(results[(case, variant)].summary)
-            if variant.startswith("finite"):
-                continue
             ok_t = s["status"] == "settled" and s["settling_time"] <= claim_t
             ok_p = s["final_abs"][0] <= fx[0] and s["final_abs"][1] <= fx[1]
             lines.append(

@@ -47,9 +47,9 @@ class TuneConfig(NamedTuple):
 def library_versions() -> dict:
     import matplotlib
 
-    import fxt_jax.cli as cli
+    import fxt_jax
 
-    return {"fxt_jax": cli._version(), "jax": jax.__version__, "optax": optax.__version__,
+    return {"fxt_jax": fxt_jax.__version__, "jax": jax.__version__, "optax": optax.__version__,
             "numpy": np.__version__, "matplotlib": matplotlib.__version__, "python": platform.python_version()}
 
 
