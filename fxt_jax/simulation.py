@@ -12,11 +12,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from fxt_jax import metrics
 from fxt_jax.closed_loop import LoopState, cast_params, component_magnitudes, dynamics, initial_state
 from fxt_jax.integrators import INTEGRATORS
-from fxt_jax.numerics import is_exploded, select_tree
 
 DEFAULT_BLOWUP = 1e6
 TRACE_COUNT = {"rollout": 0}  # incremented each time the scan is traced (retracing tests)
@@ -61,19 +61,21 @@ def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
     return n
 
 
-def _augmented(p, blowup):
-    """f(t, (y, effort)) -> ((y', u^2), signals): the loop plus the effort quadrature.
+def _augmented(p, blowup, unravel):
+    """f(t, z) -> (z', signals) on the flat state z = (loop state, effort): the loop plus the
+    effort quadrature u^2, as one vector so that every integrator stage is one array op.
 
     The state entering each evaluation is clipped to [-blowup, blowup]. That changes nothing
     for a trajectory that stays below the bound; inside a step in which a trajectory blows
     up, it keeps the Runge-Kutta stages finite, so the discarded step has finite partials
-    and contributes 0, not 0 * inf = NaN, to a gradient.
+    and contributes 0, not 0 * inf = NaN, to a gradient. (f does not depend on the effort
+    entry, so clipping it there changes nothing.)
     """
 
     def f(t, z):
-        y = jax.tree_util.tree_map(lambda v: jnp.clip(v, -blowup, blowup), z[0])
+        y = unravel(jnp.clip(z, -blowup, blowup))[0]
         dy, signals = dynamics(t, y, p)
-        return (dy, jnp.square(signals.u)), signals
+        return ravel_pytree((dy, jnp.square(signals.u)))[0], signals
 
     return f
 
@@ -101,36 +103,36 @@ def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str
     p = cast_params(p, dtype)
     dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
     step = INTEGRATORS[integrator]
-    f = _augmented(p, blowup)
     tail_start = t0 + 0.9 * n_steps * dt
     y0 = initial_state(p, dtype)
-    effort0 = jnp.zeros((), dtype)
-    resting = jax.tree_util.tree_map(jnp.zeros_like, (y0, effort0))
+    z0, unravel = ravel_pytree((y0, jnp.zeros((), dtype)))
+    f = _augmented(p, blowup, unravel)
     scale0 = 1.0 + component_magnitudes(y0)
 
     def body(carry, k):
-        y, effort, acc, sacc = carry
+        z, acc, sacc = carry
+        y, effort = unravel(z)
         t = t0 + k.astype(dtype) * dt
-        # double where: a diverged trajectory steps from the resting state (finite everywhere),
-        # so its discarded step has finite partials and adds 0, not NaN, to any gradient
-        z = select_tree(acc.alive, (y, effort), resting)
-        (y_next, effort_next), signals = step(f, t, z, dt)
+        # double where: a diverged trajectory steps from the resting state 0 (finite
+        # everywhere), so its discarded step has finite partials and adds 0, not NaN, to any
+        # gradient
+        z_next, signals = step(f, t, jnp.where(acc.alive, z, 0.0), dt)
         if soft is not None:
             sacc = metrics.soft_accumulate(sacc, acc.alive, t, dt, y.x, _runaway_magnitude(y), signals.u, eps, soft)
         acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
-        # effort is a running integral, not a state: only a non-finite value counts there
-        failed = is_exploded(y_next, blowup) | ~jnp.isfinite(effort_next)
-        keep = acc.alive & ~failed
+        # the effort entry (last) is a running integral, not a state: only a non-finite value
+        # counts there
+        failed = jnp.any(~jnp.isfinite(z_next)) | jnp.any(jnp.abs(z_next[:-1]) > blowup)
         out = _record(y, signals, effort, acc.alive) if save else None
         acc = metrics.record_failure(acc, failed, t + dt)
-        y_next, effort_next = select_tree(keep, (y_next, effort_next), (y, effort))
-        return (y_next, effort_next, acc, sacc), out
+        return (jnp.where(acc.alive, z_next, z), acc, sacc), out
 
     acc0 = metrics.init_accumulator(p.n, dtype)
     sacc0 = metrics.init_soft(dtype) if soft is not None else None
     ks = jnp.arange(n_steps, dtype=jnp.int32)
     scan_body = jax.checkpoint(body) if checkpoint else body
-    (y_n, effort_n, acc, sacc), outs = jax.lax.scan(scan_body, (y0, effort0, acc0, sacc0), ks)
+    (z_n, acc, sacc), outs = jax.lax.scan(scan_body, (z0, acc0, sacc0), ks)
+    y_n, effort_n = unravel(z_n)
     t_n = t0 + n_steps * dt
     signals_n = dynamics(t_n, y_n, p)[1]
     if soft is not None:
