@@ -76,7 +76,8 @@ def control(y, p) -> ControlSignals:
     sigma_i = jnp.zeros_like(y.chi_hat)
     varthetas, sigmas, bases, theta_phis = [], [], [], []
     for i in range(n):
-        vartheta_i = error_variable(y.x[i], sigma_i, tau[i])
+        # tau_1 = 1 and sigma_1 = 0, so vartheta_1 = x_1 exactly: no power needed
+        vartheta_i = y.x[0] if i == 0 else error_variable(y.x[i], sigma_i, tau[i])
         basis_i = fuzzy.basis(y.x[: i + 1], p.centers, p.width, p.rules)
         theta_phi_i = jnp.dot(y.theta_hat[i], basis_i)
         varthetas.append(vartheta_i)

@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from fxt_jax.closed_loop import component_names
+from fxt_jax.closed_loop import cast_params, component_names
 from fxt_jax.metrics import DIVERGED, NOT_SETTLED, SETTLED, STATUS_NAMES
-from fxt_jax.simulation import DEFAULT_BLOWUP, default_dtype, n_steps_for, rollout
+from fxt_jax.simulation import DEFAULT_BLOWUP, advance, default_dtype, finish, n_steps_for, start
 
 # --- sampling --------------------------------------------------------------------------------
 
@@ -90,18 +90,44 @@ def _mesh(devices):
     return Mesh(np.asarray(devices), ("batch",))
 
 
+def _sample_params(params, x0, factor, factor_keys, dtype):
+    """The parameter set of one sample: its x0 and its plant constants scaled by ``factor``."""
+    constants = dict(params.plant_constants)
+    for j, key in enumerate(factor_keys):
+        constants[key] = constants[key] * factor[j]
+    return cast_params(params.replace(x0=x0, plant_constants=constants), dtype)
+
+
+@functools.partial(jax.jit, static_argnames=("dtype", "factor_keys"))
+def _batch_start(params, x0s, factors, *, dtype, factor_keys):
+    return jax.vmap(lambda x0, fac: start(_sample_params(params, x0, fac, factor_keys, dtype), dtype))(x0s, factors)
+
+
 @functools.partial(jax.jit, static_argnames=("n_steps", "integrator", "dtype", "factor_keys"))
-def _batch_summaries(params, x0s, factors, dt, eps, blowup, *, n_steps, integrator, dtype, factor_keys):
-    """vmap of the scan over initial states (and plant-constant factors); metrics only."""
+def _batch_advance(params, x0s, factors, carry, k0, dt, eps, blowup, tail_steps, *, n_steps, integrator, dtype,
+                   factor_keys):
+    """One time segment of the scan for a chunk of samples (vmapped); metrics only. The tail
+    of the horizon starts at tail_steps * dt, computed in ``dtype`` as the single scan does."""
+    dt, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, eps, blowup))
+    tail_start = tail_steps * dt
 
-    def one(x0, factor):
-        constants = dict(params.plant_constants)
-        for j, key in enumerate(factor_keys):
-            constants[key] = constants[key] * factor[j]
-        p = params.replace(x0=x0, plant_constants=constants)
-        return rollout(p, dt, 0.0, eps, blowup, n_steps=n_steps, integrator=integrator, save=False, dtype=dtype)
+    def one(x0, fac, c):
+        p = _sample_params(params, x0, fac, factor_keys, dtype)
+        return advance(p, c, k0, dt, 0.0, eps, blowup, tail_start, n_steps=n_steps, integrator=integrator,
+                       save=False, dtype=dtype)[0]
 
-    return jax.vmap(one)(x0s, factors)
+    return jax.vmap(one)(x0s, factors, carry)
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "dtype", "factor_keys"))
+def _batch_finish(params, x0s, factors, carry, dt, eps, *, n_steps, dtype, factor_keys):
+    dt, eps = jnp.asarray(dt, dtype), jnp.asarray(eps, dtype)
+
+    def one(x0, fac, c):
+        p = _sample_params(params, x0, fac, factor_keys, dtype)
+        return finish(p, c, dt, 0.0, eps, n_steps=n_steps, dtype=dtype)[0]
+
+    return jax.vmap(one)(x0s, factors, carry)
 
 
 def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
@@ -112,30 +138,52 @@ def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
     return -(-per_call // n_devices) * n_devices
 
 
+def segments(n_steps: int, segment: int) -> list:
+    """(first step, length) of consecutive time segments of at most ``segment`` steps."""
+    segment = max(1, min(segment, n_steps))
+    return [(k0, min(segment, n_steps - k0)) for k0 in range(0, n_steps, segment)]
+
+
+def _padded(index, size):
+    """``index`` padded to ``size`` entries by repeating its first entry (results discarded)."""
+    return np.concatenate([index, np.full(size - index.size, index[0], index.dtype)])
+
+
 def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0.02,
               blowup: float = DEFAULT_BLOWUP, integrator: str = "rk4", dtype=None, chunk: int = 4096,
-              devices=None, plant_factors: dict | None = None, progress=None) -> dict:
+              segment: int = 250, devices=None, plant_factors: dict | None = None, progress=None) -> dict:
     """Per-sample metrics for every initial state in ``x0s`` (N, n), as numpy arrays.
+
+    The horizon is run in time segments of ``segment`` steps. Between segments, samples that
+    have diverged are dropped and the survivors are packed into full chunks, so a diverged
+    sample stops costing work at the end of the segment in which it failed. Each sample's
+    numbers are the same as those of one uninterrupted scan (the carry passes through
+    unchanged), whatever the chunk, segment or device count.
 
     Args:
       params: the ParamSet (its x0 is replaced by each sample).
       x0s: initial states, shape (N, n).
       chunk: at most this many samples per compiled call (balanced across calls and rounded
         up to a multiple of the device count, see :func:`balanced_chunk`); the last chunk
-        is padded, so every call has one shape and compiles once.
+        is padded, so every call has one shape and compiles once (twice when ``segment``
+        does not divide the number of steps: the last segment is shorter).
+      segment: steps per time segment (compaction interval).
       devices: the devices to shard the sample axis over (default ``jax.devices()``).
       plant_factors: optional {constant name: (N,) multiplicative factors}, a robustness
         axis over plant parameters (e.g. m and L perturbed per sample).
-      progress: callable receiving one line per chunk.
+      progress: callable receiving one line per time segment.
 
     Returns:
       dict with status (N,) int, settling_time, effort, peak_u, t_fail (N,),
-      final_abs, tail_max (N, n), runaway (N,) int, and the run's devices/seconds.
+      final_abs, tail_max (N, n), runaway (N,) int; the run's devices, seconds, n_steps and
+      steps_simulated (sample-steps actually run, padding and diverged samples excluded).
     """
     x0s = np.asarray(x0s, np.float64)
     count, n = x0s.shape
     if n != params.n:
         raise ValueError(f"initial states have {n} components, the plant has n = {params.n}")
+    if segment < 1:
+        raise ValueError(f"segment = {segment}: must be at least 1 step")
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(dtype or default_dtype())
     n_steps = n_steps_for(t1, dt)
@@ -148,27 +196,51 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
         factors[:, j] = np.asarray(plant_factors[key], np.float64).reshape(count)
     mesh = _mesh(devices)
     sample_sharding = NamedSharding(mesh, PartitionSpec("batch"))
-    replicated = NamedSharding(mesh, PartitionSpec())
-    params_dev = jax.device_put(params, replicated)
-    parts, start = [], time.perf_counter()
-    for lo in range(0, count, chunk):
-        hi = min(lo + chunk, count)
-        pad = chunk - (hi - lo)
-        x_chunk = np.concatenate([x0s[lo:hi], np.repeat(x0s[lo:lo + 1], pad, axis=0)])
-        f_chunk = np.concatenate([factors[lo:hi], np.repeat(factors[lo:lo + 1], pad, axis=0)])
-        out = _batch_summaries(
-            params_dev, jax.device_put(x_chunk.astype(dtype), sample_sharding),
-            jax.device_put(f_chunk.astype(dtype), sample_sharding), dt, eps, blowup,
-            n_steps=n_steps, integrator=integrator, dtype=dtype, factor_keys=keys)
-        parts.append(jax.tree_util.tree_map(lambda a, m=hi - lo: np.asarray(a)[:m], out))
+    params_dev = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
+    x0s_d, factors_d = x0s.astype(dtype), factors.astype(dtype)
+    put = functools.partial(jax.device_put, device=sample_sharding)
+    static = dict(dtype=dtype, factor_keys=keys)
+
+    def chunks(index):
+        for lo in range(0, index.size, chunk):
+            part = index[lo:lo + chunk]
+            yield part, _padded(part, chunk)
+
+    def gathered(tree, idx):
+        return jax.tree_util.tree_map(lambda a: put(a[idx]), tree)
+
+    start_time = time.perf_counter()
+    everyone = np.arange(count)
+    carry = None
+    for part, idx in chunks(everyone):
+        out = jax.tree_util.tree_map(np.asarray, _batch_start(params_dev, put(x0s_d[idx]), put(factors_d[idx]), **static))
+        if carry is None:
+            carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
+        jax.tree_util.tree_map(lambda dst, src, m=part.size: dst.__setitem__(part, src[:m]), carry, out)
+    simulated = 0
+    for k0, length in segments(n_steps, segment):
+        alive = np.flatnonzero(carry.acc.alive)
+        if alive.size == 0:
+            break
+        for part, idx in chunks(alive):
+            out = _batch_advance(params_dev, put(x0s_d[idx]), put(factors_d[idx]), gathered(carry, idx), k0, dt, eps,
+                                 blowup, 0.9 * n_steps, n_steps=length, integrator=integrator, **static)
+            jax.tree_util.tree_map(lambda dst, src, m=part.size: dst.__setitem__(part, np.asarray(src)[:m]), carry, out)
+        simulated += alive.size * length
         if progress:
-            elapsed = time.perf_counter() - start
-            rate = hi * n_steps / elapsed
-            progress(f"  {hi}/{count} samples, {elapsed:.1f} s, {rate:.3g} trajectory-steps/s")
+            elapsed = time.perf_counter() - start_time
+            progress(f"  t = {(k0 + length) * dt:g}/{t1:g} s: {int(carry.acc.alive.sum())} of {count} samples alive, "
+                     f"{elapsed:.1f} s, {simulated / elapsed:.3g} trajectory-steps/s simulated")
+    parts = []
+    for part, idx in chunks(everyone):
+        out = _batch_finish(params_dev, put(x0s_d[idx]), put(factors_d[idx]), gathered(carry, idx), dt, eps,
+                            n_steps=n_steps, **static)
+        parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
     joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in parts[0]._fields}
-    joined["seconds"] = time.perf_counter() - start
+    joined["seconds"] = time.perf_counter() - start_time
     joined["devices"] = [str(d) for d in devices]
     joined["n_steps"] = n_steps
+    joined["steps_simulated"] = simulated
     return joined
 
 

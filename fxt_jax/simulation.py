@@ -94,20 +94,39 @@ def _record(y: LoopState, signals, effort, alive):
     }
 
 
-def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str, save: bool, dtype,
-             checkpoint: bool = False):
-    """The scan. With ``soft`` (a :class:`metrics.SoftSettings`) it also returns the smooth
-    surrogates; with ``checkpoint`` the body is rematerialised in the backward pass, so
-    reverse-mode memory is the carry per step, not the step's intermediates."""
-    TRACE_COUNT["rollout"] += 1
-    p = cast_params(p, dtype)
-    dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
+class Carry(NamedTuple):
+    """What the scan carries: the flat state z = ravel(loop state, effort) and the metrics."""
+
+    z: jnp.ndarray
+    acc: metrics.Accumulator
+    sacc: metrics.SoftAccumulator | None
+
+
+def _unravel(p, dtype):
+    """z -> (LoopState, effort) for the parameter set's shapes (static structure)."""
+    return ravel_pytree((initial_state(p, dtype), jnp.zeros((), dtype)))[1]
+
+
+def start(p, dtype, soft=None) -> Carry:
+    """The carry at t0: the initial loop state (see ``initial_state``), zero effort, empty metrics.
+
+    ``p`` must already be cast to ``dtype`` (``cast_params``).
+    """
+    z0 = ravel_pytree((initial_state(p, dtype), jnp.zeros((), dtype)))[0]
+    return Carry(z0, metrics.init_accumulator(p.n, dtype), metrics.init_soft(dtype) if soft is not None else None)
+
+
+def advance(p, carry: Carry, k0, dt, t0, eps, blowup, tail_start, soft=None, *, n_steps: int, integrator: str,
+            save: bool, dtype, checkpoint: bool = False):
+    """Steps k0 .. k0 + n_steps - 1 of the scan (t_k = t0 + k dt); returns (carry, outputs).
+
+    Running the horizon in one call or in consecutive segments gives the same numbers, which is
+    what lets the Monte-Carlo driver drop diverged samples between segments.
+    ``p`` and the numbers must already be cast to ``dtype``.
+    """
     step = INTEGRATORS[integrator]
-    tail_start = t0 + 0.9 * n_steps * dt
-    y0 = initial_state(p, dtype)
-    z0, unravel = ravel_pytree((y0, jnp.zeros((), dtype)))
+    unravel = _unravel(p, dtype)
     f = _augmented(p, blowup, unravel)
-    scale0 = 1.0 + component_magnitudes(y0)
 
     def body(carry, k):
         z, acc, sacc = carry
@@ -125,26 +144,45 @@ def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str
         failed = jnp.any(~jnp.isfinite(z_next)) | jnp.any(jnp.abs(z_next[:-1]) > blowup)
         out = _record(y, signals, effort, acc.alive) if save else None
         acc = metrics.record_failure(acc, failed, t + dt)
-        return (jnp.where(acc.alive, z_next, z), acc, sacc), out
+        return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
 
-    acc0 = metrics.init_accumulator(p.n, dtype)
-    sacc0 = metrics.init_soft(dtype) if soft is not None else None
-    ks = jnp.arange(n_steps, dtype=jnp.int32)
-    scan_body = jax.checkpoint(body) if checkpoint else body
-    (z_n, acc, sacc), outs = jax.lax.scan(scan_body, (z0, acc0, sacc0), ks)
-    y_n, effort_n = unravel(z_n)
+    ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
+    return jax.lax.scan(jax.checkpoint(body) if checkpoint else body, carry, ks)
+
+
+def finish(p, carry: Carry, dt, t0, eps, soft=None, *, n_steps: int, dtype):
+    """Fold the final sample t_N into the metrics: (summary, soft accumulator, y_N, signals_N)."""
+    y_n, effort_n = _unravel(p, dtype)(carry.z)
     t_n = t0 + n_steps * dt
     signals_n = dynamics(t_n, y_n, p)[1]
+    acc, sacc = carry.acc, carry.sacc
     if soft is not None:
         sacc = metrics.soft_accumulate(sacc, acc.alive, t_n, dt, y_n.x, _runaway_magnitude(y_n), signals_n.u, eps, soft)
     acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, eps)
     # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
-    summary = metrics.finalize(acc, effort_n, n_steps, t0, dt, component_magnitudes(y_n) / scale0)
+    growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(initial_state(p, dtype)))
+    summary = metrics.finalize(acc, effort_n, n_steps, t0, dt, growth)
+    return summary, sacc, (y_n, effort_n, signals_n, acc.alive)
+
+
+def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str, save: bool, dtype,
+             checkpoint: bool = False):
+    """The scan. With ``soft`` (a :class:`metrics.SoftSettings`) it also returns the smooth
+    surrogates; with ``checkpoint`` the body is rematerialised in the backward pass, so
+    reverse-mode memory is the carry per step, not the step's intermediates."""
+    TRACE_COUNT["rollout"] += 1
+    p = cast_params(p, dtype)
+    dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
+    tail_start = t0 + 0.9 * n_steps * dt
+    carry, outs = advance(p, start(p, dtype, soft), 0, dt, t0, eps, blowup, tail_start, soft, n_steps=n_steps,
+                          integrator=integrator, save=save, dtype=dtype, checkpoint=checkpoint)
+    summary, sacc, last_sample = finish(p, carry, dt, t0, eps, soft, n_steps=n_steps, dtype=dtype)
     if soft is not None:
         return summary, sacc
     if not save:
         return summary
-    last = _record(y_n, signals_n, effort_n, acc.alive)
+    y_n, effort_n, signals_n, alive_n = last_sample
+    last = _record(y_n, signals_n, effort_n, alive_n)
     stacked = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), outs, last)
     t = t0 + jnp.arange(n_steps + 1, dtype=dtype) * dt
     return Trajectory(t=t, summary=summary, **stacked)
