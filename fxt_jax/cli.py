@@ -16,7 +16,7 @@ import sys
 import tempfile
 
 import fxt_jax
-from fxt_jax import presets
+from fxt_jax import hostconfig, presets
 
 EXIT_BAD_INPUT = 2
 
@@ -511,23 +511,14 @@ def build_parser() -> argparse.ArgumentParser:
 BATCHED_COMMANDS = ("montecarlo", "tune")
 
 
-def use_all_host_cores() -> None:
-    """Expose every CPU core as a JAX host device (for batched commands), unless XLA_FLAGS
-    already says how many; the sample axis is then sharded over them. Must run before JAX
-    initialises its backend; on GPU hosts it only affects the (unused) CPU platform."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        count = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if hasattr(sys.stdout, "reconfigure"):
         sys.stdout.reconfigure(line_buffering=True)  # progress lines appear as they happen, piped too
-    if args.command in BATCHED_COMMANDS:
-        use_all_host_cores()
+    # batched commands expose every CPU core as a host device (the sample axis is sharded
+    # over them); must happen before JAX initialises its backend
+    hostconfig.configure(hostconfig.cpu_cores() if args.command in BATCHED_COMMANDS else None)
     import jax
 
     jax.config.update("jax_enable_x64", getattr(args, "dtype", "float64") == "float64")

@@ -171,7 +171,7 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
       devices: the devices to shard the sample axis over (default ``jax.devices()``).
       plant_factors: optional {constant name: (N,) multiplicative factors}, a robustness
         axis over plant parameters (e.g. m and L perturbed per sample).
-      progress: callable receiving one line per time segment.
+      progress: callable receiving a line every few time segments (about ten in all).
 
     Returns:
       dict with status (N,) int, settling_time, effort, peak_u, t_fail (N,),
@@ -218,7 +218,9 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
             carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
         jax.tree_util.tree_map(lambda dst, src, m=part.size: dst.__setitem__(part, src[:m]), carry, out)
     simulated = 0
-    for k0, length in segments(n_steps, segment):
+    plan = segments(n_steps, segment)
+    report_every = -(-len(plan) // 10)  # at most about ten progress lines
+    for j, (k0, length) in enumerate(plan):
         alive = np.flatnonzero(carry.acc.alive)
         if alive.size == 0:
             break
@@ -227,7 +229,7 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
                                  blowup, 0.9 * n_steps, n_steps=length, integrator=integrator, **static)
             jax.tree_util.tree_map(lambda dst, src, m=part.size: dst.__setitem__(part, np.asarray(src)[:m]), carry, out)
         simulated += alive.size * length
-        if progress:
+        if progress and ((j + 1) % report_every == 0 or j + 1 == len(plan)):
             elapsed = time.perf_counter() - start_time
             progress(f"  t = {(k0 + length) * dt:g}/{t1:g} s: {int(carry.acc.alive.sum())} of {count} samples alive, "
                      f"{elapsed:.1f} s, {simulated / elapsed:.3g} trajectory-steps/s simulated")
@@ -304,7 +306,9 @@ def verdict(x0s, results, n_bins: int = 8, flat_tolerance: float = 1.25) -> dict
     settled. The failure radius is the smallest ||x0|| of a sample that did not settle.
     """
     bins = norm_bins(x0s, results, n_bins)
-    with_settled = [b for b in bins if b["max_settling_time"] is not None]
+    # bins whose worst sample needed time to settle (a bin of states starting inside the band
+    # has settling time 0, and a ratio against 0 says nothing)
+    with_settled = [b for b in bins if b["max_settling_time"]]
     growth = (with_settled[-1]["max_settling_time"] / max(with_settled[0]["max_settling_time"], 1e-12)
               if len(with_settled) >= 2 else None)
     norms = np.linalg.norm(np.asarray(x0s), axis=1)
