@@ -19,6 +19,7 @@ from fxt_jax.closed_loop import LoopState, cast_params, component_magnitudes, dy
 from fxt_jax.integrators import INTEGRATORS
 
 DEFAULT_BLOWUP = 1e6
+CHECKPOINTS = ("none", "step", "nested")
 TRACE_COUNT = {"rollout": 0}  # incremented each time the scan is traced (retracing tests)
 
 
@@ -117,7 +118,7 @@ def start(p, dtype, soft=None) -> Carry:
 
 
 def advance(p, carry: Carry, k0, dt, t0, eps, blowup, tail_start, soft=None, *, n_steps: int, integrator: str,
-            save: bool, dtype, checkpoint: bool = False):
+            save: bool, dtype, checkpoint: str = "none"):
     """Steps k0 .. k0 + n_steps - 1 of the scan (t_k = t0 + k dt); returns (carry, outputs).
 
     Running the horizon in one call or in consecutive segments gives the same numbers, which is
@@ -147,7 +148,29 @@ def advance(p, carry: Carry, k0, dt, t0, eps, blowup, tail_start, soft=None, *, 
         return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
 
     ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
-    return jax.lax.scan(jax.checkpoint(body) if checkpoint else body, carry, ks)
+    if checkpoint == "nested":
+        return _checkpointed_scan(body, carry, ks)
+    return jax.lax.scan(jax.checkpoint(body) if checkpoint == "step" else body, carry, ks)
+
+
+def _checkpointed_scan(body, carry, ks):
+    """``lax.scan(body, carry, ks)`` with two-level checkpointing for reverse mode.
+
+    The steps are scanned in blocks of about sqrt(N); each block is rematerialised in the
+    backward pass and, inside it, each step. Reverse-mode memory is then about 2 sqrt(N)
+    carries (not N carries, and not N steps' intermediates), for one extra forward pass.
+    """
+    n = ks.shape[0]
+    block = max(1, math.isqrt(n))
+    n_blocks = n // block
+    step = jax.checkpoint(body)
+    carry, outs = jax.lax.scan(jax.checkpoint(lambda c, kb: jax.lax.scan(step, c, kb)), carry,
+                               ks[: n_blocks * block].reshape(n_blocks, block))
+    outs = jax.tree_util.tree_map(lambda a: a.reshape((n_blocks * block,) + a.shape[2:]), outs)
+    if n_blocks * block == n:
+        return carry, outs
+    carry, tail = jax.lax.scan(step, carry, ks[n_blocks * block:])
+    return carry, jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tail)
 
 
 def finish(p, carry: Carry, dt, t0, eps, soft=None, *, n_steps: int, dtype):
@@ -166,10 +189,11 @@ def finish(p, carry: Carry, dt, t0, eps, soft=None, *, n_steps: int, dtype):
 
 
 def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str, save: bool, dtype,
-             checkpoint: bool = False):
+             checkpoint: str = "none"):
     """The scan. With ``soft`` (a :class:`metrics.SoftSettings`) it also returns the smooth
-    surrogates; with ``checkpoint`` the body is rematerialised in the backward pass, so
-    reverse-mode memory is the carry per step, not the step's intermediates."""
+    surrogates. ``checkpoint`` places rematerialisation for reverse mode (CHECKPOINTS):
+    ``"none"`` stores every step's intermediates, ``"step"`` one carry per step, ``"nested"``
+    about 2 sqrt(n_steps) carries (:func:`_checkpointed_scan`)."""
     TRACE_COUNT["rollout"] += 1
     p = cast_params(p, dtype)
     dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))

@@ -42,6 +42,7 @@ class Objective(NamedTuple):
     temperature: float = 0.5
     cvar_alpha: float = 0.2
     soft: SoftSettings = SoftSettings()
+    checkpoint: str = "nested"  # rematerialisation in the backward pass (simulation.CHECKPOINTS)
 
     def describe(self) -> dict:
         d = self._asdict()
@@ -55,7 +56,7 @@ def per_sample(params, x0s, obj: Objective, dtype=jnp.float64):
 
     def one(x0):
         return rollout(params.replace(x0=x0), obj.dt, 0.0, obj.eps, DEFAULT_BLOWUP, obj.soft, n_steps=n_steps,
-                       integrator=obj.integrator, save=False, dtype=dtype, checkpoint=True)
+                       integrator=obj.integrator, save=False, dtype=dtype, checkpoint=obj.checkpoint)
 
     summary, soft = jax.vmap(one)(x0s)
     diverged = summary.status == DIVERGED

@@ -1,0 +1,138 @@
+"""Roofline of the closed-loop step: operations per trajectory-step against this machine's
+measured throughput for them, and the fraction of it the Monte-Carlo loop achieves.
+
+    python benchmarks/roofline.py [--json out/bench_roofline.json]
+
+1. Operations per RK4 step of one trajectory, counted in the jaxpr of one step of the scan
+   (``fxt_jax.simulation.advance``, metrics included): transcendental (exp, log, sin, cos,
+   ...), and arithmetic / compare / select, each weighted by its number of output elements.
+   XLA's common-subexpression elimination can only lower these counts, so the bound below is
+   conservative.
+2. Throughput of each kind on one core: long element-wise chains on 4096-element vectors (the
+   chunk size of the Monte-Carlo driver), jitted, in float64 and float32.
+3. Bound = sum over kinds of count / throughput; achieved = the Monte-Carlo loop's measured
+   trajectory-steps per second on one device (4096 samples of [-3, 3]^2, 1 s at dt = 1e-3,
+   every sample alive: paper-case1-damped with a small box so none diverges).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import table, write_json  # noqa: E402
+
+from fxt_jax import hostconfig  # noqa: E402
+
+os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1"
+hostconfig.configure()
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fxt_jax import presets  # noqa: E402
+from fxt_jax.closed_loop import cast_params  # noqa: E402
+from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
+from fxt_jax.simulation import advance, start  # noqa: E402
+
+TRANSCENDENTAL = {"exp", "exp2", "log", "log1p", "sin", "cos", "tan", "pow", "logistic", "tanh", "sqrt", "rsqrt"}
+KINDS = ("exp", "log", "sin", "cos", "arithmetic")
+
+
+def kind_of(primitive: str) -> str | None:
+    if primitive in ("exp", "exp2", "logistic", "tanh"):
+        return "exp"
+    if primitive in ("log", "log1p"):
+        return "log"
+    if primitive in ("sin", "cos"):
+        return primitive
+    if primitive in ("pow", "tan", "sqrt", "rsqrt"):
+        return "exp"  # one exp-class call each (pow = exp(b log a) is counted under log too below)
+    if primitive in ("add", "sub", "mul", "div", "neg", "max", "min", "abs", "sign", "select_n", "lt", "le", "gt",
+                     "ge", "eq", "ne", "and", "or", "not", "square", "integer_pow", "reduce_sum", "reduce_max",
+                     "clamp", "is_finite", "reduce_or", "reduce_and", "dot_general", "cumsum"):
+        return "arithmetic"
+    return None  # data movement (reshape, slice, concatenate, broadcast, convert ...): not counted
+
+
+def count_ops(jaxpr, counts):
+    for eqn in jaxpr.eqns:
+        for sub in jax.core.jaxprs_in_params(eqn.params):
+            count_ops(sub, counts)
+        kind = kind_of(eqn.primitive.name)
+        if kind is None:
+            continue
+        size = sum(int(np.prod(v.aval.shape)) for v in eqn.outvars)
+        if eqn.primitive.name in ("reduce_sum", "reduce_max", "dot_general"):
+            size = sum(int(np.prod(v.aval.shape)) for v in eqn.invars if hasattr(v.aval, "shape"))
+        counts[kind] += size
+        if eqn.primitive.name == "pow":
+            counts["log"] += size
+    return counts
+
+
+def ops_per_step(p, dtype):
+    p = cast_params(p, dtype)
+    carry = start(p, dtype)
+    f = lambda c: advance(p, c, 0, 1e-3, 0.0, 0.02, 1e6, 9.0, n_steps=1, integrator="rk4", save=False,  # noqa: E731
+                          dtype=dtype)[0]
+    return dict(count_ops(jax.make_jaxpr(f)(carry).jaxpr, collections.Counter()))
+
+
+def throughput(kind: str, dtype, size=4096, chain=16, iters=2000) -> float:
+    x = jnp.linspace(0.1, 0.9, size, dtype=dtype)
+    op = {"exp": lambda v: jnp.exp(-v), "log": lambda v: -jnp.log(v), "sin": jnp.sin, "cos": lambda v: jnp.cos(v) * 0.5,
+          "arithmetic": lambda v: v * 0.999 + 0.0005}[kind]
+
+    def body(c, _):
+        for _ in range(chain):
+            c = op(c)
+        return c, None
+
+    f = jax.jit(lambda v: jax.lax.scan(body, v, None, length=iters)[0])
+    jax.block_until_ready(f(x))
+    t = time.perf_counter()
+    jax.block_until_ready(f(x))
+    return size * chain * iters / (time.perf_counter() - t)
+
+
+def achieved(dtype) -> float:
+    p = presets.get("paper-case1-damped")
+    x0s = sample_initial_states(Sampling("box", 0.5), 2, 4096, 0)
+    run_batch(p, x0s, t1=0.25, dt=1e-3, dtype=dtype)
+    t = time.perf_counter()
+    res = run_batch(p, x0s, t1=1.0, dt=1e-3, dtype=dtype)
+    seconds = time.perf_counter() - t
+    assert res["steps_simulated"] == x0s.shape[0] * 1000, "every sample should stay alive"
+    return res["steps_simulated"] / seconds
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", default="out/bench_roofline.json")
+    args = ap.parse_args()
+    p = presets.get("paper-case1-damped")
+    records = []
+    for dtype in (jnp.float64, jnp.float32):
+        ops = ops_per_step(p, dtype)
+        rates = {k: throughput(k, dtype) for k in KINDS}
+        bound_s = sum(ops.get(k, 0) / rates[k] for k in KINDS)
+        got = achieved(dtype)
+        rec = {"dtype": jnp.dtype(dtype).name, "ops_per_step": ops, "throughput_per_s": rates,
+               "bound_steps_per_s": 1.0 / bound_s, "achieved_steps_per_s": got, "fraction": got * bound_s}
+        records.append(rec)
+        print(table([[k, ops.get(k, 0), f"{rates[k]:.3g}", f"{ops.get(k, 0) / rates[k] * 1e9:.1f}"] for k in KINDS],
+                    ["kind", "ops/step", "ops/s (1 core)", "ns/step"]))
+        print(f"{rec['dtype']}: bound {rec['bound_steps_per_s']:.3g} trajectory-steps/s per core, achieved "
+              f"{got:.3g} ({100 * rec['fraction']:.0f}% of the bound)\n", flush=True)
+    write_json(args.json, {"benchmark": "roofline", "records": records})
+
+
+if __name__ == "__main__":
+    main()

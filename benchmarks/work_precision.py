@@ -1,0 +1,173 @@
+"""Work-precision of one trajectory: this package's scan beside a plain RK4 scan and diffrax.
+
+    python benchmarks/work_precision.py [--preset paper-case1-damped] [--t1 20]
+        [--json out/bench_work_precision.json] [--plot out/work_precision.png]
+
+Error is max |x - x_ref| over a 10 ms grid, x_ref from scipy DOP853 at rtol 1e-12 on the
+independent numpy implementation (tests/reference.py). Time is the median of repeated calls of
+the jitted function (compile apart), float64, one trajectory, on this machine's CPU.
+
+* fxt simulate: ``fxt_jax.simulate`` (RK4 at fixed dt, metrics and stored trajectory).
+* plain RK4 scan: the same vector field (``fxt_jax.closed_loop.vector_field``) in the
+  simplest ``lax.scan`` a user would write: flat state, no metrics, no divergence handling.
+* diffrax Tsit5 + PID: ``diffrax.diffeqsolve`` on the same vector field, saved on the grid,
+  rtol from 1e-3 to 1e-10 (atol = rtol / 100). diffrax is optional (``pip install diffrax``);
+  without it that curve is skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+from common import table, write_json  # noqa: E402
+
+from fxt_jax import hostconfig  # noqa: E402
+
+hostconfig.configure()
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.flatten_util import ravel_pytree  # noqa: E402
+
+import reference  # noqa: E402
+from fxt_jax import params as fparams  # noqa: E402
+from fxt_jax import presets  # noqa: E402
+from fxt_jax.closed_loop import cast_params, initial_state, vector_field  # noqa: E402
+from fxt_jax.simulation import simulate  # noqa: E402
+
+GRID = 1e-2
+
+
+def median_time(fn, arg, repeats: int) -> float:
+    jax.block_until_ready(fn(arg))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(arg))
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def plain_rk4(t1: float, dt: float):
+    """x on the 10 ms grid from the simplest fixed-step RK4 scan of the vector field."""
+    n_steps, every = round(t1 / dt), round(GRID / dt)
+
+    def run(p):
+        p = cast_params(p, jnp.float64)
+        z0, unravel = ravel_pytree(initial_state(p, jnp.float64))
+        f = lambda t, z: ravel_pytree(vector_field(t, unravel(z), p))[0]  # noqa: E731
+
+        def body(z, k):
+            t = k * dt
+            k1 = f(t, z)
+            k2 = f(t + dt / 2, z + dt / 2 * k1)
+            k3 = f(t + dt / 2, z + dt / 2 * k2)
+            k4 = f(t + dt, z + dt * k3)
+            return z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), z[: p.n]
+
+        z_n, xs = jax.lax.scan(body, z0, jnp.arange(n_steps, dtype=jnp.float64))
+        return jnp.concatenate([xs, z_n[None, : p.n]])[::every]
+
+    return jax.jit(run)
+
+
+def diffrax_tsit5(t1: float, rtol: float):
+    import diffrax
+
+    ts = jnp.arange(round(t1 / GRID) + 1) * GRID
+
+    def run(p):
+        p = cast_params(p, jnp.float64)
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(vector_field), diffrax.Tsit5(), 0.0, t1, None, initial_state(p, jnp.float64), args=p,
+            saveat=diffrax.SaveAt(ts=ts), stepsize_controller=diffrax.PIDController(rtol=rtol, atol=rtol / 100),
+            max_steps=200_000)
+        return sol.ys.x, sol.stats["num_steps"]
+
+    return jax.jit(run)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", default="paper-case1-damped")
+    ap.add_argument("--t1", type=float, default=20.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", default="out/bench_work_precision.json")
+    ap.add_argument("--plot", default="out/work_precision.png")
+    args = ap.parse_args()
+    p = presets.get(args.preset)
+    d = fparams.to_dict(p)
+    ref = reference.simulate(d, d["plant_constants"], args.t1, GRID, rtol=1e-12, atol=1e-13)["x"]
+    error = lambda x: float(np.max(np.abs(np.asarray(x) - ref)))  # noqa: E731
+    records = []
+
+    def add(method, setting, x, seconds, steps):
+        records.append({"method": method, "setting": setting, "error": error(x), "ms": 1e3 * seconds, "steps": int(steps)})
+        r = records[-1]
+        print(f"  {method:22s} {setting:12s} error {r['error']:.2e}  {r['ms']:8.2f} ms  {r['steps']} steps", flush=True)
+
+    for dt in (2e-2, 1e-2, 5e-3, 2e-3, 1e-3, 5e-4):
+        every = round(GRID / dt)
+        run = jax.jit(lambda q, dt=dt: simulate(q, args.t1, dt).x)
+        add("fxt simulate (RK4)", f"dt={dt:g}", run(p)[::every], median_time(run, p, args.repeats), round(args.t1 / dt))
+        run = plain_rk4(args.t1, dt)
+        add("plain RK4 scan", f"dt={dt:g}", run(p), median_time(run, p, args.repeats), round(args.t1 / dt))
+    try:
+        import diffrax  # noqa: F401
+        have_diffrax = True
+    except ImportError:
+        have_diffrax = False
+        print("  diffrax not installed: its curve is skipped")
+    if have_diffrax:
+        for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10):
+            run = diffrax_tsit5(args.t1, rtol)
+            x, steps = run(p)
+            add("diffrax Tsit5 PID", f"rtol={rtol:g}", x, median_time(run, p, args.repeats), steps)
+    rows = [[r["method"], r["setting"], f"{r['error']:.2e}", f"{r['ms']:.2f}", r["steps"]] for r in records]
+    print()
+    print(table(rows, ["method", "setting", "max|x-x_ref|", "ms", "steps"]))
+    target = 2e-5
+    best = {}
+    for r in records:
+        if r["error"] <= target and r["ms"] < best.get(r["method"], {"ms": np.inf})["ms"]:
+            best[r["method"]] = r
+    print(f"\nfastest at error <= {target:g}:")
+    for m, r in best.items():
+        print(f"  {m:22s} {r['ms']:.2f} ms ({r['setting']}, error {r['error']:.2e})")
+    write_json(args.json, {"benchmark": "work_precision", "preset": args.preset, "t1": args.t1, "grid": GRID,
+                           "target_error": target, "records": records,
+                           "fastest_at_target": {m: r for m, r in best.items()}})
+    plot(records, args.plot)
+
+
+def plot(records, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for method in dict.fromkeys(r["method"] for r in records):
+        rs = [r for r in records if r["method"] == method]
+        ax.loglog([r["error"] for r in rs], [r["ms"] for r in rs], "o-", label=method)
+    ax.axvline(2e-5, color="grey", ls=":", lw=1)
+    ax.set_xlabel("max |x - x_ref| over 20 s")
+    ax.set_ylabel("wall time per trajectory [ms]")
+    ax.set_title("work-precision, one trajectory (float64, CPU)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
