@@ -89,7 +89,7 @@ def main() -> None:
                                  "compile_forward_s": cf, "compile_gradient_s": cg})
         print(f"  {ck:6s} forward {tf:.3f} s  gradient {tg:.3f} s  ratio {tg / tf:.2f}  compile {cf:.1f} / {cg:.1f} s", flush=True)
 
-    print("2. compile time against the number of steps (nested checkpoints)")
+    print("2. compile time against the number of steps (the tuner's default placement, step)")
     for t1 in (1.0, 4.0, 20.0):
         value, grad = functions(Objective(t1=t1, dt=2e-3))
         cf, _ = compile_seconds(value, z, x0s)

@@ -113,7 +113,7 @@ def main() -> None:
         r = records[-1]
         print(f"  {method:22s} {setting:12s} error {r['error']:.2e}  {r['ms']:8.2f} ms  {r['steps']} steps", flush=True)
 
-    for dt in (2e-2, 1e-2, 5e-3, 2e-3, 1e-3, 5e-4):
+    for dt in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4):
         every = round(GRID / dt)
         run = jax.jit(lambda q, dt=dt: simulate(q, args.t1, dt).x)
         add("fxt simulate (RK4)", f"dt={dt:g}", run(p)[::every], median_time(run, p, args.repeats), round(args.t1 / dt))

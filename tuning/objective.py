@@ -42,7 +42,7 @@ class Objective(NamedTuple):
     temperature: float = 0.5
     cvar_alpha: float = 0.2
     soft: SoftSettings = SoftSettings()
-    checkpoint: str = "nested"  # rematerialisation in the backward pass (simulation.CHECKPOINTS)
+    checkpoint: str = "step"  # rematerialisation in the backward pass (simulation.CHECKPOINTS)
 
     def describe(self) -> dict:
         d = self._asdict()
