@@ -3,16 +3,17 @@ measured throughput for them, and the fraction of it the Monte-Carlo loop achiev
 
     python benchmarks/roofline.py [--json out/bench_roofline.json]
 
-1. Operations per RK4 step of one trajectory, counted in the jaxpr of one step of the scan
-   (``fxt_jax.simulation.advance``, metrics included): transcendental (exp, log, sin, cos,
-   ...), and arithmetic / compare / select, each weighted by its number of output elements.
-   XLA's common-subexpression elimination can only lower these counts, so the bound below is
-   conservative.
-2. Throughput of each kind on one core: long element-wise chains on 4096-element vectors (the
-   chunk size of the Monte-Carlo driver), jitted, in float64 and float32.
+The process is pinned to one core (so "per core" means one core, XLA's threads included).
+
+1. Operations per RK4 step of one trajectory, counted in XLA's optimised HLO of one step of
+   the scan (``fxt_jax.simulation.advance``, metrics included; after fusion and CSE):
+   transcendental (exp, log, sin, cos; pow as one exp and one log) and arithmetic / compare /
+   select / reduce, each weighted by its number of output elements.
+2. Throughput of each kind on that core: long element-wise chains on 4096-element vectors
+   (the chunk size of the Monte-Carlo driver), jitted, in float64 and float32.
 3. Bound = sum over kinds of count / throughput; achieved = the Monte-Carlo loop's measured
-   trajectory-steps per second on one device (4096 samples of [-3, 3]^2, 1 s at dt = 1e-3,
-   every sample alive: paper-case1-damped with a small box so none diverges).
+   trajectory-steps per second on one device (4096 samples in [-0.5, 0.5]^2, 1 s at
+   dt = 1e-3; every sample stays alive, so nothing is skipped).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import collections
 import os
+import re
 import sys
 import time
 
@@ -28,6 +30,8 @@ from common import table, write_json  # noqa: E402
 
 from fxt_jax import hostconfig  # noqa: E402
 
+if hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1"
 hostconfig.configure()
 import jax  # noqa: E402
@@ -41,48 +45,32 @@ from fxt_jax.closed_loop import cast_params  # noqa: E402
 from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
 from fxt_jax.simulation import advance, start  # noqa: E402
 
-TRANSCENDENTAL = {"exp", "exp2", "log", "log1p", "sin", "cos", "tan", "pow", "logistic", "tanh", "sqrt", "rsqrt"}
+HLO_KINDS = {"exponential": "exp", "exponential-minus-one": "exp", "logistic": "exp", "tanh": "exp",
+             "power": "exp", "log": "log", "log-plus-one": "log", "sine": "sin", "cosine": "cos"}
+ARITHMETIC = {"add", "subtract", "multiply", "divide", "negate", "maximum", "minimum", "abs", "sign", "select",
+              "compare", "and", "or", "not", "clamp", "is-finite", "reduce", "floor", "round-nearest-even"}
 KINDS = ("exp", "log", "sin", "cos", "arithmetic")
-
-
-def kind_of(primitive: str) -> str | None:
-    if primitive in ("exp", "exp2", "logistic", "tanh"):
-        return "exp"
-    if primitive in ("log", "log1p"):
-        return "log"
-    if primitive in ("sin", "cos"):
-        return primitive
-    if primitive in ("pow", "tan", "sqrt", "rsqrt"):
-        return "exp"  # one exp-class call each (pow = exp(b log a) is counted under log too below)
-    if primitive in ("add", "sub", "mul", "div", "neg", "max", "min", "abs", "sign", "select_n", "lt", "le", "gt",
-                     "ge", "eq", "ne", "and", "or", "not", "square", "integer_pow", "reduce_sum", "reduce_max",
-                     "clamp", "is_finite", "reduce_or", "reduce_and", "dot_general", "cumsum"):
-        return "arithmetic"
-    return None  # data movement (reshape, slice, concatenate, broadcast, convert ...): not counted
-
-
-def count_ops(jaxpr, counts):
-    for eqn in jaxpr.eqns:
-        for sub in jax.core.jaxprs_in_params(eqn.params):
-            count_ops(sub, counts)
-        kind = kind_of(eqn.primitive.name)
-        if kind is None:
-            continue
-        size = sum(int(np.prod(v.aval.shape)) for v in eqn.outvars)
-        if eqn.primitive.name in ("reduce_sum", "reduce_max", "dot_general"):
-            size = sum(int(np.prod(v.aval.shape)) for v in eqn.invars if hasattr(v.aval, "shape"))
-        counts[kind] += size
-        if eqn.primitive.name == "pow":
-            counts["log"] += size
-    return counts
+INSTRUCTION = re.compile(r"= (?:f64|f32|pred|s32|s64)\[([\d,]*)\][^ ]* ([a-z][a-z-]*)\(")
 
 
 def ops_per_step(p, dtype):
+    """Element-wise operations in XLA's optimised HLO for one RK4 step of one trajectory
+    (after fusion and common-subexpression elimination: what actually runs)."""
     p = cast_params(p, dtype)
     carry = start(p, dtype)
     f = lambda c: advance(p, c, 0, 1e-3, 0.0, 0.02, 1e6, 9.0, n_steps=1, integrator="rk4", save=False,  # noqa: E731
                           dtype=dtype)[0]
-    return dict(count_ops(jax.make_jaxpr(f)(carry).jaxpr, collections.Counter()))
+    hlo = jax.jit(f).lower(carry).compile().as_text()
+    counts = collections.Counter()
+    for dims, opcode in INSTRUCTION.findall(hlo):
+        size = int(np.prod([int(d) for d in dims.split(",") if d])) if dims else 1
+        if opcode in HLO_KINDS:
+            counts[HLO_KINDS[opcode]] += size
+            if opcode == "power":
+                counts["log"] += size  # pow = exp(b log a)
+        elif opcode in ARITHMETIC:
+            counts["arithmetic"] += size
+    return dict(counts)
 
 
 def throughput(kind: str, dtype, size=4096, chain=16, iters=2000) -> float:
