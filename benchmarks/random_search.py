@@ -5,7 +5,8 @@
 The tuner's budget is steps x batch x t1 trajectory-seconds of forward simulation (its
 backward pass comes on top and is not counted, which favours random search). Random search
 spends the same trajectory-seconds on candidates drawn log-uniformly over the same space
-(psi, ell, delta in [1e-3, 10] x start, b uniform in (-1/n, 0)), each scored on a fresh
+(psi, ell, delta in [1e-3, 10] x start, b uniform in (-1/n, 0); observer damping following
+delta as in the tuner's run, ``tuning.space.assign``), each scored on a fresh
 batch from the same box with the same horizon and step by the exact objective
 (worst settling time of the batch, diverged = 2 t1, plus effort weight x median effort),
 vmapped over candidates. The best candidate and the tuned set are then measured on the
@@ -33,15 +34,22 @@ from fxt_jax import load_json, presets  # noqa: E402
 from fxt_jax.metrics import DIVERGED, SETTLED  # noqa: E402
 from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
 from fxt_jax.simulation import DEFAULT_BLOWUP, n_steps_for, rollout  # noqa: E402
+from tuning.space import assign  # noqa: E402
 from tuning.tuner import exact_metrics  # noqa: E402
 
 
-def score(params, cands, x0s, t1, dt, w):
+def candidate(params, c, keep_damping_ratio):
+    """The parameter set of candidate c = (psi, ell, b, delta_1..delta_n), in the tuner's space
+    (observer damping following delta when the tuner's run did so)."""
+    return assign(params, {"psi": c[0], "ell": c[1], "b": c[2], "delta": c[3:]}, keep_damping_ratio)
+
+
+def score(params, cands, x0s, t1, dt, w, keep_damping_ratio):
     """Exact objective of each candidate (K,) on its batch x0s (K, B, n), vmapped."""
     n_steps = n_steps_for(t1, dt)
 
     def one(c, batch):
-        p = params.replace(psi=c[0], ell=c[1], b=c[2], delta=c[3:])
+        p = candidate(params, c, keep_damping_ratio)
         s = jax.vmap(lambda x0: rollout(p.replace(x0=x0), dt, 0.0, 0.02, DEFAULT_BLOWUP, n_steps=n_steps,
                                         integrator="rk4", save=False, dtype=jnp.float64))(batch)
         settle = jnp.where(s.status == DIVERGED, 2 * t1, s.settling_time)
@@ -64,6 +72,7 @@ def main() -> None:
     start = presets.get(origin) if kind == "preset" else load_json(origin)[0]
     obj = cfg["objective"]
     t1, dt, w, batch = obj["t1"], obj["dt"], obj["effort_weight"], cfg["n"]
+    keep = bool(cfg.get("keep_damping_ratio", False))
     budget = prov["steps_run"] * batch * t1  # trajectory-seconds the tuner simulated forward
     k = max(1, int(budget // (batch * t1)))
     rng = np.random.default_rng(args.seed)
@@ -74,11 +83,11 @@ def main() -> None:
     sampling = Sampling(**cfg["sampling"])
     x0s = np.stack([sample_initial_states(sampling, n, batch, args.seed * 100_000 + i) for i in range(k)])
     t = time.perf_counter()
-    scores = np.concatenate([np.asarray(score(start, jnp.asarray(cands[i:i + 16]), jnp.asarray(x0s[i:i + 16]), t1, dt, w))
+    scores = np.concatenate([np.asarray(score(start, jnp.asarray(cands[i:i + 16]), jnp.asarray(x0s[i:i + 16]), t1, dt, w, keep))
                              for i in range(0, k, 16)])
     seconds = time.perf_counter() - t
     best = cands[int(np.argmin(scores))]
-    best_p = start.replace(psi=np.float64(best[0]), ell=np.float64(best[1]), b=np.float64(best[2]), delta=best[3:])
+    best_p = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), candidate(start, jnp.asarray(best), keep))
     holdout = sample_initial_states(sampling, n, prov["holdout"]["count"], prov["holdout"]["seed"])
     rows, record = [], {}
     for label, p in (("start", start), ("random search best", best_p), ("gradient tuner", tuned)):

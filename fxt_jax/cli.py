@@ -302,7 +302,7 @@ def _tune_config(args, effort_weight):
                           soft=SoftSettings())
     return TuneConfig(tune=names, sampling=sampling, n=args.n, steps=args.steps, lr=args.lr, seed=args.seed,
                       fresh_batch=not args.fixed_batch, patience=args.patience, holdout_n=args.holdout_n,
-                      objective=objective)
+                      objective=objective, keep_damping_ratio=not args.free_damping)
 
 
 def _run_tune(args, params, out_path, effort_weight):
@@ -498,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keys to tune, from psi,ell,b,delta,observer_damping,beta,gamma,mu (default psi,ell,b,delta)")
     p.add_argument("--seed", type=int, default=0, help="seed of the batches and the held-out set (default 0)")
     p.add_argument("--fixed-batch", action="store_true", help="reuse one batch of initial states every step")
+    p.add_argument("--free-damping", action="store_true",
+                   help="keep observer_damping at its starting value while delta is tuned (default: it follows "
+                        "delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))")
     p.add_argument("--patience", type=int, default=40, help="early stop after this many steps without improvement")
     p.add_argument("--holdout-n", type=int, default=400, help="held-out initial states for the before/after check")
     p.add_argument("--sweep", metavar="W,W,...", help="tune for each effort weight and write the front (FILE-stem_front.csv/.png)")

@@ -37,6 +37,20 @@ def test_reparameterisation_round_trip_and_constraints():
         check_names(["psi", "zeta"])
 
 
+def test_observer_damping_follows_delta_at_the_starting_ratio():
+    z = {"delta": jnp.log(jnp.array([8.0, 0.5]))}
+    q = from_unconstrained(BASE, z)
+    zeta = lambda p: np.asarray(p.observer_damping) / (2 * np.sqrt(np.asarray(p.delta)))  # noqa: E731
+    np.testing.assert_allclose(zeta(q), zeta(BASE), rtol=1e-12)  # critical (1) for the damped preset
+    np.testing.assert_allclose(np.asarray(q.observer_damping), 2 * np.sqrt([8.0, 0.5]), rtol=1e-12)
+    free = from_unconstrained(BASE, z, keep_damping_ratio=False)
+    np.testing.assert_array_equal(np.asarray(free.observer_damping), np.asarray(BASE.observer_damping))
+    paper = presets.get("paper-case1")  # the printed, undamped observer stays undamped
+    assert np.all(np.asarray(from_unconstrained(paper, z).observer_damping) == 0)
+    both = from_unconstrained(BASE, z | {"observer_damping": jnp.log(jnp.array([1.0, 1.0]))})
+    np.testing.assert_allclose(np.asarray(both.observer_damping), [1.0, 1.0], rtol=1e-12)  # tuned: its own value
+
+
 def test_soft_settling_tracks_exact_settling():
     x0s = jnp.array([[0.5, -1.5], [-0.4, 0.9], [1.0, 0.0]])
     obj = Objective(t1=6.0, dt=1e-3, soft=SoftSettings(band=0.002))

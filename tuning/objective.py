@@ -80,9 +80,10 @@ def aggregate(costs, obj: Objective):
     raise ValueError(f"aggregate = {obj.aggregate!r}: choose one of {AGGREGATES}")
 
 
-def loss(z, base, x0s, obj: Objective, dtype=jnp.float64):
-    """The scalar to minimise and auxiliary diagnostics, as a function of the unconstrained z."""
+def loss(z, base, x0s, obj: Objective, dtype=jnp.float64, keep_damping_ratio: bool = True):
+    """The scalar to minimise and auxiliary diagnostics, as a function of the unconstrained z
+    (``tuning.space.from_unconstrained``)."""
     from tuning.space import from_unconstrained
 
-    costs, summary, soft = per_sample(from_unconstrained(base, z), x0s, obj, dtype)
+    costs, summary, soft = per_sample(from_unconstrained(base, z, keep_damping_ratio), x0s, obj, dtype)
     return aggregate(costs, obj), (summary, soft)

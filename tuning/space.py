@@ -11,6 +11,16 @@ observer_damping   exp(z) (per state)              > 0 (a 0 start becomes 1e-3)
 beta               1 + exp(z)                      > 1
 b                  -(1/n) sigmoid(z)               in (-1/n, 0)
 =================  ==============================  ==========================
+
+Observer damping follows delta (``keep_damping_ratio``, default on): when delta is tuned and
+observer_damping is not, k_i = k_i0 sqrt(delta_i / delta_i0), so the damping ratio
+zeta_i = k_i / (2 sqrt(delta_i)) of the observer error e'' + k_i e' + delta_i e = Psi_i' stays
+where the starting set had it (critical, zeta = 1, for the ``-damped`` presets; k = 0, the
+paper's undamped observer, stays 0). Without it a larger delta only makes the observer ring:
+its decay rate is capped at k_i / 2 however large delta gets, and the tuned worst case stalls
+there (measured: 2.62 s with a fixed k = 2 sqrt 2, see the README). The damping is this
+package's deviation from the paper (DESIGN.md), so coupling it to delta adds no free
+parameter; ``--free-damping`` turns the coupling off.
 """
 
 from __future__ import annotations
@@ -52,8 +62,9 @@ def to_unconstrained(params, names) -> dict:
     return z
 
 
-def from_unconstrained(params, z: dict):
-    """``params`` with each key in ``z`` replaced by its constrained value (differentiable)."""
+def from_unconstrained(params, z: dict, keep_damping_ratio: bool = True):
+    """``params`` with each key in ``z`` replaced by its constrained value (differentiable);
+    with ``keep_damping_ratio`` the observer damping follows a tuned delta (module docstring)."""
     n = params.n
     changes = {}
     for k, zk in z.items():
@@ -63,4 +74,13 @@ def from_unconstrained(params, z: dict):
             changes[k] = 1.0 + jnp.exp(zk)
         elif k == "b":
             changes[k] = -jax.nn.sigmoid(zk) / n
+    return assign(params, changes, keep_damping_ratio)
+
+
+def assign(params, values: dict, keep_damping_ratio: bool = True):
+    """``params`` with tunable keys set to ``values`` (constrained scale); with
+    ``keep_damping_ratio`` the observer damping follows a changed delta (module docstring)."""
+    changes = dict(values)
+    if keep_damping_ratio and "delta" in changes and "observer_damping" not in changes:
+        changes["observer_damping"] = params.observer_damping * jnp.sqrt(changes["delta"] / params.delta)
     return params.replace(**changes)

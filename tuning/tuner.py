@@ -42,6 +42,7 @@ class TuneConfig(NamedTuple):
     holdout_t1: float = 10.0
     holdout_dt: float = 1e-3
     objective: Objective = Objective()
+    keep_damping_ratio: bool = True  # observer damping follows delta (tuning.space)
 
 
 def library_versions() -> dict:
@@ -112,7 +113,8 @@ def tune(base, cfg: TuneConfig = TuneConfig(), *, checkpoint_path: str | None = 
         start, z, opt_state, history, best = _load_checkpoint(checkpoint_path, z, opt_state)
         progress(f"resumed from {checkpoint_path} at step {start}")
 
-    value_and_grad = jax.jit(jax.value_and_grad(lambda zz, x0s: loss(zz, base, x0s, obj, dtype), has_aux=True))
+    value_and_grad = jax.jit(jax.value_and_grad(lambda zz, x0s: loss(zz, base, x0s, obj, dtype, cfg.keep_damping_ratio),
+                                                 has_aux=True))
 
     @jax.jit
     def apply(zz, state, grads):
@@ -157,7 +159,7 @@ def tune(base, cfg: TuneConfig = TuneConfig(), *, checkpoint_path: str | None = 
         if stale >= cfg.patience:
             progress(f"early stop: no improvement for {cfg.patience} steps (best at step {best['step'] + 1})")
             break
-    tuned = from_unconstrained(base, best["z"])
+    tuned = from_unconstrained(base, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout_t1:g} s at dt = {cfg.holdout_dt:g}")
     runs = {label: run_batch(p, holdout, t1=cfg.holdout_t1, dt=cfg.holdout_dt)
