@@ -5,7 +5,9 @@
 Runs paper-case1-damped over the box [-3, 3]^2 (so part of the samples diverge), RK4 at
 dt = 1e-3, for each sample count, in float64 and float32, on one device and on two forced
 host devices (each configuration in its own process, since the device count is fixed when
-JAX starts). Compile time is reported apart (a warm-up on the same chunk shape).
+JAX starts). Each configuration runs twice; the second run is timed (the first, with
+compilation, is reported apart). Throughput counts every requested sample-step; "simulated"
+counts only those run (diverged samples are dropped between time segments).
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from common import table, write_json  # noqa: E402
 
 CHILD = r"""
 import json, sys, time
+from fxt_jax import hostconfig
+hostconfig.configure()
 import jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
@@ -30,13 +34,12 @@ count, t1, dtype, chunk = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3], int
 p = presets.get("paper-case1-damped")
 x0s = sample_initial_states(Sampling("box", 3.0), 2, count, 0)
 dt = jnp.float64 if dtype == "float64" else jnp.float32
-chunk = min(chunk, count)
-t = time.perf_counter(); run_batch(p, x0s[:chunk], t1=t1, dt=1e-3, chunk=chunk, dtype=dt); warm = time.perf_counter() - t
+t = time.perf_counter(); run_batch(p, x0s, t1=t1, dt=1e-3, chunk=chunk, dtype=dt); warm = time.perf_counter() - t
 t = time.perf_counter(); res = run_batch(p, x0s, t1=t1, dt=1e-3, chunk=chunk, dtype=dt); run = time.perf_counter() - t
 steps = count * res["n_steps"]
 print(json.dumps({"count": count, "t1": t1, "dtype": dtype, "devices": len(jax.devices()), "chunk": chunk,
-                  "compile_and_first_chunk_s": warm, "run_s": run, "trajectory_steps_per_s": steps / run,
-                  "diverged": int((res["status"] == 2).sum())}))
+                  "compile_and_first_run_s": warm, "run_s": run, "trajectory_steps_per_s": steps / run,
+                  "simulated_steps_per_s": res["steps_simulated"] / run, "diverged": int((res["status"] == 2).sum())}))
 """
 
 
@@ -57,10 +60,10 @@ def main() -> None:
                 rec = json.loads(out.stdout.strip().splitlines()[-1])
                 records.append(rec)
                 rows.append([devices, dtype, count, f"{rec['trajectory_steps_per_s']:.3g}", f"{rec['run_s']:.2f}",
-                             f"{rec['compile_and_first_chunk_s']:.2f}", rec["diverged"]])
-                print(table(rows[-1:], ["devices", "dtype", "samples", "traj-steps/s", "run s", "warm-up s", "diverged"]).splitlines()[-1], flush=True)
+                             f"{rec['simulated_steps_per_s']:.3g}", f"{rec['compile_and_first_run_s']:.2f}", rec["diverged"]])
+                print(table(rows[-1:], ["devices", "dtype", "samples", "traj-steps/s", "run s", "simulated/s", "first run s", "diverged"]).splitlines()[-1], flush=True)
     print()
-    print(table(rows, ["devices", "dtype", "samples", "traj-steps/s", "run s", "warm-up s", "diverged"]))
+    print(table(rows, ["devices", "dtype", "samples", "traj-steps/s", "run s", "simulated/s", "first run s", "diverged"]))
     write_json(args.json, {"benchmark": "montecarlo_throughput", "records": records})
 
 

@@ -157,8 +157,9 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
     The horizon is run in time segments of ``segment`` steps. Between segments, samples that
     have diverged are dropped and the survivors are packed into full chunks, so a diverged
     sample stops costing work at the end of the segment in which it failed. Each sample's
-    numbers are the same as those of one uninterrupted scan (the carry passes through
-    unchanged), whatever the chunk, segment or device count.
+    statuses, settling and divergence times are those of one uninterrupted scan (the carry
+    passes through unchanged), whatever the chunk, segment or device count; other floats agree
+    to rounding (~1e-13: a repacked sample may sit in another SIMD lane).
 
     Args:
       params: the ParamSet (its x0 is replaced by each sample).

@@ -69,6 +69,25 @@ def test_results_do_not_depend_on_chunk_size():
         np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=0)
 
 
+def test_segments_drop_diverged_samples_without_changing_any_result():
+    from fxt_jax.montecarlo import segments
+
+    assert segments(10, 4) == [(0, 4), (4, 4), (8, 2)] and segments(5, 50) == [(0, 5)]
+    x0s = sample_initial_states(Sampling("box", 3.0), 2, 24, seed=8)
+    one = run_batch(P, x0s, t1=2.0, dt=1e-3, segment=2000)  # one uninterrupted scan
+    many = run_batch(P, x0s, t1=2.0, dt=1e-3, segment=170, chunk=8)  # 12 segments, the last shorter
+    diverged = one["status"] == 2
+    assert diverged.any() and not diverged.all()
+    for key in ("status", "settling_time", "t_fail", "runaway"):  # decisions: exactly the same
+        np.testing.assert_array_equal(one[key], many[key])
+    for key in ("effort", "peak_u", "final_abs", "tail_max"):  # a sample's vector lane may move: rounding
+        np.testing.assert_allclose(one[key], many[key], rtol=1e-12, atol=0)
+    # a diverged sample costs at most the segment it failed in
+    failed_step = np.where(diverged, np.rint(np.where(diverged, one["t_fail"], 0) / 1e-3), 0)  # t_fail = (k + 1) dt
+    cost = np.where(diverged, np.ceil(failed_step / 170) * 170, 2000).astype(int)
+    assert many["steps_simulated"] == np.minimum(cost, 2000).sum() < one["steps_simulated"] == 24 * 2000
+
+
 def test_two_forced_host_devices_equal_one_device(tmp_path):
     script = textwrap.dedent("""
         import json, sys

@@ -151,3 +151,21 @@ def test_third_order_plant_runs_and_differentiates():
     p = presets.get("chain3")
     assert _all_finite(jax.grad(lambda q: sim.summarize(q, 0.2, 1e-3).effort)(p))
     assert sim.simulate(p, 0.2, 1e-3).x.shape == (201, 3)
+
+
+def test_checkpoint_placements_give_the_same_value_and_gradient():
+    from fxt_jax.metrics import SoftSettings
+    from fxt_jax.simulation import CHECKPOINTS, rollout
+
+    p = BASE.replace(x0=jnp.array([0.7, -1.2]))
+
+    def objective(psi, checkpoint):
+        s, soft = rollout(p.replace(psi=psi), 2e-3, 0.0, 0.02, 1e6, SoftSettings(), n_steps=333, integrator="rk4",
+                          save=False, dtype=jnp.float64, checkpoint=checkpoint)
+        return soft.last_outside + 1e-3 * s.effort
+
+    ref = jax.value_and_grad(objective)(jnp.float64(0.3), "none")
+    for checkpoint in CHECKPOINTS[1:]:  # 333 steps: 18 blocks of 18 and a tail of 9 for "nested"
+        got = jax.value_and_grad(objective)(jnp.float64(0.3), checkpoint)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-12)
+    assert float(ref[1]) != 0.0
