@@ -180,3 +180,15 @@ def test_balanced_chunk_limits_padding():
 
     assert balanced_chunk(10_000, 4096, 2) == 3334  # 3 calls of 3334, not 3 of 4096
     assert balanced_chunk(37, 64, 1) == 37 and balanced_chunk(5, 8, 2) == 6 and balanced_chunk(1, 4096, 2) == 2
+
+
+def test_run_batch_compiles_once_per_shape():
+    from fxt_jax import montecarlo as mc
+
+    x0s = sample_initial_states(Sampling("box", 3.0), 2, 20, seed=3)
+    run_batch(P, x0s, t1=0.5, dt=1e-3, chunk=8, segment=100)
+    sizes = [f._cache_size() for f in (mc._batch_start, mc._batch_advance, mc._batch_finish)]
+    assert min(sizes) >= 1
+    other = sample_initial_states(Sampling("box", 1.0), 2, 20, seed=4)
+    run_batch(P.replace(psi=np.float64(0.3), delta=np.array([3.0, 4.0])), other, t1=0.5, dt=1e-3, chunk=8, segment=100)
+    assert [f._cache_size() for f in (mc._batch_start, mc._batch_advance, mc._batch_finish)] == sizes
