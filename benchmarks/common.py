@@ -1,15 +1,30 @@
-"""Shared helpers for the benchmark scripts: machine description and JSON output."""
+"""Shared set-up and helpers for the benchmark scripts: machine description, tables, JSON.
+
+Importing this module prepares a benchmark process the way the command line prepares its own:
+the repository root and tests/ (for the independent ``reference`` implementation) on the
+path, this package's XLA flags (``fxt_jax.hostconfig``; set any device count or affinity
+before importing), and float64 enabled. JAX's backend is not started here.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import platform
+import sys
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:0] = [os.path.join(_HERE, ".."), os.path.join(_HERE, "..", "tests")]
+
+from fxt_jax import hostconfig  # noqa: E402
+
+hostconfig.configure()
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
 
 
 def machine() -> dict:
-    import jax
-
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpu_count": os.cpu_count(), "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}
 

@@ -25,8 +25,6 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import table, write_json  # noqa: E402
 
 import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 

@@ -25,18 +25,13 @@ import re
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(__file__))
-from common import table, write_json  # noqa: E402
-
-from fxt_jax import hostconfig  # noqa: E402
-
 if hasattr(os, "sched_setaffinity"):
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1"
-hostconfig.configure()
-import jax  # noqa: E402
+sys.path.insert(0, os.path.dirname(__file__))
+from common import table, write_json  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 

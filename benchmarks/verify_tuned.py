@@ -16,12 +16,8 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(__file__))
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from common import table, write_json  # noqa: E402
 
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import reference  # noqa: E402

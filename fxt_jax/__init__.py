@@ -5,7 +5,7 @@ Library calls (one per CLI command)::
 
     import fxt_jax
     p = fxt_jax.presets.get("paper-case1")
-    traj = fxt_jax.simulation(p, t1=20.0, dt=1e-3)        # fxt simulate
+    traj = fxt_jax.simulate(p, t1=20.0, dt=1e-3)          # fxt simulate
     fxt_jax.metrics.summary_to_dict(traj.summary)
     fxt_jax.bound(p)                                   # fxt bound
     fxt_jax.reproduce("out/reproduce")                 # fxt reproduce

@@ -79,10 +79,15 @@ def component_names(n: int) -> tuple:
             + tuple(f"phi_{i + 1}" for i in range(n)))
 
 
+def theta_norms(y: LoopState):
+    """||theta_hat_i|| for i = 1..n, shape (n,)."""
+    return jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat])
+
+
 def component_magnitudes(y: LoopState):
     """|x_i|, |chi_hat|, ||theta_hat_i||, |Psi_hat_i|, |phi_i| as one vector (3n + 1 + n,)."""
-    theta = jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat])
-    return jnp.concatenate([jnp.abs(y.x), jnp.abs(y.chi_hat)[None], theta, jnp.abs(y.psi_hat), jnp.abs(y.phi)])
+    return jnp.concatenate([jnp.abs(y.x), jnp.abs(y.chi_hat)[None], theta_norms(y), jnp.abs(y.psi_hat),
+                            jnp.abs(y.phi)])
 
 
 def cast_params(p, dtype):

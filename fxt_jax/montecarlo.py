@@ -144,6 +144,11 @@ def segments(n_steps: int, segment: int) -> list:
     return [(k0, min(segment, n_steps - k0)) for k0 in range(0, n_steps, segment)]
 
 
+def _scatter(dst, part, src) -> None:
+    """Write the first ``part.size`` rows of each leaf of ``src`` into rows ``part`` of ``dst``."""
+    jax.tree_util.tree_map(lambda d, s_: d.__setitem__(part, np.asarray(s_)[: part.size]), dst, src)
+
+
 def _padded(index, size):
     """``index`` padded to ``size`` entries by repeating its first entry (results discarded)."""
     return np.concatenate([index, np.full(size - index.size, index[0], index.dtype)])
@@ -214,10 +219,10 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
     everyone = np.arange(count)
     carry = None
     for part, idx in chunks(everyone):
-        out = jax.tree_util.tree_map(np.asarray, _batch_start(params_dev, put(x0s_d[idx]), put(factors_d[idx]), **static))
+        out = _batch_start(params_dev, put(x0s_d[idx]), put(factors_d[idx]), **static)
         if carry is None:
             carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
-        jax.tree_util.tree_map(lambda dst, src, m=part.size: dst.__setitem__(part, src[:m]), carry, out)
+        _scatter(carry, part, out)
     simulated = 0
     plan = segments(n_steps, segment)
     report_every = -(-len(plan) // 10)  # at most about ten progress lines
@@ -228,7 +233,7 @@ def run_batch(params, x0s, *, t1: float = 10.0, dt: float = 1e-3, eps: float = 0
         for part, idx in chunks(alive):
             out = _batch_advance(params_dev, put(x0s_d[idx]), put(factors_d[idx]), gathered(carry, idx), k0, dt, eps,
                                  blowup, 0.9 * n_steps, n_steps=length, integrator=integrator, **static)
-            jax.tree_util.tree_map(lambda dst, src, m=part.size: dst.__setitem__(part, np.asarray(src)[:m]), carry, out)
+            _scatter(carry, part, out)
         simulated += alive.size * length
         if progress and ((j + 1) % report_every == 0 or j + 1 == len(plan)):
             elapsed = time.perf_counter() - start_time

@@ -55,17 +55,9 @@ def _sig_jvp(primals, tangents):
     return value, dvalue_dx * dx + dvalue_da * da
 
 
-def is_exploded(tree, bound):
-    """True when any leaf of ``tree`` is non-finite or exceeds ``bound`` in magnitude.
+def is_exploded(v, bound):
+    """True when any entry of the array ``v`` is non-finite or exceeds ``bound`` in magnitude.
 
     Used to declare a trajectory diverged (DESIGN: divergence is a result, not a crash).
     """
-    leaves = jax.tree_util.tree_leaves(tree)
-    bad = [jnp.any(~jnp.isfinite(leaf) | (jnp.abs(leaf) > bound)) for leaf in leaves]
-    return jnp.any(jnp.stack(bad))
-
-
-def select_tree(pred, on_true, on_false):
-    """Leafwise ``where(pred, on_true, on_false)`` for two pytrees of one structure."""
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
-
+    return jnp.any(~jnp.isfinite(v) | (jnp.abs(v) > bound))

@@ -15,8 +15,9 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from fxt_jax import metrics
-from fxt_jax.closed_loop import LoopState, cast_params, component_magnitudes, dynamics, initial_state
+from fxt_jax.closed_loop import LoopState, cast_params, component_magnitudes, dynamics, initial_state, theta_norms
 from fxt_jax.integrators import INTEGRATORS
+from fxt_jax.numerics import is_exploded
 
 DEFAULT_BLOWUP = 1e6
 CHECKPOINTS = ("none", "step", "nested")
@@ -89,7 +90,7 @@ def _record(y: LoopState, signals, effort, alive):
         "psi_hat": y.psi_hat,
         "phi": y.phi,
         "vartheta": signals.vartheta,
-        "theta_norm": jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat]),
+        "theta_norm": theta_norms(y),
         "effort": effort,
         "alive": alive,
     }
@@ -103,9 +104,9 @@ class Carry(NamedTuple):
     sacc: metrics.SoftAccumulator | None
 
 
-def _unravel(p, dtype):
-    """z -> (LoopState, effort) for the parameter set's shapes (static structure)."""
-    return ravel_pytree((initial_state(p, dtype), jnp.zeros((), dtype)))[1]
+def _flat_initial(p, dtype):
+    """(z0, unravel): the flat initial state (loop state, effort = 0) and z -> (LoopState, effort)."""
+    return ravel_pytree((initial_state(p, dtype), jnp.zeros((), dtype)))
 
 
 def start(p, dtype, soft=None) -> Carry:
@@ -113,7 +114,7 @@ def start(p, dtype, soft=None) -> Carry:
 
     ``p`` must already be cast to ``dtype`` (``cast_params``).
     """
-    z0 = ravel_pytree((initial_state(p, dtype), jnp.zeros((), dtype)))[0]
+    z0 = _flat_initial(p, dtype)[0]
     return Carry(z0, metrics.init_accumulator(p.n, dtype), metrics.init_soft(dtype) if soft is not None else None)
 
 
@@ -126,7 +127,7 @@ def advance(p, carry: Carry, k0, dt, t0, eps, blowup, tail_start, soft=None, *, 
     ``p`` and the numbers must already be cast to ``dtype``.
     """
     step = INTEGRATORS[integrator]
-    unravel = _unravel(p, dtype)
+    unravel = _flat_initial(p, dtype)[1]
     f = _augmented(p, blowup, unravel)
 
     def body(carry, k):
@@ -142,7 +143,7 @@ def advance(p, carry: Carry, k0, dt, t0, eps, blowup, tail_start, soft=None, *, 
         acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
         # the effort entry (last) is a running integral, not a state: only a non-finite value
         # counts there
-        failed = jnp.any(~jnp.isfinite(z_next)) | jnp.any(jnp.abs(z_next[:-1]) > blowup)
+        failed = is_exploded(z_next[:-1], blowup) | ~jnp.isfinite(z_next[-1])
         out = _record(y, signals, effort, acc.alive) if save else None
         acc = metrics.record_failure(acc, failed, t + dt)
         return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
@@ -175,7 +176,7 @@ def _checkpointed_scan(body, carry, ks):
 
 def finish(p, carry: Carry, dt, t0, eps, soft=None, *, n_steps: int, dtype):
     """Fold the final sample t_N into the metrics: (summary, soft accumulator, y_N, signals_N)."""
-    y_n, effort_n = _unravel(p, dtype)(carry.z)
+    y_n, effort_n = _flat_initial(p, dtype)[1](carry.z)
     t_n = t0 + n_steps * dt
     signals_n = dynamics(t_n, y_n, p)[1]
     acc, sacc = carry.acc, carry.sacc
