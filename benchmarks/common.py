@@ -23,10 +23,18 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+# the README's headline tuned set, shipped as the preset tuned-case1 (with its provenance)
+TUNED_PRESET = os.path.join(_HERE, "..", "fxt_jax", "data", "tuned-case1.json")
+
 
 def machine() -> dict:
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(), "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+    }
 
 
 def write_json(path: str, payload: dict) -> None:

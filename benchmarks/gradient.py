@@ -29,7 +29,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fxt_jax import presets  # noqa: E402
-from fxt_jax.montecarlo import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
 from fxt_jax.simulation import CHECKPOINTS  # noqa: E402
 from tuning.objective import Objective, loss  # noqa: E402
 from tuning.space import DEFAULT_TUNE, to_unconstrained  # noqa: E402
@@ -65,7 +65,9 @@ def memory_bytes(compiled) -> int:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--json", default="out/bench_gradient.json")
     ap.add_argument("--batch", type=int, default=48)
     args = ap.parse_args()
@@ -79,16 +81,29 @@ def main() -> None:
         cf, value_c = compile_seconds(value, z, x0s)
         cg, grad_c = compile_seconds(grad, z, x0s)
         tf, tg = run_seconds(value_c, z, x0s), run_seconds(grad_c, z, x0s)
-        records["ratio"].append({"checkpoint": ck, "forward_s": tf, "gradient_s": tg, "ratio": tg / tf,
-                                 "compile_forward_s": cf, "compile_gradient_s": cg})
-        print(f"  {ck:6s} forward {tf:.3f} s  gradient {tg:.3f} s  ratio {tg / tf:.2f}  compile {cf:.1f} / {cg:.1f} s", flush=True)
+        records["ratio"].append(
+            {
+                "checkpoint": ck,
+                "forward_s": tf,
+                "gradient_s": tg,
+                "ratio": tg / tf,
+                "compile_forward_s": cf,
+                "compile_gradient_s": cg,
+            }
+        )
+        print(
+            f"  {ck:6s} forward {tf:.3f} s  gradient {tg:.3f} s  ratio {tg / tf:.2f}  compile {cf:.1f} / {cg:.1f} s",
+            flush=True,
+        )
 
     print("2. compile time against the number of steps (the tuner's default placement, step)")
     for t1 in (1.0, 4.0, 20.0):
         value, grad = functions(Objective(t1=t1, dt=2e-3))
         cf, _ = compile_seconds(value, z, x0s)
         cg, _ = compile_seconds(grad, z, x0s)
-        records["compile"].append({"n_steps": round(t1 / 2e-3), "compile_forward_s": cf, "compile_gradient_s": cg})
+        records["compile"].append(
+            {"n_steps": round(t1 / 2e-3), "compile_forward_s": cf, "compile_gradient_s": cg}
+        )
         print(f"  {round(t1 / 2e-3):6d} steps: forward {cf:.1f} s, gradient {cg:.1f} s", flush=True)
 
     print("3. memory of the compiled gradient, 10^3 samples over 20 s")
@@ -101,15 +116,42 @@ def main() -> None:
             print(f"  dt {dt:g} {ck:6s} {mem / 2**30:.2f} GiB", flush=True)
 
     print()
-    print(table([[r["checkpoint"], f"{r['forward_s']:.3f}", f"{r['gradient_s']:.3f}", f"{r['ratio']:.2f}",
-                  f"{r['compile_forward_s']:.1f}", f"{r['compile_gradient_s']:.1f}"] for r in records["ratio"]],
-                ["checkpoint", "forward s", "gradient s", "ratio", "compile fwd s", "compile grad s"]))
+    print(
+        table(
+            [
+                [
+                    r["checkpoint"],
+                    f"{r['forward_s']:.3f}",
+                    f"{r['gradient_s']:.3f}",
+                    f"{r['ratio']:.2f}",
+                    f"{r['compile_forward_s']:.1f}",
+                    f"{r['compile_gradient_s']:.1f}",
+                ]
+                for r in records["ratio"]
+            ],
+            ["checkpoint", "forward s", "gradient s", "ratio", "compile fwd s", "compile grad s"],
+        )
+    )
     print()
-    print(table([[r["n_steps"], f"{r['compile_forward_s']:.1f}", f"{r['compile_gradient_s']:.1f}"] for r in records["compile"]],
-                ["steps", "compile fwd s", "compile grad s"]))
+    print(
+        table(
+            [
+                [r["n_steps"], f"{r['compile_forward_s']:.1f}", f"{r['compile_gradient_s']:.1f}"]
+                for r in records["compile"]
+            ],
+            ["steps", "compile fwd s", "compile grad s"],
+        )
+    )
     print()
-    print(table([[f"{r['dt']:g}", r["checkpoint"], f"{r['bytes'] / 2**30:.2f}"] for r in records["memory"]],
-                ["dt", "checkpoint", "GiB (10^3 samples, 20 s)"]))
+    print(
+        table(
+            [
+                [f"{r['dt']:g}", r["checkpoint"], f"{r['bytes'] / 2**30:.2f}"]
+                for r in records["memory"]
+            ],
+            ["dt", "checkpoint", "GiB (10^3 samples, 20 s)"],
+        )
+    )
     write_json(args.json, {"benchmark": "gradient", "batch": args.batch, **records})
 
 

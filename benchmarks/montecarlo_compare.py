@@ -7,7 +7,7 @@ Task: the statuses and settling times (to within 2 ms) of N initial states unifo
 [-3, 3]^2 for paper-case1-damped over 10 s (part of them diverge). Each configuration runs in
 its own process (the host device count is fixed when JAX starts).
 
-* fxt: ``fxt_jax.montecarlo.run_batch`` (RK4, dt = 1e-3, in-scan metrics, time segments with
+* fxt: ``fxt_jax.batch.run_batch`` (RK4, dt = 1e-3, in-scan metrics, time segments with
   diverged samples dropped), float64 and float32, 1 and 2 host devices, all N samples.
 * plain: the simplest vmapped fixed-step RK4 ``lax.scan`` of the same vector field at
   dt = 1e-3 with the last exceedance of the band tracked in the scan (no divergence handling:
@@ -42,15 +42,19 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
-from fxt_jax import presets, params as fparams
-from fxt_jax.closed_loop import cast_params, initial_state, vector_field
-from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states
+from fxt_jax import presets, schema
+from fxt_jax.batch import run_batch
+from fxt_jax.closed_loop import initial_state, vector_field
+from fxt_jax.metrics import Status
+from fxt_jax.options import SimOptions
+from fxt_jax.params import cast_params
+from fxt_jax.sampling import Sampling, sample_initial_states
 
 mode, count, dtype_name = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 T1, DT, EPS = 10.0, 1e-3, 0.02
 p = presets.get("paper-case1-damped")
 x0s = sample_initial_states(Sampling("box", 3.0), 2, count, 0)
-STATUS = {"settled": 0, "not_settled": 1, "diverged": 2}
+STATUS = {s.label: int(s) for s in Status}
 
 def settle_from_grid(xs, ts, ok):
     out = np.nonzero(np.max(np.abs(xs), axis=1) > EPS)[0]
@@ -64,9 +68,9 @@ def settle_from_grid(xs, ts, ok):
 
 if mode == "fxt":
     dt = jnp.float64 if dtype_name == "float64" else jnp.float32
-    run_batch(p, x0s[:256], t1=0.5, dt=DT, dtype=dt)  # compile the chunk shapes apart? shapes differ; warm caches
+    run_batch(p, x0s[:256], SimOptions(t1=0.5, dt=DT, dtype=dt))  # compile the chunk shapes apart? shapes differ; warm caches
     t = time.perf_counter()
-    res = run_batch(p, x0s, t1=T1, dt=DT, dtype=dt)
+    res = run_batch(p, x0s, SimOptions(t1=T1, dt=DT, dtype=dt))
     seconds = time.perf_counter() - t
     status, settle = res["status"].tolist(), res["settling_time"].tolist()
 elif mode == "plain":
@@ -113,7 +117,7 @@ elif mode == "diffrax":
     status, settle = [a for a, _ in pairs], [b for _, b in pairs]
 elif mode == "scipy":
     import reference
-    d = fparams.to_dict(p)
+    d = schema.to_dict(p)
     t = time.perf_counter()
     status, settle = [], []
     for x0 in x0s:
@@ -129,8 +133,14 @@ print(json.dumps({"mode": mode, "count": count, "dtype": dtype_name, "devices": 
 
 def child(mode, count, dtype, devices):
     env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
-    out = subprocess.run([sys.executable, "-c", CHILD, mode, str(count), dtype], capture_output=True, text=True,
-                         env=env, check=False, cwd=os.path.join(os.path.dirname(__file__), ".."))
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, mode, str(count), dtype],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+        cwd=os.path.join(os.path.dirname(__file__), ".."),
+    )
     if out.returncode != 0:
         raise SystemExit(f"{mode} failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -143,12 +153,17 @@ def agreement(sub, full):
     s_a, s_b = np.asarray(sub["status"]), np.asarray(full["status"][:k])
     t_a, t_b = np.asarray(sub["settling_time"]), np.asarray(full["settling_time"][:k])
     both = (s_a == 0) & (s_b == 0)
-    return {"status_agree": int(np.sum(s_a == s_b)), "of": k,
-            "max_settling_diff_s": float(np.max(np.abs(t_a[both] - t_b[both]))) if both.any() else None}
+    return {
+        "status_agree": int(np.sum(s_a == s_b)),
+        "of": k,
+        "max_settling_diff_s": float(np.max(np.abs(t_a[both] - t_b[both]))) if both.any() else None,
+    }
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--plain-n", type=int, default=2000)
     ap.add_argument("--diffrax-n", type=int, default=200)
@@ -161,7 +176,11 @@ def main() -> None:
             runs.append(child("fxt", args.n, dtype, devices))
             print(f"  fxt {dtype} {devices} device(s): {runs[-1]['seconds']:.1f} s", flush=True)
     reference_run = runs[0]
-    for mode, count in (("plain", args.plain_n), ("diffrax", args.diffrax_n), ("scipy", args.scipy_n)):
+    for mode, count in (
+        ("plain", args.plain_n),
+        ("diffrax", args.diffrax_n),
+        ("scipy", args.scipy_n),
+    ):
         try:
             runs.append(child(mode, count, "float64", 1))
         except SystemExit as exc:
@@ -174,17 +193,54 @@ def main() -> None:
         scaled = r["seconds"] * args.n / r["count"]
         agree = agreement(r, reference_run)
         rec = {k: r[k] for k in ("mode", "count", "dtype", "devices", "seconds")} | {
-            "seconds_for_n": scaled, "extrapolated": r["count"] != args.n, "agreement_with_fxt_float64": agree,
-            "slower_than_best_fxt": scaled / best_fxt}
+            "seconds_for_n": scaled,
+            "extrapolated": r["count"] != args.n,
+            "agreement_with_fxt_float64": agree,
+            "slower_than_best_fxt": scaled / best_fxt,
+        }
         records.append(rec)
-        rows.append([r["mode"], r["dtype"], r["devices"], r["count"], f"{r['seconds']:.2f}",
-                     f"{scaled:.1f}" + (" (scaled)" if rec["extrapolated"] else ""), f"{scaled / best_fxt:.1f}x",
-                     f"{agree['status_agree']}/{agree['of']}",
-                     "-" if agree["max_settling_diff_s"] is None else f"{agree['max_settling_diff_s']:.4f}"])
+        rows.append(
+            [
+                r["mode"],
+                r["dtype"],
+                r["devices"],
+                r["count"],
+                f"{r['seconds']:.2f}",
+                f"{scaled:.1f}" + (" (scaled)" if rec["extrapolated"] else ""),
+                f"{scaled / best_fxt:.1f}x",
+                f"{agree['status_agree']}/{agree['of']}",
+                "-"
+                if agree["max_settling_diff_s"] is None
+                else f"{agree['max_settling_diff_s']:.4f}",
+            ]
+        )
     print()
-    print(table(rows, ["method", "dtype", "devices", "samples", "run s", f"s for {args.n}", "vs best fxt",
-                       "status agree", "max |dT| s"]))
-    write_json(args.json, {"benchmark": "montecarlo_compare", "n": args.n, "t1": 10.0, "dt": 1e-3, "records": records})
+    print(
+        table(
+            rows,
+            [
+                "method",
+                "dtype",
+                "devices",
+                "samples",
+                "run s",
+                f"s for {args.n}",
+                "vs best fxt",
+                "status agree",
+                "max |dT| s",
+            ],
+        )
+    )
+    write_json(
+        args.json,
+        {
+            "benchmark": "montecarlo_compare",
+            "n": args.n,
+            "t1": 10.0,
+            "dt": 1e-3,
+            "records": records,
+        },
+    )
 
 
 if __name__ == "__main__":

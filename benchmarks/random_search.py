@@ -1,6 +1,6 @@
 """Random search against the gradient tuner, at the same simulated trajectory-seconds.
 
-    python benchmarks/random_search.py --tuned tuned.json [--json out/bench_random_search.json]
+    python benchmarks/random_search.py [--tuned FILE] [--json out/bench_random_search.json]
 
 The tuner's budget is steps x batch x t1 trajectory-seconds of forward simulation (its
 backward pass comes on top and is not counted, which favours random search). Random search
@@ -22,16 +22,18 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import table, write_json  # noqa: E402
+from common import TUNED_PRESET, table, write_json  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fxt_jax import load_json, presets  # noqa: E402
-from fxt_jax.metrics import DIVERGED, SETTLED  # noqa: E402
-from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
-from fxt_jax.simulation import DEFAULT_BLOWUP, n_steps_for, rollout  # noqa: E402
+from fxt_jax.batch import run_batch  # noqa: E402
+from fxt_jax.metrics import Status  # noqa: E402
+from fxt_jax.options import SimOptions  # noqa: E402
+from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.simulation import rollout  # noqa: E402
 from tuning.space import assign  # noqa: E402
 from tuning.tuner import exact_metrics  # noqa: E402
 
@@ -44,22 +46,27 @@ def candidate(params, c, keep_damping_ratio):
 
 def score(params, cands, x0s, t1, dt, w, keep_damping_ratio):
     """Exact objective of each candidate (K,) on its batch x0s (K, B, n), vmapped."""
-    n_steps = n_steps_for(t1, dt)
+    options = SimOptions(t1=t1, dt=dt)
 
     def one(c, batch):
         p = candidate(params, c, keep_damping_ratio)
-        s = jax.vmap(lambda x0: rollout(p.replace(x0=x0), dt, 0.0, 0.02, DEFAULT_BLOWUP, n_steps=n_steps,
-                                        integrator="rk4", save=False, dtype=jnp.float64))(batch)
-        settle = jnp.where(s.status == DIVERGED, 2 * t1, s.settling_time)
-        effort = jnp.nanmedian(jnp.where(s.status == SETTLED, s.effort, jnp.nan))
+        s = jax.vmap(lambda x0: rollout(p.replace(x0=x0), options).summary)(batch)
+        settle = jnp.where(s.status == int(Status.DIVERGED), 2 * t1, s.settling_time)
+        effort = jnp.nanmedian(jnp.where(s.status == int(Status.SETTLED), s.effort, jnp.nan))
         return jnp.max(settle) + w * jnp.nan_to_num(effort, nan=1e6)
 
     return jax.jit(jax.vmap(one))(cands, x0s)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--tuned", default="tuned.json", help="a parameter set written by fxt tune")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--tuned",
+        default=TUNED_PRESET,
+        help="a parameter set written by fxt tune (default: the tuned-case1 preset)",
+    )
     ap.add_argument("--json", default="out/bench_random_search.json")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
@@ -77,27 +84,73 @@ def main() -> None:
     n = start.n
     base = np.array([float(start.psi), float(start.ell)] + list(np.asarray(start.delta)))
     logs = rng.uniform(np.log(1e-3), np.log(10.0), size=(k, 2 + n)) + np.log(base)
-    cands = np.concatenate([np.exp(logs[:, :2]), rng.uniform(-1 / n, 0, (k, 1)) * 0.999, np.exp(logs[:, 2:])], axis=1)
+    cands = np.concatenate(
+        [np.exp(logs[:, :2]), rng.uniform(-1 / n, 0, (k, 1)) * 0.999, np.exp(logs[:, 2:])], axis=1
+    )
     sampling = Sampling(**cfg["sampling"])
-    x0s = np.stack([sample_initial_states(sampling, n, batch, args.seed * 100_000 + i) for i in range(k)])
+    x0s = np.stack(
+        [sample_initial_states(sampling, n, batch, args.seed * 100_000 + i) for i in range(k)]
+    )
     t = time.perf_counter()
-    scores = np.concatenate([np.asarray(score(start, jnp.asarray(cands[i:i + 16]), jnp.asarray(x0s[i:i + 16]), t1, dt, w, keep))
-                             for i in range(0, k, 16)])
+    scores = np.concatenate(
+        [
+            np.asarray(
+                score(
+                    start,
+                    jnp.asarray(cands[i : i + 16]),
+                    jnp.asarray(x0s[i : i + 16]),
+                    t1,
+                    dt,
+                    w,
+                    keep,
+                )
+            )
+            for i in range(0, k, 16)
+        ]
+    )
     seconds = time.perf_counter() - t
     best = cands[int(np.argmin(scores))]
-    best_p = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), candidate(start, jnp.asarray(best), keep))
+    best_p = jax.tree_util.tree_map(
+        lambda v: np.asarray(v, np.float64), candidate(start, jnp.asarray(best), keep)
+    )
     holdout = sample_initial_states(sampling, n, prov["holdout"]["count"], prov["holdout"]["seed"])
     rows, record = [], {}
     for label, p in (("start", start), ("random search best", best_p), ("gradient tuner", tuned)):
-        m = exact_metrics(run_batch(p, holdout, t1=prov["holdout"]["t1"], dt=prov["holdout"]["dt"]))
+        m = exact_metrics(
+            run_batch(p, holdout, SimOptions(t1=prov["holdout"]["t1"], dt=prov["holdout"]["dt"]))
+        )
         record[label] = m
-        rows.append([label, f"{m['settled']}/{m['count']}", m["worst_settling_time"], m["median_settling_time"],
-                     None if m["median_effort"] is None else round(m["median_effort"], 1)])
-    print(f"budget: {budget:g} trajectory-seconds = {k} random candidates x {batch} states x {t1:g} s ({seconds:.1f} s)")
-    print(table(rows, ["parameters", "settled", "worst settling [s]", "median settling [s]", "median effort"]))
-    write_json(args.json, {"benchmark": "random_search", "budget_trajectory_seconds": budget, "candidates": k,
-                           "random_search_seconds": seconds, "best_candidate": best.tolist(), "holdout": record,
-                           "tuned_file": args.tuned, "tuned_config": json.loads(json.dumps(cfg))})
+        rows.append(
+            [
+                label,
+                f"{m['settled']}/{m['count']}",
+                m["worst_settling_time"],
+                m["median_settling_time"],
+                None if m["median_effort"] is None else round(m["median_effort"], 1),
+            ]
+        )
+    print(
+        f"budget: {budget:g} trajectory-seconds = {k} random candidates x {batch} states x {t1:g} s ({seconds:.1f} s)"
+    )
+    print(
+        table(
+            rows,
+            ["parameters", "settled", "worst settling [s]", "median settling [s]", "median effort"],
+        )
+    )
+    write_json(
+        args.json,
+        {
+            "benchmark": "random_search",
+            "budget_trajectory_seconds": budget,
+            "candidates": k,
+            "random_search_seconds": seconds,
+            "best_candidate": best.tolist(),
+            "holdout": record,
+            "tuned_file": args.tuned,
+            "tuned_config": json.loads(json.dumps(cfg)),
+        },
+    )
 
 
 if __name__ == "__main__":

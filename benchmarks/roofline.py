@@ -6,7 +6,7 @@ measured throughput for them, and the fraction of it the Monte-Carlo loop achiev
 The process is pinned to one core (so "per core" means one core, XLA's threads included).
 
 1. Operations per RK4 step of one trajectory, counted in XLA's optimised HLO of one step of
-   the scan (``fxt_jax.simulation.advance``, metrics included; after fusion and CSE):
+   the scan (``fxt_jax.simulation.engine``'s advance, metrics included; after fusion and CSE):
    transcendental (exp, log, sin, cos; pow as one exp and one log) and arithmetic / compare /
    select / reduce, each weighted by its number of output elements.
 2. Throughput of each kind on that core: long element-wise chains on 4096-element vectors
@@ -27,7 +27,9 @@ import time
 
 if hasattr(os, "sched_setaffinity"):
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1"
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1"
+)
 sys.path.insert(0, os.path.dirname(__file__))
 from common import table, write_json  # noqa: E402
 
@@ -36,14 +38,44 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fxt_jax import presets  # noqa: E402
-from fxt_jax.closed_loop import cast_params  # noqa: E402
-from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states  # noqa: E402
-from fxt_jax.simulation import advance, start  # noqa: E402
+from fxt_jax.batch import run_batch  # noqa: E402
+from fxt_jax.options import SimOptions  # noqa: E402
+from fxt_jax.params import cast_params  # noqa: E402
+from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.simulation import Plan, clock, engine  # noqa: E402
 
-HLO_KINDS = {"exponential": "exp", "exponential-minus-one": "exp", "logistic": "exp", "tanh": "exp",
-             "power": "exp", "log": "log", "log-plus-one": "log", "sine": "sin", "cosine": "cos"}
-ARITHMETIC = {"add", "subtract", "multiply", "divide", "negate", "maximum", "minimum", "abs", "sign", "select",
-              "compare", "and", "or", "not", "clamp", "is-finite", "reduce", "floor", "round-nearest-even"}
+HLO_KINDS = {
+    "exponential": "exp",
+    "exponential-minus-one": "exp",
+    "logistic": "exp",
+    "tanh": "exp",
+    "power": "exp",
+    "log": "log",
+    "log-plus-one": "log",
+    "sine": "sin",
+    "cosine": "cos",
+}
+ARITHMETIC = {
+    "add",
+    "subtract",
+    "multiply",
+    "divide",
+    "negate",
+    "maximum",
+    "minimum",
+    "abs",
+    "sign",
+    "select",
+    "compare",
+    "and",
+    "or",
+    "not",
+    "clamp",
+    "is-finite",
+    "reduce",
+    "floor",
+    "round-nearest-even",
+}
 KINDS = ("exp", "log", "sin", "cos", "arithmetic")
 INSTRUCTION = re.compile(r"= (?:f64|f32|pred|s32|s64)\[([\d,]*)\][^ ]* ([a-z][a-z-]*)\(")
 
@@ -52,9 +84,10 @@ def ops_per_step(p, dtype):
     """Element-wise operations in XLA's optimised HLO for one RK4 step of one trajectory
     (after fusion and common-subexpression elimination: what actually runs)."""
     p = cast_params(p, dtype)
-    carry = start(p, dtype)
-    f = lambda c: advance(p, c, 0, 1e-3, 0.0, 0.02, 1e6, 9.0, n_steps=1, integrator="rk4", save=False,  # noqa: E731
-                          dtype=dtype)[0]
+    eng = engine(Plan("rk4", jnp.dtype(dtype).name))
+    clk = clock(SimOptions(t1=10.0), dtype)
+    carry = eng.start(p)
+    f = lambda c: eng.advance(p, c, 0, clk, n_steps=1)[0]  # noqa: E731
     hlo = jax.jit(f).lower(carry).compile().as_text()
     counts = collections.Counter()
     for dims, opcode in INSTRUCTION.findall(hlo):
@@ -70,8 +103,13 @@ def ops_per_step(p, dtype):
 
 def throughput(kind: str, dtype, size=4096, chain=16, iters=2000) -> float:
     x = jnp.linspace(0.1, 0.9, size, dtype=dtype)
-    op = {"exp": lambda v: jnp.exp(-v), "log": lambda v: -jnp.log(v), "sin": jnp.sin, "cos": lambda v: jnp.cos(v) * 0.5,
-          "arithmetic": lambda v: v * 0.999 + 0.0005}[kind]
+    op = {
+        "exp": lambda v: jnp.exp(-v),
+        "log": lambda v: -jnp.log(v),
+        "sin": jnp.sin,
+        "cos": lambda v: jnp.cos(v) * 0.5,
+        "arithmetic": lambda v: v * 0.999 + 0.0005,
+    }[kind]
 
     def body(c, _):
         for _ in range(chain):
@@ -88,16 +126,18 @@ def throughput(kind: str, dtype, size=4096, chain=16, iters=2000) -> float:
 def achieved(dtype) -> float:
     p = presets.get("paper-case1-damped")
     x0s = sample_initial_states(Sampling("box", 0.5), 2, 4096, 0)
-    run_batch(p, x0s, t1=0.25, dt=1e-3, dtype=dtype)
+    run_batch(p, x0s, SimOptions(t1=0.25, dtype=dtype))
     t = time.perf_counter()
-    res = run_batch(p, x0s, t1=1.0, dt=1e-3, dtype=dtype)
+    res = run_batch(p, x0s, SimOptions(t1=1.0, dtype=dtype))
     seconds = time.perf_counter() - t
     assert res["steps_simulated"] == x0s.shape[0] * 1000, "every sample should stay alive"
     return res["steps_simulated"] / seconds
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--json", default="out/bench_roofline.json")
     args = ap.parse_args()
     p = presets.get("paper-case1-damped")
@@ -107,13 +147,29 @@ def main() -> None:
         rates = {k: throughput(k, dtype) for k in KINDS}
         bound_s = sum(ops.get(k, 0) / rates[k] for k in KINDS)
         got = achieved(dtype)
-        rec = {"dtype": jnp.dtype(dtype).name, "ops_per_step": ops, "throughput_per_s": rates,
-               "bound_steps_per_s": 1.0 / bound_s, "achieved_steps_per_s": got, "fraction": got * bound_s}
+        rec = {
+            "dtype": jnp.dtype(dtype).name,
+            "ops_per_step": ops,
+            "throughput_per_s": rates,
+            "bound_steps_per_s": 1.0 / bound_s,
+            "achieved_steps_per_s": got,
+            "fraction": got * bound_s,
+        }
         records.append(rec)
-        print(table([[k, ops.get(k, 0), f"{rates[k]:.3g}", f"{ops.get(k, 0) / rates[k] * 1e9:.1f}"] for k in KINDS],
-                    ["kind", "ops/step", "ops/s (1 core)", "ns/step"]))
-        print(f"{rec['dtype']}: bound {rec['bound_steps_per_s']:.3g} trajectory-steps/s per core, achieved "
-              f"{got:.3g} ({100 * rec['fraction']:.0f}% of the bound)\n", flush=True)
+        print(
+            table(
+                [
+                    [k, ops.get(k, 0), f"{rates[k]:.3g}", f"{ops.get(k, 0) / rates[k] * 1e9:.1f}"]
+                    for k in KINDS
+                ],
+                ["kind", "ops/step", "ops/s (1 core)", "ns/step"],
+            )
+        )
+        print(
+            f"{rec['dtype']}: bound {rec['bound_steps_per_s']:.3g} trajectory-steps/s per core, achieved "
+            f"{got:.3g} ({100 * rec['fraction']:.0f}% of the bound)\n",
+            flush=True,
+        )
     write_json(args.json, {"benchmark": "roofline", "records": records})
 
 

@@ -31,9 +31,10 @@ import numpy as np  # noqa: E402
 from jax.flatten_util import ravel_pytree  # noqa: E402
 
 import reference  # noqa: E402
-from fxt_jax import params as fparams  # noqa: E402
+from fxt_jax import schema  # noqa: E402
 from fxt_jax import presets  # noqa: E402
-from fxt_jax.closed_loop import cast_params, initial_state, vector_field  # noqa: E402
+from fxt_jax.closed_loop import initial_state, vector_field  # noqa: E402
+from fxt_jax.params import cast_params  # noqa: E402
 from fxt_jax.simulation import simulate  # noqa: E402
 
 GRID = 1e-2
@@ -80,16 +81,26 @@ def diffrax_tsit5(t1: float, rtol: float):
     def run(p):
         p = cast_params(p, jnp.float64)
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(vector_field), diffrax.Tsit5(), 0.0, t1, None, initial_state(p, jnp.float64), args=p,
-            saveat=diffrax.SaveAt(ts=ts), stepsize_controller=diffrax.PIDController(rtol=rtol, atol=rtol / 100),
-            max_steps=200_000)
+            diffrax.ODETerm(vector_field),
+            diffrax.Tsit5(),
+            0.0,
+            t1,
+            None,
+            initial_state(p, jnp.float64),
+            args=p,
+            saveat=diffrax.SaveAt(ts=ts),
+            stepsize_controller=diffrax.PIDController(rtol=rtol, atol=rtol / 100),
+            max_steps=200_000,
+        )
         return sol.ys.x, sol.stats["num_steps"]
 
     return jax.jit(run)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--preset", default="paper-case1-damped")
     ap.add_argument("--t1", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=5)
@@ -97,24 +108,48 @@ def main() -> None:
     ap.add_argument("--plot", default="out/work_precision.png")
     args = ap.parse_args()
     p = presets.get(args.preset)
-    d = fparams.to_dict(p)
+    d = schema.to_dict(p)
     ref = reference.simulate(d, d["plant_constants"], args.t1, GRID, rtol=1e-12, atol=1e-13)["x"]
     error = lambda x: float(np.max(np.abs(np.asarray(x) - ref)))  # noqa: E731
     records = []
 
     def add(method, setting, x, seconds, steps):
-        records.append({"method": method, "setting": setting, "error": error(x), "ms": 1e3 * seconds, "steps": int(steps)})
+        records.append(
+            {
+                "method": method,
+                "setting": setting,
+                "error": error(x),
+                "ms": 1e3 * seconds,
+                "steps": int(steps),
+            }
+        )
         r = records[-1]
-        print(f"  {method:22s} {setting:12s} error {r['error']:.2e}  {r['ms']:8.2f} ms  {r['steps']} steps", flush=True)
+        print(
+            f"  {method:22s} {setting:12s} error {r['error']:.2e}  {r['ms']:8.2f} ms  {r['steps']} steps",
+            flush=True,
+        )
 
     for dt in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4):
         every = round(GRID / dt)
         run = jax.jit(lambda q, dt=dt: simulate(q, args.t1, dt).x)
-        add("fxt simulate (RK4)", f"dt={dt:g}", run(p)[::every], median_time(run, p, args.repeats), round(args.t1 / dt))
+        add(
+            "fxt simulate (RK4)",
+            f"dt={dt:g}",
+            run(p)[::every],
+            median_time(run, p, args.repeats),
+            round(args.t1 / dt),
+        )
         run = plain_rk4(args.t1, dt)
-        add("plain RK4 scan", f"dt={dt:g}", run(p), median_time(run, p, args.repeats), round(args.t1 / dt))
+        add(
+            "plain RK4 scan",
+            f"dt={dt:g}",
+            run(p),
+            median_time(run, p, args.repeats),
+            round(args.t1 / dt),
+        )
     try:
         import diffrax  # noqa: F401
+
         have_diffrax = True
     except ImportError:
         have_diffrax = False
@@ -124,7 +159,10 @@ def main() -> None:
             run = diffrax_tsit5(args.t1, rtol)
             x, steps = run(p)
             add("diffrax Tsit5 PID", f"rtol={rtol:g}", x, median_time(run, p, args.repeats), steps)
-    rows = [[r["method"], r["setting"], f"{r['error']:.2e}", f"{r['ms']:.2f}", r["steps"]] for r in records]
+    rows = [
+        [r["method"], r["setting"], f"{r['error']:.2e}", f"{r['ms']:.2f}", r["steps"]]
+        for r in records
+    ]
     print()
     print(table(rows, ["method", "setting", "max|x-x_ref|", "ms", "steps"]))
     target = 2e-5
@@ -135,9 +173,18 @@ def main() -> None:
     print(f"\nfastest at error <= {target:g}:")
     for m, r in best.items():
         print(f"  {m:22s} {r['ms']:.2f} ms ({r['setting']}, error {r['error']:.2e})")
-    write_json(args.json, {"benchmark": "work_precision", "preset": args.preset, "t1": args.t1, "grid": GRID,
-                           "target_error": target, "records": records,
-                           "fastest_at_target": {m: r for m, r in best.items()}})
+    write_json(
+        args.json,
+        {
+            "benchmark": "work_precision",
+            "preset": args.preset,
+            "t1": args.t1,
+            "grid": GRID,
+            "target_error": target,
+            "records": records,
+            "fastest_at_target": {m: r for m, r in best.items()},
+        },
+    )
     plot(records, args.plot)
 
 

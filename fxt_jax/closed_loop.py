@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from fxt_jax import adaptive, fuzzy, observer
@@ -57,7 +56,9 @@ def dynamics(t, y: LoopState, p) -> tuple[LoopState, ControlSignals]:
     tau = taus(p.b, p.n)
     dx = plant_rhs(plant, t, y.x, signals.u, p.plant_constants)
     dtheta = tuple(
-        adaptive.theta_hat_rate(signals.vartheta[i], tau[i + 1], signals.basis[i], y.theta_hat[i], p.gamma[i])
+        adaptive.theta_hat_rate(
+            signals.vartheta[i], tau[i + 1], signals.basis[i], y.theta_hat[i], p.gamma[i]
+        )
         for i in range(p.n)
     )
     dpsi_hat, dphi = observer.observer_rates(
@@ -70,26 +71,3 @@ def dynamics(t, y: LoopState, p) -> tuple[LoopState, ControlSignals]:
 def vector_field(t, y: LoopState, p) -> LoopState:
     """y' = F(t, y; p), diffrax ``ODETerm`` signature ``f(t, y, args)``."""
     return dynamics(t, y, p)[0]
-
-
-def component_names(n: int) -> tuple:
-    """Names of the entries of :func:`component_magnitudes` for order ``n``."""
-    return (tuple(f"x_{i + 1}" for i in range(n)) + ("chi_hat",)
-            + tuple(f"theta_hat_{i + 1}" for i in range(n)) + tuple(f"psi_hat_{i + 1}" for i in range(n))
-            + tuple(f"phi_{i + 1}" for i in range(n)))
-
-
-def theta_norms(y: LoopState):
-    """||theta_hat_i|| for i = 1..n, shape (n,)."""
-    return jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat])
-
-
-def component_magnitudes(y: LoopState):
-    """|x_i|, |chi_hat|, ||theta_hat_i||, |Psi_hat_i|, |phi_i| as one vector (3n + 1 + n,)."""
-    return jnp.concatenate([jnp.abs(y.x), jnp.abs(y.chi_hat)[None], theta_norms(y), jnp.abs(y.psi_hat),
-                            jnp.abs(y.phi)])
-
-
-def cast_params(p, dtype):
-    """``p`` with every float leaf cast to ``dtype`` (static fields untouched)."""
-    return jax.tree_util.tree_map(lambda leaf: jnp.asarray(leaf, dtype), p)

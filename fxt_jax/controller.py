@@ -55,7 +55,7 @@ def stabilising_law(vartheta_i, tau_next, chi_hat, theta_phi_i, psi_hat_i, p, *,
       -sig^tau(v)(ell chi_hat + 1 + psi) - sig^(2-tau)(v)/4 - theta_hat^T varphi - Psi_hat
       - 2^(3 beta - 2) sig^(eta + tau - 2)(v), with tau = tau_{i+1}; (52) has no "+ 1".
     finite-time (Section 4): the Psi_hat and 2^(3 beta - 2) terms dropped (the paper prints
-      only u; the virtual controls follow the same pattern, see DESIGN.md).
+      only u; the virtual controls follow the same pattern, see docs/paper-notes.md).
     """
     gain = p.ell * chi_hat + p.psi + (0.0 if last else 1.0)
     v = -sig(vartheta_i, tau_next) * gain - 0.25 * sig(vartheta_i, 2.0 - tau_next) - theta_phi_i

@@ -1,6 +1,6 @@
 """Fuzzy logic systems (paper eqs. 11-13): Gaussian memberships and the normalised basis.
 
-The paper leaves the membership functions and the rule base open. Defaults (DESIGN.md):
+The paper leaves the membership functions and the rule base open. Defaults (docs/paper-notes.md):
 five Gaussian memberships per input, ``exp(-(x - c)^2 / (2 w^2))`` with centres
 c in {-2, -1, 0, 1, 2} and width w = 1; rule j takes the j-th membership of every input
 (``rules="shared"``, l = number of centres). ``rules="grid"`` takes every combination of

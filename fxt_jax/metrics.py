@@ -19,16 +19,30 @@ Definitions (eps = 0.02 by default; samples at t_k = t0 + k dt, k = 0..N):
 
 from __future__ import annotations
 
+import enum
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fxt_jax.closed_loop import component_names
+from fxt_jax.diagnostics import component_names
 
-STATUS_NAMES = ("settled", "not_settled", "diverged")
-SETTLED, NOT_SETTLED, DIVERGED = range(3)
+
+class Status(enum.IntEnum):
+    """Outcome of one trajectory; the int values are what the scan stores."""
+
+    SETTLED = 0
+    NOT_SETTLED = 1
+    DIVERGED = 2
+
+    @property
+    def label(self) -> str:
+        """``settled`` | ``not_settled`` | ``diverged`` (as written to JSON)."""
+        return self.name.lower()
+
+
+STATUS_NAMES = tuple(s.label for s in Status)
 
 
 class Accumulator(NamedTuple):
@@ -45,7 +59,7 @@ class Accumulator(NamedTuple):
 class Summary(NamedTuple):
     """Per-trajectory metrics; every field is finite except t_fail (inf when not diverged)."""
 
-    status: jnp.ndarray  # int32, index into STATUS_NAMES
+    status: jnp.ndarray  # int32, a Status value
     settling_time: jnp.ndarray
     effort: jnp.ndarray
     peak_u: jnp.ndarray
@@ -92,12 +106,17 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
     diverged trajectory is its last good state (it is frozen there).
     """
     settled = acc.last_outside < n_steps
-    status = jnp.where(~acc.alive, DIVERGED, jnp.where(settled, SETTLED, NOT_SETTLED)).astype(jnp.int32)
+    status = jnp.where(
+        ~acc.alive,
+        int(Status.DIVERGED),
+        jnp.where(settled, int(Status.SETTLED), int(Status.NOT_SETTLED)),
+    )
+    status = status.astype(jnp.int32)
     settling = t0 + (acc.last_outside + 1).astype(effort.dtype) * dt
     horizon = t0 + n_steps * dt
     return Summary(
         status=status,
-        settling_time=jnp.where(status == SETTLED, settling, horizon),
+        settling_time=jnp.where(status == int(Status.SETTLED), settling, horizon),
         effort=effort,
         peak_u=acc.peak_u,
         final_abs=acc.final_abs,
@@ -109,7 +128,7 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
 
 def summary_to_dict(s: Summary) -> dict:
     """JSON-ready metrics of one trajectory (snake_case keys, status as a string)."""
-    status = STATUS_NAMES[int(s.status)]
+    status = Status(int(s.status)).label
     t_fail = float(s.t_fail)
     runaway = int(s.runaway)
     names = component_names(int(np.shape(s.final_abs)[0]))
@@ -155,7 +174,9 @@ def init_soft(dtype) -> SoftAccumulator:
     return SoftAccumulator(jnp.zeros((), dtype), jnp.zeros((), dtype), jnp.asarray(-jnp.inf, dtype))
 
 
-def soft_accumulate(sacc: SoftAccumulator, alive, t_k, dt, x_k, magnitude, u_k, eps, soft: SoftSettings):
+def soft_accumulate(
+    sacc: SoftAccumulator, alive, t_k, dt, x_k, magnitude, u_k, eps, soft: SoftSettings
+):
     """Fold sample k into the smooth surrogates (frozen once the trajectory has diverged).
 
     The soft last exceedance follows L_k = L_{k-1} (1 - o_k) + t_k o_k with

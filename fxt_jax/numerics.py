@@ -58,6 +58,6 @@ def _sig_jvp(primals, tangents):
 def is_exploded(v, bound):
     """True when any entry of the array ``v`` is non-finite or exceeds ``bound`` in magnitude.
 
-    Used to declare a trajectory diverged (DESIGN: divergence is a result, not a crash).
+    Used to declare a trajectory diverged (divergence is a result, not a crash: docs/paper-notes.md).
     """
     return jnp.any(~jnp.isfinite(v) | (jnp.abs(v) > bound))

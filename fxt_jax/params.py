@@ -1,60 +1,30 @@
-"""Parameter sets: one pytree that is also a JSON file, validated on the way in.
+"""The parameter set: one pytree of every gain of one closed loop.
 
-Keys use the paper's symbols (Section 3, Case 1/2 of Section 4):
-
-=====================  ======================================================  ===============
-key                    meaning                                                 allowed
-=====================  ======================================================  ===============
-schema                 file format version                                     1
-plant                  plant name (``fxt_jax.plant.PLANTS``)                   registered name
-plant_constants        physical constants of the plant (optional)              finite; N > 0
-controller             ``fixed-time`` (Section 3) | ``finite-time`` (Sec. 4)   either
-psi                    psi in (20), (52), (54)                                 > 0
-ell                    ell in (20), (52), (54)                                 > 0
-mu                     mu in (54)                                              > 0
-b                      tau_{i+1} = tau_i + b, eq. (15)                         (-1/n, 0)
-beta                   eta = beta (2 - b), below (21)                          > 1
-gamma                  gamma_i in (21)/(31)/(45)/(53), one per state           each > 0
-delta                  delta_i in observers (22)/(32)/(43)/(51)                each > 0
-observer_damping       k_i added as k_i (x_i - phi_i) to phi_i' (0 = paper)   each >= 0
-chi_hat0               chi_hat(0)                                              >= 0
-x0                     initial state x(0)                                      finite
-psi_hat0               Psi_hat_i(0) (optional, default 0 as in Section 4)      finite
-fuzzy.centers          Gaussian membership centres (eq. 11)                    finite, >= 1
-fuzzy.width            Gaussian width w: exp(-(x - c)^2 / (2 w^2))             > 0
-fuzzy.rules            ``shared`` (rule j = j-th membership of every input)    either
-                       or ``grid`` (every combination)
-=====================  ======================================================  ===============
-
-Choices the paper leaves open and their defaults: theta_hat_i(0) = 0, phi_i(0) = x_i(0)
-(observer auxiliary states start at the plant state), gamma_1 = 1 in the presets.
+Its JSON form, keys and allowed ranges are in :mod:`fxt_jax.schema`; reading and writing
+files in :mod:`fxt_jax.paramfile`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
-import os
-import tempfile
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from fxt_jax.fuzzy import RULE_LAYOUTS
-from fxt_jax.plant import PLANTS, get_plant
-
-SCHEMA = 1
-CONTROLLERS = ("fixed-time", "finite-time")
-_SCALARS = ("psi", "ell", "mu", "b", "beta", "chi_hat0")
-_PER_STATE = ("gamma", "delta", "observer_damping", "x0", "psi_hat0")
-_REQUIRED = ("schema", "plant", "controller", *_SCALARS, "gamma", "delta", "observer_damping", "x0", "fuzzy")
-_OPTIONAL = ("plant_constants", "psi_hat0", "provenance", "name")
+from fxt_jax.errors import InputError
 
 
-class ParamError(ValueError):
-    """A parameter set key is missing, of the wrong type, or out of its allowed range."""
+class ParamError(InputError):
+    """A parameter set key is missing, of the wrong type, or out of its allowed range.
+
+    The message names the key, the value and the allowed range.
+    """
+
+    def __init__(self, message: str):
+        self.field, self.value, self.allowed = "", None, message
+        ValueError.__init__(self, message)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,225 +59,25 @@ class ParamSet:
         """System order (static: the length of x0)."""
         return int(np.shape(self.x0)[0])
 
-    def replace(self, **changes) -> "ParamSet":
+    def replace(self, **changes) -> ParamSet:
         """A copy with ``changes`` applied (no validation; use ``from_dict`` for that)."""
         return dataclasses.replace(self, **changes)
 
 
 jax.tree_util.register_dataclass(
     ParamSet,
-    data_fields=[f.name for f in dataclasses.fields(ParamSet) if f.name not in ("plant", "controller", "rules")],
+    data_fields=[
+        f.name
+        for f in dataclasses.fields(ParamSet)
+        if f.name not in ("plant", "controller", "rules")
+    ],
     meta_fields=["plant", "controller", "rules"],
 )
 
 
-# --- validation ------------------------------------------------------------------------------
-
-
-def _number(key, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamError(f"{key}: expected a number, got {value!r} ({type(value).__name__})")
-    if not math.isfinite(value):
-        raise ParamError(f"{key} = {value!r}: must be finite")
-    return float(value)
-
-
-def _number_list(key, value, length=None):
-    if not isinstance(value, (list, tuple)):
-        raise ParamError(f"{key}: expected a list of numbers, got {value!r} ({type(value).__name__})")
-    if length is not None and len(value) != length:
-        raise ParamError(f"{key}: expected {length} values (one per state, n = {length}), got {len(value)}")
-    if len(value) == 0:
-        raise ParamError(f"{key}: expected at least one value, got an empty list")
-    return [_number(f"{key}[{i}]", v) for i, v in enumerate(value)]
-
-
-def _check(key, value, ok, allowed):
-    if not ok:
-        raise ParamError(f"{key} = {value!r} is out of range: allowed {allowed}")
-
-
-def _choice(key, value, choices):
-    if value not in choices:
-        raise ParamError(f"{key} = {value!r}: must be one of {', '.join(map(repr, choices))}")
-    return value
-
-
-def from_dict(d: dict) -> ParamSet:
-    """Validate a JSON-style dict and build a :class:`ParamSet`.
-
-    Raises:
-      ParamError: naming the key, the value and the allowed range for the first problem.
-    """
-    if not isinstance(d, dict):
-        raise ParamError(f"parameter set: expected a JSON object, got {type(d).__name__}")
-    missing = [k for k in _REQUIRED if k not in d]
-    if missing:
-        raise ParamError(f"missing key(s): {', '.join(missing)}")
-    unknown = sorted(set(d) - set(_REQUIRED) - set(_OPTIONAL))
-    if unknown:
-        raise ParamError(f"unknown key(s): {', '.join(unknown)}; allowed: {', '.join(_REQUIRED + _OPTIONAL)}")
-    if d["schema"] != SCHEMA:
-        raise ParamError(f"schema = {d['schema']!r}: this version reads schema {SCHEMA}")
-    plant = get_plant(_choice("plant", d["plant"], sorted(PLANTS)))
-    n = plant.n
-    controller = _choice("controller", d["controller"], CONTROLLERS)
-
-    s = {k: _number(k, d[k]) for k in _SCALARS}
-    _check("psi", s["psi"], s["psi"] > 0, "psi > 0")
-    _check("ell", s["ell"], s["ell"] > 0, "ell > 0")
-    _check("mu", s["mu"], s["mu"] > 0, "mu > 0")
-    _check("b", s["b"], -1.0 / n < s["b"] < 0, f"-1/n < b < 0, i.e. ({-1.0 / n:.6g}, 0) for n = {n}, so that tau_(n+1) = 1 + n b > 0")
-    _check("beta", s["beta"], s["beta"] > 1, "beta > 1 (eta = beta (2 - b) > 2 - b)")
-    _check("chi_hat0", s["chi_hat0"], s["chi_hat0"] >= 0, "chi_hat0 >= 0")
-
-    v = {k: _number_list(k, d[k], n) for k in ("gamma", "delta", "observer_damping", "x0")}
-    v["psi_hat0"] = _number_list("psi_hat0", d.get("psi_hat0", [0.0] * n), n)
-    for k, cond, allowed in (("gamma", lambda g: g > 0, "> 0"), ("delta", lambda g: g > 0, "> 0"),
-                             ("observer_damping", lambda g: g >= 0, ">= 0")):
-        for i, val in enumerate(v[k]):
-            _check(f"{k}[{i}]", val, cond(val), f"{k}_{i + 1} {allowed}")
-
-    fuzzy = d["fuzzy"]
-    if not isinstance(fuzzy, dict):
-        raise ParamError(f"fuzzy: expected an object with centers, width, rules, got {fuzzy!r}")
-    for k in ("centers", "width", "rules"):
-        if k not in fuzzy:
-            raise ParamError(f"missing key: fuzzy.{k}")
-    extra = sorted(set(fuzzy) - {"centers", "width", "rules"})
-    if extra:
-        raise ParamError(f"unknown key(s): {', '.join('fuzzy.' + e for e in extra)}")
-    centers = _number_list("fuzzy.centers", fuzzy["centers"])
-    width = _number("fuzzy.width", fuzzy["width"])
-    _check("fuzzy.width", width, width > 0, "width > 0")
-    rules = _choice("fuzzy.rules", fuzzy["rules"], RULE_LAYOUTS)
-    if rules == "grid" and len(centers) ** n > 4096:
-        raise ParamError(f"fuzzy.rules = 'grid' with {len(centers)} centres and n = {n} gives {len(centers) ** n} rules; at most 4096 allowed")
-
-    constants = dict(plant.constants)
-    given = d.get("plant_constants", {})
-    if not isinstance(given, dict):
-        raise ParamError(f"plant_constants: expected an object, got {given!r}")
-    for k, val in given.items():
-        if k not in plant.constants:
-            raise ParamError(f"plant_constants.{k}: unknown for plant {plant.name!r}; known: {', '.join(plant.constants)}")
-        constants[k] = _number(f"plant_constants.{k}", val)
-    if "N" in constants:
-        _check("plant_constants.N", constants["N"], constants["N"] > 0, "N > 0")
-
-    f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
-    return ParamSet(
-        plant=plant.name,
-        controller=controller,
-        rules=rules,
-        plant_constants={k: f64(val) for k, val in constants.items()},
-        **{k: f64(s[k]) for k in _SCALARS},
-        **{k: f64(v[k]) for k in _PER_STATE},
-        centers=f64(centers),
-        width=f64(width),
-    )
-
-
-def to_dict(p: ParamSet) -> dict:
-    """The JSON-style dict of ``p`` (inverse of :func:`from_dict`)."""
-    scalar = lambda x: float(np.asarray(x))  # noqa: E731
-    vector = lambda x: [float(v) for v in np.asarray(x).reshape(-1)]  # noqa: E731
-    return {
-        "schema": SCHEMA,
-        "plant": p.plant,
-        "plant_constants": {k: scalar(val) for k, val in p.plant_constants.items()},
-        "controller": p.controller,
-        **{k: scalar(getattr(p, k)) for k in _SCALARS},
-        **{k: vector(getattr(p, k)) for k in _PER_STATE},
-        "fuzzy": {"centers": vector(p.centers), "width": scalar(p.width), "rules": p.rules},
-    }
-
-
-# --- overrides (--set KEY=VALUE) -------------------------------------------------------------
-
-_STRING_KEYS = {"plant", "controller", "fuzzy.rules"}
-_LIST_KEYS = set(_PER_STATE) | {"fuzzy.centers"}
-
-
-def _parse_value(key: str, text: str):
-    if key in _STRING_KEYS:
-        return text
-    try:
-        if key in _LIST_KEYS:
-            return [float(t) for t in text.split(",") if t.strip() != ""]
-        return float(text)
-    except ValueError:
-        kind = "comma-separated numbers" if key in _LIST_KEYS else "a number"
-        raise ParamError(f"--set {key}={text}: expected {kind}") from None
-
-
-def apply_overrides(d: dict, assignments) -> dict:
-    """Apply ``KEY=VALUE`` strings to a parameter dict (a new dict; nested keys with dots).
-
-    List values are comma-separated (``observer_damping=2,2``); ``fuzzy.width=1.5`` and
-    ``plant_constants.m=1.2`` reach nested keys. The result still has to pass
-    :func:`from_dict`.
-    """
-    out = json.loads(json.dumps(d))
-    for item in assignments or ():
-        if "=" not in item:
-            raise ParamError(f"--set {item!r}: expected KEY=VALUE")
-        key, text = (s.strip() for s in item.split("=", 1))
-        value = _parse_value(key, text)
-        head, _, tail = key.partition(".")
-        if tail:
-            if head not in ("fuzzy", "plant_constants"):
-                raise ParamError(f"--set {key}: only fuzzy.* and plant_constants.* are nested keys")
-            out.setdefault(head, {})[tail] = value
-        else:
-            if key not in _REQUIRED + _OPTIONAL or key in ("provenance", "name", "fuzzy", "plant_constants"):
-                raise ParamError(f"--set {key}: unknown key; settable: {', '.join(k for k in _REQUIRED + _OPTIONAL if k not in ('provenance', 'name', 'fuzzy', 'plant_constants'))}, fuzzy.*, plant_constants.*")
-            out[key] = value
-    return out
-
-
-# --- files -----------------------------------------------------------------------------------
-
-
-def load_json(path) -> tuple[ParamSet, dict]:
-    """Read and validate a parameter-set file; returns (params, the raw dict)."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            raw = json.load(fh)
-    except OSError as exc:
-        raise ParamError(f"cannot read parameter file {path}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ParamError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-    try:
-        return from_dict(raw), raw
-    except ParamError as exc:
-        raise ParamError(f"{path}: {exc}") from None
-
-
-def write_atomic(path, text: str, force: bool = True) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
-    path = os.fspath(path)
-    if not force and os.path.exists(path):
-        raise FileExistsError(f"{path} exists; pass --force to overwrite")
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def save_json(p: ParamSet, path, provenance: dict | None = None, force: bool = True) -> None:
-    """Write ``p`` (and optional provenance) as a parameter-set file, atomically."""
-    d = to_dict(p)
-    if provenance is not None:
-        d["provenance"] = provenance
-    write_atomic(path, json.dumps(d, indent=2) + "\n", force=force)
+def cast_params(p: ParamSet, dtype) -> ParamSet:
+    """``p`` with every float leaf cast to ``dtype`` (static fields untouched)."""
+    return jax.tree_util.tree_map(lambda leaf: jnp.asarray(leaf, dtype), p)
 
 
 def with_damped_observer(p: ParamSet, factor: float = 2.0) -> ParamSet:

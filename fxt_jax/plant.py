@@ -11,7 +11,8 @@ paper's N = 1 and a model mismatch otherwise.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax.numpy as jnp
 

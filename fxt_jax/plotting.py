@@ -1,12 +1,20 @@
-"""Matplotlib figures. Functions take ``ax=None`` (or a figure) and return the handles."""
+"""Matplotlib figures. Functions take ``ax=None`` (or a figure) and return the handles.
+
+Figures are ``matplotlib.figure.Figure`` objects built without pyplot, so importing this
+module selects no backend and touches no global state; ``save`` writes PNG through Agg.
+Show one interactively with ``matplotlib.pyplot.figure(FigureManager)`` or in a notebook
+by displaying the returned figure.
+"""
 
 from __future__ import annotations
 
-import matplotlib
+import os
+import warnings
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
+
+from fxt_jax.metrics import Status
 
 
 def _alive_mask(traj, values):
@@ -20,7 +28,7 @@ def _alive_mask(traj, values):
 def plot_signal(traj, key, index=None, ax=None, label=None, **style):
     """Plot one stored signal of a trajectory (``x``, ``u``, ``chi_hat``, ...) against t."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(6, 3.2))
+        ax = Figure(figsize=(6, 3.2)).subplots()
     values = np.asarray(getattr(traj, key))
     if index is not None:
         values = values[:, index]
@@ -30,18 +38,27 @@ def plot_signal(traj, key, index=None, ax=None, label=None, **style):
 
 def trajectory_figure(traj, title: str = "", eps: float = 0.02):
     """Four panels: states with the eps band and settling time, u, chi_hat, Psi_hat."""
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
+    fig = Figure(figsize=(11, 6.5))
+    axes = fig.subplots(2, 2, sharex=True)
     n = np.asarray(traj.x).shape[1]
     s = traj.summary
     ax = axes[0, 0]
     for i in range(n):
         plot_signal(traj, "x", i, ax=ax, label=f"$x_{i + 1}$")
     ax.axhspan(-eps, eps, color="0.85", zorder=0, label=f"|x| <= {eps:g}")
-    status = ["settled", "not settled", "diverged"][int(s.status)]
-    if int(s.status) == 0:
-        ax.axvline(float(s.settling_time), color="k", ls="--", lw=0.8, label=f"settled {float(s.settling_time):.2f} s")
-    if int(s.status) == 2:
-        ax.axvline(float(s.t_fail), color="r", ls=":", lw=1.2, label=f"diverged at {float(s.t_fail):.3f} s")
+    status = Status(int(s.status))
+    if status == Status.SETTLED:
+        ax.axvline(
+            float(s.settling_time),
+            color="k",
+            ls="--",
+            lw=0.8,
+            label=f"settled {float(s.settling_time):.2f} s",
+        )
+    if status == Status.DIVERGED:
+        ax.axvline(
+            float(s.t_fail), color="r", ls=":", lw=1.2, label=f"diverged at {float(s.t_fail):.3f} s"
+        )
     ax.set_ylabel("state")
     ax.legend(fontsize=8)
     plot_signal(traj, "u", ax=axes[0, 1], color="C3")
@@ -56,17 +73,20 @@ def trajectory_figure(traj, title: str = "", eps: float = 0.02):
         a.set_xlabel("t [s]")
     for a in axes.flat:
         a.grid(alpha=0.3)
-    fig.suptitle(f"{title}  [{status}]".strip())
+    fig.suptitle(f"{title}  [{status.label.replace('_', ' ')}]".strip())
     fig.tight_layout()
     return fig
 
 
-def comparison_figure(trajs: dict, key: str, index=None, ylabel: str = "", title: str = "", inset=None):
+def comparison_figure(
+    trajs: dict, key: str, index=None, ylabel: str = "", title: str = "", inset=None
+):
     """One signal of several labelled trajectories on one axis (the paper's Figs. 2-11).
 
     ``inset=(t_from, t_to)`` adds a zoom of the tail, as the paper's figures do.
     """
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.subplots()
     for label, traj in trajs.items():
         plot_signal(traj, key, index, ax=ax, label=label, lw=1.2)
     ax.set_xlabel("t [s]")
@@ -89,9 +109,24 @@ def comparison_figure(trajs: dict, key: str, index=None, ylabel: str = "", title
 
 
 def save(fig, path) -> None:
-    """Save ``fig`` as PNG at 120 dpi and close it."""
+    """Save ``fig`` as PNG at 120 dpi."""
     fig.savefig(path, dpi=120)
-    plt.close(fig)
+
+
+def save_all(figures: dict, out_dir) -> list:
+    """Draw and save each ``{file name: () -> Figure}``; returns the names written.
+
+    A figure that cannot be drawn (say, an initial state of 1e308 that no axis can span) is a
+    warning, never an error: the data it would have shown are already written.
+    """
+    written = []
+    for name, make in figures.items():
+        try:
+            save(make(), os.path.join(out_dir, name))
+            written.append(name)
+        except Exception as exc:  # noqa: BLE001 -- any drawing failure must not lose the results
+            warnings.warn(f"figure {name} not drawn: {type(exc).__name__}: {exc}", stacklevel=2)
+    return written
 
 
 def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
@@ -99,17 +134,31 @@ def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
 
     ``runs`` maps a label to the per-sample result arrays of ``montecarlo.run_batch``.
     """
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig = Figure(figsize=(7.5, 4.2))
+    ax = fig.subplots()
     norms = np.linalg.norm(np.asarray(x0s), axis=1)
     for k, (label, res) in enumerate(runs.items()):
         status = np.asarray(res["status"])
-        ok = status == 0
-        ax.scatter(norms[ok], np.asarray(res["settling_time"])[ok], s=6, alpha=0.6, color=f"C{k}",
-                   label=f"{label}: settled ({ok.sum()})")
-        bad = status != 0
+        ok = status == Status.SETTLED
+        ax.scatter(
+            norms[ok],
+            np.asarray(res["settling_time"])[ok],
+            s=6,
+            alpha=0.6,
+            color=f"C{k}",
+            label=f"{label}: settled ({ok.sum()})",
+        )
+        bad = ~ok
         if bad.any():
-            ax.scatter(norms[bad], np.full(bad.sum(), t1 * (1.02 + 0.04 * k)), s=10, marker="x", color=f"C{k}",
-                       alpha=0.7, label=f"{label}: not settled / diverged ({bad.sum()})")
+            ax.scatter(
+                norms[bad],
+                np.full(bad.sum(), t1 * (1.02 + 0.04 * k)),
+                s=10,
+                marker="x",
+                color=f"C{k}",
+                alpha=0.7,
+                label=f"{label}: not settled / diverged ({bad.sum()})",
+            )
     if bound is not None and bound <= 3 * t1:
         ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"Theorem 1 bound {bound:.3g} s")
     ax.set_xlabel(r"$\|x_0\|$")
@@ -127,28 +176,67 @@ def region_figure(x0s, runs: dict, t1: float, per_axis: int = 0):
     With ``per_axis`` > 0 (a regular grid) the panels are heatmaps; otherwise scatters.
     """
     x0s = np.asarray(x0s)
-    fig, axes = plt.subplots(1, len(runs), figsize=(5.2 * len(runs), 4.4), squeeze=False)
+    fig = Figure(figsize=(5.2 * len(runs), 4.4))
+    axes = fig.subplots(1, len(runs), squeeze=False)
     for ax, (label, res) in zip(axes[0], runs.items()):
         status = np.asarray(res["status"])
-        st = np.where(status == 0, np.asarray(res["settling_time"]), np.nan)
+        st = np.where(status == Status.SETTLED, np.asarray(res["settling_time"]), np.nan)
         if per_axis:
             extent = [x0s[:, 1].min(), x0s[:, 1].max(), x0s[:, 0].min(), x0s[:, 0].max()]
-            img = ax.imshow(st.reshape(per_axis, per_axis), origin="lower", extent=extent, aspect="auto",
-                            cmap="viridis", vmin=0, vmax=t1)
-            dead = (status == 2).reshape(per_axis, per_axis)
-            ax.contourf(np.linspace(extent[0], extent[1], per_axis), np.linspace(extent[2], extent[3], per_axis),
-                        dead.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
+            img = ax.imshow(
+                st.reshape(per_axis, per_axis),
+                origin="lower",
+                extent=extent,
+                aspect="auto",
+                cmap="viridis",
+                vmin=0,
+                vmax=t1,
+            )
+            dead = (status == Status.DIVERGED).reshape(per_axis, per_axis)
+            ax.contourf(
+                np.linspace(extent[0], extent[1], per_axis),
+                np.linspace(extent[2], extent[3], per_axis),
+                dead.astype(float),
+                levels=[0.5, 1.5],
+                colors="none",
+                hatches=["xx"],
+            )
             ax.set_xlabel("$x_2(0)$")
             ax.set_ylabel("$x_1(0)$")
         else:
             img = ax.scatter(x0s[:, 0], x0s[:, 1], c=st, s=8, cmap="viridis", vmin=0, vmax=t1)
-            dead = status == 2
+            dead = status == Status.DIVERGED
             ax.scatter(x0s[dead, 0], x0s[dead, 1], s=10, marker="x", color="r", label="diverged")
             ax.set_xlabel("$x_1(0)$")
             ax.set_ylabel("$x_2(0)$")
             if dead.any():
                 ax.legend(fontsize=8, loc="upper right")
-        ax.set_title(f"{label}: settled {int(np.sum(status == 0))}/{status.size}")
+        ax.set_title(f"{label}: settled {int(np.sum(status == Status.SETTLED))}/{status.size}")
         fig.colorbar(img, ax=ax, label="settling time [s] (blank/hatched: not settled/diverged)")
+    fig.tight_layout()
+    return fig
+
+
+def front_figure(front: list):
+    """Worst held-out settling time against median effort, one point per effort weight.
+
+    ``front`` is a list of (effort weight, held-out metrics dict) as ``fxt tune --sweep``
+    measures them; points with nothing settled are left out.
+    """
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    pts = [
+        (m["median_effort"], m["worst_settling_time"], w)
+        for w, m in front
+        if m["worst_settling_time"] is not None
+    ]
+    if pts:
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-")
+        for e, s_, w in pts:
+            ax.annotate(f"w={w:g}", (e, s_), fontsize=8, xytext=(4, 4), textcoords="offset points")
+    ax.set_xlabel("median effort (integral of u^2), held out")
+    ax.set_ylabel("worst settling time [s], held out")
+    ax.set_title("trade-off front of fxt tune --sweep")
+    ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig

@@ -8,13 +8,21 @@ paper's gains it does not settle (it ends in a bounded oscillation of amplitude 
 the design has no term for the virtual controls' derivatives beyond chi_hat, which stays
 small), and from x0 = [0.5, -0.5, 0.2] it diverges within 10 ms. It is there to exercise
 and test the order-n recursion, not as a showcase.
+
+``tuned-case1`` is the README's headline tuned set: what ``fxt tune`` (defaults) wrote,
+shipped in ``fxt_jax/data/tuned-case1.json`` with its provenance (:func:`provenance`), so
+every number the README reports about it can be re-derived on a fresh clone.
 """
 
 from __future__ import annotations
 
+import copy
+import json
 import math
+from importlib import resources
 
-from fxt_jax.params import ParamSet, from_dict
+from fxt_jax.params import ParamSet
+from fxt_jax.schema import from_dict
 
 DEFAULT_FUZZY = {"centers": [-2.0, -1.0, 0.0, 1.0, 2.0], "width": 1.0, "rules": "shared"}
 
@@ -59,12 +67,26 @@ PRESETS = {
     "chain3": _CHAIN3,
 }
 
+_TUNED_FILES = {"tuned-case1": "tuned-case1.json"}
+
+
+def _load_tuned(file_name: str) -> dict:
+    text = resources.files("fxt_jax").joinpath("data", file_name).read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+_TUNED = {name: _load_tuned(f) for name, f in _TUNED_FILES.items()}
+PRESETS.update(
+    {name: {k: v for k, v in d.items() if k != "provenance"} for name, d in _TUNED.items()}
+)
+
 DESCRIPTIONS = {
     "paper-case1": "Section 4, case 1 as printed (one-link arm, b = -2/7, x0 = [0.5, -1.5])",
     "paper-case2": "Section 4, case 2 as printed (one-link arm, b = -2/5, x0 = [-0.5, 1.5])",
     "paper-case1-damped": "case 1 with observer damping k_i = 2 sqrt(delta_i)",
     "paper-case2-damped": "case 2 with observer damping k_i = 2 sqrt(delta_i)",
     "chain3": "third-order chain (n = 3), b = -0.1, damped observers (oscillates: not_settled)",
+    "tuned-case1": "fxt tune (defaults) from paper-case1-damped over [-3, 3]^2: the README's headline set",
 }
 
 
@@ -72,9 +94,12 @@ def as_dict(name: str) -> dict:
     """The JSON-style dict of preset ``name`` (a fresh copy)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
-    import copy
-
     return copy.deepcopy(PRESETS[name])
+
+
+def provenance(name: str) -> dict | None:
+    """How preset ``name`` was made (the tuner's provenance block), or None for a hand-set one."""
+    return copy.deepcopy(_TUNED.get(name, {}).get("provenance"))
 
 
 def get(name: str) -> ParamSet:

@@ -4,11 +4,12 @@ comparison; figures in the layout of the paper's Figures 2-11 and a REPORT.md.
 
 from __future__ import annotations
 
-import json
 import os
 
 from fxt_jax import plotting, presets
-from fxt_jax.metrics import summary_to_dict
+from fxt_jax.metrics import Status, summary_to_dict
+from fxt_jax.options import SimOptions
+from fxt_jax.outputs import write_atomic, write_json
 from fxt_jax.params import with_damped_observer
 from fxt_jax.simulation import simulate
 
@@ -32,12 +33,20 @@ FIGURES = [  # (file, case, signal key, state index, y label, paper's caption)
     ("fig06_case2_x1.png", 2, "x", 0, "$x_1$", "Figure 6: x_1, case 2"),
     ("fig07_case2_x2.png", 2, "x", 1, "$x_2$", "Figure 7: x_2, case 2"),
     ("fig08_case2_chi_hat.png", 2, "chi_hat", None, r"$\hat\chi$", "Figure 8: chi_hat, case 2"),
-    ("fig09_case2_u.png", 2, "u", None, "u", "Figure 9: control, case 2 (printed caption says x_2)"),
+    (
+        "fig09_case2_u.png",
+        2,
+        "u",
+        None,
+        "u",
+        "Figure 9: control, case 2 (printed caption says x_2)",
+    ),
 ]
 
 
 def run_all(t1: float = 20.0, dt: float = 1e-3, progress=print):
     """Simulate every case x variant; returns {(case, variant): Trajectory}."""
+    SimOptions(t1=t1, dt=dt)  # refuse a bad horizon before the first simulation
     out = {}
     for case in (1, 2):
         base = presets.get(f"paper-case{case}")
@@ -46,16 +55,24 @@ def run_all(t1: float = 20.0, dt: float = 1e-3, progress=print):
             out[(case, variant)] = traj
             s = summary_to_dict(traj.summary)
             if progress:
-                progress(f"case {case}, {variant}: {s['status']}, settling {s['settling_time']:.3f} s, "
-                         f"|x(t1)| = [{s['final_abs'][0]:.2e}, {s['final_abs'][1]:.2e}]")
+                progress(
+                    f"case {case}, {variant}: {s['status']}, settling {s['settling_time']:.3f} s, "
+                    f"|x(t1)| = [{s['final_abs'][0]:.2e}, {s['final_abs'][1]:.2e}]"
+                )
     return out
 
 
 def _row(case, variant, traj, t1):
     s = summary_to_dict(traj.summary)
-    settle = f"{s['settling_time']:.2f}" if s["status"] == "settled" else f"> {t1:g} ({s['status']})"
-    return (f"| {case} | {variant} | {settle} | {s['final_abs'][0]:.2e} | {s['final_abs'][1]:.2e} | "
-            f"{s['tail_max'][0]:.2e} | {s['tail_max'][1]:.2e} | {s['effort']:.3g} | {s['peak_u']:.3g} |")
+    settle = (
+        f"{s['settling_time']:.2f}"
+        if s["status"] == Status.SETTLED.label
+        else f"> {t1:g} ({s['status']})"
+    )
+    return (
+        f"| {case} | {variant} | {settle} | {s['final_abs'][0]:.2e} | {s['final_abs'][1]:.2e} | "
+        f"{s['tail_max'][0]:.2e} | {s['tail_max'][1]:.2e} | {s['effort']:.3g} | {s['peak_u']:.3g} |"
+    )
 
 
 def verdicts(results, t1):
@@ -66,18 +83,20 @@ def verdicts(results, t1):
     for case in (1, 2):
         for variant in (v for v in VARIANTS if v.startswith("fixed")):
             s = summary_to_dict(results[(case, variant)].summary)
-            ok_t = s["status"] == "settled" and s["settling_time"] <= claim_t
+            ok_t = s["status"] == Status.SETTLED.label and s["settling_time"] <= claim_t
             ok_p = s["final_abs"][0] <= fx[0] and s["final_abs"][1] <= fx[1]
             lines.append(
                 f"- Case {case}, {variant}: settles within {claim_t:g} s: **{'yes' if ok_t else 'no'}** "
                 f"({s['settling_time']:.2f} s, {s['status']}); precision at {t1:g} s at least the paper's "
                 f"({fx[0]:g}, {fx[1]:g}): **{'yes' if ok_p else 'no'}** "
-                f"({s['final_abs'][0]:.2e}, {s['final_abs'][1]:.2e}).")
+                f"({s['final_abs'][0]:.2e}, {s['final_abs'][1]:.2e})."
+            )
     s = summary_to_dict(results[(1, "finite-time (Section 4)")].summary)
     lines.append(
         f"- Case 1, finite-time: precision at {t1:g} s ({s['final_abs'][0]:.2e}, {s['final_abs'][1]:.2e}) "
         f"against the paper's ({ft[0]:g}, {ft[1]:g}); settles in {s['settling_time']:.2f} s "
-        f"({s['status']}).")
+        f"({s['status']})."
+    )
     return lines
 
 
@@ -100,7 +119,9 @@ def report_markdown(results, t1, dt) -> str:
         "max abs x2, last 10% | effort (int u^2) | peak abs u |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    rows = [_row(case, variant, results[(case, variant)], t1) for case in (1, 2) for variant in VARIANTS]
+    rows = [
+        _row(case, variant, results[(case, variant)], t1) for case in (1, 2) for variant in VARIANTS
+    ]
     explain = [
         "",
         "## What matches, what does not, and why",
@@ -114,7 +135,7 @@ def report_markdown(results, t1, dt) -> str:
         "- The paper's text contradicts itself on which controller converges within 4 s and 10 s "
         "(Section 4, after Figure 11); its figures' claim is that the fixed-time controller is faster "
         "and more precise, which is what the damped observer shows.",
-        "- Parameters the paper does not give are ours (documented in `fxt_jax.params`): gamma_1 = 1, "
+        "- Parameters the paper does not give are ours (documented in `fxt_jax.schema` and docs/paper-notes.md): gamma_1 = 1, "
         "theta_hat(0) = 0, phi(0) = x(0), five Gaussian memberships with centres -2..2 and width 1 and "
         "rule j = j-th membership of every input. Different choices change the transients.",
         "",
@@ -135,22 +156,41 @@ def write_figures(results, out_dir) -> list:
     written = []
     for fname, case, key, index, ylabel, caption in FIGURES:
         trajs = {v: results[(case, v)] for v in VARIANTS if not v.startswith("finite")}
-        fig = plotting.comparison_figure(trajs, key, index, ylabel=ylabel, title=caption, inset=(15, 20))
+        fig = plotting.comparison_figure(
+            trajs, key, index, ylabel=ylabel, title=caption, inset=(15, 20)
+        )
         plotting.save(fig, os.path.join(out_dir, fname))
         written.append(fname)
-    for fname, index, ylabel, num in (("fig10_case1_x1_finite_vs_fixed.png", 0, "$x_1$", 10),
-                                      ("fig11_case1_x2_finite_vs_fixed.png", 1, "$x_2$", 11)):
-        trajs = {v: results[(1, v)] for v in ("finite-time (Section 4)", "fixed-time, damped observer",
-                                              "fixed-time, observer as printed")}
-        fig = plotting.comparison_figure(trajs, "x", index, ylabel=ylabel, inset=(15, 20),
-                                         title=f"Figure {num}: {ylabel.strip('$')}, case 1, finite- vs fixed-time")
+    for fname, index, ylabel, num in (
+        ("fig10_case1_x1_finite_vs_fixed.png", 0, "$x_1$", 10),
+        ("fig11_case1_x2_finite_vs_fixed.png", 1, "$x_2$", 11),
+    ):
+        trajs = {
+            v: results[(1, v)]
+            for v in (
+                "finite-time (Section 4)",
+                "fixed-time, damped observer",
+                "fixed-time, observer as printed",
+            )
+        }
+        fig = plotting.comparison_figure(
+            trajs,
+            "x",
+            index,
+            ylabel=ylabel,
+            inset=(15, 20),
+            title=f"Figure {num}: {ylabel.strip('$')}, case 1, finite- vs fixed-time",
+        )
         plotting.save(fig, os.path.join(out_dir, fname))
         written.append(fname)
     return written
 
 
 def metrics_table(results) -> dict:
-    return {f"case{case}/{variant}": summary_to_dict(traj.summary) for (case, variant), traj in results.items()}
+    return {
+        f"case{case}/{variant}": summary_to_dict(traj.summary)
+        for (case, variant), traj in results.items()
+    }
 
 
 def reproduce(out_dir=None, t1: float = 20.0, dt: float = 1e-3, progress=print) -> dict:
@@ -162,10 +202,10 @@ def reproduce(out_dir=None, t1: float = 20.0, dt: float = 1e-3, progress=print) 
     results = run_all(t1, dt, progress)
     table = metrics_table(results)
     if out_dir is not None:
+        write_json(
+            os.path.join(out_dir, "metrics.json"),
+            {"t1": t1, "dt": dt, "paper_claims": PAPER_CLAIMS, "results": table},
+        )
+        write_atomic(os.path.join(out_dir, "REPORT.md"), report_markdown(results, t1, dt))
         write_figures(results, out_dir)
-        with open(os.path.join(out_dir, "REPORT.md"), "w", encoding="utf-8") as fh:
-            fh.write(report_markdown(results, t1, dt))
-        with open(os.path.join(out_dir, "metrics.json"), "w", encoding="utf-8") as fh:
-            json.dump({"t1": t1, "dt": dt, "paper_claims": PAPER_CLAIMS, "results": table}, fh, indent=2)
     return table
-

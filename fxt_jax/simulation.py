@@ -1,13 +1,21 @@
-"""The scan: the closed loop stepped under ``lax.scan``, jitted once per shape.
+"""The rollout engine: the closed loop stepped under ``lax.scan``, one place for every caller.
 
-``rollout`` is the one place that scans. Structure (plant, controller, rule layout, number
-of steps, integrator, whether to store the trajectory) is static; every number (gains, x0,
-dt, t0, eps, blow-up bound) is traced, so changing them does not recompile.
+``engine(plan)`` is a factory in the optax style: it returns ``Engine(start, advance,
+finish)``, three pure functions of one trajectory that the Monte-Carlo driver vmaps over
+samples and runs in time segments, and that :func:`rollout` chains into one scan. Structure
+(integrator, dtype, whether to store the trajectory, checkpointing) is the static
+:class:`Plan`; every number (gains, x0, dt, t0, eps, blow-up bound) is traced, in a
+:class:`Clock`, so changing them does not recompile. The result is always a
+:class:`Rollout`: the exact metrics, plus the smooth surrogates when asked for (tuning) and
+the stored trajectory when asked for (``simulate``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -15,13 +23,17 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from fxt_jax import metrics
-from fxt_jax.closed_loop import LoopState, cast_params, component_magnitudes, dynamics, initial_state, theta_norms
+from fxt_jax.closed_loop import LoopState, dynamics, initial_state
+from fxt_jax.diagnostics import component_magnitudes, runaway_magnitude, theta_norms
+from fxt_jax.errors import choice
 from fxt_jax.integrators import INTEGRATORS
 from fxt_jax.numerics import is_exploded
+from fxt_jax.options import SimOptions
+from fxt_jax.params import cast_params
 
-DEFAULT_BLOWUP = 1e6
 CHECKPOINTS = ("none", "step", "nested")
 TRACE_COUNT = {"rollout": 0}  # incremented each time the scan is traced (retracing tests)
+TAIL_FRACTION = 0.9  # metrics.tail_max covers t >= t0 + 0.9 (t1 - t0)
 
 
 class Trajectory(NamedTuple):
@@ -46,21 +58,77 @@ class Trajectory(NamedTuple):
     summary: metrics.Summary
 
 
-def default_dtype():
-    """float64 when ``jax_enable_x64`` is on, else float32."""
-    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+class Rollout(NamedTuple):
+    """What one rollout returns.
+
+    Attributes:
+      summary: exact per-trajectory metrics (:class:`metrics.Summary`).
+      soft: smooth surrogates (:class:`metrics.SoftAccumulator`) when a
+        :class:`metrics.SoftSettings` was given, else None.
+      trajectory: the stored :class:`Trajectory` when the plan saves, else None.
+    """
+
+    summary: metrics.Summary
+    soft: metrics.SoftAccumulator | None = None
+    trajectory: Trajectory | None = None
 
 
-def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
-    """Number of steps N with t0 + N dt = t1; ValueError unless dt divides the horizon."""
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ValueError(f"dt = {dt!r}: must be a positive number")
-    if not t1 > t0:
-        raise ValueError(f"t1 = {t1!r}: must be greater than t0 = {t0!r}")
-    n = round((t1 - t0) / dt)
-    if n < 1 or abs(n * dt - (t1 - t0)) > 1e-9 * max(1.0, abs(t1 - t0)):
-        raise ValueError(f"dt = {dt!r} does not divide the horizon t1 - t0 = {t1 - t0!r} into whole steps")
-    return n
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """The static structure of a scan (a hashable jit argument; numbers live in :class:`Clock`).
+
+    Attributes:
+      integrator: key of ``fxt_jax.integrators.INTEGRATORS``.
+      dtype: ``"float64"`` or ``"float32"``.
+      save: store every sample (``Trajectory``) or only the in-scan metrics.
+      checkpoint: rematerialisation for reverse mode: ``"none"`` stores every step's
+        intermediates, ``"step"`` one carry per step, ``"nested"`` about 2 sqrt(N) carries.
+    """
+
+    integrator: str = "rk4"
+    dtype: str = "float64"
+    save: bool = False
+    checkpoint: str = "none"
+
+    def __post_init__(self):
+        choice("Plan.integrator", self.integrator, INTEGRATORS)
+        choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
+
+
+class Clock(NamedTuple):
+    """The traced numbers of a scan, in its dtype: t_k = t0 + k dt; the metrics' band eps; the
+    blow-up bound; the start of the tail over which ``tail_max`` is taken."""
+
+    dt: jnp.ndarray
+    t0: jnp.ndarray
+    eps: jnp.ndarray
+    blowup: jnp.ndarray
+    tail_start: jnp.ndarray
+
+
+def clock(options: SimOptions, dtype=None) -> Clock:
+    """The :class:`Clock` of ``options`` in ``dtype`` (default: the options' own)."""
+    dtype = jnp.dtype(dtype or options.resolved_dtype)
+    dt, t0, eps, blowup = (
+        jnp.asarray(v, dtype) for v in (options.dt, options.t0, options.eps, options.blowup)
+    )
+    return Clock(dt, t0, eps, blowup, t0 + (TAIL_FRACTION * options.n_steps) * dt)
+
+
+class Carry(NamedTuple):
+    """What the scan carries: the flat state z = ravel(loop state, effort) and the metrics."""
+
+    z: jnp.ndarray
+    acc: metrics.Accumulator
+    sacc: metrics.SoftAccumulator | None
+
+
+class Engine(NamedTuple):
+    """Pure functions of one trajectory (see :func:`engine`)."""
+
+    start: Callable  # (p, soft=None) -> Carry
+    advance: Callable  # (p, carry, k0, clock, soft=None, *, n_steps) -> (Carry, per-step records or None)
+    finish: Callable  # (p, carry, clock, soft=None, *, n_steps, records=None) -> Rollout
 
 
 def _augmented(p, blowup, unravel):
@@ -82,7 +150,7 @@ def _augmented(p, blowup, unravel):
     return f
 
 
-def _record(y: LoopState, signals, effort, alive):
+def _record(y: LoopState, signals, effort, alive) -> dict:
     return {
         "x": y.x,
         "u": signals.u,
@@ -96,62 +164,97 @@ def _record(y: LoopState, signals, effort, alive):
     }
 
 
-class Carry(NamedTuple):
-    """What the scan carries: the flat state z = ravel(loop state, effort) and the metrics."""
+def engine(plan: Plan) -> Engine:
+    """The rollout engine for ``plan``: ``Engine(start, advance, finish)``.
 
-    z: jnp.ndarray
-    acc: metrics.Accumulator
-    sacc: metrics.SoftAccumulator | None
+    * ``start(p, soft=None)``: the carry at t0 (initial loop state, zero effort, empty metrics).
+    * ``advance(p, carry, k0, clock, soft=None, *, n_steps)``: steps k0 .. k0 + n_steps - 1;
+      running a horizon in one call or in consecutive segments gives the same numbers.
+    * ``finish(p, carry, clock, soft=None, *, n_steps, records=None)``: fold in the final
+      sample t_N (N = ``n_steps``, the whole horizon) and return a :class:`Rollout`
+      (with the trajectory when ``records`` from a saving ``advance`` are passed).
 
-
-def _flat_initial(p, dtype):
-    """(z0, unravel): the flat initial state (loop state, effort = 0) and z -> (LoopState, effort)."""
-    return ravel_pytree((initial_state(p, dtype), jnp.zeros((), dtype)))
-
-
-def start(p, dtype, soft=None) -> Carry:
-    """The carry at t0: the initial loop state (see ``initial_state``), zero effort, empty metrics.
-
-    ``p`` must already be cast to ``dtype`` (``cast_params``).
+    ``p`` and ``clock`` must already be in the plan's dtype (``cast_params``, :func:`clock`).
+    ``soft`` is a :class:`metrics.SoftSettings` or None, and the same in all three calls.
     """
-    z0 = _flat_initial(p, dtype)[0]
-    return Carry(z0, metrics.init_accumulator(p.n, dtype), metrics.init_soft(dtype) if soft is not None else None)
+    dtype = jnp.dtype(plan.dtype)
+    step = INTEGRATORS[plan.integrator]
 
+    def flat_initial(p):
+        """(z0, unravel): the flat initial state (loop state, effort = 0) and its inverse."""
+        y0 = initial_state(p, dtype)
+        return ravel_pytree((y0, jnp.zeros((), dtype))), y0
 
-def advance(p, carry: Carry, k0, dt, t0, eps, blowup, tail_start, soft=None, *, n_steps: int, integrator: str,
-            save: bool, dtype, checkpoint: str = "none"):
-    """Steps k0 .. k0 + n_steps - 1 of the scan (t_k = t0 + k dt); returns (carry, outputs).
+    def start(p, soft=None) -> Carry:
+        (z0, _), _ = flat_initial(p)
+        return Carry(
+            z0,
+            metrics.init_accumulator(p.n, dtype),
+            metrics.init_soft(dtype) if soft is not None else None,
+        )
 
-    Running the horizon in one call or in consecutive segments gives the same numbers, which is
-    what lets the Monte-Carlo driver drop diverged samples between segments.
-    ``p`` and the numbers must already be cast to ``dtype``.
-    """
-    step = INTEGRATORS[integrator]
-    unravel = _flat_initial(p, dtype)[1]
-    f = _augmented(p, blowup, unravel)
+    def advance(p, carry: Carry, k0, clk: Clock, soft=None, *, n_steps: int):
+        (_, unravel), _ = flat_initial(p)
+        f = _augmented(p, clk.blowup, unravel)
 
-    def body(carry, k):
-        z, acc, sacc = carry
-        y, effort = unravel(z)
-        t = t0 + k.astype(dtype) * dt
-        # double where: a diverged trajectory steps from the resting state 0 (finite
-        # everywhere), so its discarded step has finite partials and adds 0, not NaN, to any
-        # gradient
-        z_next, signals = step(f, t, jnp.where(acc.alive, z, 0.0), dt)
+        def body(carry, k):
+            z, acc, sacc = carry
+            y, effort = unravel(z)
+            t = clk.t0 + k.astype(dtype) * clk.dt
+            # double where: a diverged trajectory steps from the resting state 0 (finite
+            # everywhere), so its discarded step has finite partials and adds 0, not NaN, to
+            # any gradient
+            z_next, signals = step(f, t, jnp.where(acc.alive, z, 0.0), clk.dt)
+            if soft is not None:
+                sacc = metrics.soft_accumulate(
+                    sacc, acc.alive, t, clk.dt, y.x, runaway_magnitude(y), signals.u, clk.eps, soft
+                )
+            acc = metrics.accumulate(acc, k, y.x, signals.u, t >= clk.tail_start, clk.eps)
+            # the effort entry (last) is a running integral, not a state: only a non-finite
+            # value counts there
+            failed = is_exploded(z_next[:-1], clk.blowup) | ~jnp.isfinite(z_next[-1])
+            out = _record(y, signals, effort, acc.alive) if plan.save else None
+            acc = metrics.record_failure(acc, failed, t + clk.dt)
+            return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
+
+        ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
+        if plan.checkpoint == "nested":
+            return _checkpointed_scan(body, carry, ks)
+        return jax.lax.scan(jax.checkpoint(body) if plan.checkpoint == "step" else body, carry, ks)
+
+    def finish(p, carry: Carry, clk: Clock, soft=None, *, n_steps: int, records=None) -> Rollout:
+        (_, unravel), y0 = flat_initial(p)
+        y_n, effort_n = unravel(carry.z)
+        t_n = clk.t0 + n_steps * clk.dt
+        signals_n = dynamics(t_n, y_n, p)[1]
+        acc, sacc = carry.acc, carry.sacc
         if soft is not None:
-            sacc = metrics.soft_accumulate(sacc, acc.alive, t, dt, y.x, _runaway_magnitude(y), signals.u, eps, soft)
-        acc = metrics.accumulate(acc, k, y.x, signals.u, t >= tail_start, eps)
-        # the effort entry (last) is a running integral, not a state: only a non-finite value
-        # counts there
-        failed = is_exploded(z_next[:-1], blowup) | ~jnp.isfinite(z_next[-1])
-        out = _record(y, signals, effort, acc.alive) if save else None
-        acc = metrics.record_failure(acc, failed, t + dt)
-        return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
+            sacc = metrics.soft_accumulate(
+                sacc,
+                acc.alive,
+                t_n,
+                clk.dt,
+                y_n.x,
+                runaway_magnitude(y_n),
+                signals_n.u,
+                clk.eps,
+                soft,
+            )
+        acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, clk.eps)
+        # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
+        growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
+        summary = metrics.finalize(acc, effort_n, n_steps, clk.t0, clk.dt, growth)
+        trajectory = None
+        if records is not None:
+            last = _record(y_n, signals_n, effort_n, acc.alive)
+            stacked = jax.tree_util.tree_map(
+                lambda a, b: jnp.concatenate([a, b[None]]), records, last
+            )
+            t = clk.t0 + jnp.arange(n_steps + 1, dtype=dtype) * clk.dt
+            trajectory = Trajectory(t=t, summary=summary, **stacked)
+        return Rollout(summary, sacc, trajectory)
 
-    ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
-    if checkpoint == "nested":
-        return _checkpointed_scan(body, carry, ks)
-    return jax.lax.scan(jax.checkpoint(body) if checkpoint == "step" else body, carry, ks)
+    return Engine(start, advance, finish)
 
 
 def _checkpointed_scan(body, carry, ks):
@@ -165,94 +268,91 @@ def _checkpointed_scan(body, carry, ks):
     block = max(1, math.isqrt(n))
     n_blocks = n // block
     step = jax.checkpoint(body)
-    carry, outs = jax.lax.scan(jax.checkpoint(lambda c, kb: jax.lax.scan(step, c, kb)), carry,
-                               ks[: n_blocks * block].reshape(n_blocks, block))
+    carry, outs = jax.lax.scan(
+        jax.checkpoint(lambda c, kb: jax.lax.scan(step, c, kb)),
+        carry,
+        ks[: n_blocks * block].reshape(n_blocks, block),
+    )
     outs = jax.tree_util.tree_map(lambda a: a.reshape((n_blocks * block,) + a.shape[2:]), outs)
     if n_blocks * block == n:
         return carry, outs
-    carry, tail = jax.lax.scan(step, carry, ks[n_blocks * block:])
+    carry, tail = jax.lax.scan(step, carry, ks[n_blocks * block :])
     return carry, jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tail)
 
 
-def finish(p, carry: Carry, dt, t0, eps, soft=None, *, n_steps: int, dtype):
-    """Fold the final sample t_N into the metrics: (summary, soft accumulator, y_N, signals_N)."""
-    y_n, effort_n = _flat_initial(p, dtype)[1](carry.z)
-    t_n = t0 + n_steps * dt
-    signals_n = dynamics(t_n, y_n, p)[1]
-    acc, sacc = carry.acc, carry.sacc
-    if soft is not None:
-        sacc = metrics.soft_accumulate(sacc, acc.alive, t_n, dt, y_n.x, _runaway_magnitude(y_n), signals_n.u, eps, soft)
-    acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, eps)
-    # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
-    growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(initial_state(p, dtype)))
-    summary = metrics.finalize(acc, effort_n, n_steps, t0, dt, growth)
-    return summary, sacc, (y_n, effort_n, signals_n, acc.alive)
-
-
-def _rollout(p, dt, t0, eps, blowup, soft=None, *, n_steps: int, integrator: str, save: bool, dtype,
-             checkpoint: str = "none"):
-    """The scan. With ``soft`` (a :class:`metrics.SoftSettings`) it also returns the smooth
-    surrogates. ``checkpoint`` places rematerialisation for reverse mode (CHECKPOINTS):
-    ``"none"`` stores every step's intermediates, ``"step"`` one carry per step, ``"nested"``
-    about 2 sqrt(n_steps) carries (:func:`_checkpointed_scan`)."""
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps"))
+def _rollout(p, clk: Clock, soft, *, plan: Plan, n_steps: int) -> Rollout:
     TRACE_COUNT["rollout"] += 1
-    p = cast_params(p, dtype)
-    dt, t0, eps, blowup = (jnp.asarray(v, dtype) for v in (dt, t0, eps, blowup))
-    tail_start = t0 + 0.9 * n_steps * dt
-    carry, outs = advance(p, start(p, dtype, soft), 0, dt, t0, eps, blowup, tail_start, soft, n_steps=n_steps,
-                          integrator=integrator, save=save, dtype=dtype, checkpoint=checkpoint)
-    summary, sacc, last_sample = finish(p, carry, dt, t0, eps, soft, n_steps=n_steps, dtype=dtype)
-    if soft is not None:
-        return summary, sacc
-    if not save:
-        return summary
-    y_n, effort_n, signals_n, alive_n = last_sample
-    last = _record(y_n, signals_n, effort_n, alive_n)
-    stacked = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), outs, last)
-    t = t0 + jnp.arange(n_steps + 1, dtype=dtype) * dt
-    return Trajectory(t=t, summary=summary, **stacked)
+    eng = engine(plan)
+    p = cast_params(p, jnp.dtype(plan.dtype))
+    carry, records = eng.advance(p, eng.start(p, soft), 0, clk, soft, n_steps=n_steps)
+    return eng.finish(p, carry, clk, soft, n_steps=n_steps, records=records)
 
 
-def _runaway_magnitude(y: LoopState):
-    """max(|x_i|, |chi_hat|): what grows without bound when the loop escapes (DESIGN.md)."""
-    return jnp.maximum(jnp.max(jnp.abs(y.x)), jnp.abs(y.chi_hat))
+def rollout(
+    params,
+    options: SimOptions = SimOptions(),
+    *,
+    save: bool = False,
+    soft=None,
+    checkpoint: str = "none",
+) -> Rollout:
+    """One trajectory of ``params`` under ``options``: jitted once per shape, traced numbers.
+
+    Args:
+      params: a :class:`fxt_jax.params.ParamSet` (its x0 is the initial state).
+      options: :class:`fxt_jax.options.SimOptions`.
+      save: store the trajectory (``Rollout.trajectory``); otherwise metrics only, memory
+        O(1) in the horizon.
+      soft: a :class:`metrics.SoftSettings` to also accumulate the smooth surrogates.
+      checkpoint: rematerialisation for reverse mode (:class:`Plan`).
+
+    Returns:
+      :class:`Rollout`. Differentiable in every float leaf of ``params``; vmappable.
+    """
+    plan = Plan(options.integrator, options.resolved_dtype, save, checkpoint)
+    return _rollout(params, clock(options), soft, plan=plan, n_steps=options.n_steps)
 
 
-rollout = jax.jit(_rollout, static_argnames=("n_steps", "integrator", "save", "dtype", "checkpoint"))
-rollout.__doc__ = """Jitted scan of the closed loop; see :func:`simulate` for the arguments."""
-
-
-def _check_integrator(integrator):
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator = {integrator!r}: choose one of {sorted(INTEGRATORS)}")
-
-
-def simulate(params, t1: float = 20.0, dt: float = 1e-3, *, t0: float = 0.0, integrator: str = "rk4",
-             eps: float = 0.02, blowup: float = DEFAULT_BLOWUP, dtype=None) -> Trajectory:
+def simulate(
+    params,
+    t1: float = 20.0,
+    dt: float = 1e-3,
+    *,
+    t0: float = 0.0,
+    integrator: str = "rk4",
+    eps: float = 0.02,
+    blowup: float = SimOptions.blowup,
+    dtype=None,
+) -> Trajectory:
     """Simulate the closed loop of ``params`` from t0 to t1 and store the trajectory.
 
     Differentiable in every float leaf of ``params`` (``jax.grad`` of any scalar function of
     the result works); callable under ``jit``/``vmap`` with ``t1``, ``dt`` as Python floats.
-
-    Args:
-      params: a :class:`fxt_jax.params.ParamSet`.
-      t1, dt, t0: horizon and fixed step (dt must divide t1 - t0).
-      integrator: ``"rk4"`` (default) or ``"euler"``.
-      eps: settling band for the metrics.
-      blowup: a state component beyond this magnitude counts as divergence.
-      dtype: float64 or float32 (default: float64 if x64 is enabled).
+    The arguments are those of :class:`fxt_jax.options.SimOptions` (validated there).
 
     Returns:
       :class:`Trajectory` with ``summary`` metrics.
     """
-    _check_integrator(integrator)
-    return rollout(params, dt, t0, eps, blowup, n_steps=n_steps_for(t1, dt, t0), integrator=integrator,
-                   save=True, dtype=jnp.dtype(dtype or default_dtype()))
+    options = SimOptions(
+        t1=t1, dt=dt, t0=t0, eps=eps, integrator=integrator, dtype=dtype, blowup=blowup
+    )
+    return rollout(params, options, save=True).trajectory
 
 
-def summarize(params, t1: float = 20.0, dt: float = 1e-3, *, t0: float = 0.0, integrator: str = "rk4",
-              eps: float = 0.02, blowup: float = DEFAULT_BLOWUP, dtype=None) -> metrics.Summary:
+def summarize(
+    params,
+    t1: float = 20.0,
+    dt: float = 1e-3,
+    *,
+    t0: float = 0.0,
+    integrator: str = "rk4",
+    eps: float = 0.02,
+    blowup: float = SimOptions.blowup,
+    dtype=None,
+) -> metrics.Summary:
     """Like :func:`simulate` but keeps only the in-scan metrics (memory O(1) in the horizon)."""
-    _check_integrator(integrator)
-    return rollout(params, dt, t0, eps, blowup, n_steps=n_steps_for(t1, dt, t0), integrator=integrator,
-                   save=False, dtype=jnp.dtype(dtype or default_dtype()))
+    options = SimOptions(
+        t1=t1, dt=dt, t0=t0, eps=eps, integrator=integrator, dtype=dtype, blowup=blowup
+    )
+    return rollout(params, options).summary

@@ -88,15 +88,23 @@ def gamma1_constant(b, ell):
 
 def omegas(n, beta, psi, c1, rho1, rho2):
     """(omega_1, omega_2, omega_2_bar) of Theorem 1 / (66)-(67) for arrays rho1, rho2."""
-    omega1 = np.minimum.reduce([np.full_like(c1, psi / 2), c1 * psi / (2 * n ** (1 - beta)),
-                                np.min(rho1, axis=-1), np.min(rho2, axis=-1)])
+    omega1 = np.minimum.reduce(
+        [
+            np.full_like(c1, psi / 2),
+            c1 * psi / (2 * n ** (1 - beta)),
+            np.min(rho1, axis=-1),
+            np.min(rho2, axis=-1),
+        ]
+    )
     with np.errstate(invalid="ignore"):
-        omega2 = np.minimum.reduce([
-            np.full_like(c1, 2 ** (beta - 1)),
-            c1**beta * psi**beta / (2**beta * n ** (1 - beta)),
-            np.min(np.maximum(rho1, 0) ** beta, axis=-1) / n ** (beta - 1),
-            np.min(np.maximum(rho2, 0) ** beta, axis=-1) * n ** (beta - 1),
-        ])
+        omega2 = np.minimum.reduce(
+            [
+                np.full_like(c1, 2 ** (beta - 1)),
+                c1**beta * psi**beta / (2**beta * n ** (1 - beta)),
+                np.min(np.maximum(rho1, 0) ** beta, axis=-1) / n ** (beta - 1),
+                np.min(np.maximum(rho2, 0) ** beta, axis=-1) * n ** (beta - 1),
+            ]
+        )
     return omega1, omega2, n ** (1 - beta) * omega2
 
 
@@ -105,8 +113,9 @@ def settling_bound(omega1, omega2_bar, alpha, beta, eta0):
     return 1.0 / (omega1 * eta0 * (1 - alpha)) + 1.0 / (omega2_bar * eta0 * (beta - 1))
 
 
-def theorem1(params, eta0: float = 0.5, c1_formula: str = "derived", b_max: float = 1e3,
-             grid: int = 60) -> BoundReport:
+def theorem1(
+    params, eta0: float = 0.5, c1_formula: str = "derived", b_max: float = 1e3, grid: int = 60
+) -> BoundReport:
     """Evaluate Theorem 1 for ``params``, minimising T over p, b_1, b_2 in (1/2, b_max].
 
     T falls as b_1, b_2 grow (at the price of a larger residual set through Y), so the
@@ -116,7 +125,9 @@ def theorem1(params, eta0: float = 0.5, c1_formula: str = "derived", b_max: floa
     if not 0 < eta0 < 1:
         raise ValueError(f"eta0 = {eta0!r}: must be in (0, 1)")
     n = params.n
-    b, beta, psi, mu, ell = (float(np.asarray(getattr(params, k))) for k in ("b", "beta", "psi", "mu", "ell"))
+    b, beta, psi, mu, ell = (
+        float(np.asarray(getattr(params, k))) for k in ("b", "beta", "psi", "mu", "ell")
+    )
     gamma, delta = np.asarray(params.gamma, float), np.asarray(params.delta, float)
     m = int(np.shape(params.centers)[0])
     rules = np.array([fuzzy.rule_count(i + 1, m, params.rules) for i in range(n)], float)
@@ -131,27 +142,53 @@ def theorem1(params, eta0: float = 0.5, c1_formula: str = "derived", b_max: floa
     frac_b2 = (2 * b_max - 1) / (2 * b_max)
     p_lower = rules / (2.0 * gamma * frac_b2)
     for k in range(n):
-        conds.append(Condition(
-            f"delta_{k + 1} > 1 (rho_1,{k + 1} > 0 needs p < 2(delta-1)/delta^2)", bool(delta[k] > 1),
-            f"delta_{k + 1} = {delta[k]:.6g}, so p < {max(p_upper[k], 0):.6g}"))
-        conds.append(Condition(
-            f"rho_2,{k + 1} > 0 needs p > l_{k + 1} / (2 gamma_{k + 1}) (b_2 -> inf)", True,
-            f"l_{k + 1} = {int(rules[k])} rules, gamma_{k + 1} = {gamma[k]:.6g}, so p > {p_lower[k]:.6g}"))
+        conds.append(
+            Condition(
+                f"delta_{k + 1} > 1 (rho_1,{k + 1} > 0 needs p < 2(delta-1)/delta^2)",
+                bool(delta[k] > 1),
+                f"delta_{k + 1} = {delta[k]:.6g}, so p < {max(p_upper[k], 0):.6g}",
+            )
+        )
+        conds.append(
+            Condition(
+                f"rho_2,{k + 1} > 0 needs p > l_{k + 1} / (2 gamma_{k + 1}) (b_2 -> inf)",
+                True,
+                f"l_{k + 1} = {int(rules[k])} rules, gamma_{k + 1} = {gamma[k]:.6g}, so p > {p_lower[k]:.6g}",
+            )
+        )
     lo, hi = float(np.max(p_lower)), float(np.min(p_upper))
     feasible = hi > lo and np.all(delta > 1)
-    conds.append(Condition("some p satisfies every rho_1,k > 0 and rho_2,k > 0", bool(feasible),
-                           f"needs {lo:.6g} < p < {hi:.6g}"))
-    report = BoundReport(n=n, alpha=alpha, beta=beta, eta=eta, Gamma1=gamma1_constant(b, ell),
-                         rules=[int(r) for r in rules], eta0=eta0, c1_formula=c1_formula,
-                         conditions=conds, fixes=fixes)
+    conds.append(
+        Condition(
+            "some p satisfies every rho_1,k > 0 and rho_2,k > 0",
+            bool(feasible),
+            f"needs {lo:.6g} < p < {hi:.6g}",
+        )
+    )
+    report = BoundReport(
+        n=n,
+        alpha=alpha,
+        beta=beta,
+        eta=eta,
+        Gamma1=gamma1_constant(b, ell),
+        rules=[int(r) for r in rules],
+        eta0=eta0,
+        c1_formula=c1_formula,
+        conditions=conds,
+        fixes=fixes,
+    )
     if not all(c.holds for c in conds):
         best_upper = 0.5  # max over delta of 2 (delta - 1) / delta^2, at delta = 2
         if np.any(delta <= 1):
-            fixes.append("raise every delta_k above 1 (delta_k = 2 maximises the admissible p range)")
+            fixes.append(
+                "raise every delta_k above 1 (delta_k = 2 maximises the admissible p range)"
+            )
         if hi > 0:
             need = rules / (2.0 * hi * frac_b2)
-            fixes.append("raise gamma_k above l_k / (2 p_max) with p_max = min_k 2(delta_k-1)/delta_k^2 = "
-                         f"{hi:.6g}: gamma > [{', '.join(f'{g:.4g}' for g in need)}]")
+            fixes.append(
+                "raise gamma_k above l_k / (2 p_max) with p_max = min_k 2(delta_k-1)/delta_k^2 = "
+                f"{hi:.6g}: gamma > [{', '.join(f'{g:.4g}' for g in need)}]"
+            )
         if lo < best_upper:
             fixes.append("or move every delta_k towards 2, where p_max = 0.5 (then gamma_k > l_k)")
         fixes.append("or use fewer fuzzy rules l_k (the bound needs gamma_k > l_k / (2 p))")
@@ -168,14 +205,22 @@ def theorem1(params, eta0: float = 0.5, c1_formula: str = "derived", b_max: floa
         T = np.where((om1 > 0) & (om2b > 0), settling_bound(om1, om2b, alpha, beta, eta0), np.inf)
     i = np.unravel_index(np.argmin(T), T.shape)
     if not np.isfinite(T[i]):
-        conds.append(Condition("omega_1 > 0 and omega_2_bar > 0", False, "no admissible constants found"))
+        conds.append(
+            Condition("omega_1 > 0 and omega_2_bar > 0", False, "no admissible constants found")
+        )
         return report
     report.T = float(T[i])
     report.T_limit = float(T[i] * eta0)
     report.constants = {
-        "p": float(P[i]), "b1": float(B1[i]), "b2": float(B2[i]), "c1": float(c1[i]),
-        "rho1": [float(v) for v in rho1[i]], "rho2": [float(v) for v in rho2[i]],
-        "omega1": float(om1[i]), "omega2": float(om2[i]), "omega2_bar": float(om2b[i]),
+        "p": float(P[i]),
+        "b1": float(B1[i]),
+        "b2": float(B2[i]),
+        "c1": float(c1[i]),
+        "rho1": [float(v) for v in rho1[i]],
+        "rho2": [float(v) for v in rho2[i]],
+        "omega1": float(om1[i]),
+        "omega2": float(om2[i]),
+        "omega2_bar": float(om2b[i]),
     }
     return report
 
@@ -183,14 +228,16 @@ def theorem1(params, eta0: float = 0.5, c1_formula: str = "derived", b_max: floa
 def format_report(r: BoundReport) -> str:
     """Human-readable text of a :class:`BoundReport`."""
     lines = [
-        "Theorem 1 (fixed-time settling bound), n = %d" % r.n,
+        f"Theorem 1 (fixed-time settling bound), n = {r.n}",
         f"  alpha = 2/(2-b) = {r.alpha:.6g}   beta = {r.beta:.6g}   eta = beta(2-b) = {r.eta:.6g}",
         f"  Gamma_1 (27) = {r.Gamma1:.6g}   fuzzy rules l_k = {r.rules}   c_1 formula: {r.c1_formula}",
         "  conditions:",
     ]
     lines += [f"    [{'ok' if c.holds else 'FAILS'}] {c.name}: {c.detail}" for c in r.conditions]
     if r.T is None:
-        lines.append("  No settling-time bound: the conditions above fail, so Theorem 1 gives none.")
+        lines.append(
+            "  No settling-time bound: the conditions above fail, so Theorem 1 gives none."
+        )
         lines += ["  what would fix it:"] + [f"    - {f}" for f in r.fixes]
     else:
         c = r.constants

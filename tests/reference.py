@@ -4,6 +4,14 @@ Written from the paper's equations, not from fxt_jax: it reads a parameter set i
 form (a plain dict), uses a flat state vector and scalar loops, and integrates with
 scipy's ``solve_ivp`` at tight tolerances. Nothing here imports fxt_jax.
 
+Readings of the paper it shares with the library (docs/paper-notes.md), so an agreement
+does not test these: x_{n+1} := u in the last observer (51); |v|^eta sig^(tau-2)(v) as one
+power; the finite-time comparison law with the Psi_hat and 2^(3 beta - 2) terms dropped
+from u and, by the same pattern, from the virtual controls; the observer damping k_i (a
+deviation, 0 = the paper); the open choices (Gaussian memberships, shared or grid rules,
+theta_hat(0) = 0, phi(0) = x(0)). Everything else (the recursion (15)/(20)/(30)/(44)/(52),
+the adaptive laws, the plants) is written here independently.
+
 State layout: [x (n), theta_hat_1 (l_1), ..., theta_hat_n (l_n), Psi_hat (n), phi (n),
 chi_hat, effort].
 """
@@ -24,14 +32,18 @@ def plant_terms(name, c, t, x):
     """(f(x) + d(t, x), input gain) of eq. (1) for the built-in plants, from their equations."""
     if name == "one-link-arm":
         # N q'' + M q' + m g L sin q = F, x1 = q, x2 = q'; d1 = 0.1 cos x1 sin x2, d2 = sin(0.01 t)
-        f = [0.1 * np.cos(x[0]) * np.sin(x[1]),
-             -(c["M"] * x[1] + c["m"] * c["g"] * c["L"] * np.sin(x[0])) / c["N"] + np.sin(0.01 * t)]
+        f = [
+            0.1 * np.cos(x[0]) * np.sin(x[1]),
+            -(c["M"] * x[1] + c["m"] * c["g"] * c["L"] * np.sin(x[0])) / c["N"] + np.sin(0.01 * t),
+        ]
         return np.array(f), 1.0 / c["N"]
     if name == "third-order-chain":
         a, k, e = c["a"], c["k"], c["e"]
-        f = [a * np.sin(x[0]) + e * np.sin(t),
-             -a * x[1] + a * np.sin(x[0]) * np.cos(x[1]) + e * np.cos(x[0]) * np.sin(0.5 * t),
-             -x[2] - k * np.sin(x[0]) + np.sin(0.01 * t)]
+        f = [
+            a * np.sin(x[0]) + e * np.sin(t),
+            -a * x[1] + a * np.sin(x[0]) * np.cos(x[1]) + e * np.cos(x[0]) * np.sin(0.5 * t),
+            -x[2] - k * np.sin(x[0]) + np.sin(0.01 * t),
+        ]
         return np.array(f), 1.0
     raise KeyError(name)
 
@@ -67,9 +79,9 @@ class Loop:
         x = z[:n]
         thetas, k = [], n
         for li in self.l:
-            thetas.append(z[k:k + li])
+            thetas.append(z[k : k + li])
             k += li
-        psi_hat, phi = z[k:k + n], z[k + n:k + 2 * n]
+        psi_hat, phi = z[k : k + n], z[k + n : k + 2 * n]
         return x, thetas, psi_hat, phi, z[k + 2 * n]
 
     def initial(self):
@@ -90,7 +102,9 @@ class Loop:
         for i in range(n):
             tau_i, tau_next = 1 + i * b, 1 + (i + 1) * b
             v = sig(x[i], 1 / tau_i) - sig(sigma, 1 / tau_i)
-            phi_i = fuzzy_basis(x[: i + 1], P["fuzzy"]["centers"], P["fuzzy"]["width"], P["fuzzy"]["rules"])
+            phi_i = fuzzy_basis(
+                x[: i + 1], P["fuzzy"]["centers"], P["fuzzy"]["width"], P["fuzzy"]["rules"]
+            )
             tphi = float(thetas[i] @ phi_i)
             one = 1.0 if i < n - 1 else 0.0
             new = -sig(v, tau_next) * (ell * chi + one + psi) - 0.25 * sig(v, 2 - tau_next) - tphi
@@ -112,7 +126,10 @@ class Loop:
         xnext = np.append(x[1:], u)
         dx = fd + xnext
         dx[-1] = fd[-1] + g * u
-        dtheta = [sig(v[i], 2 - (1 + (i + 1) * P["b"])) * bases[i] - P["gamma"][i] * thetas[i] for i in range(n)]
+        dtheta = [
+            sig(v[i], 2 - (1 + (i + 1) * P["b"])) * bases[i] - P["gamma"][i] * thetas[i]
+            for i in range(n)
+        ]
         e = x - phi
         dpsi = np.array(P["delta"]) * e
         dphi = xnext + tphi + psi_hat + np.array(P["observer_damping"]) * e
@@ -134,16 +151,31 @@ def simulate(P, constants, t1, dt, rtol=1e-11, atol=1e-12, method="DOP853", blow
         return blowup - np.max(np.abs(z[:-1]))
 
     escape.terminal = True
-    sol = solve_ivp(loop.rhs, (0.0, t_eval[-1]), loop.initial(), method=method, t_eval=t_eval,
-                    rtol=rtol, atol=atol, events=escape)
+    sol = solve_ivp(
+        loop.rhs,
+        (0.0, t_eval[-1]),
+        loop.initial(),
+        method=method,
+        t_eval=t_eval,
+        rtol=rtol,
+        atol=atol,
+        events=escape,
+    )
     assert sol.status in (0, 1), sol.message
     z = sol.y.T
     n = loop.n
     k = n + sum(loop.l)
     u = np.array([loop.control(zi)[0] for zi in z])
-    return {"t": sol.t, "x": z[:, :n], "psi_hat": z[:, k:k + n], "phi": z[:, k + n:k + 2 * n],
-            "chi_hat": z[:, k + 2 * n], "effort": z[:, k + 2 * n + 1], "u": u,
-            "diverged_at": float(sol.t_events[0][0]) if sol.status == 1 else None}
+    return {
+        "t": sol.t,
+        "x": z[:, :n],
+        "psi_hat": z[:, k : k + n],
+        "phi": z[:, k + n : k + 2 * n],
+        "chi_hat": z[:, k + 2 * n],
+        "effort": z[:, k + 2 * n + 1],
+        "u": u,
+        "diverged_at": float(sol.t_events[0][0]) if sol.status == 1 else None,
+    }
 
 
 def settling(ref, t1, eps=0.02):

@@ -29,24 +29,55 @@ def test_help_texts_explain_themselves(capsys):
 
 def test_simulate_writes_npz_metrics_and_plot(tmp_path, capsys):
     out = tmp_path / "sim"
-    rc, stdout, _ = run(["simulate", "--preset", "paper-case1", "--set", "observer_damping=2.8284,2.8284",
-                         "--t1", "5", "--out", str(out)], capsys)
+    rc, stdout, _ = run(
+        [
+            "simulate",
+            "--preset",
+            "paper-case1",
+            "--set",
+            "observer_damping=2.8284,2.8284",
+            "--t1",
+            "5",
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
     assert rc == 0 and "settled" in stdout
     data = np.load(out / "trajectory.npz")
     assert data["x"].shape == (5001, 2) and {"t", "u", "chi_hat", "psi_hat"} <= set(data.files)
     m = json.loads((out / "metrics.json").read_text())
     assert m["metrics"]["status"] == "settled" and m["metrics"]["settling_time"] < 4.0
-    assert set(m["metrics"]) >= {"settling_time", "effort", "peak_u", "status", "final_abs", "tail_max"}
+    assert set(m["metrics"]) >= {
+        "settling_time",
+        "effort",
+        "peak_u",
+        "status",
+        "final_abs",
+        "tail_max",
+    }
     assert (out / "trajectory.png").stat().st_size > 10_000
 
 
 def test_simulate_params_file_and_controller_override(tmp_path, capsys):
-    from fxt_jax.params import save_json
+    from fxt_jax.paramfile import save_json
 
     f = tmp_path / "p.json"
     save_json(presets.get("paper-case2-damped"), f, provenance={"note": "test"})
-    rc, stdout, _ = run(["simulate", "--params", str(f), "--controller", "finite-time", "--t1", "2",
-                         "--out", str(tmp_path / "o")], capsys)
+    rc, stdout, _ = run(
+        [
+            "simulate",
+            "--params",
+            str(f),
+            "--controller",
+            "finite-time",
+            "--t1",
+            "2",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capsys,
+    )
     assert rc == 0
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["params"]["controller"] == "finite-time"
@@ -54,8 +85,24 @@ def test_simulate_params_file_and_controller_override(tmp_path, capsys):
 
 def test_simulate_float32_in_a_subprocess(tmp_path):
     out = tmp_path / "f32"
-    r = subprocess.run([sys.executable, "-m", "fxt_jax.cli", "simulate", "--preset", "paper-case1-damped",
-                        "--t1", "1", "--dtype", "float32", "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fxt_jax.cli",
+            "simulate",
+            "--preset",
+            "paper-case1-damped",
+            "--t1",
+            "1",
+            "--dtype",
+            "float32",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     assert np.load(out / "trajectory.npz")["x"].dtype == np.float32
 

@@ -8,7 +8,9 @@ def test_configure_adds_device_count_and_keeps_user_flags(monkeypatch):
     flags = hostconfig.configure(3)
     assert flags.startswith("--xla_cpu_enable_fast_math=false")
     assert "--xla_force_host_platform_device_count=3" in flags
-    assert hostconfig.configure(5) == flags  # idempotent: nothing added twice, the first count stays
+    assert (
+        hostconfig.configure(5) == flags
+    )  # idempotent: nothing added twice, the first count stays
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     assert "device_count=3" not in hostconfig.configure(3)
 

@@ -8,13 +8,16 @@ import textwrap
 
 import numpy as np
 import pytest
-
 import reference
-from fxt_jax import params as fparams
-from fxt_jax import presets
+
+from fxt_jax import presets, schema
+from fxt_jax.batch import run_batch
 from fxt_jax.cli import main
-from fxt_jax.metrics import STATUS_NAMES
-from fxt_jax.montecarlo import Sampling, montecarlo, run_batch, sample_initial_states, statistics, verdict
+from fxt_jax.metrics import STATUS_NAMES, Status
+from fxt_jax.montecarlo import montecarlo
+from fxt_jax.options import SimOptions
+from fxt_jax.sampling import Sampling, sample_initial_states
+from fxt_jax.verdict import statistics, verdict
 
 P = presets.get("paper-case1-damped")
 
@@ -33,8 +36,9 @@ def test_samplers_shapes_ranges_and_reproducibility(tmp_path):
     assert grid.shape == (25, 2) and set(np.unique(grid)) == {-1.0, -0.5, 0.0, 0.5, 1.0}
     csv = tmp_path / "x0.csv"
     csv.write_text("# x1, x2\n0.1, 0.2\n-0.3, 0.4\n")
-    np.testing.assert_array_equal(sample_initial_states(Sampling("file", path=str(csv)), 2, 0, 0),
-                                  [[0.1, 0.2], [-0.3, 0.4]])
+    np.testing.assert_array_equal(
+        sample_initial_states(Sampling("file", path=str(csv)), 2, 0, 0), [[0.1, 0.2], [-0.3, 0.4]]
+    )
     npy = tmp_path / "x0.npy"
     np.save(npy, np.ones((3, 2)))
     assert sample_initial_states(Sampling("file", path=str(npy)), 2, 0, 0).shape == (3, 2)
@@ -45,11 +49,13 @@ def test_samplers_shapes_ranges_and_reproducibility(tmp_path):
 def test_statuses_and_settling_times_agree_with_independent_reference():
     """Initial states drawn here at random, never looked at while writing the library."""
     x0s = sample_initial_states(Sampling("box", 3.0), 2, 6, seed=2024)
-    res = run_batch(P, x0s, t1=10.0, dt=1e-3)
-    d = fparams.to_dict(P)
+    res = run_batch(P, x0s, SimOptions(t1=10.0, dt=1e-3))
+    d = schema.to_dict(P)
     statuses = []
     for i, x0 in enumerate(x0s):
-        ref = reference.simulate({**d, "x0": list(x0)}, d["plant_constants"], 10.0, 1e-3, rtol=1e-9, atol=1e-10)
+        ref = reference.simulate(
+            {**d, "x0": list(x0)}, d["plant_constants"], 10.0, 1e-3, rtol=1e-9, atol=1e-10
+        )
         status, t_settle = reference.settling(ref, 10.0)
         statuses.append(status)
         assert STATUS_NAMES[res["status"][i]] == status, f"x0 = {x0}"
@@ -62,30 +68,44 @@ def test_statuses_and_settling_times_agree_with_independent_reference():
 
 def test_results_do_not_depend_on_chunk_size():
     x0s = sample_initial_states(Sampling("box", 2.5), 2, 37, seed=5)
-    a = run_batch(P, x0s, t1=3.0, dt=1e-3, chunk=64)
-    b = run_batch(P, x0s, t1=3.0, dt=1e-3, chunk=8)
+    a = run_batch(P, x0s, SimOptions(t1=3.0), chunk=64)
+    b = run_batch(P, x0s, SimOptions(t1=3.0), chunk=8)
     np.testing.assert_array_equal(a["status"], b["status"])
     for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs"):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=0)
 
 
 def test_segments_drop_diverged_samples_without_changing_any_result():
-    from fxt_jax.montecarlo import segments
+    from fxt_jax.batch import segments
 
     assert segments(10, 4) == [(0, 4), (4, 4), (8, 2)] and segments(5, 50) == [(0, 5)]
     x0s = sample_initial_states(Sampling("box", 3.0), 2, 24, seed=8)
-    one = run_batch(P, x0s, t1=2.0, dt=1e-3, segment=2000)  # one uninterrupted scan
-    many = run_batch(P, x0s, t1=2.0, dt=1e-3, segment=170, chunk=8)  # 12 segments, the last shorter
-    diverged = one["status"] == 2
+    one = run_batch(P, x0s, SimOptions(t1=2.0), segment=2000)  # one uninterrupted scan
+    many = run_batch(
+        P, x0s, SimOptions(t1=2.0), segment=170, chunk=8
+    )  # 12 segments, the last shorter
+    diverged = one["status"] == Status.DIVERGED
     assert diverged.any() and not diverged.all()
     for key in ("status", "settling_time", "t_fail", "runaway"):  # decisions: exactly the same
         np.testing.assert_array_equal(one[key], many[key])
-    for key in ("effort", "peak_u", "final_abs", "tail_max"):  # a sample's vector lane may move: rounding
+    for key in (
+        "effort",
+        "peak_u",
+        "final_abs",
+        "tail_max",
+    ):  # a sample's vector lane may move: rounding
         np.testing.assert_allclose(one[key], many[key], rtol=1e-12, atol=0)
     # a diverged sample costs at most the segment it failed in
-    failed_step = np.where(diverged, np.rint(np.where(diverged, one["t_fail"], 0) / 1e-3), 0)  # t_fail = (k + 1) dt
+    failed_step = np.where(
+        diverged, np.rint(np.where(diverged, one["t_fail"], 0) / 1e-3), 0
+    )  # t_fail = (k + 1) dt
     cost = np.where(diverged, np.ceil(failed_step / 170) * 170, 2000).astype(int)
-    assert many["steps_simulated"] == np.minimum(cost, 2000).sum() < one["steps_simulated"] == 24 * 2000
+    assert (
+        many["steps_simulated"]
+        == np.minimum(cost, 2000).sum()
+        < one["steps_simulated"]
+        == 24 * 2000
+    )
 
 
 def test_two_forced_host_devices_equal_one_device(tmp_path):
@@ -95,38 +115,58 @@ def test_two_forced_host_devices_equal_one_device(tmp_path):
         jax.config.update("jax_enable_x64", True)
         import numpy as np
         from fxt_jax import presets
-        from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states
+        from fxt_jax.batch import run_batch
+        from fxt_jax.options import SimOptions
+        from fxt_jax.sampling import Sampling, sample_initial_states
         assert len(jax.devices()) == 2, jax.devices()
         p = presets.get("paper-case1-damped")
         x0s = sample_initial_states(Sampling("box", 2.5), 2, 21, seed=9)
-        two = run_batch(p, x0s, t1=3.0, dt=1e-3, chunk=8)
-        one = run_batch(p, x0s, t1=3.0, dt=1e-3, chunk=8, devices=jax.devices()[:1])
+        two = run_batch(p, x0s, SimOptions(t1=3.0), chunk=8)
+        one = run_batch(p, x0s, SimOptions(t1=3.0), chunk=8, devices=jax.devices()[:1])
         keys = ("status", "settling_time", "effort", "peak_u", "t_fail", "final_abs")
         json.dump({"devices": two["devices"], **{k: [np.asarray(two[k]).tolist(), np.asarray(one[k]).tolist()] for k in keys}}, sys.stdout)
     """)
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    env = {
+        **os.environ,
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+        "JAX_PLATFORMS": "cpu",
+    }
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert len(out["devices"]) == 2
     for key in ("status", "settling_time", "effort", "peak_u", "t_fail", "final_abs"):
         two, one = out[key]
-        np.testing.assert_allclose(np.asarray(two, float), np.asarray(one, float), rtol=1e-12, atol=0, err_msg=key)
+        np.testing.assert_allclose(
+            np.asarray(two, float), np.asarray(one, float), rtol=1e-12, atol=0, err_msg=key
+        )
 
 
 def test_statistics_and_verdict_use_only_settled_samples():
     res = {
-        "status": np.array([0, 0, 2, 1, 0]), "settling_time": np.array([1.0, 2.0, 10.0, 10.0, 3.0]),
-        "effort": np.array([1.0, 2.0, 1e9, 5.0, 3.0]), "peak_u": np.ones(5), "t_fail": np.array([np.inf, np.inf, 0.1, np.inf, np.inf]),
-        "final_abs": np.zeros((5, 2)), "runaway": np.array([-1, -1, 2, -1, -1]),
+        "status": np.array([0, 0, 2, 1, 0]),
+        "settling_time": np.array([1.0, 2.0, 10.0, 10.0, 3.0]),
+        "effort": np.array([1.0, 2.0, 1e9, 5.0, 3.0]),
+        "peak_u": np.ones(5),
+        "t_fail": np.array([np.inf, np.inf, 0.1, np.inf, np.inf]),
+        "final_abs": np.zeros((5, 2)),
+        "runaway": np.array([-1, -1, 2, -1, -1]),
     }
     s = statistics(res)
     assert s["counts"] == {"settled": 3, "not_settled": 1, "diverged": 1}
-    assert s["settling_time"]["max"] == 3.0 and s["effort"]["max"] == 3.0 and s["runaway"] == {"chi_hat": 1}
+    assert (
+        s["settling_time"]["max"] == 3.0
+        and s["effort"]["max"] == 3.0
+        and s["runaway"] == {"chi_hat": 1}
+    )
     x0s = np.array([[0.1, 0], [0.5, 0], [3.0, 0], [2.0, 0], [1.0, 0]])
     v = verdict(x0s, res, n_bins=3)
     assert v["kind"] == "not stable beyond a radius" and v["failure_radius"] == 2.0
-    flat = {**res, "status": np.zeros(5, int), "settling_time": np.array([3.0, 3.1, 3.05, 2.9, 3.0])}
+    flat = {
+        **res,
+        "status": np.zeros(5, int),
+        "settling_time": np.array([3.0, 3.1, 3.05, 2.9, 3.0]),
+    }
     assert verdict(x0s, flat, n_bins=3)["kind"] == "bounded and flat"
     grow = {**flat, "settling_time": np.array([1.0, 1.2, 6.0, 4.0, 2.0])}
     assert verdict(x0s, grow, n_bins=3)["kind"] == "growing"
@@ -134,14 +174,16 @@ def test_statistics_and_verdict_use_only_settled_samples():
 
 def test_plant_factors_change_results_and_are_validated():
     x0s = np.array([[0.5, -1.5]] * 3)
-    res = run_batch(P, x0s, t1=2.0, dt=1e-3, plant_factors={"m": np.array([0.8, 1.0, 1.2])})
+    res = run_batch(P, x0s, SimOptions(t1=2.0), plant_factors={"m": np.array([0.8, 1.0, 1.2])})
     assert len(set(np.round(res["effort"], 9))) == 3
-    with pytest.raises(ValueError, match="plant factor"):
-        run_batch(P, x0s, t1=2.0, dt=1e-3, plant_factors={"q": np.ones(3)})
+    with pytest.raises(ValueError, match="plant_factors"):
+        run_batch(P, x0s, SimOptions(t1=2.0), plant_factors={"q": np.ones(3)})
 
 
 def test_library_call_with_finite_time_comparison():
-    out = montecarlo(P, Sampling("box", 0.5), count=8, t1=5.0, compare_finite_time=True)
+    out = montecarlo(
+        P, Sampling("box", 0.5), count=8, options=SimOptions(t1=5.0), compare_finite_time=True
+    )
     assert set(out) >= {"x0", "fixed-time", "finite-time", "theory", "sampling"}
     assert out["fixed-time"]["summary"]["counts"]["settled"] == 8
     assert out["theory"]["T"] is None and out["theory"]["failing"]
@@ -149,25 +191,51 @@ def test_library_call_with_finite_time_comparison():
 
 def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
     out = tmp_path / "mc"
-    rc = main(["montecarlo", "--preset", "paper-case1-damped", "--grid", "2.5,4", "--t1", "3",
-               "--compare-finite-time", "--chunk", "8", "--out", str(out)])
+    rc = main(
+        [
+            "montecarlo",
+            "--preset",
+            "paper-case1-damped",
+            "--grid",
+            "2.5,4",
+            "--t1",
+            "3",
+            "--compare-finite-time",
+            "--chunk",
+            "8",
+            "--out",
+            str(out),
+        ]
+    )
     stdout = capsys.readouterr().out
     assert rc == 0 and "verdict" in stdout and "samples" in stdout
     data = np.load(out / "samples.npz")
     assert data["x0"].shape == (16, 2) and set(data["status"]) <= set(STATUS_NAMES)
     assert {"settling_time", "effort", "finite_time_status"} <= set(data.files)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["fixed-time"]["counts"]["settled"] + summary["fixed-time"]["counts"]["diverged"] + \
-        summary["fixed-time"]["counts"]["not_settled"] == 16
+    assert (
+        summary["fixed-time"]["counts"]["settled"]
+        + summary["fixed-time"]["counts"]["diverged"]
+        + summary["fixed-time"]["counts"]["not_settled"]
+        == 16
+    )
     assert "verdict" in summary["fixed-time"] and summary["fixed-time"]["devices"]
     assert (out / "region.png").exists() and (out / "settling_vs_norm.png").exists()
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["--box", "-1"], "--box"), (["--grid", "2"], "--grid"), (["--grid", "2,1"], "--grid"),
-    (["--ball", "3,1"], "--ball"), (["--x0-file", "/nope.csv"], "cannot read"), (["--n", "0"], "--n"),
-    (["--perturb", "q=0.1"], "--perturb"), (["--perturb", "m=1.5"], "spread"),
-])
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--box", "-1"], "--box"),
+        (["--grid", "2"], "--grid"),
+        (["--grid", "2,1"], "--grid"),
+        (["--ball", "3,1"], "--ball"),
+        (["--x0-file", "/nope.csv"], "cannot read"),
+        (["--n", "0"], "--n"),
+        (["--perturb", "q=0.1"], "--perturb"),
+        (["--perturb", "m=1.5"], "spread"),
+    ],
+)
 def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
     out = tmp_path / "never"
     rc = main(["montecarlo", "--preset", "paper-case1-damped", *argv, "--out", str(out)])
@@ -176,19 +244,112 @@ def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
 
 
 def test_balanced_chunk_limits_padding():
-    from fxt_jax.montecarlo import balanced_chunk
+    from fxt_jax.batch import balanced_chunk
 
     assert balanced_chunk(10_000, 4096, 2) == 3334  # 3 calls of 3334, not 3 of 4096
-    assert balanced_chunk(37, 64, 1) == 37 and balanced_chunk(5, 8, 2) == 6 and balanced_chunk(1, 4096, 2) == 2
+    assert (
+        balanced_chunk(37, 64, 1) == 37
+        and balanced_chunk(5, 8, 2) == 6
+        and balanced_chunk(1, 4096, 2) == 2
+    )
 
 
 def test_run_batch_compiles_once_per_shape():
-    from fxt_jax import montecarlo as mc
+    from fxt_jax import batch as mc
 
     x0s = sample_initial_states(Sampling("box", 3.0), 2, 20, seed=3)
-    run_batch(P, x0s, t1=0.5, dt=1e-3, chunk=8, segment=100)
+    run_batch(P, x0s, SimOptions(t1=0.5), chunk=8, segment=100)
     sizes = [f._cache_size() for f in (mc._batch_start, mc._batch_advance, mc._batch_finish)]
     assert min(sizes) >= 1
     other = sample_initial_states(Sampling("box", 1.0), 2, 20, seed=4)
-    run_batch(P.replace(psi=np.float64(0.3), delta=np.array([3.0, 4.0])), other, t1=0.5, dt=1e-3, chunk=8, segment=100)
-    assert [f._cache_size() for f in (mc._batch_start, mc._batch_advance, mc._batch_finish)] == sizes
+    run_batch(
+        P.replace(psi=np.float64(0.3), delta=np.array([3.0, 4.0])),
+        other,
+        SimOptions(t1=0.5),
+        chunk=8,
+        segment=100,
+    )
+    assert [
+        f._cache_size() for f in (mc._batch_start, mc._batch_advance, mc._batch_finish)
+    ] == sizes
+
+
+def test_float32_run_batch_matches_float64_statuses():
+    x0s = sample_initial_states(Sampling("box", 2.0), 2, 12, seed=21)
+    r64 = run_batch(P, x0s, SimOptions(t1=4.0))
+    r32 = run_batch(P, x0s, SimOptions(t1=4.0, dtype="float32"))
+    assert r32["settling_time"].dtype == np.float32 and r64["settling_time"].dtype == np.float64
+    np.testing.assert_array_equal(r32["status"], r64["status"])
+    settled = r64["status"] == Status.SETTLED
+    assert settled.sum() >= 6
+    np.testing.assert_allclose(
+        r32["settling_time"][settled], r64["settling_time"][settled], atol=0.02
+    )
+
+
+def test_order_three_plant_through_run_batch_equals_single_rollouts():
+    from fxt_jax.simulation import rollout
+
+    p3 = presets.get("chain3")
+    x0s = sample_initial_states(Sampling("box", 0.3), 3, 5, seed=2)
+    res = run_batch(p3, x0s, SimOptions(t1=0.5), chunk=4, segment=200)
+    assert res["final_abs"].shape == (5, 3)
+    for i, x0 in enumerate(x0s):
+        one = rollout(p3.replace(x0=x0), SimOptions(t1=0.5)).summary
+        assert int(one.status) == res["status"][i]
+        np.testing.assert_allclose(np.asarray(one.final_abs), res["final_abs"][i], rtol=1e-12)
+
+
+def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
+    out = tmp_path / "ball"
+    assert (
+        main(
+            [
+                "montecarlo",
+                "--preset",
+                "paper-case1-damped",
+                "--ball",
+                "0.5,1.0",
+                "--n",
+                "6",
+                "--t1",
+                "2",
+                "--perturb",
+                "m=0.2,L=0.1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    data = np.load(out / "samples.npz")
+    norms = np.linalg.norm(data["x0"], axis=1)
+    assert norms.min() >= 0.5 - 1e-12 and norms.max() <= 1.0 + 1e-12
+    assert np.all(np.abs(data["factor_m"] - 1) <= 0.2) and np.all(
+        np.abs(data["factor_L"] - 1) <= 0.1
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["perturb"] == {"m": 0.2, "L": 0.1} and summary["sampling"]["kind"] == "ball"
+    csv = tmp_path / "x0.csv"
+    csv.write_text("# x1, x2\n0.1, 0.2\n-0.3, 0.4\n0.5, -1.5\n")
+    out2 = tmp_path / "file"
+    assert (
+        main(
+            [
+                "montecarlo",
+                "--preset",
+                "paper-case1-damped",
+                "--x0-file",
+                str(csv),
+                "--t1",
+                "5",
+                "--out",
+                str(out2),
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    data = np.load(out2 / "samples.npz")
+    np.testing.assert_array_equal(data["x0"], [[0.1, 0.2], [-0.3, 0.4], [0.5, -1.5]])
+    assert list(data["status"]) == ["settled"] * 3

@@ -3,12 +3,12 @@
 import itertools
 
 import jax
-from jax.test_util import check_grads
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jax.test_util import check_grads
 
 from fxt_jax import fuzzy
 from fxt_jax.numerics import sig
@@ -19,7 +19,9 @@ from fxt_jax.numerics import sig
 @settings(max_examples=200, deadline=None)
 def test_sig_value_matches_definition(x, a):
     expected = np.sign(x) * abs(x) ** a
-    assert float(sig(jnp.float64(x), jnp.float64(a))) == pytest.approx(expected, rel=1e-12, abs=1e-300)
+    assert float(sig(jnp.float64(x), jnp.float64(a))) == pytest.approx(
+        expected, rel=1e-12, abs=1e-300
+    )
 
 
 @pytest.mark.parametrize("a,expected", [(0.2, 0.0), (0.5, 0.0), (1.0, 1.0), (1.4, 0.0), (2.5, 0.0)])
@@ -32,7 +34,9 @@ def test_sig_gradient_at_zero_is_finite_and_documented(a, expected):
 def test_sig_gradient_away_from_zero_matches_analytic():
     x, a = -0.7, 0.6
     assert float(jax.grad(sig)(x, a)) == pytest.approx(a * abs(x) ** (a - 1))
-    assert float(jax.grad(sig, argnums=1)(x, a)) == pytest.approx(np.sign(x) * abs(x) ** a * np.log(abs(x)))
+    assert float(jax.grad(sig, argnums=1)(x, a)) == pytest.approx(
+        np.sign(x) * abs(x) ** a * np.log(abs(x))
+    )
     check_grads(lambda z: sig(z, 0.6), (x,), order=2, modes=("fwd", "rev"))
 
 
@@ -44,7 +48,11 @@ def test_basis_equals_printed_ratio_of_products(rules):
     x = jnp.array([0.3, -1.2])
     got = fuzzy.basis(x, CENTERS, 1.0, rules)
     mu = np.exp(-((np.asarray(x)[:, None] - np.asarray(CENTERS)[None, :]) ** 2) / 2)
-    combos = [[k, k] for k in range(5)] if rules == "shared" else list(itertools.product(range(5), repeat=2))
+    combos = (
+        [[k, k] for k in range(5)]
+        if rules == "shared"
+        else list(itertools.product(range(5), repeat=2))
+    )
     firing = np.array([mu[0, a] * mu[1, b] for a, b in combos])
     np.testing.assert_allclose(got, firing / firing.sum(), rtol=1e-12)
     assert got.shape == (fuzzy.rule_count(2, 5, rules),)
@@ -55,7 +63,9 @@ def test_basis_finite_far_from_centres_and_sums_to_one():
         phi = fuzzy.basis(jnp.array(x), CENTERS, 1.0, "shared")
         assert np.all(np.isfinite(phi)) and float(jnp.sum(phi)) == pytest.approx(1.0)
         assert float(jnp.dot(phi, phi)) <= 1.0  # the property phi^T phi <= 1 used in (26)
-    g = jax.grad(lambda x: fuzzy.output(jnp.arange(5.0), x, CENTERS, 1.0, "shared"))(jnp.array([1e3, -2e3]))
+    g = jax.grad(lambda x: fuzzy.output(jnp.arange(5.0), x, CENTERS, 1.0, "shared"))(
+        jnp.array([1e3, -2e3])
+    )
     assert np.all(np.isfinite(g))
 
 

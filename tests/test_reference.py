@@ -9,10 +9,9 @@ gives 3.5e-6. So 1e-5 is checked at 5e-4, and dt = 1e-3 at 2.5e-5.
 
 import numpy as np
 import pytest
-
 import reference
-from fxt_jax import params as fparams
-from fxt_jax import presets
+
+from fxt_jax import presets, schema
 from fxt_jax.simulation import simulate
 
 CASES = [
@@ -26,10 +25,12 @@ CASES = [
 
 
 def _compare(p, t1, dt=5e-4, tol_x=1e-5, grid=1e-3):
-    d = fparams.to_dict(p)
+    d = schema.to_dict(p)
     ref = reference.simulate(d, d["plant_constants"], t1, grid)
     traj = simulate(p, t1=t1, dt=dt)
-    assert int(traj.summary.status) != 2, "reference comparison needs a trajectory that does not diverge"
+    assert int(traj.summary.status) != 2, (
+        "reference comparison needs a trajectory that does not diverge"
+    )
     every = int(round(grid / dt))
     traj = type(traj)(*(np.asarray(a)[::every] for a in traj[:-1]), traj.summary)
     np.testing.assert_allclose(np.asarray(traj.t), ref["t"], atol=1e-9)
@@ -38,7 +39,13 @@ def _compare(p, t1, dt=5e-4, tol_x=1e-5, grid=1e-3):
     scale = lambda a: max(1.0, float(np.max(np.abs(a))))  # noqa: E731
     # u = sigma_{n+1} has an unbounded derivative where vartheta_n crosses 0 (sig^tau with
     # tau < 1), so state differences of 1e-6 show up in u amplified: a looser bound there.
-    for key, tol in (("chi_hat", 2e-4), ("psi_hat", 2e-4), ("phi", 2e-4), ("effort", 2e-4), ("u", 1e-3)):
+    for key, tol in (
+        ("chi_hat", 2e-4),
+        ("psi_hat", 2e-4),
+        ("phi", 2e-4),
+        ("effort", 2e-4),
+        ("u", 1e-3),
+    ):
         err = np.max(np.abs(np.asarray(getattr(traj, key)) - ref[key])) / scale(ref[key])
         assert err < tol, f"{key}: relative max error {err:.3e}"
 
@@ -49,7 +56,9 @@ def test_paper_cases_match_reference_over_20s(name, controller):
 
 
 def test_default_step_is_within_2p5e5_of_reference():
-    _compare(presets.get("paper-case2").replace(controller="finite-time"), t1=20.0, dt=1e-3, tol_x=2.5e-5)
+    _compare(
+        presets.get("paper-case2").replace(controller="finite-time"), t1=20.0, dt=1e-3, tol_x=2.5e-5
+    )
 
 
 def test_third_order_plant_matches_reference():
@@ -59,7 +68,7 @@ def test_third_order_plant_matches_reference():
 def test_grid_rules_and_other_fuzzy_settings_match_reference():
     d = presets.as_dict("paper-case1-damped")
     d["fuzzy"] = {"centers": [-1.5, 0.0, 1.5], "width": 0.8, "rules": "grid"}
-    _compare(fparams.from_dict(d), t1=5.0)
+    _compare(schema.from_dict(d), t1=5.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -68,13 +77,24 @@ def test_random_unseen_parameters_match_reference(seed):
     rng = np.random.default_rng(1000 + seed)
     d = presets.as_dict("paper-case1")
     d.update(
-        psi=float(rng.uniform(0.03, 0.5)), ell=float(rng.uniform(0.2, 1.0)), mu=float(rng.uniform(2, 20)),
-        b=float(rng.uniform(-0.45, -0.1)), beta=float(rng.uniform(1.05, 1.5)),
-        gamma=rng.uniform(0.5, 3, 2).tolist(), delta=rng.uniform(1, 4, 2).tolist(),
-        observer_damping=rng.uniform(0, 3, 2).tolist(), chi_hat0=float(rng.uniform(0, 0.1)),
-        x0=rng.uniform(-0.8, 0.8, 2).tolist(), psi_hat0=rng.uniform(-0.2, 0.2, 2).tolist(),
-        plant_constants={"N": float(rng.uniform(0.8, 1.2)), "M": float(rng.uniform(0.5, 1.5)),
-                         "m": float(rng.uniform(0.8, 1.2)), "g": 9.81, "L": float(rng.uniform(0.8, 1.2))},
+        psi=float(rng.uniform(0.03, 0.5)),
+        ell=float(rng.uniform(0.2, 1.0)),
+        mu=float(rng.uniform(2, 20)),
+        b=float(rng.uniform(-0.45, -0.1)),
+        beta=float(rng.uniform(1.05, 1.5)),
+        gamma=rng.uniform(0.5, 3, 2).tolist(),
+        delta=rng.uniform(1, 4, 2).tolist(),
+        observer_damping=rng.uniform(0, 3, 2).tolist(),
+        chi_hat0=float(rng.uniform(0, 0.1)),
+        x0=rng.uniform(-0.8, 0.8, 2).tolist(),
+        psi_hat0=rng.uniform(-0.2, 0.2, 2).tolist(),
+        plant_constants={
+            "N": float(rng.uniform(0.8, 1.2)),
+            "M": float(rng.uniform(0.5, 1.5)),
+            "m": float(rng.uniform(0.8, 1.2)),
+            "g": 9.81,
+            "L": float(rng.uniform(0.8, 1.2)),
+        },
     )
     d["controller"] = ["fixed-time", "finite-time"][seed % 2]
-    _compare(fparams.from_dict(d), t1=5.0)
+    _compare(schema.from_dict(d), t1=5.0)

@@ -10,7 +10,8 @@ from fxt_jax import presets
 from fxt_jax import simulation as sim
 from fxt_jax.closed_loop import initial_state
 from fxt_jax.controller import control
-from fxt_jax.metrics import DIVERGED, SETTLED, summary_to_dict
+from fxt_jax.metrics import Status, summary_to_dict
+from fxt_jax.options import SimOptions, n_steps_for
 
 BASE = presets.get("paper-case1-damped")
 
@@ -24,7 +25,13 @@ def test_check_grads_fwd_rev_finite_differences_on_short_horizon():
     def f(psi, ell, b, delta, x0):
         return _scalar_of(BASE.replace(psi=psi, ell=ell, b=b, delta=delta, x0=x0))
 
-    args = (jnp.float64(1 / 16), jnp.float64(0.5), jnp.float64(-2 / 7), jnp.array([2.0, 2.0]), jnp.array([0.5, -1.5]))
+    args = (
+        jnp.float64(1 / 16),
+        jnp.float64(0.5),
+        jnp.float64(-2 / 7),
+        jnp.array([2.0, 2.0]),
+        jnp.array([0.5, -1.5]),
+    )
     check_grads(f, args, order=1, modes=("fwd", "rev"), eps=1e-6, atol=1e-5, rtol=1e-5)
 
 
@@ -32,7 +39,9 @@ def test_grad_of_whole_param_set_is_finite_and_nonzero():
     g = jax.grad(_scalar_of)(BASE)
     leaves = jax.tree_util.tree_leaves(g)
     assert all(np.all(np.isfinite(np.asarray(leaf))) for leaf in leaves)
-    assert float(jnp.abs(g.psi)) > 0 and float(jnp.linalg.norm(g.x0)) > 0 and float(jnp.abs(g.b)) > 0
+    assert (
+        float(jnp.abs(g.psi)) > 0 and float(jnp.linalg.norm(g.x0)) > 0 and float(jnp.abs(g.b)) > 0
+    )
 
 
 def _all_finite(tree):
@@ -42,7 +51,9 @@ def _all_finite(tree):
 def test_gradients_finite_at_state_exactly_zero():
     p = BASE.replace(x0=np.zeros(2))
     assert _all_finite(jax.grad(_scalar_of)(p))
-    assert _all_finite(jax.jacfwd(lambda x0: sim.simulate(BASE.replace(x0=x0), 0.05, 1e-3).x[-1])(jnp.zeros(2)))
+    assert _all_finite(
+        jax.jacfwd(lambda x0: sim.simulate(BASE.replace(x0=x0), 0.05, 1e-3).x[-1])(jnp.zeros(2))
+    )
 
 
 def test_gradients_finite_when_an_error_variable_is_exactly_zero():
@@ -68,7 +79,9 @@ def test_vmap_over_parameters_equals_loop():
     psis = jnp.array([0.05, 0.1, 0.3])
     batched = jax.vmap(lambda psi: sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1])(psis)
     for i, psi in enumerate(psis):
-        np.testing.assert_allclose(batched[i], sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1], rtol=1e-12)
+        np.testing.assert_allclose(
+            batched[i], sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1], rtol=1e-12
+        )
 
 
 def test_jit_equals_no_jit():
@@ -82,35 +95,51 @@ def test_jit_equals_no_jit():
 def test_float32_close_to_float64_and_dtype_preserved():
     t64 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float64)
     t32 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float32)
-    assert t32.x.dtype == jnp.float32 and t64.x.dtype == jnp.float64 and t32.summary.effort.dtype == jnp.float32
+    assert (
+        t32.x.dtype == jnp.float32
+        and t64.x.dtype == jnp.float64
+        and t32.summary.effort.dtype == jnp.float32
+    )
     assert np.max(np.abs(np.asarray(t32.x, np.float64) - np.asarray(t64.x))) < 1e-3
-    assert int(t32.summary.status) == int(t64.summary.status) == SETTLED
+    assert int(t32.summary.status) == int(t64.summary.status) == Status.SETTLED
     assert abs(float(t32.summary.settling_time) - float(t64.summary.settling_time)) < 0.05
 
 
 def test_no_retracing_for_same_shape_new_values():
     sim.summarize(BASE, 0.5, 1e-3)
     before = sim.TRACE_COUNT["rollout"]
-    sim.summarize(BASE.replace(psi=np.float64(0.2), x0=np.array([0.1, 0.2])), 0.5, 2e-3 / 2)
+    sim.summarize(
+        BASE.replace(psi=np.float64(0.2), x0=np.array([0.1, 0.2])), 1.0, 2e-3
+    )  # new dt, same 500 steps
     sim.summarize(presets.get("paper-case2-damped"), 0.5, 1e-3)
     assert sim.TRACE_COUNT["rollout"] == before
     sim.summarize(BASE, 0.6, 1e-3)  # another number of steps is another shape
     assert sim.TRACE_COUNT["rollout"] == before + 1
 
 
-def test_euler_integrator_runs_and_is_first_order_close():
-    rk = sim.simulate(BASE, 1.0, 1e-4)
-    eu = sim.simulate(BASE, 1.0, 1e-4, integrator="euler")
-    assert np.max(np.abs(np.asarray(eu.x) - np.asarray(rk.x))) < 5e-3
+def test_integrators_converge_at_their_order():
+    # over the first 0.2 s, against RK4 at 1.25e-4. RK4 measures ~2.8, not 4: the fractional
+    # powers sig^a with a < 2 limit the vector field's smoothness (docs/paper-notes.md)
+    ref = np.asarray(sim.simulate(BASE, 0.2, 1.25e-4).x[-1])
+
+    def error(integrator, dt):
+        return np.max(
+            np.abs(np.asarray(sim.simulate(BASE, 0.2, dt, integrator=integrator).x[-1]) - ref)
+        )
+
+    euler_order = np.log2(error("euler", 2e-3) / error("euler", 1e-3))
+    rk4_order = np.log2(error("rk4", 4e-3) / error("rk4", 2e-3))
+    assert 0.8 < euler_order < 1.2, euler_order
+    assert rk4_order > 2.5 and rk4_order > euler_order + 1.5, (rk4_order, euler_order)
     with pytest.raises(ValueError, match="integrator"):
         sim.simulate(BASE, 1.0, 1e-3, integrator="rk45")
 
 
 def test_bad_horizon_is_an_error():
     with pytest.raises(ValueError, match="does not divide"):
-        sim.n_steps_for(1.0, 0.3)
+        n_steps_for(1.0, 0.3)
     with pytest.raises(ValueError, match="positive"):
-        sim.n_steps_for(1.0, 0.0)
+        n_steps_for(1.0, 0.0)
 
 
 def test_divergence_is_detected_reported_and_kept_out_of_gradients():
@@ -124,9 +153,13 @@ def test_divergence_is_detected_reported_and_kept_out_of_gradients():
     assert _all_finite(g)
     # a batch with a diverged sample still has a finite gradient
     x0s = jnp.array([[2.0, 2.0], [0.5, -1.5]])
-    gb = jax.grad(lambda psi: jnp.sum(jax.vmap(lambda x0: sim.summarize(p.replace(psi=psi, x0=x0), 1.0, 1e-3).effort)(x0s)))(p.psi)
+    gb = jax.grad(
+        lambda psi: jnp.sum(
+            jax.vmap(lambda x0: sim.summarize(p.replace(psi=psi, x0=x0), 1.0, 1e-3).effort)(x0s)
+        )
+    )(p.psi)
     assert np.isfinite(float(gb)) and float(gb) != 0.0
-    assert int(sim.summarize(p, 1.0, 1e-3).status) == DIVERGED
+    assert int(sim.summarize(p, 1.0, 1e-3).status) == Status.DIVERGED
 
 
 def test_in_scan_metrics_match_stored_trajectory():
@@ -160,9 +193,13 @@ def test_checkpoint_placements_give_the_same_value_and_gradient():
     p = BASE.replace(x0=jnp.array([0.7, -1.2]))
 
     def objective(psi, checkpoint):
-        s, soft = rollout(p.replace(psi=psi), 2e-3, 0.0, 0.02, 1e6, SoftSettings(), n_steps=333, integrator="rk4",
-                          save=False, dtype=jnp.float64, checkpoint=checkpoint)
-        return soft.last_outside + 1e-3 * s.effort
+        r = rollout(
+            p.replace(psi=psi),
+            SimOptions(t1=0.666, dt=2e-3),
+            soft=SoftSettings(),
+            checkpoint=checkpoint,
+        )
+        return r.soft.last_outside + 1e-3 * r.summary.effort
 
     ref = jax.value_and_grad(objective)(jnp.float64(0.3), "none")
     for checkpoint in CHECKPOINTS[1:]:  # 333 steps: 18 blocks of 18 and a tail of 9 for "nested"

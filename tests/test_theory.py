@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from fxt_jax import presets
-from fxt_jax.theory import c1_value, format_report, gamma1_constant, omegas, settling_bound, theorem1
+from fxt_jax.theory import (
+    c1_value,
+    format_report,
+    gamma1_constant,
+    omegas,
+    settling_bound,
+    theorem1,
+)
 
 
 def test_paper_gains_admit_no_bound_and_the_fix_is_named():
@@ -30,8 +37,12 @@ def test_bound_exists_after_the_suggested_fix_and_matches_formula():
     np.testing.assert_allclose(c["rho2"], [rho2, rho2])
     c1 = 2 * 16 * (c["b1"] - 0.5) / c["b1"]
     omega1 = min(1 / 32, c1 / 16 / (2 * n ** (1 - beta)), rho1, rho2)
-    omega2 = min(2 ** (beta - 1), c1**beta * (1 / 16) ** beta / (2**beta * n ** (1 - beta)),
-                 rho1**beta / n ** (beta - 1), rho2**beta * n ** (beta - 1))
+    omega2 = min(
+        2 ** (beta - 1),
+        c1**beta * (1 / 16) ** beta / (2**beta * n ** (1 - beta)),
+        rho1**beta / n ** (beta - 1),
+        rho2**beta * n ** (beta - 1),
+    )
     assert c["omega1"] == pytest.approx(omega1) and c["omega2"] == pytest.approx(omega2)
     T = 1 / (omega1 * 0.5 * (1 - alpha)) + 1 / (n ** (1 - beta) * omega2 * 0.5 * (beta - 1))
     assert r.T == pytest.approx(T)
@@ -66,3 +77,19 @@ def test_delta_at_most_one_fails_rho1():
     r = theorem1(p)
     assert r.T is None and any(not c.holds and "delta_1" in c.name for c in r.conditions)
     assert any("delta_k above 1" in f for f in r.fixes)
+
+
+def test_cli_bound_with_printed_c1(capsys):
+    import json
+
+    from fxt_jax.cli import main
+
+    argv = ["bound", "--preset", "paper-case1", "--set", "gamma=6,6", "--json"]
+    assert main(argv) == 0
+    derived = json.loads(capsys.readouterr().out)
+    assert main(argv + ["--c1", "printed"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["c1_formula"] == "printed" and derived["c1_formula"] == "derived"
+    # c_1 = 2^(mu (b1 - 1/2) / b1) is far larger than 2 mu (b1 - 1/2) / b1, so omega_1 is not
+    # limited by the chi term and the bound cannot be larger
+    assert printed["T"] <= derived["T"] + 1e-9

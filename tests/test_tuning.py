@@ -7,17 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fxt_jax import params as fparams
-from fxt_jax import presets
+from fxt_jax import presets, schema
 from fxt_jax.cli import main
-from fxt_jax.metrics import SoftSettings
-from fxt_jax.montecarlo import Sampling
+from fxt_jax.options import SimOptions
+from fxt_jax.sampling import Sampling
 from tuning.objective import Objective, aggregate, loss, per_sample
 from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
 from tuning.tuner import TuneConfig, tune
 
 BASE = presets.get("paper-case1-damped")
-SMALL = Objective(t1=1.0, dt=2e-3)
+SMALL = Objective(sim=SimOptions(t1=1.0, dt=2e-3))
 
 
 def test_reparameterisation_round_trip_and_constraints():
@@ -26,84 +25,154 @@ def test_reparameterisation_round_trip_and_constraints():
     q = from_unconstrained(p, {k: jnp.asarray(v) for k, v in z.items()})
     for k in TUNABLE:
         if k == "observer_damping" or k == "gamma" or k == "delta":
-            np.testing.assert_allclose(np.asarray(getattr(q, k)), np.maximum(np.asarray(getattr(p, k)), 1e-3), rtol=1e-12)
+            np.testing.assert_allclose(
+                np.asarray(getattr(q, k)), np.maximum(np.asarray(getattr(p, k)), 1e-3), rtol=1e-12
+            )
         else:
-            np.testing.assert_allclose(np.asarray(getattr(q, k)), np.asarray(getattr(p, k)), rtol=1e-12)
-    for big in (-50.0, 50.0):  # constraints hold for any z
-        r = from_unconstrained(p, {"b": jnp.float64(big), "beta": jnp.float64(big / 10), "psi": jnp.float64(big / 10)})
-        assert -1 / 2 <= float(r.b) <= 0 and float(r.beta) > 1 and float(r.psi) > 0
-    fparams.from_dict(fparams.to_dict(q))  # still a valid parameter set
+            np.testing.assert_allclose(
+                np.asarray(getattr(q, k)), np.asarray(getattr(p, k)), rtol=1e-12
+            )
+    schema.from_dict(schema.to_dict(q))  # still a valid parameter set
+    for big in (-50.0, 50.0):  # sigmoid(+-50) is exactly 1 or 0 in float64: z is clipped first
+        z_big = {k: jnp.full(np.shape(v), big) for k, v in z.items()}
+        r = from_unconstrained(p, z_big)
+        schema.from_dict(schema.to_dict(r))  # every extreme is a valid parameter set
+        assert -1 / 2 < float(r.b) < 0 and float(r.beta) > 1
     with pytest.raises(ValueError, match="choose from"):
         check_names(["psi", "zeta"])
+    with pytest.raises(ValueError, match="repeated"):
+        check_names(["psi", "psi"])
 
 
 def test_observer_damping_follows_delta_at_the_starting_ratio():
     z = {"delta": jnp.log(jnp.array([8.0, 0.5]))}
     q = from_unconstrained(BASE, z)
     zeta = lambda p: np.asarray(p.observer_damping) / (2 * np.sqrt(np.asarray(p.delta)))  # noqa: E731
-    np.testing.assert_allclose(zeta(q), zeta(BASE), rtol=1e-12)  # critical (1) for the damped preset
+    np.testing.assert_allclose(
+        zeta(q), zeta(BASE), rtol=1e-12
+    )  # critical (1) for the damped preset
     np.testing.assert_allclose(np.asarray(q.observer_damping), 2 * np.sqrt([8.0, 0.5]), rtol=1e-12)
     free = from_unconstrained(BASE, z, keep_damping_ratio=False)
-    np.testing.assert_array_equal(np.asarray(free.observer_damping), np.asarray(BASE.observer_damping))
+    np.testing.assert_array_equal(
+        np.asarray(free.observer_damping), np.asarray(BASE.observer_damping)
+    )
     paper = presets.get("paper-case1")  # the printed, undamped observer stays undamped
     assert np.all(np.asarray(from_unconstrained(paper, z).observer_damping) == 0)
     both = from_unconstrained(BASE, z | {"observer_damping": jnp.log(jnp.array([1.0, 1.0]))})
-    np.testing.assert_allclose(np.asarray(both.observer_damping), [1.0, 1.0], rtol=1e-12)  # tuned: its own value
+    np.testing.assert_allclose(
+        np.asarray(both.observer_damping), [1.0, 1.0], rtol=1e-12
+    )  # tuned: its own value
 
 
-def test_soft_settling_tracks_exact_settling():
-    x0s = jnp.array([[0.5, -1.5], [-0.4, 0.9], [1.0, 0.0]])
-    obj = Objective(t1=6.0, dt=1e-3, soft=SoftSettings(band=0.002))
+def test_soft_settling_tracks_exact_settling_at_the_shipped_band():
+    assert Objective().soft.band == 0.03  # what the tuner ships with, and what is checked here
+    x0s = jnp.array([[0.5, -1.5], [-0.4, 0.9], [1.0, 0.0], [-1.2, 2.0]])
+    obj = Objective(sim=SimOptions(t1=6.0, dt=1e-3))
     costs, summary, soft = per_sample(BASE, x0s, obj)
-    np.testing.assert_allclose(np.asarray(soft.last_outside) + obj.dt, np.asarray(summary.settling_time), atol=0.05)
+    assert np.all(np.asarray(summary.status) == 0)
+    np.testing.assert_allclose(
+        np.asarray(soft.last_outside) + obj.sim.dt, np.asarray(summary.settling_time), atol=0.1
+    )
     assert np.all(np.abs(np.asarray(soft.alive_time) - 6.0) < 0.01)
+    # the cost is the surrogate plus the weighted effort plus the (here ~0) blow-up penalty
+    expected = (
+        np.asarray(soft.last_outside)
+        + obj.sim.dt
+        + 1e-3 * np.asarray(summary.effort)
+        + (6.0 - np.asarray(soft.alive_time))
+    )
+    np.testing.assert_allclose(np.asarray(costs), expected, rtol=1e-12)
 
 
 def test_aggregates():
     c = jnp.array([1.0, 2.0, 3.0, 10.0])
     assert float(aggregate(c, Objective(aggregate="mean"))) == pytest.approx(4.0)
-    assert 4.0 < float(aggregate(c, Objective(aggregate="softmax", temperature=0.5))) <= 10.0
+    soft = float(aggregate(c, Objective(aggregate="softmax", temperature=0.5)))
+    assert soft == pytest.approx(
+        0.5 * (np.log(np.sum(np.exp(np.asarray(c) / 0.5))) - np.log(4.0)), rel=1e-12
+    )
+    assert 9.0 < soft < 10.0  # close to the worst sample, below it
     assert float(aggregate(c, Objective(aggregate="cvar", cvar_alpha=0.25))) == pytest.approx(10.0)
 
 
 def test_loss_and_gradient_finite_with_diverging_samples():
     x0s = jnp.array([[2.5, 2.5], [0.5, -1.5], [0.0, 0.0]])  # the first one diverges in ~20 ms
     z = {k: jnp.asarray(v) for k, v in to_unconstrained(BASE, ("psi", "ell", "b", "delta")).items()}
-    (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0s, SMALL), has_aux=True)(z)
+    (value, (summary, _)), g = jax.value_and_grad(
+        lambda zz: loss(zz, BASE, x0s, SMALL), has_aux=True
+    )(z)
     assert int(summary.status[0]) == 2 and np.isfinite(float(value))
     assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
     assert any(float(jnp.abs(v).sum()) > 0 for v in g.values())
 
 
-CFG = TuneConfig(sampling=Sampling("box", 1.5), n=4, steps=4, holdout_n=6, holdout_t1=2.0, objective=SMALL,
-                 patience=100)
+CFG = TuneConfig(
+    sampling=Sampling("box", 1.5),
+    n=4,
+    steps=4,
+    holdout_n=6,
+    holdout=SimOptions(t1=2.0),
+    objective=SMALL,
+    patience=100,
+)
 
 
 def test_resume_continues_where_it_stopped(tmp_path):
     straight = tune(BASE, CFG, progress=lambda s: None)
     ckpt = str(tmp_path / "run.ckpt.npz")
-    tune(BASE, CFG._replace(steps=2), checkpoint_path=ckpt, progress=lambda s: None)
+    tune(BASE, CFG.replace(steps=2), checkpoint_path=ckpt, progress=lambda s: None)
     resumed = tune(BASE, CFG, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
     assert [h["step"] for h in resumed["history"]] == [0, 1, 2, 3]
-    np.testing.assert_allclose([h["loss"] for h in resumed["history"]], [h["loss"] for h in straight["history"]], rtol=1e-10)
+    np.testing.assert_allclose(
+        [h["loss"] for h in resumed["history"]],
+        [h["loss"] for h in straight["history"]],
+        rtol=1e-10,
+    )
     for k in ("psi", "ell", "b", "delta"):
-        np.testing.assert_allclose(np.asarray(getattr(resumed["params"], k)), np.asarray(getattr(straight["params"], k)), rtol=1e-10)
+        np.testing.assert_allclose(
+            np.asarray(getattr(resumed["params"], k)),
+            np.asarray(getattr(straight["params"], k)),
+            rtol=1e-10,
+        )
     assert straight["after"]["count"] == 6 and "worst_settling_time" in straight["before"]
 
 
 def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
     out = tmp_path / "t.json"
-    argv = ["tune", "--box", "1.5", "--n", "4", "--steps", "2", "--t1", "1", "--holdout-n", "4", "--out", str(out)]
+    argv = [
+        "tune",
+        "--box",
+        "1.5",
+        "--n",
+        "4",
+        "--steps",
+        "2",
+        "--t1",
+        "1",
+        "--holdout-n",
+        "4",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     stdout = capsys.readouterr().out
     assert "step    1/2" in stdout and "before:" in stdout and "after:" in stdout
     d = json.loads(out.read_text())
     prov = d["provenance"]
-    assert prov["start"] == "preset paper-case1-damped" and prov["config"]["tune"] == ["psi", "ell", "b", "delta"]
-    assert {"jax", "optax", "numpy"} <= set(prov["versions"]) and prov["holdout_after"]["count"] == 4
+    assert prov["start"] == "preset paper-case1-damped" and prov["config"]["tune"] == [
+        "psi",
+        "ell",
+        "b",
+        "delta",
+    ]
+    assert {"jax", "optax", "numpy"} <= set(prov["versions"]) and prov["holdout_after"][
+        "count"
+    ] == 4
     assert (tmp_path / "t.history.json").exists() and (tmp_path / "t.png").exists()
     assert not (tmp_path / "t.json.ckpt.npz").exists()
-    assert main(["simulate", "--params", str(out), "--t1", "1", "--out", str(tmp_path / "sim")]) == 0
+    assert (
+        main(["simulate", "--params", str(out), "--t1", "1", "--out", str(tmp_path / "sim")]) == 0
+    )
     capsys.readouterr()
     # an existing file is not overwritten without --force
     before = out.read_text()
@@ -111,10 +180,17 @@ def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
     assert "--force" in capsys.readouterr().err and out.read_text() == before
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["--tune", "psi,zeta"], "choose from"), (["--n", "0"], "--n"), (["--lr", "-1"], "--lr"),
-    (["--sweep", "a,b"], "--sweep"), (["--x0-file", "/none.csv"], "cannot read"), (["--dt", "0.3"], "does not divide"),
-])
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--tune", "psi,zeta"], "choose from"),
+        (["--n", "0"], "--n"),
+        (["--lr", "-1"], "--lr"),
+        (["--sweep", "a,b"], "--sweep"),
+        (["--x0-file", "/none.csv"], "cannot read"),
+        (["--dt", "0.3"], "does not divide"),
+    ],
+)
 def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
     out = tmp_path / "never.json"
     assert main(["tune", *argv, "--steps", "1", "--out", str(out)]) == 2
@@ -125,10 +201,109 @@ def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
 def test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges():
     """Regression: this sample blows up at t = 0.018 s; without clipping the stage inputs,
     the discarded step's intermediates overflowed and d loss / d ell was 0 * inf = NaN."""
-    z = {"b": jnp.float64(0.2376820738257888), "delta": jnp.array([0.643149935192055, 0.7431469748243194]),
-         "ell": jnp.float64(-0.7431471800231355), "psi": jnp.float64(-2.822588580879477)}
+    z = {
+        "b": jnp.float64(0.2376820738257888),
+        "delta": jnp.array([0.643149935192055, 0.7431469748243194]),
+        "ell": jnp.float64(-0.7431471800231355),
+        "psi": jnp.float64(-2.822588580879477),
+    }
     x0 = jnp.array([[2.7586708156255764, 1.5495781036179146]])
     obj = Objective(aggregate="mean", effort_weight=1e-3)
-    (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0, obj), has_aux=True)(z)
+    (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0, obj), has_aux=True)(
+        z
+    )
     assert int(summary.status[0]) == 2 and np.isfinite(float(value))
     assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
+
+
+@pytest.mark.parametrize("aggregate_name", ["softmax", "cvar"])
+def test_tune_runs_with_worst_case_aggregates(aggregate_name):
+    cfg = CFG.replace(steps=2, objective=SMALL.replace(aggregate=aggregate_name))
+    out = tune(BASE, cfg, progress=lambda s: None)
+    losses = [h["loss"] for h in out["history"]]
+    assert len(losses) == 2 and all(np.isfinite(losses))
+    # the aggregate is at least the mean of the per-sample costs (softmax, CVaR >= mean)
+    mean_cfg = cfg.replace(objective=SMALL)
+    mean_loss = tune(BASE, mean_cfg.replace(steps=1), progress=lambda s: None)["history"][0]["loss"]
+    assert losses[0] >= mean_loss - 1e-12
+    assert out["config"]["objective"]["aggregate"] == aggregate_name
+
+
+def test_resume_with_patience_equals_an_uninterrupted_run(tmp_path):
+    cfg = CFG.replace(steps=10, patience=2)
+    straight = tune(BASE, cfg, progress=lambda s: None)
+    assert len(straight["history"]) < 10  # early stop happened
+    ckpt = str(tmp_path / "p.ckpt.npz")
+    # stopped one step before the early stop, with the no-improvement counter at 1: a resume
+    # that forgot the counter would run longer than the uninterrupted run
+    tune(
+        BASE,
+        cfg.replace(steps=len(straight["history"]) - 1),
+        checkpoint_path=ckpt,
+        progress=lambda s: None,
+    )
+    # a checkpoint of another configuration is refused, not silently loaded
+    with pytest.raises(ValueError, match="another start or configuration"):
+        tune(BASE, cfg.replace(lr=0.01), checkpoint_path=ckpt, resume=True, progress=lambda s: None)
+    resumed = tune(BASE, cfg, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
+    assert [h["loss"] for h in resumed["history"]] == pytest.approx(
+        [h["loss"] for h in straight["history"]], rel=1e-10
+    )
+    assert len(resumed["history"]) == len(straight["history"])
+
+
+def test_truncated_checkpoint_is_refused(tmp_path):
+    ckpt = tmp_path / "t.ckpt.npz"
+    tune(BASE, CFG.replace(steps=1), checkpoint_path=str(ckpt), progress=lambda s: None)
+    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    with pytest.raises(ValueError, match="cannot be read"):
+        tune(BASE, CFG, checkpoint_path=str(ckpt), resume=True, progress=lambda s: None)
+
+
+TINY = ["--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4"]
+
+
+def test_cli_sweep_writes_one_set_per_weight_and_the_front(tmp_path, capsys):
+    out = tmp_path / "s.json"
+    assert main(["tune", *TINY, "--steps", "1", "--sweep", "1e-3,1e-2", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "s_w0.001.json").exists() and (tmp_path / "s_w0.01.json").exists()
+    rows = (tmp_path / "s_front.csv").read_text().strip().splitlines()
+    assert (
+        rows[0].startswith("effort_weight,")
+        and len(rows) == 3
+        and (tmp_path / "s_front.png").exists()
+    )
+    w = [
+        json.loads((tmp_path / f).read_text())["provenance"]["config"]["objective"]["effort_weight"]
+        for f in ("s_w0.001.json", "s_w0.01.json")
+    ]
+    assert w == [1e-3, 1e-2]
+
+
+def test_cli_resume_continues_an_interrupted_run(tmp_path, capsys, monkeypatch):
+    import tuning.tuner as tuner
+
+    out = tmp_path / "r.json"
+    argv = ["tune", *TINY, "--steps", "3", "--out", str(out)]
+    calls = {"n": 0}
+    real = tuner._save_checkpoint
+
+    def interrupt_after_two(*a, **k):
+        real(*a, **k)
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuner, "_save_checkpoint", interrupt_after_two)
+    assert main(argv) == 130
+    assert (
+        "--resume" in capsys.readouterr().out
+        and (tmp_path / "r.json.ckpt.npz").exists()
+        and not out.exists()
+    )
+    monkeypatch.setattr(tuner, "_save_checkpoint", real)
+    assert main(argv + ["--resume"]) == 0
+    assert "resumed from" in capsys.readouterr().out
+    history = json.loads((tmp_path / "r.history.json").read_text())
+    assert [h["step"] for h in history] == [0, 1, 2] and not (tmp_path / "r.json.ckpt.npz").exists()

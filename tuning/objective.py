@@ -18,51 +18,83 @@ temperature)) or CVaR (mean of the worst ``alpha`` fraction).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
 
 import jax
 import jax.numpy as jnp
 
-from fxt_jax.metrics import DIVERGED, SoftSettings
-from fxt_jax.simulation import DEFAULT_BLOWUP, n_steps_for, rollout
+from fxt_jax.errors import choice, finite_number, require
+from fxt_jax.metrics import SoftSettings, Status
+from fxt_jax.options import SimOptions
+from fxt_jax.simulation import CHECKPOINTS, rollout
+from tuning.space import from_unconstrained
 
 AGGREGATES = ("mean", "softmax", "cvar")
 
 
-class Objective(NamedTuple):
-    """What the tuner minimises; static fields are Python values."""
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """What the tuner minimises (validated on construction).
 
-    t1: float = 4.0
-    dt: float = 2e-3
-    integrator: str = "rk4"
-    eps: float = 0.02
+    Attributes:
+      sim: horizon, step, band, integrator and dtype of the training rollouts.
+      effort_weight: w_e >= 0, weight of the effort integral.
+      peak_weight: w_u >= 0, weight of the soft peak |u|.
+      aggregate: ``mean``, ``softmax`` (soft worst case) or ``cvar``.
+      temperature: > 0, of the soft worst case, in seconds of cost.
+      cvar_alpha: in (0, 1], the fraction of worst samples CVaR averages.
+      soft: softness of the surrogates (``metrics.SoftSettings``).
+      checkpoint: rematerialisation in the backward pass (``simulation.CHECKPOINTS``).
+    """
+
+    sim: SimOptions = SimOptions(t1=4.0, dt=2e-3)
     effort_weight: float = 1e-3
     peak_weight: float = 0.0
     aggregate: str = "mean"
-    temperature: float = 0.5
+    temperature: float = 0.25
     cvar_alpha: float = 0.2
     soft: SoftSettings = SoftSettings()
-    checkpoint: str = "step"  # rematerialisation in the backward pass (simulation.CHECKPOINTS)
+    checkpoint: str = "step"
+
+    def __post_init__(self):
+        for name in ("effort_weight", "peak_weight", "temperature", "cvar_alpha"):
+            object.__setattr__(self, name, finite_number(f"Objective.{name}", getattr(self, name)))
+        require(
+            self.effort_weight >= 0, "Objective.effort_weight", self.effort_weight, "must be >= 0"
+        )
+        require(self.peak_weight >= 0, "Objective.peak_weight", self.peak_weight, "must be >= 0")
+        require(self.temperature > 0, "Objective.temperature", self.temperature, "must be > 0")
+        require(
+            0 < self.cvar_alpha <= 1, "Objective.cvar_alpha", self.cvar_alpha, "must be in (0, 1]"
+        )
+        choice("Objective.aggregate", self.aggregate, AGGREGATES)
+        choice("Objective.checkpoint", self.checkpoint, CHECKPOINTS)
+
+    def replace(self, **changes) -> Objective:
+        return dataclasses.replace(self, **changes)
 
     def describe(self) -> dict:
-        d = self._asdict()
-        d["soft"] = self.soft._asdict()
-        return d
+        """JSON-ready fields (for provenance)."""
+        return {
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)},
+            "sim": self.sim.as_dict(),
+            "soft": self.soft._asdict(),
+        }
 
 
-def per_sample(params, x0s, obj: Objective, dtype=jnp.float64):
+def per_sample(params, x0s, obj: Objective):
     """(J (B,), exact summaries, soft accumulators) for a batch of initial states."""
-    n_steps = n_steps_for(obj.t1, obj.dt)
+    t1, dt = obj.sim.t1, obj.sim.dt
 
     def one(x0):
-        return rollout(params.replace(x0=x0), obj.dt, 0.0, obj.eps, DEFAULT_BLOWUP, obj.soft, n_steps=n_steps,
-                       integrator=obj.integrator, save=False, dtype=dtype, checkpoint=obj.checkpoint)
+        return rollout(params.replace(x0=x0), obj.sim, soft=obj.soft, checkpoint=obj.checkpoint)
 
-    summary, soft = jax.vmap(one)(x0s)
-    diverged = summary.status == DIVERGED
-    settle = jnp.where(diverged, obj.t1, soft.last_outside + obj.dt)
+    result = jax.vmap(one)(x0s)
+    summary, soft = result.summary, result.soft
+    diverged = summary.status == int(Status.DIVERGED)
+    settle = jnp.where(diverged, t1, soft.last_outside + dt)
     effort = jnp.where(diverged, 0.0, summary.effort)
-    cost = settle + obj.effort_weight * effort + (obj.t1 - soft.alive_time)
+    cost = settle + obj.effort_weight * effort + (t1 - soft.alive_time)
     if obj.peak_weight:
         cost = cost + obj.peak_weight * soft.log_peak_u / obj.soft.u_temperature
     return cost, summary, soft
@@ -73,17 +105,15 @@ def aggregate(costs, obj: Objective):
     if obj.aggregate == "mean":
         return jnp.mean(costs)
     if obj.aggregate == "softmax":
-        return obj.temperature * (jax.nn.logsumexp(costs / obj.temperature) - jnp.log(costs.shape[0]))
-    if obj.aggregate == "cvar":
-        k = max(1, int(round(obj.cvar_alpha * costs.shape[0])))
-        return jnp.mean(jax.lax.top_k(costs, k)[0])
-    raise ValueError(f"aggregate = {obj.aggregate!r}: choose one of {AGGREGATES}")
+        return obj.temperature * (
+            jax.nn.logsumexp(costs / obj.temperature) - jnp.log(costs.shape[0])
+        )
+    k = max(1, int(round(obj.cvar_alpha * costs.shape[0])))
+    return jnp.mean(jax.lax.top_k(costs, k)[0])
 
 
-def loss(z, base, x0s, obj: Objective, dtype=jnp.float64, keep_damping_ratio: bool = True):
+def loss(z, base, x0s, obj: Objective, keep_damping_ratio: bool = True):
     """The scalar to minimise and auxiliary diagnostics, as a function of the unconstrained z
     (``tuning.space.from_unconstrained``)."""
-    from tuning.space import from_unconstrained
-
-    costs, summary, soft = per_sample(from_unconstrained(base, z, keep_damping_ratio), x0s, obj, dtype)
+    costs, summary, soft = per_sample(from_unconstrained(base, z, keep_damping_ratio), x0s, obj)
     return aggregate(costs, obj), (summary, soft)

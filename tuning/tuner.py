@@ -8,26 +8,45 @@ checkpoint so that an interrupted run resumes where it stopped.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
 import time
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from fxt_jax.metrics import DIVERGED, SETTLED
-from fxt_jax.montecarlo import Sampling, run_batch, sample_initial_states
-from fxt_jax.params import write_atomic
+from fxt_jax.batch import run_batch
+from fxt_jax.errors import InputError, finite_number, require, whole_number
+from fxt_jax.metrics import Status
+from fxt_jax.options import SimOptions
+from fxt_jax.sampling import Sampling, sample_initial_states
 from tuning.objective import Objective, loss
 from tuning.space import DEFAULT_TUNE, check_names, from_unconstrained, to_unconstrained
 
 
-class TuneConfig(NamedTuple):
-    """Everything that defines a tuning run (and goes into provenance)."""
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    """Everything that defines a tuning run (and goes into provenance); validated on construction.
+
+    Attributes:
+      tune: keys to tune (``tuning.space.TUNABLE``).
+      sampling: where training and held-out initial states come from.
+      n: initial states per step (>= 1).
+      steps: optimiser steps (>= 1).
+      lr: Adam learning rate on the unconstrained scale (> 0).
+      clip: global-norm gradient clip (> 0).
+      seed: seed of the batches and the held-out set (>= 0).
+      fresh_batch: a fresh batch each step (else one fixed batch).
+      patience: early stop after this many steps without improvement (>= 1).
+      holdout_n: held-out initial states for the exact before/after check (>= 1).
+      holdout: horizon and step of the held-out check.
+      objective: what is minimised (``tuning.objective.Objective``).
+      keep_damping_ratio: observer damping follows delta (``tuning.space``).
+    """
 
     tune: tuple = DEFAULT_TUNE
     sampling: Sampling = Sampling("box", 3.0)
@@ -39,10 +58,34 @@ class TuneConfig(NamedTuple):
     fresh_batch: bool = True
     patience: int = 40
     holdout_n: int = 400
-    holdout_t1: float = 10.0
-    holdout_dt: float = 1e-3
+    holdout: SimOptions = SimOptions(t1=10.0, dt=1e-3)
     objective: Objective = Objective()
-    keep_damping_ratio: bool = True  # observer damping follows delta (tuning.space)
+    keep_damping_ratio: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "tune", check_names(self.tune))
+        whole_number("TuneConfig.n", self.n, 1, 100_000)
+        whole_number("TuneConfig.steps", self.steps, 1, 1_000_000)
+        whole_number("TuneConfig.seed", self.seed, 0, 2**63 - 1)
+        whole_number("TuneConfig.patience", self.patience, 1)
+        whole_number("TuneConfig.holdout_n", self.holdout_n, 1, 1_000_000)
+        for name in ("lr", "clip"):
+            value = finite_number(f"TuneConfig.{name}", getattr(self, name))
+            require(value > 0, f"TuneConfig.{name}", value, "must be > 0")
+            object.__setattr__(self, name, value)
+
+    def replace(self, **changes) -> TuneConfig:
+        return dataclasses.replace(self, **changes)
+
+    def record(self) -> dict:
+        """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return d | {
+            "tune": list(self.tune),
+            "sampling": dataclasses.asdict(self.sampling),
+            "holdout": self.holdout.as_dict(),
+            "objective": self.objective.describe(),
+        }
 
 
 def library_versions() -> dict:
@@ -50,17 +93,24 @@ def library_versions() -> dict:
 
     import fxt_jax
 
-    return {"fxt_jax": fxt_jax.__version__, "jax": jax.__version__, "optax": optax.__version__,
-            "numpy": np.__version__, "matplotlib": matplotlib.__version__, "python": platform.python_version()}
+    return {
+        "fxt_jax": fxt_jax.__version__,
+        "jax": jax.__version__,
+        "optax": optax.__version__,
+        "numpy": np.__version__,
+        "matplotlib": matplotlib.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def exact_metrics(res: dict) -> dict:
     """Exact (non-smooth) metrics of run_batch results: statuses, worst/median settling, effort."""
-    st, settled = res["settling_time"], res["status"] == SETTLED
+    st, settled = res["settling_time"], res["status"] == Status.SETTLED
     return {
-        "count": int(st.size), "settled": int(settled.sum()),
-        "diverged": int(np.sum(res["status"] == DIVERGED)),
-        "not_settled": int(np.sum(~settled & (res["status"] != DIVERGED))),
+        "count": int(st.size),
+        "settled": int(settled.sum()),
+        "diverged": int(np.sum(res["status"] == Status.DIVERGED)),
+        "not_settled": int(np.sum(res["status"] == Status.NOT_SETTLED)),
         "worst_settling_time": float(st[settled].max()) if settled.any() else None,
         "median_settling_time": float(np.median(st[settled])) if settled.any() else None,
         "median_effort": float(np.median(res["effort"][settled])) if settled.any() else None,
@@ -71,50 +121,144 @@ def exact_metrics(res: dict) -> dict:
 
 def _batch(cfg: TuneConfig, n_states: int, step: int) -> np.ndarray:
     seed = [cfg.seed, step if cfg.fresh_batch else 0]
-    return sample_initial_states(cfg.sampling, n_states, cfg.n, int(np.random.SeedSequence(seed).generate_state(1)[0]))
+    return sample_initial_states(
+        cfg.sampling, n_states, cfg.n, int(np.random.SeedSequence(seed).generate_state(1)[0])
+    )
 
 
-def _save_checkpoint(path, step, z, opt_state, history, best):
+def _fingerprint(base, cfg: TuneConfig) -> dict:
+    """What a checkpoint must have been written for to be resumed: the start and every setting
+    of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
+    held-out check, which comes after the loop)."""
+    from fxt_jax.outputs import finite_or_none
+    from fxt_jax.schema import to_dict
+
+    loop = {k: v for k, v in cfg.record().items() if k not in ("steps", "holdout_n", "holdout")}
+    return json.loads(json.dumps(finite_or_none({"start": to_dict(base), "config": loop})))
+
+
+def _save_checkpoint(path, fingerprint, step, z, opt_state, history, best, stale):
+    """All loop state (optimiser, best so far, early-stop counter, history), written atomically."""
     leaves = jax.tree_util.tree_leaves((z, opt_state, best["z"]))
     arrays = {f"leaf_{i}": np.asarray(v) for i, v in enumerate(leaves)}
-    meta = json.dumps({"step": step, "history": history, "best_loss": best["loss"], "best_step": best["step"]})
+    meta = json.dumps(
+        {
+            "fingerprint": fingerprint,
+            "step": step,
+            "history": history,
+            "best_loss": best["loss"],
+            "best_step": best["step"],
+            "stale": stale,
+        }
+    )
     tmp = f"{path}.tmp.npz"
-    np.savez(tmp, meta=np.array(meta), **arrays)
-    os.replace(tmp, path)
+    try:
+        np.savez(tmp, meta=np.array(meta), **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
-def _load_checkpoint(path, z, opt_state):
-    with np.load(path) as data:
-        meta = json.loads(str(data["meta"]))
-        template = (z, opt_state, z)
-        treedef = jax.tree_util.tree_structure(template)
-        leaves = [jnp.asarray(data[f"leaf_{i}"]) for i in range(treedef.num_leaves)]
-    z, opt_state, best_z = jax.tree_util.tree_unflatten(treedef, leaves)
+def _load_checkpoint(path, fingerprint, z, opt_state):
+    """The loop state of a checkpoint written for the same start and config; InputError otherwise."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            treedef = jax.tree_util.tree_structure((z, opt_state, z))
+            template = jax.tree_util.tree_leaves((z, opt_state, z))
+            leaves = [np.asarray(data[f"leaf_{i}"]) for i in range(treedef.num_leaves)]
+    except Exception as exc:  # noqa: BLE001 -- truncated, corrupt or foreign: one clear refusal
+        raise InputError(
+            "checkpoint",
+            path,
+            f"cannot be read as a tuner checkpoint ({type(exc).__name__}); "
+            "delete it to start afresh",
+        ) from None
+    if meta.get("fingerprint") != fingerprint:
+        raise InputError(
+            "checkpoint",
+            path,
+            "was written for another start or configuration (tuned keys, seed, "
+            "lr, batch, objective...); delete it or rerun with the original options",
+        )
+    if any(a.shape != np.shape(b) for a, b in zip(leaves, template)):
+        raise InputError("checkpoint", path, "holds arrays of other shapes than this run's")
+    z, opt_state, best_z = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(v) for v in leaves])
     best = {"loss": meta["best_loss"], "step": meta["best_step"], "z": best_z}
-    return meta["step"], z, opt_state, meta["history"], best
+    return meta["step"], z, opt_state, meta["history"], best, meta["stale"]
 
 
-def tune(base, cfg: TuneConfig = TuneConfig(), *, checkpoint_path: str | None = None, resume: bool = False,
-         progress=print, dtype=jnp.float64) -> dict:
+def _step_record(step, value, gnorm, summary, soft, dt, seconds) -> dict:
+    status = np.asarray(summary.status)
+    settled = status == Status.SETTLED
+    exact = np.asarray(summary.settling_time)[settled]
+    return {
+        "step": step,
+        "loss": value,
+        "grad_norm": gnorm,
+        "surrogate_settling_mean": float(np.mean(np.asarray(soft.last_outside)[settled] + dt))
+        if settled.any()
+        else None,
+        "exact_settling_max": float(exact.max()) if exact.size else None,
+        "exact_settling_mean": float(exact.mean()) if exact.size else None,
+        "effort_median": float(np.median(np.asarray(summary.effort)[settled]))
+        if settled.any()
+        else None,
+        "settled": int(settled.sum()),
+        "diverged": int(np.sum(status == Status.DIVERGED)),
+        "seconds": seconds,
+    }
+
+
+def _progress_line(record, steps, batch) -> str:
+    fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+    return (
+        f"step {record['step'] + 1:4d}/{steps}  loss {record['loss']:8.4f}  settle surrogate "
+        f"{fmt(record['surrogate_settling_mean'], '.3f')} exact mean {fmt(record['exact_settling_mean'], '.3f')} "
+        f"max {fmt(record['exact_settling_max'], '.3f')}  effort med {fmt(record['effort_median'], '.1f')}  "
+        f"settled {record['settled']}/{batch} div {record['diverged']}  |g| {record['grad_norm']:.3g}  "
+        f"{record['seconds']:.2f}s"
+    )
+
+
+def tune(
+    base,
+    cfg: TuneConfig = TuneConfig(),
+    *,
+    checkpoint_path: str | None = None,
+    resume: bool = False,
+    progress=print,
+) -> dict:
     """Tune ``cfg.tune`` of ``base`` with Adam; returns the best parameter set and a record.
 
+    With ``checkpoint_path`` every step's complete loop state is written there; with
+    ``resume`` a checkpoint written for the same ``base`` and ``cfg`` is continued (a
+    different one is refused), giving the numbers of an uninterrupted run.
+
     Returns:
-      {"params": ParamSet, "history": [per-step dicts], "before": exact holdout metrics,
-       "after": exact holdout metrics, "best_step": int, "config": dict}.
+      {"params": ParamSet, "history": [per-step dicts], "before"/"after": exact held-out
+       metrics, "holdout": the held-out states, "holdout_results", "best_step", "config"}.
     """
-    names = check_names(cfg.tune)
     obj = cfg.objective
-    z = {k: jnp.asarray(v) for k, v in to_unconstrained(base, names).items()}
+    dtype = jnp.dtype(obj.sim.resolved_dtype)
+    z = {k: jnp.asarray(v) for k, v in to_unconstrained(base, cfg.tune).items()}
     optimiser = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
     opt_state = optimiser.init(z)
-    history, start = [], 0
+    history, start, stale = [], 0, 0
     best = {"loss": float("inf"), "step": -1, "z": z}
+    fingerprint = _fingerprint(base, cfg)
     if resume and checkpoint_path and os.path.exists(checkpoint_path):
-        start, z, opt_state, history, best = _load_checkpoint(checkpoint_path, z, opt_state)
+        start, z, opt_state, history, best, stale = _load_checkpoint(
+            checkpoint_path, fingerprint, z, opt_state
+        )
         progress(f"resumed from {checkpoint_path} at step {start}")
 
-    value_and_grad = jax.jit(jax.value_and_grad(lambda zz, x0s: loss(zz, base, x0s, obj, dtype, cfg.keep_damping_ratio),
-                                                 has_aux=True))
+    value_and_grad = jax.jit(
+        jax.value_and_grad(
+            lambda zz, x0s: loss(zz, base, x0s, obj, cfg.keep_damping_ratio), has_aux=True
+        )
+    )
 
     @jax.jit
     def apply(zz, state, grads):
@@ -122,75 +266,74 @@ def tune(base, cfg: TuneConfig = TuneConfig(), *, checkpoint_path: str | None = 
         return optax.apply_updates(zz, updates), state
 
     holdout = sample_initial_states(cfg.sampling, base.n, cfg.holdout_n, cfg.seed + 10_000)
-    stale = 0
     for step in range(start, cfg.steps):
+        if stale >= cfg.patience:
+            break
         t_start = time.perf_counter()
         x0s = _batch(cfg, base.n, step)
         (value, (summary, soft)), grads = value_and_grad(z, jnp.asarray(x0s, dtype))
         gnorm = float(optax.tree.norm(grads))
         value = float(value)
         if not np.isfinite(value) or not np.isfinite(gnorm):
-            raise FloatingPointError(f"step {step}: non-finite loss {value} or gradient norm {gnorm}")
+            raise FloatingPointError(
+                f"step {step}: non-finite loss {value} or gradient norm {gnorm}"
+            )
         if value < best["loss"] - 1e-9:
             best, stale = {"loss": value, "step": step, "z": z}, 0
         else:
             stale += 1
         z, opt_state = apply(z, opt_state, grads)
-        status = np.asarray(summary.status)
-        settled = status == SETTLED
-        exact = np.asarray(summary.settling_time)[settled]
-        record = {
-            "step": step, "loss": value, "grad_norm": gnorm,
-            "surrogate_settling_mean": float(np.mean(np.asarray(soft.last_outside)[settled] + obj.dt)) if settled.any() else None,
-            "exact_settling_max": float(exact.max()) if exact.size else None,
-            "exact_settling_mean": float(exact.mean()) if exact.size else None,
-            "effort_median": float(np.median(np.asarray(summary.effort)[settled])) if settled.any() else None,
-            "settled": int(settled.sum()), "diverged": int(np.sum(status == DIVERGED)),
-            "seconds": time.perf_counter() - t_start,
-        }
+        record = _step_record(
+            step, value, gnorm, summary, soft, obj.sim.dt, time.perf_counter() - t_start
+        )
         history.append(record)
-        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
-        progress(f"step {step + 1:4d}/{cfg.steps}  loss {value:8.4f}  settle surrogate {fmt(record['surrogate_settling_mean'], '.3f')} "
-                 f"exact mean {fmt(record['exact_settling_mean'], '.3f')} max {fmt(record['exact_settling_max'], '.3f')}  "
-                 f"effort med {fmt(record['effort_median'], '.1f')}  settled {record['settled']}/{cfg.n} div {record['diverged']}  "
-                 f"|g| {gnorm:.3g}  {record['seconds']:.2f}s")
+        progress(_progress_line(record, cfg.steps, cfg.n))
         if checkpoint_path:
-            _save_checkpoint(checkpoint_path, step + 1, z, opt_state, history, best)
+            _save_checkpoint(
+                checkpoint_path, fingerprint, step + 1, z, opt_state, history, best, stale
+            )
         if stale >= cfg.patience:
-            progress(f"early stop: no improvement for {cfg.patience} steps (best at step {best['step'] + 1})")
-            break
+            progress(
+                f"early stop: no improvement for {cfg.patience} steps (best at step {best['step'] + 1})"
+            )
     tuned = from_unconstrained(base, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
-    progress(f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout_t1:g} s at dt = {cfg.holdout_dt:g}")
-    runs = {label: run_batch(p, holdout, t1=cfg.holdout_t1, dt=cfg.holdout_dt)
-            for label, p in (("before", base), ("after", tuned))}
-    return {"params": tuned, "history": history, "before": exact_metrics(runs["before"]),
-            "after": exact_metrics(runs["after"]), "holdout": holdout, "holdout_results": runs,
-            "best_step": best["step"], "config": config_record(cfg)}
-
-
-def config_record(cfg: TuneConfig) -> dict:
-    import dataclasses
-
-    d = cfg._asdict()
-    d["sampling"] = dataclasses.asdict(cfg.sampling)
-    d["objective"] = cfg.objective.describe()
-    d["tune"] = list(cfg.tune)
-    return d
+    progress(
+        f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s at dt = {cfg.holdout.dt:g}"
+    )
+    runs = {
+        label: run_batch(p, holdout, cfg.holdout)
+        for label, p in (("before", base), ("after", tuned))
+    }
+    return {
+        "params": tuned,
+        "history": history,
+        "before": exact_metrics(runs["before"]),
+        "after": exact_metrics(runs["after"]),
+        "holdout": holdout,
+        "holdout_results": runs,
+        "best_step": best["step"],
+        "config": cfg.record(),
+    }
 
 
 def provenance(result: dict, origin: str) -> dict:
     """The provenance block written into a tuned parameter set."""
+    cfg = result["config"]
     return {
-        "tool": "fxt tune", "start": origin, "config": result["config"], "best_step": result["best_step"] + 1,
+        "tool": "fxt tune",
+        "start": origin,
+        "config": cfg,
+        "best_step": result["best_step"] + 1,
         "steps_run": len(result["history"]),
-        "holdout": {"count": len(result["holdout"]), "t1": result["config"]["holdout_t1"],
-                    "dt": result["config"]["holdout_dt"], "seed": result["config"]["seed"] + 10_000},
-        "holdout_before": result["before"], "holdout_after": result["after"],
+        "holdout": {
+            "count": len(result["holdout"]),
+            "t1": cfg["holdout"]["t1"],
+            "dt": cfg["holdout"]["dt"],
+            "seed": cfg["seed"] + 10_000,
+        },
+        "holdout_before": result["before"],
+        "holdout_after": result["after"],
         "versions": library_versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-
-
-def write_history(path, history) -> None:
-    write_atomic(path, json.dumps(history, indent=1) + "\n")

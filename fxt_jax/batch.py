@@ -1,0 +1,242 @@
+"""The sharded batch driver: many initial states through the rollout engine, in chunks.
+
+The sample axis is vmapped and sharded over ``jax.devices()`` with a ``NamedSharding``; the
+horizon runs in time segments, and between segments diverged samples are dropped and the
+survivors repacked into full chunks of one shape (one compilation per shape).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from fxt_jax.errors import InputError, require, whole_number
+from fxt_jax.options import SimOptions
+from fxt_jax.params import cast_params
+from fxt_jax.simulation import Clock, Plan, clock, engine
+
+
+def _sample_params(params, x0, factor, factor_keys, dtype):
+    """The parameter set of one sample: its x0 and its plant constants scaled by ``factor``."""
+    constants = dict(params.plant_constants)
+    for j, key in enumerate(factor_keys):
+        constants[key] = constants[key] * factor[j]
+    return cast_params(params.replace(x0=x0, plant_constants=constants), dtype)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "factor_keys"))
+def _batch_start(params, x0s, factors, *, plan: Plan, factor_keys):
+    eng, dtype = engine(plan), jnp.dtype(plan.dtype)
+    return jax.vmap(lambda x0, fac: eng.start(_sample_params(params, x0, fac, factor_keys, dtype)))(
+        x0s, factors
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "factor_keys"))
+def _batch_advance(
+    params, x0s, factors, carry, k0, clk: Clock, *, plan: Plan, n_steps, factor_keys
+):
+    """One time segment of the scan for a chunk of samples (vmapped); metrics only."""
+    eng, dtype = engine(plan), jnp.dtype(plan.dtype)
+
+    def one(x0, fac, c):
+        return eng.advance(
+            _sample_params(params, x0, fac, factor_keys, dtype), c, k0, clk, n_steps=n_steps
+        )[0]
+
+    return jax.vmap(one)(x0s, factors, carry)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "factor_keys"))
+def _batch_finish(params, x0s, factors, carry, clk: Clock, *, plan: Plan, n_steps, factor_keys):
+    eng, dtype = engine(plan), jnp.dtype(plan.dtype)
+
+    def one(x0, fac, c):
+        return eng.finish(
+            _sample_params(params, x0, fac, factor_keys, dtype), c, clk, n_steps=n_steps
+        ).summary
+
+    return jax.vmap(one)(x0s, factors, carry)
+
+
+def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
+    """The chunk size actually used: as even as possible across ceil(count / chunk) calls
+    (so the last chunk is not mostly padding), rounded up to a multiple of the devices."""
+    calls = -(-count // max(1, chunk))
+    per_call = -(-count // calls)
+    return -(-per_call // n_devices) * n_devices
+
+
+def segments(n_steps: int, segment: int) -> list:
+    """(first step, length) of consecutive time segments of at most ``segment`` steps."""
+    segment = max(1, min(segment, n_steps))
+    return [(k0, min(segment, n_steps - k0)) for k0 in range(0, n_steps, segment)]
+
+
+def _scatter(dst, part, src) -> None:
+    """Write the first ``part.size`` rows of each leaf of ``src`` into rows ``part`` of ``dst``."""
+    jax.tree_util.tree_map(lambda d, s_: d.__setitem__(part, np.asarray(s_)[: part.size]), dst, src)
+
+
+def _padded(index, size):
+    """``index`` padded to ``size`` entries by repeating its first entry (results discarded)."""
+    return np.concatenate([index, np.full(size - index.size, index[0], index.dtype)])
+
+
+def _factor_table(params, plant_factors, count):
+    keys = tuple(sorted(plant_factors or {}))
+    factors = np.ones((count, len(keys)))
+    for j, key in enumerate(keys):
+        if key not in params.plant_constants:
+            raise InputError(
+                "plant_factors",
+                key,
+                f"unknown constant; the plant has {', '.join(sorted(params.plant_constants))}",
+            )
+        column = np.asarray(plant_factors[key], np.float64).reshape(-1)
+        require(
+            column.size == count,
+            f"plant_factors.{key}",
+            f"{column.size} values",
+            f"one per sample ({count})",
+        )
+        require(
+            bool(np.all(np.isfinite(column))),
+            f"plant_factors.{key}",
+            "non-finite",
+            "factors must be finite",
+        )
+        factors[:, j] = column
+    return keys, factors
+
+
+def run_batch(
+    params,
+    x0s,
+    options: SimOptions = SimOptions(t1=10.0),
+    *,
+    chunk: int = 4096,
+    segment: int = 250,
+    devices=None,
+    plant_factors: dict | None = None,
+    progress=None,
+) -> dict:
+    """Per-sample metrics for every initial state in ``x0s`` (N, n), as numpy arrays.
+
+    The horizon is run in time segments of ``segment`` steps. Between segments, samples that
+    have diverged are dropped and the survivors are packed into full chunks, so a diverged
+    sample stops costing work at the end of the segment in which it failed. Each sample's
+    statuses, settling and divergence times are those of one uninterrupted scan (the carry
+    passes through unchanged), whatever the chunk, segment or device count; other floats agree
+    to rounding (~1e-13: a repacked sample may sit in another SIMD lane).
+
+    Args:
+      params: the ParamSet (its x0 is replaced by each sample).
+      x0s: initial states, shape (N, n).
+      options: :class:`SimOptions` (horizon, step, band, integrator, dtype, blow-up bound).
+      chunk: at most this many samples per compiled call (balanced across calls and rounded
+        up to a multiple of the device count, see :func:`balanced_chunk`); the last chunk
+        is padded, so every call has one shape and compiles once (twice when ``segment``
+        does not divide the number of steps: the last segment is shorter).
+      segment: steps per time segment (compaction interval).
+      devices: the devices to shard the sample axis over (default ``jax.devices()``).
+      plant_factors: optional {constant name: (N,) multiplicative factors}, a robustness
+        axis over plant parameters (e.g. m and L perturbed per sample).
+      progress: callable receiving a line every few time segments (about ten in all).
+
+    Returns:
+      dict with status (N,) int, settling_time, effort, peak_u, t_fail (N,),
+      final_abs, tail_max (N, n), runaway (N,) int; the run's devices, seconds, n_steps and
+      steps_simulated (sample-steps actually run, padding and diverged samples excluded).
+    """
+    x0s = np.asarray(x0s, np.float64)
+    require(
+        x0s.ndim == 2 and x0s.shape[0] >= 1,
+        "x0s",
+        f"shape {x0s.shape}",
+        "expected (N, n) with N >= 1",
+    )
+    count, n = x0s.shape
+    require(n == params.n, "x0s", f"{n} components", f"the plant has n = {params.n}")
+    require(bool(np.all(np.isfinite(x0s))), "x0s", "non-finite", "initial states must be finite")
+    whole_number("chunk", chunk, 1)
+    whole_number("segment", segment, 1)
+    devices = list(devices or jax.devices())
+    dtype = jnp.dtype(options.resolved_dtype)
+    plan = Plan(options.integrator, dtype.name)
+    n_steps = options.n_steps
+    clk = clock(options)
+    chunk = balanced_chunk(count, chunk, len(devices))
+    keys, factors = _factor_table(params, plant_factors, count)
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    sample_sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    params_dev = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
+    x0s_d, factors_d = x0s.astype(dtype), factors.astype(dtype)
+    put = functools.partial(jax.device_put, device=sample_sharding)
+    static = dict(plan=plan, factor_keys=keys)
+
+    def chunks(index):
+        for lo in range(0, index.size, chunk):
+            part = index[lo : lo + chunk]
+            yield part, _padded(part, chunk)
+
+    def gathered(tree, idx):
+        return jax.tree_util.tree_map(lambda a: put(a[idx]), tree)
+
+    start_time = time.perf_counter()
+    everyone = np.arange(count)
+    carry = None
+    for part, idx in chunks(everyone):
+        out = _batch_start(params_dev, put(x0s_d[idx]), put(factors_d[idx]), **static)
+        if carry is None:
+            carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
+        _scatter(carry, part, out)
+    simulated = 0
+    plan_segments = segments(n_steps, segment)
+    report_every = -(-len(plan_segments) // 10)  # at most about ten progress lines
+    for j, (k0, length) in enumerate(plan_segments):
+        alive = np.flatnonzero(carry.acc.alive)
+        if alive.size == 0:
+            break
+        for part, idx in chunks(alive):
+            out = _batch_advance(
+                params_dev,
+                put(x0s_d[idx]),
+                put(factors_d[idx]),
+                gathered(carry, idx),
+                k0,
+                clk,
+                n_steps=length,
+                **static,
+            )
+            _scatter(carry, part, out)
+        simulated += alive.size * length
+        if progress and ((j + 1) % report_every == 0 or j + 1 == len(plan_segments)):
+            elapsed = time.perf_counter() - start_time
+            progress(
+                f"  t = {(k0 + length) * options.dt:g}/{options.t1:g} s: {int(carry.acc.alive.sum())} of "
+                f"{count} samples alive, {elapsed:.1f} s, {simulated / elapsed:.3g} trajectory-steps/s simulated"
+            )
+    parts = []
+    for part, idx in chunks(everyone):
+        out = _batch_finish(
+            params_dev,
+            put(x0s_d[idx]),
+            put(factors_d[idx]),
+            gathered(carry, idx),
+            clk,
+            n_steps=n_steps,
+            **static,
+        )
+        parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
+    joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in parts[0]._fields}
+    joined["seconds"] = time.perf_counter() - start_time
+    joined["devices"] = [str(d) for d in devices]
+    joined["n_steps"] = n_steps
+    joined["steps_simulated"] = simulated
+    return joined

@@ -1,0 +1,102 @@
+"""The ``fxt`` command line: CLI -> command modules -> library.
+
+Each command is a module with ``register(subparsers)`` that maps flags to library configs and
+calls the library; nothing here computes. ``fxt_jax``'s own commands are
+:mod:`~fxt_jax.cli.simulate`, :mod:`~fxt_jax.cli.reproduce`, :mod:`~fxt_jax.cli.bound` and
+:mod:`~fxt_jax.cli.montecarlo`. Packages built on the library add commands through the
+``fxt_jax.commands`` entry-point group: ``fxt tune`` is ``tuning.command``, registered there
+by this project's pyproject.toml, so the core library never imports ``tuning`` (which imports
+the core).
+
+Bad input gives one line on stderr, exit status 2, and nothing written; Ctrl-C exits 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from importlib.metadata import entry_points
+
+import fxt_jax
+from fxt_jax import hostconfig
+from fxt_jax.cli import bound, montecarlo, reproduce, simulate
+from fxt_jax.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, CLIError, flag_message
+
+CORE_COMMANDS = (simulate, reproduce, bound, montecarlo)
+BATCHED_COMMANDS = ("montecarlo", "tune")  # expose every CPU core as a JAX host device
+
+DESCRIPTION = """\
+fxt: adaptive fuzzy fixed-time control (strict-feedback systems with mismatched disturbances)
+as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
+
+  fxt simulate --preset paper-case1-damped     one trajectory: npz, metrics.json, plot
+  fxt reproduce                                the paper's Section 4, figures and REPORT.md
+  fxt bound --preset paper-case1               Theorem 1's settling-time bound, or why none
+  fxt montecarlo --preset paper-case1-damped --box 3 --n 10000 --compare-finite-time
+                                               is settling time independent of x0?
+  fxt tune                                     tune psi, ell, b, delta for [-3, 3]^2 -> tuned.json
+"""
+
+
+def plugin_commands() -> list:
+    """Command modules registered under the ``fxt_jax.commands`` entry-point group."""
+    return [
+        ep.load() for ep in sorted(entry_points(group="fxt_jax.commands"), key=lambda e: e.name)
+    ]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fxt", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--version", action="version", version=f"fxt-jax {fxt_jax.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for command in (*CORE_COMMANDS, *plugin_commands()):
+        command.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run one ``fxt`` command; returns the exit status (0, 2 for bad input, 130 on Ctrl-C)."""
+    from fxt_jax.errors import InputError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(
+            line_buffering=True
+        )  # progress lines appear as they happen, piped too
+    # must happen before JAX initialises its backend
+    hostconfig.configure(hostconfig.cpu_cores() if args.command in BATCHED_COMMANDS else None)
+    import jax
+
+    jax.config.update("jax_enable_x64", getattr(args, "dtype", "float64") == "float64")
+    try:
+        args.func(args)
+    except InputError as exc:
+        print(f"fxt {args.command}: error: {flag_message(exc, args)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (CLIError, FileExistsError) as exc:
+        print(f"fxt {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"fxt {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def console() -> None:
+    """The ``fxt`` executable: :func:`main`, then exit with its status.
+
+    After Ctrl-C (status 130) the process ends with ``os._exit`` once output is flushed:
+    staged outputs are already cleaned up by then, and skipping interpreter teardown avoids
+    tearing down XLA's threads mid-computation (which can crash at exit).
+    """
+    status = main()
+    if status == EXIT_INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

@@ -1,0 +1,5 @@
+"""``python -m fxt_jax.cli``: the same as the ``fxt`` executable."""
+
+from fxt_jax.cli import console
+
+console()

@@ -1,0 +1,254 @@
+"""Pieces every ``fxt`` command shares: parameter source, simulation flags, output guard.
+
+The command modules map flags to library configs and nothing else. Defaults and choices
+come from the configs (``SimOptions``, ``Sampling``, ``TuneConfig``), so they cannot drift;
+a library :class:`~fxt_jax.errors.InputError` names a field, and :func:`flag_message`
+translates it to the flag the user typed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+
+from fxt_jax import presets
+from fxt_jax.errors import InputError
+from fxt_jax.integrators import INTEGRATORS
+from fxt_jax.options import DTYPES, SimOptions
+from fxt_jax.params import ParamError
+from fxt_jax.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+_NESTED = ("fuzzy", "plant_constants")
+SETTABLE = tuple(k for k in REQUIRED + OPTIONAL if k not in ("provenance", "name", *_NESTED))
+
+
+class CLIError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+# --- field names -> flags ------------------------------------------------------------------------
+
+_FLAG_OF_FIELD = {
+    "count": "--n",
+    "n_bins": "--bins",
+    "Sampling.path": "--x0-file",
+    "Sampling.per_axis": "--grid",
+    "Sampling.r0": "--ball",
+    "TuneConfig.tune": "--tune",
+    "TuneConfig.n": "--n",
+}
+
+
+def flag_for(field: str, args=None) -> str:
+    """The flag that sets library field ``field`` (``SimOptions.dt`` -> ``--dt``)."""
+    if field in _FLAG_OF_FIELD:
+        return _FLAG_OF_FIELD[field]
+    if field == "Sampling.r1":
+        return getattr(args, "sampling_flag", "--box")
+    head = field.split(".")[0]
+    if head == "perturb":
+        return "--perturb"
+    name = field.split(".")[-1] if "." in field else field
+    return "--" + name.replace("_", "-")
+
+
+def flag_message(exc: InputError, args=None) -> str:
+    """One line for ``exc`` in the terms of the command line."""
+    if not exc.field:
+        return str(exc)
+    return f"{flag_for(exc.field, args)} {exc.value}: {exc.allowed}"
+
+
+# --- parameter source ------------------------------------------------------------------------------
+
+
+def add_param_source(p: argparse.ArgumentParser, default_preset: str | None = None) -> None:
+    """--preset NAME | --params FILE, repeatable --set KEY=VALUE and --controller."""
+    src = p.add_mutually_exclusive_group(required=default_preset is None)
+    src.add_argument(
+        "--preset",
+        metavar="NAME",
+        default=default_preset,
+        help=f"built-in parameter set: {', '.join(presets.PRESETS)}"
+        + (f" (default {default_preset})" if default_preset else ""),
+    )
+    src.add_argument(
+        "--params", metavar="FILE", help="parameter-set JSON file (as written by fxt tune)"
+    )
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a key, e.g. --set psi=0.1 --set observer_damping=2,2 --set fuzzy.width=1.5 "
+        "(lists are comma-separated; repeatable)",
+    )
+    p.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        help="override the controller: fixed-time (Section 3) or finite-time (Section 4)",
+    )
+
+
+def _parse_value(key: str, text: str):
+    if key in STRING_KEYS:
+        return text
+    try:
+        if key in LIST_KEYS:
+            items = [t.strip() for t in text.split(",")]
+            if any(t == "" for t in items):
+                raise ValueError
+            return [float(t) for t in items]
+        return float(text)
+    except ValueError:
+        kind = "comma-separated numbers (no empty items)" if key in LIST_KEYS else "a number"
+        raise ParamError(f"--set {key}={text}: expected {kind}") from None
+
+
+def apply_overrides(d: dict, assignments) -> dict:
+    """Apply ``KEY=VALUE`` strings to a parameter dict (a new dict; nested keys with dots).
+
+    List values are comma-separated (``observer_damping=2,2``); ``fuzzy.width=1.5`` and
+    ``plant_constants.m=1.2`` reach nested keys. The result still has to pass
+    :func:`fxt_jax.schema.from_dict`. A key set twice is refused (which one was meant?).
+    """
+    out = copy.deepcopy(d)
+    seen = set()
+    for item in assignments or ():
+        if "=" not in item:
+            raise ParamError(f"--set {item!r}: expected KEY=VALUE")
+        key, text = (s.strip() for s in item.split("=", 1))
+        if key in seen:
+            raise ParamError(f"--set {key}: given twice")
+        seen.add(key)
+        value = _parse_value(key, text)
+        head, _, tail = key.partition(".")
+        if tail:
+            if head not in _NESTED or not tail:
+                raise ParamError(f"--set {key}: only fuzzy.* and plant_constants.* are nested keys")
+            if not isinstance(out.get(head, {}), dict):
+                raise ParamError(f"--set {key}: {head} is not an object in this parameter set")
+            out.setdefault(head, {})[tail] = value
+        elif key not in SETTABLE:
+            raise ParamError(
+                f"--set {key}: unknown key; settable: {', '.join(SETTABLE)}, fuzzy.*, plant_constants.*"
+            )
+        else:
+            out[key] = value
+    return out
+
+
+def load_params(args):
+    """The validated ParamSet named by ``--preset``/``--params`` with ``--set`` applied."""
+    from fxt_jax.paramfile import load_json
+
+    if getattr(args, "params", None):
+        _, raw = load_json(args.params)
+        raw = {k: v for k, v in raw.items() if k not in ("provenance", "name")}
+        origin = args.params
+    else:
+        try:
+            raw = presets.as_dict(args.preset)
+        except ValueError as exc:
+            raise CLIError(f"--preset {exc}") from None
+        origin = f"preset {args.preset}"
+    if getattr(args, "controller", None):
+        raw["controller"] = args.controller
+    try:
+        return from_dict(apply_overrides(raw, args.overrides))
+    except ParamError as exc:
+        raise CLIError(f"{origin}: {exc}") from None
+
+
+def source_label(args) -> str:
+    """``preset NAME`` or ``file PATH``: where the parameters came from (provenance, titles)."""
+    return (
+        f"preset {args.preset}" if getattr(args, "params", None) is None else f"file {args.params}"
+    )
+
+
+# --- simulation options ----------------------------------------------------------------------------
+
+
+def add_sim_options(p: argparse.ArgumentParser, defaults: SimOptions = SimOptions()) -> None:
+    """--t1, --dt, --integrator, --eps, --dtype with the defaults of ``defaults``."""
+    p.add_argument(
+        "--t1",
+        type=float,
+        default=defaults.t1,
+        help=f"horizon in seconds (default {defaults.t1:g})",
+    )
+    p.add_argument(
+        "--dt",
+        type=float,
+        default=defaults.dt,
+        help=f"fixed step in seconds; must divide t1 (default {defaults.dt:g})",
+    )
+    p.add_argument(
+        "--integrator",
+        choices=tuple(INTEGRATORS),
+        default=defaults.integrator,
+        help=f"default {defaults.integrator}",
+    )
+    p.add_argument(
+        "--eps",
+        type=float,
+        default=defaults.eps,
+        help=f"settling band for max_i |x_i| (default {defaults.eps:g})",
+    )
+    p.add_argument(
+        "--dtype", choices=DTYPES, default=defaults.dtype or DTYPES[0], help=f"default {DTYPES[0]}"
+    )
+
+
+def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
+    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad)."""
+    return base.replace(
+        t1=args.t1, dt=args.dt, integrator=args.integrator, eps=args.eps, dtype=args.dtype
+    )
+
+
+# --- outputs ---------------------------------------------------------------------------------------
+
+
+def add_output(p: argparse.ArgumentParser, default: str, what: str = "DIR") -> None:
+    """--out and --force."""
+    kind = "folder" if what == "DIR" else "file"
+    p.add_argument(
+        "--out", metavar=what, default=default, help=f"output {kind} (default {default})"
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help=f"replace an existing output {kind} (without it an existing non-empty one is refused)",
+    )
+
+
+def guard_output_dir(args) -> None:
+    """Refuse ``--out`` before any work: a file, an unwritable place, an empty string, or an
+    existing non-empty folder without ``--force``."""
+    from fxt_jax.outputs import check_output_dir
+
+    try:
+        check_output_dir(args.out, args.force)
+    except (OSError, ValueError) as exc:
+        raise CLIError(f"--out {args.out!r}: {exc}") from None
+
+
+def guard_output_files(paths, force: bool, flag: str = "--out", hint: str = "") -> None:
+    """Refuse to overwrite any of ``paths`` without ``force``; refuse unwritable places."""
+    from fxt_jax.outputs import check_writable_parent
+
+    for path in paths:
+        if os.path.isdir(path):
+            raise CLIError(f"{flag} {path!r}: is a folder; expected a file name")
+        try:
+            check_writable_parent(path)
+        except OSError as exc:
+            raise CLIError(f"{flag} {path!r}: {exc}") from None
+        if os.path.exists(path) and not force:
+            raise CLIError(f"{path} exists; pass --force to overwrite{hint}")

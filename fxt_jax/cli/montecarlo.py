@@ -1,0 +1,175 @@
+"""``fxt montecarlo``: many initial states, vmapped and sharded -> samples.npz, summary.json, figures."""
+
+from __future__ import annotations
+
+from fxt_jax.cli.common import (
+    CLIError,
+    add_output,
+    add_param_source,
+    add_sim_options,
+    guard_output_dir,
+    load_params,
+    sim_options,
+)
+from fxt_jax.options import SimOptions
+
+HELP = "vmapped Monte-Carlo over initial states: check the fixed-time claim"
+DESCRIPTION = (
+    "Run the closed loop from many initial states (vmapped, sharded over all JAX devices, metrics "
+    "accumulated in the scan, processed in chunks) and report the status of every sample, statistics "
+    "over the settled ones, and a verdict on settling time against ||x0||: bounded and flat, growing, "
+    "or not stable beyond a radius. Writes DIR/samples.npz, DIR/summary.json, DIR/settling_vs_norm.png "
+    "and, for 2-D plants, DIR/region.png."
+)
+DEFAULTS = SimOptions(t1=10.0)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("montecarlo", help=HELP, description=DESCRIPTION)
+    add_param_source(p)
+    add_sim_options(p, DEFAULTS)
+    add_sampling_flags(p, box_help="uniform in [-R, R]^n (the default, R = 1)")
+    p.add_argument(
+        "--n", type=int, default=1000, help="number of samples for --box/--ball (default 1000)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument(
+        "--compare-finite-time",
+        action="store_true",
+        help="also run the finite-time controller of Section 4 on the same samples",
+    )
+    p.add_argument(
+        "--perturb",
+        metavar="NAME=S,...",
+        help="robustness axis: multiply plant constants by per-sample factors uniform in [1-S, 1+S], "
+        "e.g. --perturb m=0.2,L=0.1",
+    )
+    p.add_argument(
+        "--chunk", type=int, default=4096, help="samples per compiled call (default 4096)"
+    )
+    p.add_argument(
+        "--bins", type=int, default=8, help="number of ||x0|| bins for the verdict (default 8)"
+    )
+    add_output(p, "out/montecarlo")
+    p.set_defaults(func=run)
+
+
+def add_sampling_flags(p, box_help: str, grid: bool = True, ball: bool = True) -> None:
+    """The mutually exclusive --box / --ball / --grid / --x0-file group."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--box", type=float, metavar="R", help=box_help)
+    if ball:
+        where.add_argument(
+            "--ball",
+            metavar="R|R0,R1",
+            help="uniform in the ball ||x|| <= R, or the shell R0 <= ||x|| <= R1",
+        )
+    if grid:
+        where.add_argument(
+            "--grid",
+            metavar="R,N",
+            help="regular grid of N points per axis on [-R, R]^n (N^n samples)",
+        )
+    where.add_argument(
+        "--x0-file", metavar="FILE", help="initial states from a CSV or .npy file, one per row"
+    )
+
+
+def _numbers(flag, text, counts):
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in counts:
+        raise CLIError(
+            f"{flag} {text}: expected {' or '.join(map(str, counts))} comma-separated number(s)"
+        )
+    return vals
+
+
+def sampling_of(args, default_box: float):
+    """The validated Sampling named by the flags of :func:`add_sampling_flags`."""
+    from fxt_jax.sampling import Sampling
+
+    if args.x0_file is not None:
+        args.sampling_flag = "--x0-file"
+        return Sampling("file", path=args.x0_file)
+    if getattr(args, "grid", None):
+        args.sampling_flag = "--grid"
+        r, per_axis = _numbers("--grid", args.grid, (2,))
+        if per_axis != int(per_axis):
+            raise CLIError(f"--grid {args.grid}: N must be a whole number of points per axis")
+        return Sampling("grid", r1=r, per_axis=int(per_axis))
+    if getattr(args, "ball", None):
+        args.sampling_flag = "--ball"
+        vals = _numbers("--ball", args.ball, (1, 2))
+        r0, r1 = (0.0, vals[0]) if len(vals) == 1 else vals
+        return Sampling("ball", r1=r1, r0=r0)
+    args.sampling_flag = "--box"
+    return Sampling("box", r1=args.box if args.box is not None else default_box)
+
+
+def parse_spreads(text: str | None) -> dict | None:
+    """``m=0.2,L=0.1`` -> {"m": 0.2, "L": 0.1}; a name given twice is refused."""
+    if not text:
+        return None
+    spreads = {}
+    for item in text.split(","):
+        key, sep, spread = (s.strip() for s in item.partition("="))
+        if not sep or not key:
+            raise CLIError(f"--perturb {item}: expected NAME=SPREAD with SPREAD in [0, 1)")
+        if key in spreads:
+            raise CLIError(f"--perturb {text}: {key} given twice")
+        try:
+            spreads[key] = float(spread)
+        except ValueError:
+            raise CLIError(
+                f"--perturb {item}: expected NAME=SPREAD with SPREAD in [0, 1)"
+            ) from None
+    return spreads
+
+
+def run(args) -> None:
+    from fxt_jax.montecarlo import montecarlo, write_montecarlo
+
+    params = load_params(args)
+    options = sim_options(args, DEFAULTS)
+    sampling = sampling_of(args, default_box=1.0)
+    guard_output_dir(args)
+    out = montecarlo(
+        params,
+        sampling,
+        count=args.n,
+        seed=args.seed,
+        options=options,
+        compare_finite_time=args.compare_finite_time,
+        chunk=args.chunk,
+        perturb=parse_spreads(args.perturb),
+        n_bins=args.bins,
+        progress=print,
+    )
+    written = write_montecarlo(args.out, out, force=args.force)
+    for label in out["controllers"]:
+        s = out[label]["summary"]
+        st = s["settling_time"]
+        print(
+            f"{label}: {s['counts']}; settling time over settled samples: "
+            + (
+                f"max {st['max']:.3f} s, p95 {st['p95']:.3f} s, median {st['median']:.3f} s"
+                if st
+                else "none settled"
+            )
+        )
+        print(f"  verdict: {s['verdict']['text']}")
+        if s["runaway"]:
+            print(f"  runaway component of diverged samples: {s['runaway']}")
+        print(
+            f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on {len(s['devices'])} device(s)"
+        )
+    t_bound = out["theory"]["T"]
+    print(
+        f"Theorem 1 bound: {t_bound:.4g} s"
+        if t_bound
+        else f"Theorem 1 bound: none (fails: {'; '.join(out['theory']['failing'])})"
+    )
+    print(f"wrote {args.out}/{', '.join(written)}")

@@ -1,0 +1,52 @@
+"""``fxt simulate``: one closed-loop trajectory -> trajectory.npz, metrics.json, trajectory.png."""
+
+from __future__ import annotations
+
+import os
+
+from fxt_jax.cli.common import (
+    add_output,
+    add_param_source,
+    add_sim_options,
+    guard_output_dir,
+    load_params,
+    sim_options,
+)
+
+HELP = "simulate one closed-loop trajectory"
+DESCRIPTION = (
+    "Simulate the closed loop (plant, fuzzy systems, observers, adaptive laws) with a fixed-step "
+    "integrator under lax.scan. Writes DIR/trajectory.npz (t, x, u, chi_hat, psi_hat, phi, vartheta, "
+    "theta_norm, effort, alive), DIR/metrics.json and DIR/trajectory.png."
+)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simulate", help=HELP, description=DESCRIPTION)
+    add_param_source(p)
+    add_sim_options(p)
+    add_output(p, "out/simulate")
+    p.set_defaults(func=run)
+
+
+def run(args) -> None:
+    from fxt_jax.metrics import summary_to_dict
+    from fxt_jax.outputs import write_simulation
+    from fxt_jax.schema import to_dict
+    from fxt_jax.simulation import rollout
+
+    params = load_params(args)
+    options = sim_options(args)
+    guard_output_dir(args)
+    traj = rollout(params, options, save=True).trajectory
+    m = summary_to_dict(traj.summary)
+    record = {"metrics": m, "options": options.as_dict(), "params": to_dict(params)}
+    title = f"{args.preset or os.path.basename(args.params)} ({params.controller})"
+    written = write_simulation(args.out, traj, record, title, force=args.force)
+    fa = ", ".join(f"{v:.3e}" for v in m["final_abs"])
+    print(
+        f"{m['status']}: settling time {m['settling_time']:.3f} s, |x(t1)| = [{fa}], "
+        f"effort {m['effort']:.4g}, peak |u| {m['peak_u']:.4g}"
+        + (f", diverged at {m['diverged_at']:.4f} s" if m["diverged_at"] is not None else "")
+    )
+    print(f"wrote {args.out}/{', '.join(written)}")

@@ -1,0 +1,152 @@
+"""Writing results: atomically, as strict JSON, into folders that appear whole or not at all.
+
+* :func:`write_atomic`: a file through a temporary file and a rename (never half-written).
+* :func:`staged_output`: a folder filled in a hidden temporary sibling and moved into place
+  on success (a failed run leaves no partial output, and no temporary folder).
+* :func:`to_json`: strict JSON. Non-finite floats (NaN, +-inf) become ``null``; the statuses
+  beside them say why, so no file this package writes contains ``NaN`` or ``Infinity``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import tempfile
+
+import numpy as np
+
+
+def finite_or_none(value):
+    """``value`` with every non-finite float replaced by None, recursively (dicts, lists, arrays)."""
+    if isinstance(value, dict):
+        return {k: finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_or_none(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return finite_or_none(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def to_json(payload, indent: int | None = 2) -> str:
+    """Strict JSON text of ``payload`` (non-finite floats as null)."""
+    return json.dumps(finite_or_none(payload), indent=indent, allow_nan=False) + "\n"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_atomic(path, text: str, force: bool = True) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written).
+
+    The file gets the permissions a plain ``open`` would give it (0666 less the umask).
+    """
+    path = os.fspath(path)
+    if not force and os.path.exists(path):
+        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path, payload, force: bool = True) -> None:
+    """Strict JSON (:func:`to_json`) written atomically."""
+    write_atomic(path, to_json(payload), force=force)
+
+
+@contextlib.contextmanager
+def staged_output(out_dir, force: bool = False):
+    """Yield a hidden temporary folder beside ``out_dir``; on success it replaces ``out_dir``.
+
+    Without ``force`` an existing non-empty ``out_dir`` is refused (FileExistsError) before
+    anything is written; with ``force`` it is replaced whole, so no stale file survives.
+    On any exception (or Ctrl-C) the temporary folder is removed and ``out_dir`` is untouched.
+    """
+    out_dir = os.path.abspath(os.fspath(out_dir))
+    check_output_dir(out_dir, force)
+    parent = os.path.dirname(out_dir)
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".fxt-", dir=parent)
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        yield tmp
+        if os.path.isdir(out_dir):
+            old = tempfile.mkdtemp(prefix=".fxt-old-", dir=parent)
+            os.replace(out_dir, os.path.join(old, "previous"))
+            os.replace(tmp, out_dir)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def check_output_dir(out_dir, force: bool = False) -> None:
+    """Refuse an output folder that cannot be written, before any work is done.
+
+    Raises:
+      FileExistsError: ``out_dir`` is a non-empty folder and ``force`` is off.
+      NotADirectoryError: ``out_dir`` (or its parent) is an existing file.
+      PermissionError: the first existing ancestor is not writable.
+      ValueError: ``out_dir`` is empty.
+    """
+    if not os.fspath(out_dir):
+        raise ValueError("output folder is an empty string")
+    out_dir = os.path.abspath(os.fspath(out_dir))
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise NotADirectoryError(f"{out_dir} exists and is not a folder")
+    if os.path.isdir(out_dir) and os.listdir(out_dir) and not force:
+        raise FileExistsError(f"{out_dir} exists and is not empty; pass --force to replace it")
+    check_writable_parent(out_dir)
+
+
+def check_writable_parent(path) -> None:
+    """Raise unless the folder that would hold ``path`` can be created and written."""
+    ancestor = os.path.dirname(os.path.abspath(os.fspath(path)))
+    while not os.path.exists(ancestor):
+        ancestor = os.path.dirname(ancestor)
+    if not os.path.isdir(ancestor):
+        raise NotADirectoryError(f"{ancestor} is a file, so {path} cannot be created under it")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise PermissionError(f"{ancestor} is not writable, so {path} cannot be created")
+
+
+def write_simulation(
+    out_dir, trajectory, record: dict, title: str = "", *, force: bool = False
+) -> list:
+    """The files of ``fxt simulate``: trajectory.npz, metrics.json, trajectory.png.
+
+    ``record`` is the JSON payload (metrics, options, parameters). Data first, the figure
+    after (a figure failure is a warning). Returns the names written.
+    """
+    from fxt_jax import plotting
+
+    eps = record.get("options", {}).get("eps", 0.02)
+    with staged_output(out_dir, force=force) as tmp:
+        arrays = {
+            k: np.asarray(getattr(trajectory, k)) for k in trajectory._fields if k != "summary"
+        }
+        np.savez_compressed(os.path.join(tmp, "trajectory.npz"), **arrays)
+        write_json(os.path.join(tmp, "metrics.json"), record)
+        figures = {"trajectory.png": lambda: plotting.trajectory_figure(trajectory, title, eps)}
+        return ["trajectory.npz", "metrics.json", *plotting.save_all(figures, tmp)]

@@ -1,0 +1,135 @@
+"""How initial states are drawn: box, ball or shell, grid, or a file.
+
+Samples are drawn on the host from ``numpy.random.default_rng(seed)`` before any chunking,
+so the same seed gives the same samples whatever the chunk size or device count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from fxt_jax.errors import InputError, choice, finite_number, require, whole_number
+
+KINDS = ("box", "ball", "grid", "file")
+MAX_SAMPLES = 10_000_000  # more initial states than this in one request is refused
+
+
+@dataclasses.dataclass(frozen=True)
+class Sampling:
+    """How initial states are drawn (validated on construction).
+
+    Attributes:
+      kind: ``box`` (uniform in [-r1, r1]^n), ``ball`` (uniform in the shell
+        r0 <= ||x|| <= r1; r0 = 0 is the ball), ``grid`` (``per_axis`` points per axis on
+        [-r1, r1]^n) or ``file`` (rows of ``path``).
+      r1: half-width of the box, outer radius of the ball, half-width of the grid (> 0).
+      r0: inner radius of the shell, 0 <= r0 < r1.
+      per_axis: grid points per axis (>= 2, grid only).
+      path: CSV or .npy file (file only).
+    """
+
+    kind: str = "box"
+    r1: float = 1.0
+    r0: float = 0.0
+    per_axis: int = 0
+    path: str = ""
+
+    def __post_init__(self):
+        choice("Sampling.kind", self.kind, KINDS)
+        if self.kind == "file":
+            require(
+                bool(self.path), "Sampling.path", self.path, "a file of initial states is needed"
+            )
+            return
+        object.__setattr__(self, "r1", finite_number("Sampling.r1", self.r1))
+        object.__setattr__(self, "r0", finite_number("Sampling.r0", self.r0))
+        require(self.r1 > 0, "Sampling.r1", self.r1, "must be > 0")
+        if self.kind == "ball":
+            require(
+                0 <= self.r0 < self.r1,
+                "Sampling.r0",
+                self.r0,
+                f"must satisfy 0 <= r0 < r1 = {self.r1:g}",
+            )
+        if self.kind == "grid":
+            whole_number("Sampling.per_axis", self.per_axis, 2)
+
+    def count(self, n: int, requested: int) -> int | None:
+        """How many states :func:`sample_initial_states` will return (None for a file)."""
+        if self.kind == "grid":
+            return self.per_axis**n
+        if self.kind == "file":
+            return None
+        return requested
+
+
+def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> np.ndarray:
+    """Initial states, shape (N, n) float64, reproducible from ``seed``.
+
+    ``count`` is the number of samples for box and ball; a grid has ``per_axis**n`` and a
+    file its rows.
+    """
+    total = sampling.count(n, count)
+    if sampling.kind in ("box", "ball"):
+        whole_number("count", count, 1)
+    if total is not None:
+        require(
+            total <= MAX_SAMPLES,
+            "count",
+            total,
+            f"at most {MAX_SAMPLES:.0e} initial states per run",
+        )
+    whole_number("seed", seed, 0)
+    rng = np.random.default_rng(seed)
+    if sampling.kind == "box":
+        return rng.uniform(-sampling.r1, sampling.r1, size=(count, n))
+    if sampling.kind == "ball":
+        direction = rng.standard_normal((count, n))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        # radius with density proportional to r^(n-1) between r0 and r1 (uniform in volume)
+        u = rng.uniform(size=(count, 1))
+        radius = (sampling.r0**n + u * (sampling.r1**n - sampling.r0**n)) ** (1.0 / n)
+        return direction * radius
+    if sampling.kind == "grid":
+        axis = np.linspace(-sampling.r1, sampling.r1, sampling.per_axis)
+        mesh = np.meshgrid(*([axis] * n), indexing="ij")
+        return np.stack([m.reshape(-1) for m in mesh], axis=1)
+    return load_x0_file(sampling.path, n)
+
+
+def load_x0_file(path: str, n: int) -> np.ndarray:
+    """Initial states from a CSV (comma-separated, '#' comments) or .npy file, one per row."""
+    try:
+        if str(path).endswith(".npy"):
+            data = np.load(path, allow_pickle=False)
+        else:
+            data = np.loadtxt(path, delimiter=",", ndmin=2, encoding="utf-8")
+    except OSError as exc:
+        raise InputError(
+            "Sampling.path", str(path), f"cannot read ({exc.strerror or exc})"
+        ) from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(
+            "Sampling.path", str(path), f"not a table of numbers ({str(exc).splitlines()[0][:200]})"
+        ) from None
+    try:
+        data = np.asarray(data, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("Sampling.path", str(path), "not a table of numbers") from None
+    if data.ndim == 1:
+        data = data[None, :]
+    require(
+        data.ndim == 2 and data.shape[1] == n and data.shape[0] > 0,
+        "Sampling.path",
+        str(path),
+        f"expected rows of {n} values (one initial state each), got shape {data.shape}",
+    )
+    require(
+        bool(np.all(np.isfinite(data))), "Sampling.path", str(path), "contains non-finite values"
+    )
+    require(
+        data.shape[0] <= MAX_SAMPLES, "Sampling.path", str(path), f"at most {MAX_SAMPLES:.0e} rows"
+    )
+    return data

@@ -1,0 +1,250 @@
+"""``fxt tune``: the command-line mapping of :func:`tuning.tuner.tune`.
+
+Registered under the ``fxt_jax.commands`` entry-point group (pyproject.toml), so ``fxt_jax``
+offers the command without importing this package. Defaults and choices come from
+``TuneConfig`` and ``Objective``.
+"""
+
+from __future__ import annotations
+
+import os
+
+from fxt_jax.cli.common import (
+    CLIError,
+    add_param_source,
+    add_sim_options,
+    guard_output_files,
+    load_params,
+    sim_options,
+    source_label,
+)
+from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
+from tuning.objective import AGGREGATES, Objective
+from tuning.space import TUNABLE
+from tuning.tuner import TuneConfig
+
+D = TuneConfig()
+HELP = "gradient-based tuning of psi, ell, b, delta (the main job)"
+DESCRIPTION = (
+    "Minimise a smooth surrogate of settling time plus a weighted control effort over a batch of initial states "
+    "with Adam (optax), differentiating through the checkpointed scan. Constraints are kept by reparameterisation "
+    "(psi, ell, delta > 0, b in (-1/n, 0), beta > 1). Writes a parameter set that fxt simulate/montecarlo --params "
+    "take as is, with provenance and exact before/after metrics on held-out initial states, plus "
+    "FILE-stem.history.json and FILE-stem.png. With no arguments: from paper-case1-damped over the box [-3, 3]^2, "
+    "writing tuned.json. Interrupted (Ctrl-C), it keeps FILE.ckpt.npz: the same command with --resume continues "
+    "it and gives the numbers of an uninterrupted run."
+)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("tune", help=HELP, description=DESCRIPTION)
+    o = D.objective
+    add_param_source(p, default_preset="paper-case1-damped")
+    add_sim_options(p, o.sim)
+    add_sampling_flags(
+        p,
+        box_help=f"training/held-out states uniform in [-R, R]^n (default {D.sampling.r1:g})",
+        grid=False,
+        ball=False,
+    )
+    p.add_argument("--n", type=int, default=D.n, help=f"initial states per step (default {D.n})")
+    p.add_argument(
+        "--steps", type=int, default=D.steps, help=f"optimiser steps (default {D.steps})"
+    )
+    p.add_argument(
+        "--lr",
+        type=float,
+        default=D.lr,
+        help=f"Adam learning rate on the unconstrained scale (default {D.lr:g})",
+    )
+    p.add_argument(
+        "--effort-weight",
+        type=float,
+        default=o.effort_weight,
+        help=f"weight of the effort integral (default {o.effort_weight:g})",
+    )
+    p.add_argument(
+        "--peak-weight",
+        type=float,
+        default=o.peak_weight,
+        help=f"weight of a soft peak |u| penalty (default {o.peak_weight:g})",
+    )
+    p.add_argument(
+        "--aggregate",
+        choices=AGGREGATES,
+        default=o.aggregate,
+        help=f"batch aggregate: mean, softmax (soft worst case) or cvar (default {o.aggregate})",
+    )
+    p.add_argument(
+        "--temperature",
+        type=float,
+        default=o.temperature,
+        help=f"soft worst-case temperature in s (default {o.temperature:g})",
+    )
+    p.add_argument(
+        "--cvar-alpha",
+        type=float,
+        default=o.cvar_alpha,
+        help=f"CVaR fraction of worst samples (default {o.cvar_alpha:g})",
+    )
+    p.add_argument(
+        "--tune",
+        default=",".join(D.tune),
+        help=f"keys to tune, from {','.join(TUNABLE)} (default {','.join(D.tune)})",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=D.seed,
+        help=f"seed of the batches and the held-out set (default {D.seed})",
+    )
+    p.add_argument(
+        "--fixed-batch", action="store_true", help="reuse one batch of initial states every step"
+    )
+    p.add_argument(
+        "--free-damping",
+        action="store_true",
+        help="keep observer_damping at its starting value while delta is tuned (default: it follows "
+        "delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))",
+    )
+    p.add_argument(
+        "--patience",
+        type=int,
+        default=D.patience,
+        help=f"early stop after this many steps without improvement (default {D.patience})",
+    )
+    p.add_argument(
+        "--holdout-n",
+        type=int,
+        default=D.holdout_n,
+        help=f"held-out initial states for the before/after check (default {D.holdout_n})",
+    )
+    p.add_argument(
+        "--sweep",
+        metavar="W,W,...",
+        help="tune for each effort weight and write the front (FILE-stem_front.csv/.png)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE.json",
+        default="tuned.json",
+        help="output parameter set (default tuned.json)",
+    )
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from FILE.ckpt.npz left by an interrupted run",
+    )
+    p.set_defaults(func=run)
+
+
+def config_of(args, effort_weight: float) -> TuneConfig:
+    """The validated TuneConfig of the flags (InputError naming the field if bad)."""
+    objective = Objective(
+        sim=sim_options(args, D.objective.sim),
+        effort_weight=effort_weight,
+        peak_weight=args.peak_weight,
+        aggregate=args.aggregate,
+        temperature=args.temperature,
+        cvar_alpha=args.cvar_alpha,
+    )
+    return TuneConfig(
+        tune=tuple(t.strip() for t in args.tune.split(",")),
+        sampling=sampling_of(args, D.sampling.r1),
+        n=args.n,
+        steps=args.steps,
+        lr=args.lr,
+        seed=args.seed,
+        fresh_batch=not args.fixed_batch,
+        patience=args.patience,
+        holdout_n=args.holdout_n,
+        objective=objective,
+        keep_damping_ratio=not args.free_damping,
+    )
+
+
+def _weights(args) -> list:
+    if not args.sweep:
+        return [args.effort_weight]
+    try:
+        weights = [float(w) for w in args.sweep.split(",")]
+    except ValueError:
+        raise CLIError(f"--sweep {args.sweep}: expected comma-separated effort weights") from None
+    if len(set(weights)) != len(weights):
+        raise CLIError(f"--sweep {args.sweep}: a weight is repeated")
+    return weights
+
+
+def _out_paths(args, weights) -> list:
+    if not args.out.endswith(".json") or not os.path.basename(args.out)[:-5]:
+        raise CLIError(
+            f"--out {args.out!r}: expected a file name ending in .json (the figure and history go beside it)"
+        )
+    if not args.sweep:
+        return [args.out]
+    stem = args.out[:-5]
+    paths = [f"{stem}_w{w:g}.json" for w in weights]
+    if len(set(paths)) != len(paths):  # weights that print alike: name them in full
+        paths = [f"{stem}_w{w!r}.json" for w in weights]
+    return paths
+
+
+def run(args) -> None:
+    from fxt_jax.sampling import sample_initial_states
+    from tuning.outputs import side_paths, write_front, write_tuned
+    from tuning.tuner import tune
+
+    params = load_params(args)
+    weights = _weights(args)
+    configs = [config_of(args, w) for w in weights]
+    if configs[0].sampling.kind == "file":
+        sample_initial_states(
+            configs[0].sampling, params.n, 1, 0
+        )  # read and checked once, before any work
+    outs = _out_paths(args, weights)
+    resumable = [side_paths(p)["checkpoint"] for p in outs]
+    protected = [q for p in outs for k, q in side_paths(p).items() if k != "checkpoint"]
+    if args.sweep:
+        protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
+    resuming = args.resume and any(os.path.exists(c) for c in resumable)
+    guard_output_files(
+        protected,
+        force=args.force or resuming,
+        hint=" (or --resume to continue an interrupted run)",
+    )
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    front = []
+    for w, cfg, path in zip(weights, configs, outs):
+        ckpt = side_paths(path)["checkpoint"]
+        print(
+            f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, batch {cfg.n} from "
+            f"{cfg.sampling.kind} {cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
+            f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
+            f"aggregate {cfg.objective.aggregate}"
+        )
+        try:
+            result = tune(params, cfg, checkpoint_path=ckpt, resume=args.resume)
+        except KeyboardInterrupt:
+            if os.path.exists(ckpt):
+                print(
+                    f"interrupted: the run so far is in {ckpt}; the same command with --resume continues it"
+                )
+            raise
+        written = write_tuned(result, path, source_label(args))
+        if os.path.exists(ckpt):
+            os.unlink(ckpt)
+        for label in ("before", "after"):
+            m = result[label]
+            print(
+                f"{label}: settled {m['settled']}/{m['count']} (diverged {m['diverged']}), worst settling "
+                f"{m['worst_settling_time']} s, median effort {m['median_effort']}"
+            )
+        print(f"wrote {', '.join(written)}")
+        front.append((w, result["after"], path))
+    if args.sweep:
+        from tuning.outputs import front_csv
+
+        written = write_front(args.out[:-5], front)
+        print(front_csv(front).rstrip())
+        print(f"wrote {', '.join(written)}")
