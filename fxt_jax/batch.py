@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from fxt_jax.budget import check_batch
 from fxt_jax.errors import InputError, require, whole_number
 from fxt_jax.options import SimOptions
 from fxt_jax.params import cast_params
@@ -166,6 +167,7 @@ def run_batch(
     require(bool(np.all(np.isfinite(x0s))), "x0s", "non-finite", "initial states must be finite")
     whole_number("chunk", chunk, 1)
     whole_number("segment", segment, 1)
+    check_batch(count, n, options.n_steps, announce=progress)
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(options.resolved_dtype)
     plan = Plan(options.integrator, dtype.name)

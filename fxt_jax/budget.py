@@ -80,6 +80,11 @@ def check_trajectory(options, n: int, announce=None) -> None:
         )
 
 
+def gradient_bytes(batch: int, n_steps: int, n: int) -> int:
+    """Reverse-mode memory of a batch of rollouts checkpointed once per step."""
+    return batch * n_steps * SAMPLE_BYTES_PER_STATE * max(n, 1)
+
+
 def check_batch(count: int, n: int, n_steps: int, announce=None) -> None:
     """Refuse a Monte-Carlo run whose per-sample state cannot fit; announce the work."""
     require_memory(batch_bytes(count, n), "count", count, "fewer initial states per run")

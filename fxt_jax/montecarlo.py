@@ -15,7 +15,7 @@ import numpy as np
 
 from fxt_jax.batch import run_batch
 from fxt_jax.diagnostics import component_names
-from fxt_jax.errors import InputError, finite_number, require
+from fxt_jax.errors import InputError, finite_number, require, whole_number
 from fxt_jax.metrics import Status
 from fxt_jax.options import SimOptions
 from fxt_jax.outputs import staged_output, write_json
@@ -44,6 +44,27 @@ def draw_plant_factors(spreads: dict | None, count: int, seed: int, params) -> d
         require(0 <= s < 1, f"perturb.{key}", s, "spread must be in [0, 1)")
         factors[key] = rng.uniform(1 - s, 1 + s, count)
     return factors
+
+
+def check_request(
+    params, sampling: Sampling, count: int, seed: int, n_bins: int = 8, perturb=None
+) -> None:
+    """Refuse a bad Monte-Carlo request before any work (the CLI calls it before touching
+    its output folder): sample count and seed, bins, perturbed constants and spreads."""
+    from fxt_jax.sampling import MAX_SAMPLES
+
+    whole_number("n_bins", n_bins, 1)
+    whole_number("seed", seed, 0)
+    if sampling.kind in ("box", "ball"):
+        whole_number("count", count, 1)
+    total = sampling.count(params.n, count)
+    require(
+        total is None or total <= MAX_SAMPLES,
+        "count",
+        total,
+        f"at most {MAX_SAMPLES:.0e} initial states per run",
+    )
+    draw_plant_factors(perturb, 1, 0, params)
 
 
 def montecarlo(
@@ -77,6 +98,7 @@ def montecarlo(
     """
     from fxt_jax.theory import theorem1
 
+    check_request(params, sampling, count, seed, n_bins, perturb)
     x0s = sample_initial_states(sampling, params.n, count, seed)
     factors = draw_plant_factors(perturb, len(x0s), seed, params)
     runs = {params.controller: params}

@@ -28,6 +28,8 @@ class Plant(NamedTuple):
       disturbance: ``d(t, x, c) -> (n,)``, the mismatched disturbances d_i.
       input_gain: ``g(c) -> scalar``, the gain of u in the last equation.
       description: one line for ``--help`` and the README.
+      positive: names of constants that must be > 0 (a mass, a length, gravity).
+      nonnegative: names of constants that must be >= 0 (a friction coefficient).
     """
 
     name: str
@@ -37,6 +39,8 @@ class Plant(NamedTuple):
     disturbance: Callable
     input_gain: Callable
     description: str
+    positive: tuple = ()
+    nonnegative: tuple = ()
 
 
 def plant_rhs(plant: Plant, t, x, u, constants):
@@ -67,6 +71,8 @@ ONE_LINK_ARM = Plant(
     disturbance=_arm_disturbance,
     input_gain=lambda c: 1.0 / c["N"],
     description="one-link robot arm N q'' + M q' + m g L sin q = F, eqs. (69)-(70)",
+    positive=("N", "m", "g", "L"),
+    nonnegative=("M",),
 )
 
 

@@ -60,7 +60,7 @@ def trajectory_figure(traj, title: str = "", eps: float = 0.02):
             float(s.t_fail), color="r", ls=":", lw=1.2, label=f"diverged at {float(s.t_fail):.3f} s"
         )
     ax.set_ylabel("state")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     plot_signal(traj, "u", ax=axes[0, 1], color="C3")
     axes[0, 1].set_ylabel("u")
     plot_signal(traj, "chi_hat", ax=axes[1, 0], color="C4")
@@ -68,7 +68,7 @@ def trajectory_figure(traj, title: str = "", eps: float = 0.02):
     for i in range(n):
         plot_signal(traj, "psi_hat", i, ax=axes[1, 1], label=rf"$\hat\Psi_{i + 1}$")
     axes[1, 1].set_ylabel(r"observer $\hat\Psi$")
-    axes[1, 1].legend(fontsize=8)
+    axes[1, 1].legend(fontsize=8, loc="upper right")
     for a in axes[1]:
         a.set_xlabel("t [s]")
     for a in axes.flat:

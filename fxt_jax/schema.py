@@ -7,7 +7,8 @@ key                    meaning                                                 a
 =====================  ======================================================  ===============
 schema                 file format version                                     1
 plant                  plant name (``fxt_jax.plant.PLANTS``)                   registered name
-plant_constants        physical constants of the plant (optional)              finite; N > 0
+plant_constants        physical constants of the plant (optional)              finite; arm: N, m,
+                                                                               g, L > 0, M >= 0
 controller             ``fixed-time`` (Section 3) | ``finite-time`` (Sec. 4)   either
 psi                    psi in (20), (52), (54)                                 > 0
 ell                    ell in (20), (52), (54)                                 > 0
@@ -180,8 +181,10 @@ def from_dict(d: dict) -> ParamSet:
                 f"plant_constants.{k}: unknown for plant {plant.name!r}; known: {', '.join(plant.constants)}"
             )
         constants[k] = _number(f"plant_constants.{k}", val)
-    if "N" in constants:
-        _check("plant_constants.N", constants["N"], constants["N"] > 0, "N > 0")
+    for k in plant.positive:
+        _check(f"plant_constants.{k}", constants[k], constants[k] > 0, f"{k} > 0")
+    for k in plant.nonnegative:
+        _check(f"plant_constants.{k}", constants[k], constants[k] >= 0, f"{k} >= 0")
 
     f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
     return ParamSet(

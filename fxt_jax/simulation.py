@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from fxt_jax import metrics
+from fxt_jax.budget import check_trajectory
 from fxt_jax.closed_loop import LoopState, dynamics, initial_state
 from fxt_jax.diagnostics import component_magnitudes, runaway_magnitude, theta_norms
 from fxt_jax.errors import choice
@@ -205,6 +206,9 @@ def engine(plan: Plan) -> Engine:
             # everywhere), so its discarded step has finite partials and adds 0, not NaN, to
             # any gradient
             z_next, signals = step(f, t, jnp.where(acc.alive, z, 0.0), clk.dt)
+            # a control that is not finite at t_k (e.g. 2^(3 beta - 2) overflowing) is a failure
+            # at t_k itself: nothing non-finite reaches the metrics
+            acc = metrics.record_failure(acc, ~jnp.isfinite(signals.u), t)
             if soft is not None:
                 sacc = metrics.soft_accumulate(
                     sacc, acc.alive, t, clk.dt, y.x, runaway_magnitude(y), signals.u, clk.eps, soft
@@ -227,7 +231,8 @@ def engine(plan: Plan) -> Engine:
         y_n, effort_n = unravel(carry.z)
         t_n = clk.t0 + n_steps * clk.dt
         signals_n = dynamics(t_n, y_n, p)[1]
-        acc, sacc = carry.acc, carry.sacc
+        acc = metrics.record_failure(carry.acc, ~jnp.isfinite(signals_n.u), t_n)
+        sacc = carry.sacc
         if soft is not None:
             sacc = metrics.soft_accumulate(
                 sacc,
@@ -303,13 +308,16 @@ def rollout(
       params: a :class:`fxt_jax.params.ParamSet` (its x0 is the initial state).
       options: :class:`fxt_jax.options.SimOptions`.
       save: store the trajectory (``Rollout.trajectory``); otherwise metrics only, memory
-        O(1) in the horizon.
+        O(1) in the horizon. A stored trajectory that cannot fit in memory is refused
+        (InputError on ``SimOptions.t1``) before anything is allocated.
       soft: a :class:`metrics.SoftSettings` to also accumulate the smooth surrogates.
       checkpoint: rematerialisation for reverse mode (:class:`Plan`).
 
     Returns:
       :class:`Rollout`. Differentiable in every float leaf of ``params``; vmappable.
     """
+    if save:
+        check_trajectory(options, params.n)
     plan = Plan(options.integrator, options.resolved_dtype, save, checkpoint)
     return _rollout(params, clock(options), soft, plan=plan, n_steps=options.n_steps)
 

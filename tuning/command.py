@@ -11,6 +11,7 @@ import os
 
 from fxt_jax.cli.common import (
     CLIError,
+    CommandFailed,
     add_param_source,
     add_sim_options,
     guard_output_files,
@@ -32,7 +33,10 @@ DESCRIPTION = (
     "take as is, with provenance and exact before/after metrics on held-out initial states, plus "
     "FILE-stem.history.json and FILE-stem.png. With no arguments: from paper-case1-damped over the box [-3, 3]^2, "
     "writing tuned.json. Interrupted (Ctrl-C), it keeps FILE.ckpt.npz: the same command with --resume continues "
-    "it and gives the numbers of an uninterrupted run."
+    "it and gives the numbers of an uninterrupted run. A tuned set that settles none of the held-out states, or fewer "
+    "than the start, is not presented as a result: it goes to FILE-stem.rejected.json and the exit status is 1 "
+    "(--force writes it to FILE anyway). Then try a smaller --box (or start from a set that already settles part of "
+    "it), more --steps, a lower --lr, --aggregate softmax, a longer --t1 for slow controllers, or --tune with more keys."
 )
 
 
@@ -214,7 +218,7 @@ def run(args) -> None:
         hint=" (or --resume to continue an interrupted run)",
     )
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    front = []
+    front, failures = [], []
     for w, cfg, path in zip(weights, configs, outs):
         ckpt = side_paths(path)["checkpoint"]
         print(
@@ -231,6 +235,14 @@ def run(args) -> None:
                     f"interrupted: the run so far is in {ckpt}; the same command with --resume continues it"
                 )
             raise
+        failure = failure_of(result["before"], result["after"])
+        if failure and not args.force:
+            path = f"{path[:-5]}.rejected.json"
+            failures.append(
+                f"{failure}; the set is in {path}, not presented as a result (see fxt tune --help)"
+            )
+        elif failure:
+            print(f"warning: {failure}; written anyway because of --force")
         written = write_tuned(result, path, source_label(args))
         if os.path.exists(ckpt):
             os.unlink(ckpt)
@@ -248,3 +260,17 @@ def run(args) -> None:
         written = write_front(args.out[:-5], front)
         print(front_csv(front).rstrip())
         print(f"wrote {', '.join(written)}")
+    if failures:
+        raise CommandFailed("; ".join(failures))
+
+
+def failure_of(before: dict, after: dict) -> str | None:
+    """Why a tuned set is not a result (none settled, or fewer than the start), else None."""
+    if after["settled"] == 0:
+        return f"the tuned set settles none of the {after['count']} held-out initial states"
+    if after["settled"] < before["settled"]:
+        return (
+            f"the tuned set settles fewer held-out initial states than the start "
+            f"({after['settled']} < {before['settled']} of {after['count']})"
+        )
+    return None

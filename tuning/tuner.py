@@ -20,6 +20,7 @@ import numpy as np
 import optax
 
 from fxt_jax.batch import run_batch
+from fxt_jax.budget import gradient_bytes, require_memory
 from fxt_jax.errors import InputError, finite_number, require, whole_number
 from fxt_jax.metrics import Status
 from fxt_jax.options import SimOptions
@@ -242,6 +243,12 @@ def tune(
     """
     obj = cfg.objective
     dtype = jnp.dtype(obj.sim.resolved_dtype)
+    require_memory(
+        gradient_bytes(cfg.n, obj.sim.n_steps, base.n),
+        "TuneConfig.n",
+        cfg.n,
+        "a smaller batch, a shorter training horizon or a larger dt",
+    )
     z = {k: jnp.asarray(v) for k, v in to_unconstrained(base, cfg.tune).items()}
     optimiser = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
     opt_state = optimiser.init(z)

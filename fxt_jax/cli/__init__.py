@@ -21,7 +21,14 @@ from importlib.metadata import entry_points
 import fxt_jax
 from fxt_jax import hostconfig
 from fxt_jax.cli import bound, montecarlo, reproduce, simulate
-from fxt_jax.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, CLIError, flag_message
+from fxt_jax.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    CLIError,
+    CommandFailed,
+    flag_message,
+)
 
 CORE_COMMANDS = (simulate, reproduce, bound, montecarlo)
 BATCHED_COMMANDS = ("montecarlo", "tune")  # expose every CPU core as a JAX host device
@@ -46,8 +53,15 @@ def plugin_commands() -> list:
     ]
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the usage is one ``--help`` away), exit status 2."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="fxt", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--version", action="version", version=f"fxt-jax {fxt_jax.__version__}")
@@ -59,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run one ``fxt`` command; returns the exit status (0, 2 for bad input, 130 on Ctrl-C)."""
+    """Run one ``fxt`` command; returns the exit status (0; 1 when the command failed at its
+    job; 2 for bad input; 130 on Ctrl-C)."""
     from fxt_jax.errors import InputError
 
     parser = build_parser()
@@ -81,6 +96,9 @@ def main(argv=None) -> int:
     except (CLIError, FileExistsError) as exc:
         print(f"fxt {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except CommandFailed as exc:
+        print(f"fxt {args.command}: failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"fxt {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -19,6 +19,7 @@ from fxt_jax.options import DTYPES, SimOptions
 from fxt_jax.params import ParamError
 from fxt_jax.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
 
+EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 _NESTED = ("fuzzy", "plant_constants")
@@ -27,6 +28,11 @@ SETTABLE = tuple(k for k in REQUIRED + OPTIONAL if k not in ("provenance", "name
 
 class CLIError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
+
+
+class CommandFailed(Exception):
+    """The command ran but did not achieve what it is for (say, a tuner that made things
+    worse): printed as one line, exit status 1, never presented as a result."""
 
 
 # --- field names -> flags ------------------------------------------------------------------------

@@ -130,11 +130,15 @@ def parse_spreads(text: str | None) -> dict | None:
 
 
 def run(args) -> None:
-    from fxt_jax.montecarlo import montecarlo, write_montecarlo
+    from fxt_jax.errors import whole_number
+    from fxt_jax.montecarlo import check_request, montecarlo, write_montecarlo
 
     params = load_params(args)
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
+    spreads = parse_spreads(args.perturb)
+    check_request(params, sampling, args.n, args.seed, args.bins, spreads)
+    whole_number("chunk", args.chunk, 1)
     guard_output_dir(args)
     out = montecarlo(
         params,
@@ -144,7 +148,7 @@ def run(args) -> None:
         options=options,
         compare_finite_time=args.compare_finite_time,
         chunk=args.chunk,
-        perturb=parse_spreads(args.perturb),
+        perturb=spreads,
         n_bins=args.bins,
         progress=print,
     )

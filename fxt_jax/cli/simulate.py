@@ -30,6 +30,7 @@ def register(sub) -> None:
 
 
 def run(args) -> None:
+    from fxt_jax.budget import check_trajectory
     from fxt_jax.metrics import summary_to_dict
     from fxt_jax.outputs import write_simulation
     from fxt_jax.schema import to_dict
@@ -37,6 +38,7 @@ def run(args) -> None:
 
     params = load_params(args)
     options = sim_options(args)
+    check_trajectory(options, params.n, announce=print)
     guard_output_dir(args)
     traj = rollout(params, options, save=True).trajectory
     m = summary_to_dict(traj.summary)
