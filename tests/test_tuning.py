@@ -312,11 +312,30 @@ def test_cli_resume_continues_an_interrupted_run(tmp_path, capsys, monkeypatch):
 def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
     """chain3 with the paper's gains settles nothing: the tuned set is rejected, exit 1."""
     out = tmp_path / "c.json"
-    argv = ["tune", "--preset", "chain3", "--box", "0.5", "--n", "2", "--steps", "1", "--t1", "0.5",
-            "--holdout-n", "3", "--out", str(out)]
+    argv = [
+        "tune",
+        "--preset",
+        "chain3",
+        "--box",
+        "0.5",
+        "--n",
+        "2",
+        "--steps",
+        "1",
+        "--t1",
+        "0.5",
+        "--holdout-n",
+        "3",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 1
     captured = capsys.readouterr()
-    assert "settles none" in captured.err and captured.err.count("\n") == 1 and "--help" in captured.err
+    assert (
+        "settles none" in captured.err
+        and captured.err.count("\n") == 1
+        and "--help" in captured.err
+    )
     assert not out.exists() and (tmp_path / "c.rejected.json").exists()
     assert main(argv + ["--force"]) == 0  # --force writes it anyway, with a warning
     assert "warning: the tuned set settles none" in capsys.readouterr().out and out.exists()
