@@ -19,50 +19,51 @@ from fxt_jax.budget import check_batch
 from fxt_jax.errors import InputError, require, whole_number
 from fxt_jax.options import SimOptions
 from fxt_jax.params import cast_params
-from fxt_jax.simulation import Clock, Plan, clock, engine
+from fxt_jax.scenario import nominal_world
+from fxt_jax.simulation import Clock, Plan, clock, engine, plan_for
 
 
-def _sample_params(params, x0, factor, factor_keys, dtype):
-    """The parameter set of one sample: its x0 and its plant constants scaled by ``factor``."""
+def _sample_params(params, x0, values, value_keys, dtype):
+    """The parameter set of one sample: its x0 and its own plant-constant values."""
     constants = dict(params.plant_constants)
-    for j, key in enumerate(factor_keys):
-        constants[key] = constants[key] * factor[j]
+    for j, key in enumerate(value_keys):
+        constants[key] = values[j]
     return cast_params(params.replace(x0=x0, plant_constants=constants), dtype)
 
 
-@functools.partial(jax.jit, static_argnames=("plan", "factor_keys"))
-def _batch_start(params, x0s, factors, *, plan: Plan, factor_keys):
+@functools.partial(jax.jit, static_argnames=("plan", "value_keys"))
+def _batch_start(params, x0s, values, worlds, *, plan: Plan, value_keys):
     eng, dtype = engine(plan), jnp.dtype(plan.dtype)
-    return jax.vmap(lambda x0, fac: eng.start(_sample_params(params, x0, fac, factor_keys, dtype)))(
-        x0s, factors
+    return jax.vmap(lambda x0, v: eng.start(_sample_params(params, x0, v, value_keys, dtype)))(
+        x0s, values
     )
 
 
-@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "factor_keys"))
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "value_keys"))
 def _batch_advance(
-    params, x0s, factors, carry, k0, clk: Clock, *, plan: Plan, n_steps, factor_keys
+    params, x0s, values, worlds, carry, k0, clk: Clock, *, plan: Plan, n_steps, value_keys
 ):
     """One time segment of the scan for a chunk of samples (vmapped); metrics only."""
     eng, dtype = engine(plan), jnp.dtype(plan.dtype)
 
-    def one(x0, fac, c):
-        return eng.advance(
-            _sample_params(params, x0, fac, factor_keys, dtype), c, k0, clk, n_steps=n_steps
-        )[0]
+    def one(x0, v, w, c):
+        p = _sample_params(params, x0, v, value_keys, dtype)
+        return eng.advance(p, c, k0, clk, n_steps=n_steps, world=w)[0]
 
-    return jax.vmap(one)(x0s, factors, carry)
+    return jax.vmap(one)(x0s, values, worlds, carry)
 
 
-@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "factor_keys"))
-def _batch_finish(params, x0s, factors, carry, clk: Clock, *, plan: Plan, n_steps, factor_keys):
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "value_keys"))
+def _batch_finish(
+    params, x0s, values, worlds, carry, clk: Clock, *, plan: Plan, n_steps, value_keys
+):
     eng, dtype = engine(plan), jnp.dtype(plan.dtype)
 
-    def one(x0, fac, c):
-        return eng.finish(
-            _sample_params(params, x0, fac, factor_keys, dtype), c, clk, n_steps=n_steps
-        ).summary
+    def one(x0, v, w, c):
+        p = _sample_params(params, x0, v, value_keys, dtype)
+        return eng.finish(p, c, clk, n_steps=n_steps, world=w).summary
 
-    return jax.vmap(one)(x0s, factors, carry)
+    return jax.vmap(one)(x0s, values, worlds, carry)
 
 
 def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
@@ -89,31 +90,32 @@ def _padded(index, size):
     return np.concatenate([index, np.full(size - index.size, index[0], index.dtype)])
 
 
-def _factor_table(params, plant_factors, count):
-    keys = tuple(sorted(plant_factors or {}))
-    factors = np.ones((count, len(keys)))
+def _value_table(params, plant_values, count):
+    """(keys, (N, K) table) of per-sample plant-constant values."""
+    keys = tuple(sorted(plant_values or {}))
+    table = np.ones((count, len(keys)))
     for j, key in enumerate(keys):
         if key not in params.plant_constants:
             raise InputError(
-                "plant_factors",
+                "plant_values",
                 key,
                 f"unknown constant; the plant has {', '.join(sorted(params.plant_constants))}",
             )
-        column = np.asarray(plant_factors[key], np.float64).reshape(-1)
+        column = np.asarray(plant_values[key], np.float64).reshape(-1)
         require(
             column.size == count,
-            f"plant_factors.{key}",
+            f"plant_values.{key}",
             f"{column.size} values",
             f"one per sample ({count})",
         )
         require(
             bool(np.all(np.isfinite(column))),
-            f"plant_factors.{key}",
+            f"plant_values.{key}",
             "non-finite",
-            "factors must be finite",
+            "values must be finite",
         )
-        factors[:, j] = column
-    return keys, factors
+        table[:, j] = column
+    return keys, table
 
 
 def run_batch(
@@ -124,7 +126,9 @@ def run_batch(
     chunk: int = 4096,
     segment: int = 250,
     devices=None,
-    plant_factors: dict | None = None,
+    plant_values: dict | None = None,
+    scenario=None,
+    worlds=None,
     progress=None,
 ) -> dict:
     """Per-sample metrics for every initial state in ``x0s`` (N, n), as numpy arrays.
@@ -146,8 +150,10 @@ def run_batch(
         does not divide the number of steps: the last segment is shorter).
       segment: steps per time segment (compaction interval).
       devices: the devices to shard the sample axis over (default ``jax.devices()``).
-      plant_factors: optional {constant name: (N,) multiplicative factors}, a robustness
-        axis over plant parameters (e.g. m and L perturbed per sample).
+      plant_values: optional {constant name: (N,) values}, each sample's own plant and
+        disturbance constants (a scenario draw, ``fxt_jax.scenario.draw``).
+      scenario: the structure of the world (limit, anti-windup, control period) and
+        ``worlds`` its per-sample traced values (``fxt_jax.scenario.worlds``, leading axis N).
       progress: callable receiving a line every few time segments (about ten in all).
 
     Returns:
@@ -170,17 +176,25 @@ def run_batch(
     check_batch(count, n, options.n_steps, announce=progress)
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(options.resolved_dtype)
-    plan = Plan(options.integrator, dtype.name)
+    plan = plan_for(options, scenario)
+    if plan.substeps:  # segments of whole control periods
+        segment = max(plan.substeps, segment // plan.substeps * plan.substeps)
     n_steps = options.n_steps
     clk = clock(options)
     chunk = balanced_chunk(count, chunk, len(devices))
-    keys, factors = _factor_table(params, plant_factors, count)
+    keys, values = _value_table(params, plant_values, count)
+    if worlds is None:
+        one = nominal_world(n, dtype)
+        worlds = jax.tree_util.tree_map(
+            lambda a: np.broadcast_to(np.asarray(a), (count,) + a.shape), one
+        )
+    worlds = jax.tree_util.tree_map(np.asarray, worlds)
     mesh = Mesh(np.asarray(devices), ("batch",))
     sample_sharding = NamedSharding(mesh, PartitionSpec("batch"))
     params_dev = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
-    x0s_d, factors_d = x0s.astype(dtype), factors.astype(dtype)
+    x0s_d, values_d = x0s.astype(dtype), values.astype(dtype)
     put = functools.partial(jax.device_put, device=sample_sharding)
-    static = dict(plan=plan, factor_keys=keys)
+    static = dict(plan=plan, value_keys=keys)
 
     def chunks(index):
         for lo in range(0, index.size, chunk):
@@ -194,7 +208,9 @@ def run_batch(
     everyone = np.arange(count)
     carry = None
     for part, idx in chunks(everyone):
-        out = _batch_start(params_dev, put(x0s_d[idx]), put(factors_d[idx]), **static)
+        out = _batch_start(
+            params_dev, put(x0s_d[idx]), put(values_d[idx]), gathered(worlds, idx), **static
+        )
         if carry is None:
             carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
         _scatter(carry, part, out)
@@ -209,7 +225,8 @@ def run_batch(
             out = _batch_advance(
                 params_dev,
                 put(x0s_d[idx]),
-                put(factors_d[idx]),
+                put(values_d[idx]),
+                gathered(worlds, idx),
                 gathered(carry, idx),
                 k0,
                 clk,
@@ -229,7 +246,8 @@ def run_batch(
         out = _batch_finish(
             params_dev,
             put(x0s_d[idx]),
-            put(factors_d[idx]),
+            put(values_d[idx]),
+            gathered(worlds, idx),
             gathered(carry, idx),
             clk,
             n_steps=n_steps,

@@ -49,22 +49,54 @@ def initial_state(p, dtype=None) -> LoopState:
     )
 
 
-def dynamics(t, y: LoopState, p) -> tuple[LoopState, ControlSignals]:
-    """The closed-loop time derivative of ``y`` and the controller's signals at ``(t, y)``."""
-    plant = get_plant(p.plant)
-    signals = control(y, p)
+def saturate(u_command, u_max, anti_windup: bool):
+    """(u_a, w): the applied control clip(u, -U, U) and the anti-windup weight
+    w = min(1, U / |u|) (1 without anti-windup), docs/scenarios.md.
+
+    Double ``where``: U / |u| is only evaluated where the actuator saturates, so its
+    derivative never meets an infinite U or a zero u.
+    """
+    u_applied = jnp.clip(u_command, -u_max, u_max)
+    if not anti_windup:
+        return u_applied, jnp.ones_like(u_command)
+    over = jnp.abs(u_command) > u_max
+    return u_applied, jnp.where(over, u_max / jnp.where(over, jnp.abs(u_command), 1.0), 1.0)
+
+
+def controller_rates(y: LoopState, signals: ControlSignals, u_applied, weight, p):
+    """(theta_hat', Psi_hat', phi', chi_hat') of (21)/(31)/(45)/(53), (22)/(32)/(43)/(51) and
+    (54) at the controller's view ``y`` of the state, fed the applied control; ``weight``
+    (the anti-windup w, None for the paper) scales the adaptive laws' driving terms."""
     tau = taus(p.b, p.n)
-    dx = plant_rhs(plant, t, y.x, signals.u, p.plant_constants)
     dtheta = tuple(
         adaptive.theta_hat_rate(
-            signals.vartheta[i], tau[i + 1], signals.basis[i], y.theta_hat[i], p.gamma[i]
+            signals.vartheta[i], tau[i + 1], signals.basis[i], y.theta_hat[i], p.gamma[i], weight
         )
         for i in range(p.n)
     )
     dpsi_hat, dphi = observer.observer_rates(
-        y.x, signals.u, signals.theta_phi, y.psi_hat, y.phi, p.delta, p.observer_damping
+        y.x, u_applied, signals.theta_phi, y.psi_hat, y.phi, p.delta, p.observer_damping
     )
-    dchi = adaptive.chi_hat_rate(signals.vartheta, y.chi_hat, p.ell, p.mu, p.psi)
+    dchi = adaptive.chi_hat_rate(signals.vartheta, y.chi_hat, p.ell, p.mu, p.psi, weight)
+    return dtheta, dpsi_hat, dphi, dchi
+
+
+def dynamics(t, y: LoopState, p, u_max=None, anti_windup: bool = True):
+    """The closed-loop time derivative of ``y`` and the controller's signals at ``(t, y)``.
+
+    With ``u_max`` the actuator saturates (docs/scenarios.md): the plant and the last
+    observer get the applied control, and ``signals.u`` is the applied control while
+    ``signals.u_command`` is the commanded one. Without it this is the paper's loop.
+    """
+    plant = get_plant(p.plant)
+    signals = control(y, p)
+    if u_max is None:
+        u_applied, weight = signals.u, None
+    else:
+        u_applied, weight = saturate(signals.u, u_max, anti_windup)
+        signals = signals._replace(u=u_applied, u_command=signals.u)
+    dx = plant_rhs(plant, t, y.x, u_applied, p.plant_constants)
+    dtheta, dpsi_hat, dphi, dchi = controller_rates(y, signals, u_applied, weight, p)
     return LoopState(dx, dtheta, dpsi_hat, dphi, dchi), signals
 
 

@@ -24,6 +24,8 @@ class ControlSignals(NamedTuple):
       sigma: virtual controls sigma_1 = 0, sigma_2..sigma_n, shape (n,).
       basis: fuzzy bases varphi_i(x_bar_i), a tuple of n arrays of shapes (l_i,).
       theta_phi: theta_hat_i^T varphi_i, shape (n,).
+      u_command: the commanded control when an actuator limit applies (then ``u`` is the
+        applied one, ``closed_loop.dynamics``); None otherwise.
     """
 
     u: jnp.ndarray
@@ -31,6 +33,7 @@ class ControlSignals(NamedTuple):
     sigma: jnp.ndarray
     basis: tuple
     theta_phi: jnp.ndarray
+    u_command: jnp.ndarray | None = None
 
 
 def taus(b, n: int):

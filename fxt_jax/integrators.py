@@ -7,7 +7,10 @@ first stage's work is reused for the recorded outputs.
 
 from __future__ import annotations
 
+import math
+
 import jax
+import jax.numpy as jnp
 
 
 def _axpy(a, x, y):
@@ -32,3 +35,26 @@ def rk4_step(f, t, y, dt):
 
 
 INTEGRATORS = {"rk4": rk4_step, "euler": euler_step}
+
+
+def checkpointed_scan(body, carry, ks):
+    """``lax.scan(body, carry, ks)`` with two-level checkpointing for reverse mode.
+
+    The steps are scanned in blocks of about sqrt(N); each block is rematerialised in the
+    backward pass and, inside it, each step. Reverse-mode memory is then about 2 sqrt(N)
+    carries (not N carries, and not N steps' intermediates), for one extra forward pass.
+    """
+    n = ks.shape[0]
+    block = max(1, math.isqrt(n))
+    n_blocks = n // block
+    step = jax.checkpoint(body)
+    carry, outs = jax.lax.scan(
+        jax.checkpoint(lambda c, kb: jax.lax.scan(step, c, kb)),
+        carry,
+        ks[: n_blocks * block].reshape(n_blocks, block),
+    )
+    outs = jax.tree_util.tree_map(lambda a: a.reshape((n_blocks * block,) + a.shape[2:]), outs)
+    if n_blocks * block == n:
+        return carry, outs
+    carry, tail = jax.lax.scan(step, carry, ks[n_blocks * block :])
+    return carry, jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tail)

@@ -12,6 +12,9 @@ Definitions (eps = 0.02 by default; samples at t_k = t0 + k dt, k = 0..N):
 * status: ``settled`` | ``not_settled`` | ``diverged``; ``t_fail`` is the time of the first
   state that is non-finite or exceeds the blow-up bound (inf if none). After a failure the
   state is frozen and later samples count for nothing.
+* saturation_fraction: the fraction of samples (while alive) at which the commanded control
+  exceeded the actuator limit (0 without one); chattering: the total variation of the
+  applied control per second of horizon (docs/scenarios.md).
 * runaway: for a diverged trajectory, the state component that grew most, relative to its
   start, by the last good state: argmax |v(t_fail-)| / (1 + |v(0)|) over x_i, chi_hat,
   ||theta_hat_i||, Psi_hat_i, phi_i (``closed_loop.component_names``); -1 otherwise.
@@ -54,6 +57,10 @@ class Accumulator(NamedTuple):
     peak_u: jnp.ndarray
     tail_max: jnp.ndarray  # (n,)
     final_abs: jnp.ndarray  # (n,)
+    samples: jnp.ndarray  # int32: samples folded in while alive
+    saturated: jnp.ndarray  # int32: of those, samples with |u_command| > u_max
+    variation_u: jnp.ndarray  # total variation of u over the samples
+    last_u: jnp.ndarray  # u of the previous sample
 
 
 class Summary(NamedTuple):
@@ -67,6 +74,8 @@ class Summary(NamedTuple):
     tail_max: jnp.ndarray  # (n,)
     t_fail: jnp.ndarray
     runaway: jnp.ndarray
+    saturation_fraction: jnp.ndarray  # fraction of samples with the actuator saturated
+    chattering: jnp.ndarray  # total variation of u per second
 
 
 def init_accumulator(n: int, dtype) -> Accumulator:
@@ -77,15 +86,25 @@ def init_accumulator(n: int, dtype) -> Accumulator:
         peak_u=jnp.asarray(0.0, dtype),
         tail_max=jnp.zeros((n,), dtype),
         final_abs=jnp.zeros((n,), dtype),
+        samples=jnp.asarray(0, jnp.int32),
+        saturated=jnp.asarray(0, jnp.int32),
+        variation_u=jnp.asarray(0.0, dtype),
+        last_u=jnp.asarray(0.0, dtype),
     )
 
 
-def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps) -> Accumulator:
-    """Fold sample k (state ``x_k``, control ``u_k``) into ``acc`` if the trajectory is alive."""
+def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps, saturated=False) -> Accumulator:
+    """Fold sample k (state ``x_k``, applied control ``u_k``, whether the actuator saturates)
+    into ``acc`` if the trajectory is alive."""
     abs_x = jnp.abs(x_k)
     alive = acc.alive
     outside = alive & (jnp.max(abs_x) > eps)
+    step_u = jnp.where(alive & (acc.samples > 0), jnp.abs(u_k - acc.last_u), 0.0)
     return acc._replace(
+        samples=acc.samples + alive.astype(jnp.int32),
+        saturated=acc.saturated + (alive & saturated).astype(jnp.int32),
+        variation_u=acc.variation_u + step_u,
+        last_u=jnp.where(alive, u_k, acc.last_u),
         last_outside=jnp.where(outside, jnp.asarray(k, jnp.int32), acc.last_outside),
         peak_u=jnp.where(alive, jnp.maximum(acc.peak_u, jnp.abs(u_k)), acc.peak_u),
         tail_max=jnp.where(alive & in_tail, jnp.maximum(acc.tail_max, abs_x), acc.tail_max),
@@ -123,6 +142,8 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
         tail_max=acc.tail_max,
         t_fail=acc.t_fail,
         runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
+        saturation_fraction=acc.saturated / jnp.maximum(acc.samples, 1).astype(effort.dtype),
+        chattering=acc.variation_u / (n_steps * dt),
     )
 
 
@@ -141,6 +162,8 @@ def summary_to_dict(s: Summary) -> dict:
         "tail_max": [float(v) for v in np.asarray(s.tail_max)],
         "diverged_at": t_fail if np.isfinite(t_fail) else None,
         "runaway": names[runaway] if runaway >= 0 else None,
+        "saturation_fraction": float(s.saturation_fraction),
+        "chattering": float(s.chattering),
     }
 
 

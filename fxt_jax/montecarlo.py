@@ -15,42 +15,48 @@ import numpy as np
 
 from fxt_jax.batch import run_batch
 from fxt_jax.diagnostics import component_names
-from fxt_jax.errors import InputError, finite_number, require, whole_number
+from fxt_jax.errors import finite_number, require, whole_number
 from fxt_jax.metrics import Status
 from fxt_jax.options import SimOptions
 from fxt_jax.outputs import staged_output, write_json
+from fxt_jax.plant import get_plant
 from fxt_jax.sampling import Sampling, sample_initial_states
+from fxt_jax.scenario import ScenarioSpec, draw, worlds
+from fxt_jax.simulation import plan_for
 from fxt_jax.verdict import statistics, verdict
 
 
-def draw_plant_factors(spreads: dict | None, count: int, seed: int, params) -> dict | None:
-    """Per-sample factors uniform in [1 - s, 1 + s] for each plant constant named in ``spreads``.
-
-    Drawn from their own stream (``default_rng([seed, 1])``), so adding a robustness axis does
-    not change the initial states.
-    """
+def with_perturbation(
+    scenario: ScenarioSpec | None, spreads: dict | None, params
+) -> ScenarioSpec | None:
+    """``scenario`` plus ``--perturb``'s shorthand: each named constant times U(1 - s, 1 + s)."""
     if not spreads:
-        return None
-    rng = np.random.default_rng([seed, 1])
-    factors = {}
+        return scenario
+    knobs = dict(scenario.knobs) if scenario else {}
     for key, spread in spreads.items():
-        if key not in params.plant_constants:
-            raise InputError(
-                "perturb",
-                key,
-                f"unknown constant; the plant has {', '.join(params.plant_constants)}",
-            )
+        require(
+            key in params.plant_constants,
+            "perturb",
+            key,
+            f"unknown constant; the plant has {', '.join(params.plant_constants)}",
+        )
         s = finite_number(f"perturb.{key}", spread)
         require(0 <= s < 1, f"perturb.{key}", s, "spread must be in [0, 1)")
-        factors[key] = rng.uniform(1 - s, 1 + s, count)
-    return factors
+        knobs[key] = {"scale": [1 - s, 1 + s]}
+    return ScenarioSpec(scenario.name if scenario else "perturb", knobs)
 
 
 def check_request(
-    params, sampling: Sampling, count: int, seed: int, n_bins: int = 8, perturb=None
+    params,
+    sampling: Sampling,
+    count: int,
+    seed: int,
+    n_bins: int = 8,
+    scenario=None,
+    options: SimOptions = SimOptions(t1=10.0),
 ) -> None:
     """Refuse a bad Monte-Carlo request before any work (the CLI calls it before touching
-    its output folder): sample count and seed, bins, perturbed constants and spreads."""
+    its output folder): sample count and seed, bins, the scenario's knobs and ranges."""
     from fxt_jax.sampling import MAX_SAMPLES
 
     whole_number("n_bins", n_bins, 1)
@@ -64,7 +70,37 @@ def check_request(
         total,
         f"at most {MAX_SAMPLES:.0e} initial states per run",
     )
-    draw_plant_factors(perturb, 1, 0, params)
+    if scenario is not None:
+        scenario.check(get_plant(params.plant), options.dt)
+        plan_for(options, scenario)
+
+
+def knob_breakdown(draws: dict, status) -> dict:
+    """Which scenario factor predicts failure: for each drawn knob, the failure rate (not
+    settled) in each quarter of its range of draws, and its correlation with failure."""
+    failed = (np.asarray(status) != Status.SETTLED).astype(np.float64)
+    out = {}
+    for knob, values in draws.items():
+        values = np.asarray(values, np.float64)
+        edges = np.quantile(values, [0, 0.25, 0.5, 0.75, 1.0])
+        which = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, 3)
+        bins = [
+            {
+                "lo": float(edges[b]),
+                "hi": float(edges[b + 1]),
+                "count": int(np.sum(which == b)),
+                "failed": int(np.sum(failed[which == b])),
+            }
+            for b in range(4)
+        ]
+        spread = np.std(values) * np.std(failed)
+        corr = (
+            float(np.mean((values - values.mean()) * (failed - failed.mean())) / spread)
+            if spread > 0
+            else 0.0
+        )
+        out[knob] = {"quarters": bins, "correlation_with_failure": corr}
+    return out
 
 
 def montecarlo(
@@ -77,42 +113,57 @@ def montecarlo(
     compare_finite_time: bool = False,
     chunk: int = 4096,
     devices=None,
+    scenario: ScenarioSpec | None = None,
     perturb: dict | None = None,
     n_bins: int = 8,
     progress=None,
 ) -> dict:
-    """Sample initial states, run them, and summarise (the ``fxt montecarlo`` library call).
+    """Sample initial states (and a scenario draw per sample), run them, and summarise (the
+    ``fxt montecarlo`` library call).
 
     Args:
       params: the ParamSet (its x0 is replaced by each sample).
       sampling: how initial states are drawn; ``count`` of them for box/ball, from ``seed``.
       options: horizon, step, band, integrator and dtype of every trajectory.
       compare_finite_time: also run the Section 4 finite-time controller on the same samples.
-      perturb: {plant constant: spread s}: per-sample factors uniform in [1 - s, 1 + s].
+      scenario: the world (docs/scenarios.md); one draw per sample from ``seed``.
+      perturb: {plant constant: spread s}: shorthand for scale knobs U(1 - s, 1 + s).
       n_bins: ||x0|| bins of the verdict.
 
     Returns:
       {"x0": (N, n), "<controller>": {"results": per-sample arrays, "summary": counts,
-       statistics, verdict, devices, throughput} for each controller run, "theory",
-       "sampling", "plant_factors"}.
+       statistics, verdict, failure by knob, devices, throughput} for each controller run,
+       "theory", "sampling", "scenario", "draws" (each random knob's per-sample values)}.
     """
     from fxt_jax.theory import theorem1
 
-    check_request(params, sampling, count, seed, n_bins, perturb)
+    spec = with_perturbation(scenario, perturb, params)
+    check_request(params, sampling, count, seed, n_bins, spec, options)
     x0s = sample_initial_states(sampling, params.n, count, seed)
-    factors = draw_plant_factors(perturb, len(x0s), seed, params)
+    kw, draws = {}, {}
+    if spec is not None:
+        values = draw(spec, get_plant(params.plant), params.plant_constants, len(x0s), seed)
+        kw = {
+            "plant_values": values["constants"],
+            "scenario": spec,
+            "worlds": worlds(values, seed, options.resolved_dtype),
+        }
+        draws = values["factors"]
     runs = {params.controller: params}
     if compare_finite_time and params.controller != "finite-time":
         runs["finite-time"] = params.replace(controller="finite-time")
     out = {"x0": x0s, "controllers": list(runs)}
     for label, p in runs.items():
         if progress:
-            progress(f"{label}: {len(x0s)} initial states, {options.t1:g} s at dt = {options.dt:g}")
-        res = run_batch(
-            p, x0s, options, chunk=chunk, devices=devices, plant_factors=factors, progress=progress
-        )
+            progress(
+                f"{label}: {len(x0s)} initial states, {options.t1:g} s at dt = {options.dt:g}"
+                + (f", scenario {spec.name}" if spec else "")
+            )
+        res = run_batch(p, x0s, options, chunk=chunk, devices=devices, progress=progress, **kw)
         summary = statistics(res)
         summary["verdict"] = verdict(x0s, res, n_bins)
+        if draws:
+            summary["failure_by_knob"] = knob_breakdown(draws, res["status"])
         summary["devices"] = res["devices"]
         summary["seconds"] = res["seconds"]
         summary["trajectory_steps_per_second"] = len(x0s) * res["n_steps"] / res["seconds"]
@@ -122,8 +173,8 @@ def montecarlo(
     out["sampling"] = (
         dataclasses.asdict(sampling) | {"count": len(x0s), "seed": seed} | options.as_dict()
     )
-    out["perturb"] = dict(perturb or {})
-    out["plant_factors"] = factors
+    out["scenario"] = spec.as_dict() if spec else None
+    out["draws"] = draws
     return out
 
 
@@ -139,8 +190,8 @@ def sample_arrays(out: dict, n: int) -> dict:
         for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs", "tail_max"):
             arrays[prefix + key] = res[key]
         arrays[prefix + "runaway"] = np.array([names[k] if k >= 0 else "" for k in res["runaway"]])
-    for key, val in (out.get("plant_factors") or {}).items():
-        arrays[f"factor_{key}"] = val
+    for key, val in (out.get("draws") or {}).items():
+        arrays[f"knob_{key}"] = val
     return arrays
 
 
@@ -151,7 +202,7 @@ def summary_record(out: dict) -> dict:
         "sampling": out["sampling"],
         "controller": labels[0],
         "theory": out["theory"],
-        "perturb": out["perturb"],
+        "scenario": out["scenario"],
         **{label: out[label]["summary"] for label in labels},
     }
 
@@ -180,5 +231,10 @@ def write_montecarlo(out_dir, out: dict, *, force: bool = False) -> list:
         if n == 2:
             per_axis = out["sampling"]["per_axis"] if out["sampling"]["kind"] == "grid" else 0
             figures["region.png"] = lambda: plotting.region_figure(out["x0"], runs, t1, per_axis)
+        first = out[out["controllers"][0]]["summary"]
+        if first.get("failure_by_knob"):
+            figures["failure_by_knob.png"] = lambda: plotting.knob_figure(
+                first["failure_by_knob"], out["controllers"][0]
+            )
         written += plotting.save_all(figures, tmp)
     return written

@@ -30,6 +30,7 @@ class Plant(NamedTuple):
       description: one line for ``--help`` and the README.
       positive: names of constants that must be > 0 (a mass, a length, gravity).
       nonnegative: names of constants that must be >= 0 (a friction coefficient).
+      disturbance_amplitudes: constants that a scenario's ``disturbance_scale`` multiplies.
     """
 
     name: str
@@ -41,6 +42,7 @@ class Plant(NamedTuple):
     description: str
     positive: tuple = ()
     nonnegative: tuple = ()
+    disturbance_amplitudes: tuple = ()
 
 
 def plant_rhs(plant: Plant, t, x, u, constants):
@@ -59,20 +61,33 @@ def _arm_drift(x, c):
 
 
 def _arm_disturbance(t, x, c):
-    """d_1 = 0.1 cos(x_1) sin(x_2), d_2 = sin(0.01 t) (Section 4, before eq. 70)."""
-    return jnp.stack([0.1 * jnp.cos(x[0]) * jnp.sin(x[1]), jnp.sin(0.01 * t)])
+    """d_1 = d1_amp cos(x_1) sin(x_2), d_2 = d2_amp sin(d2_omega t); the paper (Section 4,
+    before eq. 70) has d1_amp = 0.1, d2_amp = 1, d2_omega = 0.01."""
+    return jnp.stack(
+        [c["d1_amp"] * jnp.cos(x[0]) * jnp.sin(x[1]), c["d2_amp"] * jnp.sin(c["d2_omega"] * t)]
+    )
 
 
 ONE_LINK_ARM = Plant(
     name="one-link-arm",
     n=2,
-    constants={"N": 1.0, "M": 1.0, "m": 1.0, "g": 10.0, "L": 1.0},
+    constants={
+        "N": 1.0,
+        "M": 1.0,
+        "m": 1.0,
+        "g": 10.0,
+        "L": 1.0,
+        "d1_amp": 0.1,
+        "d2_amp": 1.0,
+        "d2_omega": 0.01,
+    },
     drift=_arm_drift,
     disturbance=_arm_disturbance,
     input_gain=lambda c: 1.0 / c["N"],
     description="one-link robot arm N q'' + M q' + m g L sin q = F, eqs. (69)-(70)",
     positive=("N", "m", "g", "L"),
-    nonnegative=("M",),
+    nonnegative=("M", "d1_amp", "d2_amp", "d2_omega"),
+    disturbance_amplitudes=("d1_amp", "d2_amp"),
 )
 
 

@@ -240,3 +240,24 @@ def front_figure(front: list):
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def knob_figure(failure_by_knob: dict, label: str = ""):
+    """Failure rate (not settled) in each quarter of each scenario knob's draws: which
+    factor predicts failure (``montecarlo.knob_breakdown``)."""
+    knobs = list(failure_by_knob)
+    fig = Figure(figsize=(3.2 * max(1, len(knobs)), 3.4))
+    axes = fig.subplots(1, max(1, len(knobs)), squeeze=False)[0]
+    for ax, knob in zip(axes, knobs):
+        quarters = failure_by_knob[knob]["quarters"]
+        centres = [(q["lo"] + q["hi"]) / 2 for q in quarters]
+        rate = [q["failed"] / q["count"] if q["count"] else np.nan for q in quarters]
+        ax.plot(centres, rate, "o-")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel(knob)
+        ax.set_title(f"r = {failure_by_knob[knob]['correlation_with_failure']:+.2f}", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("fraction not settled")
+    fig.suptitle(f"{label}: failure by scenario knob (quarters of the draws)".strip(": "))
+    fig.tight_layout()
+    return fig

@@ -67,7 +67,7 @@ PRESETS = {
     "chain3": _CHAIN3,
 }
 
-_TUNED_FILES = {"tuned-case1": "tuned-case1.json"}
+_TUNED_FILES = {"tuned-case1": "tuned-case1.json", "tuned-robust-arm": "tuned-robust-arm.json"}
 
 
 def _load_tuned(file_name: str) -> dict:
@@ -87,6 +87,7 @@ DESCRIPTIONS = {
     "paper-case2-damped": "case 2 with observer damping k_i = 2 sqrt(delta_i)",
     "chain3": "third-order chain (n = 3), b = -0.1, damped observers (oscillates: not_settled)",
     "tuned-case1": "fxt tune (defaults) from paper-case1-damped over [-3, 3]^2: the README's headline set",
+    "tuned-robust-arm": "fxt tune --scenario robust-arm from tuned-case1 (domain randomisation, CVaR): README",
 }
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -22,56 +21,22 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from fxt_jax import metrics
+from fxt_jax import metrics, sampled
 from fxt_jax.budget import check_trajectory
-from fxt_jax.closed_loop import LoopState, dynamics, initial_state
-from fxt_jax.diagnostics import component_magnitudes, runaway_magnitude, theta_norms
-from fxt_jax.errors import choice
-from fxt_jax.integrators import INTEGRATORS
+from fxt_jax.closed_loop import dynamics, initial_state
+from fxt_jax.diagnostics import component_magnitudes, runaway_magnitude
+from fxt_jax.errors import choice, require
+from fxt_jax.integrators import INTEGRATORS, checkpointed_scan
 from fxt_jax.numerics import is_exploded
 from fxt_jax.options import SimOptions
 from fxt_jax.params import cast_params
+from fxt_jax.results import Rollout, Trajectory
+from fxt_jax.results import record as _record
+from fxt_jax.scenario import ScenarioSpec, World, nominal_world
 
 CHECKPOINTS = ("none", "step", "nested")
 TRACE_COUNT = {"rollout": 0}  # incremented each time the scan is traced (retracing tests)
 TAIL_FRACTION = 0.9  # metrics.tail_max covers t >= t0 + 0.9 (t1 - t0)
-
-
-class Trajectory(NamedTuple):
-    """A stored closed-loop trajectory at t_k = t0 + k dt, k = 0..N (N + 1 samples).
-
-    Arrays: t (N+1,), x (N+1, n), u (N+1,), chi_hat (N+1,), psi_hat (N+1, n),
-    phi (N+1, n), vartheta (N+1, n), theta_norm (N+1, n) (||theta_hat_i||),
-    effort (N+1,) (running integral of u^2), alive (N+1,) (False after divergence; the
-    state is frozen at its last good value there); summary: :class:`metrics.Summary`.
-    """
-
-    t: jnp.ndarray
-    x: jnp.ndarray
-    u: jnp.ndarray
-    chi_hat: jnp.ndarray
-    psi_hat: jnp.ndarray
-    phi: jnp.ndarray
-    vartheta: jnp.ndarray
-    theta_norm: jnp.ndarray
-    effort: jnp.ndarray
-    alive: jnp.ndarray
-    summary: metrics.Summary
-
-
-class Rollout(NamedTuple):
-    """What one rollout returns.
-
-    Attributes:
-      summary: exact per-trajectory metrics (:class:`metrics.Summary`).
-      soft: smooth surrogates (:class:`metrics.SoftAccumulator`) when a
-        :class:`metrics.SoftSettings` was given, else None.
-      trajectory: the stored :class:`Trajectory` when the plan saves, else None.
-    """
-
-    summary: metrics.Summary
-    soft: metrics.SoftAccumulator | None = None
-    trajectory: Trajectory | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,16 +49,24 @@ class Plan:
       save: store every sample (``Trajectory``) or only the in-scan metrics.
       checkpoint: rematerialisation for reverse mode: ``"none"`` stores every step's
         intermediates, ``"step"`` one carry per step, ``"nested"`` about 2 sqrt(N) carries.
+      limited: the actuator saturates at ``World.u_max`` (docs/scenarios.md).
+      anti_windup: with a limit, scale the adaptive laws' driving terms while saturated.
+      substeps: plant steps of dt per control period (sampled-data control, ``fxt_jax.sampled``);
+        0 is continuous control, the paper's loop.
     """
 
     integrator: str = "rk4"
     dtype: str = "float64"
     save: bool = False
     checkpoint: str = "none"
+    limited: bool = False
+    anti_windup: bool = True
+    substeps: int = 0
 
     def __post_init__(self):
         choice("Plan.integrator", self.integrator, INTEGRATORS)
         choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
+        require(self.substeps >= 0, "Plan.substeps", self.substeps, "must be >= 0")
 
 
 class Clock(NamedTuple):
@@ -132,7 +105,7 @@ class Engine(NamedTuple):
     finish: Callable  # (p, carry, clock, soft=None, *, n_steps, records=None) -> Rollout
 
 
-def _augmented(p, blowup, unravel):
+def _augmented(p, blowup, unravel, u_max=None, anti_windup=True):
     """f(t, z) -> (z', signals) on the flat state z = (loop state, effort): the loop plus the
     effort quadrature u^2, as one vector so that every integrator stage is one array op.
 
@@ -145,24 +118,10 @@ def _augmented(p, blowup, unravel):
 
     def f(t, z):
         y = unravel(jnp.clip(z, -blowup, blowup))[0]
-        dy, signals = dynamics(t, y, p)
+        dy, signals = dynamics(t, y, p, u_max, anti_windup)
         return ravel_pytree((dy, jnp.square(signals.u)))[0], signals
 
     return f
-
-
-def _record(y: LoopState, signals, effort, alive) -> dict:
-    return {
-        "x": y.x,
-        "u": signals.u,
-        "chi_hat": y.chi_hat,
-        "psi_hat": y.psi_hat,
-        "phi": y.phi,
-        "vartheta": signals.vartheta,
-        "theta_norm": theta_norms(y),
-        "effort": effort,
-        "alive": alive,
-    }
 
 
 def engine(plan: Plan) -> Engine:
@@ -194,9 +153,18 @@ def engine(plan: Plan) -> Engine:
             metrics.init_soft(dtype) if soft is not None else None,
         )
 
-    def advance(p, carry: Carry, k0, clk: Clock, soft=None, *, n_steps: int):
+    def advance(
+        p, carry: Carry, k0, clk: Clock, soft=None, *, n_steps: int, world: World | None = None
+    ):
         (_, unravel), _ = flat_initial(p)
-        f = _augmented(p, clk.blowup, unravel)
+        world = world if world is not None else nominal_world(p.n, dtype)
+        if plan.substeps:
+            record = _record if plan.save else None
+            return sampled.advance(
+                plan, p, carry, k0, clk, soft, world, unravel, n_steps=n_steps, record=record
+            )
+        u_max = world.u_max if plan.limited else None
+        f = _augmented(p, clk.blowup, unravel, u_max, plan.anti_windup)
 
         def body(carry, k):
             z, acc, sacc = carry
@@ -213,7 +181,10 @@ def engine(plan: Plan) -> Engine:
                 sacc = metrics.soft_accumulate(
                     sacc, acc.alive, t, clk.dt, y.x, runaway_magnitude(y), signals.u, clk.eps, soft
                 )
-            acc = metrics.accumulate(acc, k, y.x, signals.u, t >= clk.tail_start, clk.eps)
+            saturated = jnp.abs(signals.u_command) > u_max if plan.limited else False
+            acc = metrics.accumulate(
+                acc, k, y.x, signals.u, t >= clk.tail_start, clk.eps, saturated
+            )
             # the effort entry (last) is a running integral, not a state: only a non-finite
             # value counts there
             failed = is_exploded(z_next[:-1], clk.blowup) | ~jnp.isfinite(z_next[-1])
@@ -223,14 +194,30 @@ def engine(plan: Plan) -> Engine:
 
         ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
         if plan.checkpoint == "nested":
-            return _checkpointed_scan(body, carry, ks)
+            return checkpointed_scan(body, carry, ks)
         return jax.lax.scan(jax.checkpoint(body) if plan.checkpoint == "step" else body, carry, ks)
 
-    def finish(p, carry: Carry, clk: Clock, soft=None, *, n_steps: int, records=None) -> Rollout:
+    def finish(
+        p,
+        carry: Carry,
+        clk: Clock,
+        soft=None,
+        *,
+        n_steps: int,
+        records=None,
+        world: World | None = None,
+    ) -> Rollout:
         (_, unravel), y0 = flat_initial(p)
+        world = world if world is not None else nominal_world(p.n, dtype)
         y_n, effort_n = unravel(carry.z)
         t_n = clk.t0 + n_steps * clk.dt
-        signals_n = dynamics(t_n, y_n, p)[1]
+        if plan.substeps:
+            signals_n, saturated = sampled.final_signals(plan, p, y_n, world, n_steps)
+        else:
+            signals_n = dynamics(
+                t_n, y_n, p, world.u_max if plan.limited else None, plan.anti_windup
+            )[1]
+            saturated = jnp.abs(signals_n.u_command) > world.u_max if plan.limited else False
         acc = metrics.record_failure(carry.acc, ~jnp.isfinite(signals_n.u), t_n)
         sacc = carry.sacc
         if soft is not None:
@@ -245,7 +232,7 @@ def engine(plan: Plan) -> Engine:
                 clk.eps,
                 soft,
             )
-        acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, clk.eps)
+        acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, clk.eps, saturated)
         # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
         growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
         summary = metrics.finalize(acc, effort_n, n_steps, clk.t0, clk.dt, growth)
@@ -262,36 +249,34 @@ def engine(plan: Plan) -> Engine:
     return Engine(start, advance, finish)
 
 
-def _checkpointed_scan(body, carry, ks):
-    """``lax.scan(body, carry, ks)`` with two-level checkpointing for reverse mode.
-
-    The steps are scanned in blocks of about sqrt(N); each block is rematerialised in the
-    backward pass and, inside it, each step. Reverse-mode memory is then about 2 sqrt(N)
-    carries (not N carries, and not N steps' intermediates), for one extra forward pass.
-    """
-    n = ks.shape[0]
-    block = max(1, math.isqrt(n))
-    n_blocks = n // block
-    step = jax.checkpoint(body)
-    carry, outs = jax.lax.scan(
-        jax.checkpoint(lambda c, kb: jax.lax.scan(step, c, kb)),
-        carry,
-        ks[: n_blocks * block].reshape(n_blocks, block),
-    )
-    outs = jax.tree_util.tree_map(lambda a: a.reshape((n_blocks * block,) + a.shape[2:]), outs)
-    if n_blocks * block == n:
-        return carry, outs
-    carry, tail = jax.lax.scan(step, carry, ks[n_blocks * block :])
-    return carry, jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tail)
-
-
 @functools.partial(jax.jit, static_argnames=("plan", "n_steps"))
-def _rollout(p, clk: Clock, soft, *, plan: Plan, n_steps: int) -> Rollout:
+def _rollout(p, clk: Clock, soft, world, *, plan: Plan, n_steps: int) -> Rollout:
     TRACE_COUNT["rollout"] += 1
     eng = engine(plan)
     p = cast_params(p, jnp.dtype(plan.dtype))
-    carry, records = eng.advance(p, eng.start(p, soft), 0, clk, soft, n_steps=n_steps)
-    return eng.finish(p, carry, clk, soft, n_steps=n_steps, records=records)
+    carry, records = eng.advance(p, eng.start(p, soft), 0, clk, soft, n_steps=n_steps, world=world)
+    return eng.finish(p, carry, clk, soft, n_steps=n_steps, records=records, world=world)
+
+
+def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) -> Plan:
+    """The Plan of ``options`` under ``scenario``'s structure (limit, anti-windup, period)."""
+    if scenario is None:
+        return Plan(options.integrator, options.resolved_dtype, **kw)
+    substeps = scenario.substeps(options.dt)
+    require(
+        not substeps or options.n_steps % substeps == 0,
+        "SimOptions.t1",
+        options.t1,
+        f"must be a whole number of control periods ({substeps} steps of dt each)",
+    )
+    return Plan(
+        options.integrator,
+        options.resolved_dtype,
+        limited=scenario.limited,
+        anti_windup=scenario.anti_windup,
+        substeps=substeps,
+        **kw,
+    )
 
 
 def rollout(
@@ -301,6 +286,8 @@ def rollout(
     save: bool = False,
     soft=None,
     checkpoint: str = "none",
+    scenario: ScenarioSpec | None = None,
+    world: World | None = None,
 ) -> Rollout:
     """One trajectory of ``params`` under ``options``: jitted once per shape, traced numbers.
 
@@ -312,14 +299,20 @@ def rollout(
         (InputError on ``SimOptions.t1``) before anything is allocated.
       soft: a :class:`metrics.SoftSettings` to also accumulate the smooth surrogates.
       checkpoint: rematerialisation for reverse mode (:class:`Plan`).
+      scenario: the structure of the world (actuator limit, anti-windup, control period;
+        docs/scenarios.md); ``world`` its traced values for this trajectory (limit, noise
+        sigma, noise key; default: no limit, no noise). Plant and disturbance constants are
+        the parameter set's (``fxt_jax.scenario.fixed`` draws a whole world).
 
     Returns:
       :class:`Rollout`. Differentiable in every float leaf of ``params``; vmappable.
     """
     if save:
         check_trajectory(options, params.n)
-    plan = Plan(options.integrator, options.resolved_dtype, save, checkpoint)
-    return _rollout(params, clock(options), soft, plan=plan, n_steps=options.n_steps)
+    plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
+    if world is None:
+        world = nominal_world(params.n, options.resolved_dtype)
+    return _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)
 
 
 def simulate(

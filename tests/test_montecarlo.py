@@ -174,10 +174,10 @@ def test_statistics_and_verdict_use_only_settled_samples():
 
 def test_plant_factors_change_results_and_are_validated():
     x0s = np.array([[0.5, -1.5]] * 3)
-    res = run_batch(P, x0s, SimOptions(t1=2.0), plant_factors={"m": np.array([0.8, 1.0, 1.2])})
+    res = run_batch(P, x0s, SimOptions(t1=2.0), plant_values={"m": np.array([0.8, 1.0, 1.2])})
     assert len(set(np.round(res["effort"], 9))) == 3
-    with pytest.raises(ValueError, match="plant_factors"):
-        run_batch(P, x0s, SimOptions(t1=2.0), plant_factors={"q": np.ones(3)})
+    with pytest.raises(ValueError, match="plant_values"):
+        run_batch(P, x0s, SimOptions(t1=2.0), plant_values={"q": np.ones(3)})
 
 
 def test_library_call_with_finite_time_comparison():
@@ -325,11 +325,11 @@ def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
     data = np.load(out / "samples.npz")
     norms = np.linalg.norm(data["x0"], axis=1)
     assert norms.min() >= 0.5 - 1e-12 and norms.max() <= 1.0 + 1e-12
-    assert np.all(np.abs(data["factor_m"] - 1) <= 0.2) and np.all(
-        np.abs(data["factor_L"] - 1) <= 0.1
-    )
+    assert np.all(np.abs(data["knob_m"] - 1) <= 0.2) and np.all(np.abs(data["knob_L"] - 1) <= 0.1)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["perturb"] == {"m": 0.2, "L": 0.1} and summary["sampling"]["kind"] == "ball"
+    assert (
+        summary["scenario"]["m"] == {"scale": [0.8, 1.2]} and summary["sampling"]["kind"] == "ball"
+    )
     csv = tmp_path / "x0.csv"
     csv.write_text("# x1, x2\n0.1, 0.2\n-0.3, 0.4\n0.5, -1.5\n")
     out2 = tmp_path / "file"

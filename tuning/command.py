@@ -13,9 +13,11 @@ from fxt_jax.cli.common import (
     CLIError,
     CommandFailed,
     add_param_source,
+    add_scenario_flags,
     add_sim_options,
     guard_output_files,
     load_params,
+    scenario_of,
     sim_options,
     source_label,
 )
@@ -45,6 +47,7 @@ def register(sub) -> None:
     o = D.objective
     add_param_source(p, default_preset="paper-case1-damped")
     add_sim_options(p, o.sim)
+    add_scenario_flags(p)
     add_sampling_flags(
         p,
         box_help=f"training/held-out states uniform in [-R, R]^n (default {D.sampling.r1:g})",
@@ -143,7 +146,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def config_of(args, effort_weight: float) -> TuneConfig:
+def config_of(args, effort_weight: float, scenario=None) -> TuneConfig:
     """The validated TuneConfig of the flags (InputError naming the field if bad)."""
     objective = Objective(
         sim=sim_options(args, D.objective.sim),
@@ -165,6 +168,7 @@ def config_of(args, effort_weight: float) -> TuneConfig:
         holdout_n=args.holdout_n,
         objective=objective,
         keep_damping_ratio=not args.free_damping,
+        scenario=scenario,
     )
 
 
@@ -201,7 +205,8 @@ def run(args) -> None:
 
     params = load_params(args)
     weights = _weights(args)
-    configs = [config_of(args, w) for w in weights]
+    spec = scenario_of(args, params)
+    configs = [config_of(args, w, spec) for w in weights]
     if configs[0].sampling.kind == "file":
         sample_initial_states(
             configs[0].sampling, params.n, 1, 0
@@ -235,7 +240,8 @@ def run(args) -> None:
                     f"interrupted: the run so far is in {ckpt}; the same command with --resume continues it"
                 )
             raise
-        failure = failure_of(result["before"], result["after"])
+        judged = "_scenario" if spec is not None else ""
+        failure = failure_of(result["before" + judged], result["after" + judged])
         if failure and not args.force:
             path = f"{path[:-5]}.rejected.json"
             failures.append(
@@ -246,11 +252,14 @@ def run(args) -> None:
         written = write_tuned(result, path, source_label(args))
         if os.path.exists(ckpt):
             os.unlink(ckpt)
-        for label in ("before", "after"):
+        for label in ("before", "after", "before_scenario", "after_scenario"):
+            if label not in result:
+                continue
             m = result[label]
             print(
-                f"{label}: settled {m['settled']}/{m['count']} (diverged {m['diverged']}), worst settling "
-                f"{m['worst_settling_time']} s, median effort {m['median_effort']}"
+                f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled {m['settled']}/{m['count']} "
+                f"(diverged {m['diverged']}), worst settling {m['worst_settling_time']} s, p95 "
+                f"{m['p95_settling_time']} s, median effort {m['median_effort']}"
             )
         print(f"wrote {', '.join(written)}")
         front.append((w, result["after"], path))

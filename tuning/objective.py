@@ -82,14 +82,30 @@ class Objective:
         }
 
 
-def per_sample(params, x0s, obj: Objective):
-    """(J (B,), exact summaries, soft accumulators) for a batch of initial states."""
+def per_sample(params, x0s, obj: Objective, world=None):
+    """(J (B,), exact summaries, soft accumulators) for a batch of initial states.
+
+    ``world`` (optional) is the batch's scenario: ``(spec, {constant: (B,) values}, World
+    with a leading axis B)``, one draw per initial state (domain randomisation).
+    """
     t1, dt = obj.sim.t1, obj.sim.dt
+    if world is None:
+        result = jax.vmap(
+            lambda x0: rollout(
+                params.replace(x0=x0), obj.sim, soft=obj.soft, checkpoint=obj.checkpoint
+            )
+        )(x0s)
+    else:
+        spec, values, worlds = world
 
-    def one(x0):
-        return rollout(params.replace(x0=x0), obj.sim, soft=obj.soft, checkpoint=obj.checkpoint)
+        def one(x0, v, w):
+            constants = {**params.plant_constants, **v}
+            p = params.replace(x0=x0, plant_constants=constants)
+            return rollout(
+                p, obj.sim, soft=obj.soft, checkpoint=obj.checkpoint, scenario=spec, world=w
+            )
 
-    result = jax.vmap(one)(x0s)
+        result = jax.vmap(one)(x0s, values, worlds)
     summary, soft = result.summary, result.soft
     diverged = summary.status == int(Status.DIVERGED)
     settle = jnp.where(diverged, t1, soft.last_outside + dt)
@@ -112,8 +128,10 @@ def aggregate(costs, obj: Objective):
     return jnp.mean(jax.lax.top_k(costs, k)[0])
 
 
-def loss(z, base, x0s, obj: Objective, keep_damping_ratio: bool = True):
+def loss(z, base, x0s, obj: Objective, keep_damping_ratio: bool = True, world=None):
     """The scalar to minimise and auxiliary diagnostics, as a function of the unconstrained z
-    (``tuning.space.from_unconstrained``)."""
-    costs, summary, soft = per_sample(from_unconstrained(base, z, keep_damping_ratio), x0s, obj)
+    (``tuning.space.from_unconstrained``); ``world`` as in :func:`per_sample`."""
+    costs, summary, soft = per_sample(
+        from_unconstrained(base, z, keep_damping_ratio), x0s, obj, world
+    )
     return aggregate(costs, obj), (summary, soft)

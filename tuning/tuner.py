@@ -24,7 +24,10 @@ from fxt_jax.budget import gradient_bytes, require_memory
 from fxt_jax.errors import InputError, finite_number, require, whole_number
 from fxt_jax.metrics import Status
 from fxt_jax.options import SimOptions
+from fxt_jax.plant import get_plant
 from fxt_jax.sampling import Sampling, sample_initial_states
+from fxt_jax.scenario import ScenarioSpec, draw, worlds
+from fxt_jax.simulation import plan_for
 from tuning.objective import Objective, loss
 from tuning.space import DEFAULT_TUNE, check_names, from_unconstrained, to_unconstrained
 
@@ -47,6 +50,9 @@ class TuneConfig:
       holdout: horizon and step of the held-out check.
       objective: what is minimised (``tuning.objective.Objective``).
       keep_damping_ratio: observer damping follows delta (``tuning.space``).
+      scenario: train under this world (docs/scenarios.md): a fresh draw for every batch
+        sample at every step (domain randomisation); the held-out check then reports the
+        nominal plant and fresh scenario draws side by side.
     """
 
     tune: tuple = DEFAULT_TUNE
@@ -62,6 +68,7 @@ class TuneConfig:
     holdout: SimOptions = SimOptions(t1=10.0, dt=1e-3)
     objective: Objective = Objective()
     keep_damping_ratio: bool = True
+    scenario: ScenarioSpec | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "tune", check_names(self.tune))
@@ -86,6 +93,7 @@ class TuneConfig:
             "sampling": dataclasses.asdict(self.sampling),
             "holdout": self.holdout.as_dict(),
             "objective": self.objective.describe(),
+            "scenario": None if self.scenario is None else self.scenario.as_dict(),
         }
 
 
@@ -114,6 +122,7 @@ def exact_metrics(res: dict) -> dict:
         "not_settled": int(np.sum(res["status"] == Status.NOT_SETTLED)),
         "worst_settling_time": float(st[settled].max()) if settled.any() else None,
         "median_settling_time": float(np.median(st[settled])) if settled.any() else None,
+        "p95_settling_time": float(np.percentile(st[settled], 95)) if settled.any() else None,
         "median_effort": float(np.median(res["effort"][settled])) if settled.any() else None,
         "max_effort": float(res["effort"][settled].max()) if settled.any() else None,
         "max_peak_u": float(res["peak_u"][settled].max()) if settled.any() else None,
@@ -261,9 +270,27 @@ def tune(
         )
         progress(f"resumed from {checkpoint_path} at step {start}")
 
+    spec = cfg.scenario
+    if spec is not None:
+        plant = get_plant(base.plant)
+        spec.check(plant, obj.sim.dt)
+        spec.check(plant, cfg.holdout.dt)
+        plan_for(obj.sim, spec)
+        plan_for(cfg.holdout, spec)
+
+    def batch_world(step_seed, count):
+        if spec is None:
+            return None
+        values = draw(spec, plant, base.plant_constants, count, step_seed)
+        consts = {k: jnp.asarray(v, dtype) for k, v in values["constants"].items()}
+        return consts, worlds(values, step_seed, dtype)
+
     value_and_grad = jax.jit(
         jax.value_and_grad(
-            lambda zz, x0s: loss(zz, base, x0s, obj, cfg.keep_damping_ratio), has_aux=True
+            lambda zz, x0s, w: loss(
+                zz, base, x0s, obj, cfg.keep_damping_ratio, None if w is None else (spec, *w)
+            ),
+            has_aux=True,
         )
     )
 
@@ -278,7 +305,10 @@ def tune(
             break
         t_start = time.perf_counter()
         x0s = _batch(cfg, base.n, step)
-        (value, (summary, soft)), grads = value_and_grad(z, jnp.asarray(x0s, dtype))
+        world = batch_world(
+            int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]), cfg.n
+        )
+        (value, (summary, soft)), grads = value_and_grad(z, jnp.asarray(x0s, dtype), world)
         gnorm = float(optax.tree.norm(grads))
         value = float(value)
         if not np.isfinite(value) or not np.isfinite(gnorm):
@@ -312,7 +342,20 @@ def tune(
         label: run_batch(p, holdout, cfg.holdout)
         for label, p in (("before", base), ("after", tuned))
     }
+    scenario_metrics = {}
+    if spec is not None:
+        progress(f"held-out check under scenario {spec.name}: a fresh draw per initial state")
+        values = draw(spec, plant, base.plant_constants, len(holdout), cfg.seed + 10_000)
+        kw = {
+            "plant_values": values["constants"],
+            "scenario": spec,
+            "worlds": worlds(values, cfg.seed + 10_000, cfg.holdout.resolved_dtype),
+        }
+        for label, p in (("before", base), ("after", tuned)):
+            runs[f"{label} ({spec.name})"] = run_batch(p, holdout, cfg.holdout, **kw)
+            scenario_metrics[f"{label}_scenario"] = exact_metrics(runs[f"{label} ({spec.name})"])
     return {
+        **scenario_metrics,
         "params": tuned,
         "history": history,
         "before": exact_metrics(runs["before"]),
@@ -341,6 +384,7 @@ def provenance(result: dict, origin: str) -> dict:
         },
         "holdout_before": result["before"],
         "holdout_after": result["after"],
+        **{f"holdout_{k}": result[k] for k in ("before_scenario", "after_scenario") if k in result},
         "versions": library_versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

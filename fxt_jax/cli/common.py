@@ -38,6 +38,9 @@ class CommandFailed(Exception):
 # --- field names -> flags ------------------------------------------------------------------------
 
 _FLAG_OF_FIELD = {
+    "scenario.u_max": "--u-max",
+    "scenario.control_period": "--control-period",
+    "scenario.noise": "--noise",
     "count": "--n",
     "n_bins": "--bins",
     "Sampling.path": "--x0-file",
@@ -57,6 +60,8 @@ def flag_for(field: str, args=None) -> str:
     head = field.split(".")[0]
     if head == "perturb":
         return "--perturb"
+    if head == "scenario":
+        return "--scenario"
     name = field.split(".")[-1] if "." in field else field
     return "--" + name.replace("_", "-")
 
@@ -258,3 +263,66 @@ def guard_output_files(paths, force: bool, flag: str = "--out", hint: str = "") 
             raise CLIError(f"{flag} {path!r}: {exc}") from None
         if os.path.exists(path) and not force:
             raise CLIError(f"{path} exists; pass --force to overwrite{hint}")
+
+
+# --- scenarios -------------------------------------------------------------------------------------
+
+
+def add_scenario_flags(p: argparse.ArgumentParser) -> None:
+    """--scenario NAME|FILE and the single-knob flags that override it (docs/scenarios.md)."""
+    from fxt_jax.scenario import BUILT_IN
+
+    g = p.add_argument_group("scenario (docs/scenarios.md)")
+    g.add_argument(
+        "--scenario",
+        metavar="NAME|FILE",
+        help=f"the world: built-in {', '.join(BUILT_IN)} or a JSON file of knobs (fixed values or "
+        "uniform / log_uniform / scale ranges)",
+    )
+    g.add_argument(
+        "--u-max", type=float, metavar="U", help="actuator limit: the plant gets clip(u, -U, U)"
+    )
+    g.add_argument(
+        "--no-anti-windup",
+        action="store_true",
+        help="with a limit, do not scale the adaptive laws' driving terms while saturated",
+    )
+    g.add_argument(
+        "--control-period",
+        type=float,
+        metavar="TC",
+        help="sampled-data control with zero-order hold every TC seconds (a multiple of --dt)",
+    )
+    g.add_argument(
+        "--noise",
+        metavar="S|S1,S2,...",
+        help="Gaussian measurement noise sigma (one, or one per state)",
+    )
+
+
+def scenario_of(args, params):
+    """The validated ScenarioSpec of --scenario and the knob flags, or None (the nominal world)."""
+    from fxt_jax.plant import get_plant
+    from fxt_jax.scenario import ScenarioSpec, load_spec
+
+    spec = load_spec(args.scenario) if args.scenario else None
+    knobs = dict(spec.knobs) if spec else {}
+    if args.u_max is not None:
+        knobs["u_max"] = args.u_max
+    if args.no_anti_windup:
+        knobs["anti_windup"] = False
+    if args.control_period is not None:
+        knobs["control_period"] = args.control_period
+    if args.noise is not None:
+        try:
+            sigma = [float(v) for v in args.noise.split(",")]
+        except ValueError:
+            raise CLIError(
+                f"--noise {args.noise}: expected one sigma or one per state, comma-separated"
+            ) from None
+        knobs["noise"] = sigma[0] if len(sigma) == 1 else sigma
+    if spec is None and not knobs:
+        return None
+    spec = ScenarioSpec(spec.name if spec else "custom", knobs)
+    spec.check(get_plant(params.plant), args.dt)
+    return spec

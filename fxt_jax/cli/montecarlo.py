@@ -6,9 +6,11 @@ from fxt_jax.cli.common import (
     CLIError,
     add_output,
     add_param_source,
+    add_scenario_flags,
     add_sim_options,
     guard_output_dir,
     load_params,
+    scenario_of,
     sim_options,
 )
 from fxt_jax.options import SimOptions
@@ -28,6 +30,7 @@ def register(sub) -> None:
     p = sub.add_parser("montecarlo", help=HELP, description=DESCRIPTION)
     add_param_source(p)
     add_sim_options(p, DEFAULTS)
+    add_scenario_flags(p)
     add_sampling_flags(p, box_help="uniform in [-R, R]^n (the default, R = 1)")
     p.add_argument(
         "--n", type=int, default=1000, help="number of samples for --box/--ball (default 1000)"
@@ -41,7 +44,8 @@ def register(sub) -> None:
     p.add_argument(
         "--perturb",
         metavar="NAME=S,...",
-        help="robustness axis: multiply plant constants by per-sample factors uniform in [1-S, 1+S], "
+        help="shorthand for scenario scale knobs (added to --scenario): multiply plant constants by "
+        "per-sample factors uniform in [1-S, 1+S], "
         "e.g. --perturb m=0.2,L=0.1",
     )
     p.add_argument(
@@ -131,13 +135,14 @@ def parse_spreads(text: str | None) -> dict | None:
 
 def run(args) -> None:
     from fxt_jax.errors import whole_number
-    from fxt_jax.montecarlo import check_request, montecarlo, write_montecarlo
+    from fxt_jax.montecarlo import check_request, montecarlo, with_perturbation, write_montecarlo
 
     params = load_params(args)
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
     spreads = parse_spreads(args.perturb)
-    check_request(params, sampling, args.n, args.seed, args.bins, spreads)
+    spec = with_perturbation(scenario_of(args, params), spreads, params)
+    check_request(params, sampling, args.n, args.seed, args.bins, spec, options)
     whole_number("chunk", args.chunk, 1)
     guard_output_dir(args)
     out = montecarlo(
@@ -148,7 +153,7 @@ def run(args) -> None:
         options=options,
         compare_finite_time=args.compare_finite_time,
         chunk=args.chunk,
-        perturb=spreads,
+        scenario=spec,
         n_bins=args.bins,
         progress=print,
     )

@@ -7,9 +7,11 @@ import os
 from fxt_jax.cli.common import (
     add_output,
     add_param_source,
+    add_scenario_flags,
     add_sim_options,
     guard_output_dir,
     load_params,
+    scenario_of,
     sim_options,
 )
 
@@ -25,24 +27,43 @@ def register(sub) -> None:
     p = sub.add_parser("simulate", help=HELP, description=DESCRIPTION)
     add_param_source(p)
     add_sim_options(p)
+    add_scenario_flags(p)
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the scenario's one draw and of the measurement noise (default 0)",
+    )
     add_output(p, "out/simulate")
     p.set_defaults(func=run)
 
 
 def run(args) -> None:
     from fxt_jax.budget import check_trajectory
+    from fxt_jax.errors import whole_number
     from fxt_jax.metrics import summary_to_dict
     from fxt_jax.outputs import write_simulation
+    from fxt_jax.scenario import fixed
     from fxt_jax.schema import to_dict
     from fxt_jax.simulation import rollout
 
     params = load_params(args)
     options = sim_options(args)
+    spec = scenario_of(args, params)
+    whole_number("seed", args.seed, 0)
     check_trajectory(options, params.n, announce=print)
+    world = None
+    if spec is not None:
+        params, world = fixed(spec, params, args.seed, options.resolved_dtype)
     guard_output_dir(args)
-    traj = rollout(params, options, save=True).trajectory
+    traj = rollout(params, options, save=True, scenario=spec, world=world).trajectory
     m = summary_to_dict(traj.summary)
-    record = {"metrics": m, "options": options.as_dict(), "params": to_dict(params)}
+    record = {
+        "metrics": m,
+        "options": options.as_dict(),
+        "params": to_dict(params),
+        "scenario": None if spec is None else spec.as_dict() | {"seed": args.seed},
+    }
     title = f"{args.preset or os.path.basename(args.params)} ({params.controller})"
     written = write_simulation(args.out, traj, record, title, force=args.force)
     fa = ", ".join(f"{v:.3e}" for v in m["final_abs"])
