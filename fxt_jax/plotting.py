@@ -261,3 +261,80 @@ def knob_figure(failure_by_knob: dict, label: str = ""):
     fig.suptitle(f"{label}: failure by scenario knob (quarters of the draws)".strip(": "))
     fig.tight_layout()
     return fig
+
+
+def falsify_figure(traj, out: dict):
+    """The worst trajectory the falsifier found, and its search (best score per ascent step)."""
+    fig = Figure(figsize=(12, 4))
+    ax1, ax2 = fig.subplots(1, 2)
+    n = np.asarray(traj.x).shape[1]
+    for i in range(n):
+        plot_signal(traj, "x", i, ax=ax1, label=f"$x_{i + 1}$")
+    eps = out["config"]["options"]["eps"]
+    ax1.axhspan(-eps, eps, color="0.85", zorder=0)
+    w = out["worst"]
+    ax1.set_title(f"worst found: {w['status']} at {w['settling_time']:.3f} s", fontsize=10)
+    ax1.set_xlabel("t [s]")
+    ax1.legend(fontsize=8, loc="upper right")
+    ax1.grid(alpha=0.3)
+    hist = out["history"]
+    steps = [h["step"] + 1 for h in hist]
+    ax2.plot(steps, [h["best_score"] for h in hist], "o-", ms=3, label="best so far (exact)")
+    ax2.plot(
+        steps, [h["batch_worst"] for h in hist], ".", ms=3, label="worst of the starts this step"
+    )
+    ax2.axhline(out["random_phase"]["score"], color="C2", ls="--", lw=0.8, label="random phase")
+    if "random_baseline" in out:
+        ax2.axhline(
+            out["random_baseline"]["score"],
+            color="C3",
+            ls=":",
+            lw=1,
+            label="random sampling, same budget",
+        )
+    ax2.set_xlabel("ascent step")
+    ax2.set_ylabel("score: settling time [s] (> t1: diverged)")
+    ax2.legend(fontsize=8)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def region_search_figure(out: dict, n: int):
+    """The bisection of ``fxt region``: each searched radius, and (2-D) the certified disc."""
+    fig = Figure(figsize=(11, 4.2))
+    ax1, ax2 = fig.subplots(1, 2)
+    for k, s in enumerate(out["searches"]):
+        failed = s["worst"]["status"] != "settled"
+        ax1.plot(k + 1, s["radius"], "x" if failed else "o", color="C3" if failed else "C0")
+    ax1.axhline(
+        out["radius"], color="k", ls="--", lw=0.8, label=f"certified R = {out['radius']:.3g}"
+    )
+    ax1.set_xlabel("search")
+    ax1.set_ylabel("radius searched (x: counterexample found)")
+    ax1.legend(fontsize=8)
+    ax1.grid(alpha=0.3)
+    theta = np.linspace(0, 2 * np.pi, 200)
+    ax2.plot(
+        out["radius"] * np.cos(theta),
+        out["radius"] * np.sin(theta),
+        "k--",
+        lw=1,
+        label="certified ball",
+    )
+    for s in out["searches"]:
+        x = s["worst"]["x0"]
+        ax2.plot(
+            x[0],
+            x[1],
+            "x" if s["worst"]["status"] != "settled" else ".",
+            color="C3" if s["worst"]["status"] != "settled" else "C0",
+        )
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("$x_1(0)$")
+    ax2.set_ylabel("$x_2(0)$" + ("" if n == 2 else " (projection on the first two states)"))
+    ax2.set_title(out["statement"][:80], fontsize=8)
+    ax2.legend(fontsize=8)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

@@ -20,7 +20,7 @@ from importlib.metadata import entry_points
 
 import fxt_jax
 from fxt_jax import hostconfig
-from fxt_jax.cli import bound, montecarlo, reproduce, simulate
+from fxt_jax.cli import bound, falsify, montecarlo, reproduce, simulate
 from fxt_jax.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -30,8 +30,13 @@ from fxt_jax.cli.common import (
     flag_message,
 )
 
-CORE_COMMANDS = (simulate, reproduce, bound, montecarlo)
-BATCHED_COMMANDS = ("montecarlo", "tune")  # expose every CPU core as a JAX host device
+CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify)
+BATCHED_COMMANDS = (
+    "montecarlo",
+    "tune",
+    "falsify",
+    "region",
+)  # expose every CPU core as a JAX host device
 
 DESCRIPTION = """\
 fxt: adaptive fuzzy fixed-time control (strict-feedback systems with mismatched disturbances)
@@ -43,6 +48,8 @@ as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
   fxt montecarlo --preset paper-case1-damped --box 3 --n 10000 --compare-finite-time
                                                is settling time independent of x0?
   fxt tune                                     tune psi, ell, b, delta for [-3, 3]^2 -> tuned.json
+  fxt falsify --preset tuned-case1 --box 3     search for the slowest initial state
+  fxt region --preset paper-case1-damped       largest ball with no counterexample found
 """
 
 

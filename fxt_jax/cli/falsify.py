@@ -1,0 +1,169 @@
+"""``fxt falsify`` and ``fxt region``: search for the worst case instead of sampling for it."""
+
+from __future__ import annotations
+
+import os
+
+from fxt_jax.cli.common import (
+    CLIError,
+    add_output,
+    add_param_source,
+    add_scenario_flags,
+    add_sim_options,
+    guard_output_dir,
+    load_params,
+    scenario_of,
+    sim_options,
+)
+from fxt_jax.falsify import FalsifyConfig
+from fxt_jax.options import SimOptions
+
+D = FalsifyConfig()
+DEFAULTS = SimOptions(t1=10.0)
+
+FALSIFY_HELP = "search for the initial state (and scenario draw) that settles slowest"
+FALSIFY_DESCRIPTION = (
+    "Find the initial state in a box or ball/shell (and, with --scenario, the draw within its ranges) that "
+    "maximises settling time, divergence being the worst outcome: a random phase, then multi-start projected "
+    "gradient ascent on the smooth settling surrogate from the worst random points (vmapped), every point "
+    "re-scored by the exact metric. The budget counts trajectory evaluations: a forward simulation 1, a gradient "
+    "2. Writes DIR/falsify.json (worst, evaluations, random_baseline at the same budget and seed, history) and "
+    "DIR/falsify.png (the worst trajectory and the search)."
+)
+REGION_HELP = (
+    "the largest ball of initial states with no counterexample found (region of attraction)"
+)
+REGION_DESCRIPTION = (
+    "Bisection on the radius R with the falsifier searching each ball ||x0|| <= R for a state that does not "
+    "settle within the horizon: 'settles within T_max for every ||x0|| <= R; no counterexample in N "
+    "evaluations', the smallest failing state found just outside, and Theorem 1's bound beside it. Writes "
+    "DIR/region.json and DIR/region.png."
+)
+
+
+def _common(p, what: str) -> None:
+    add_param_source(p)
+    add_sim_options(p, DEFAULTS)
+    add_scenario_flags(p)
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=D.budget if what == "falsify" else 400,
+        help=f"trajectory evaluations per search (default {D.budget if what == 'falsify' else 400})",
+    )
+    p.add_argument(
+        "--starts",
+        type=int,
+        default=D.starts if what == "falsify" else 8,
+        help="ascent starts (default %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("falsify", help=FALSIFY_HELP, description=FALSIFY_DESCRIPTION)
+    _common(p, "falsify")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--box", type=float, metavar="R", help="search [-R, R]^n (default 3)")
+    where.add_argument(
+        "--ball",
+        metavar="R|R0,R1",
+        help="search the ball ||x|| <= R or the shell R0 <= ||x|| <= R1",
+    )
+    add_output(p, "out/falsify")
+    p.set_defaults(func=run_falsify)
+    p = sub.add_parser("region", help=REGION_HELP, description=REGION_DESCRIPTION)
+    _common(p, "region")
+    p.add_argument("--r-max", type=float, default=10.0, help="largest radius searched (default 10)")
+    p.add_argument(
+        "--tol", type=float, default=0.02, help="bisection tolerance on R (default 0.02)"
+    )
+    add_output(p, "out/region")
+    p.set_defaults(func=run_region)
+
+
+def _config(args, region) -> FalsifyConfig:
+    return FalsifyConfig(
+        region=region,
+        budget=args.budget,
+        starts=args.starts,
+        seed=args.seed,
+        options=sim_options(args, DEFAULTS),
+    )
+
+
+def run_falsify(args) -> None:
+    from fxt_jax.cli.montecarlo import sampling_of
+    from fxt_jax.falsify import falsify
+    from fxt_jax.outputs import staged_output, write_json
+    from fxt_jax.plotting import falsify_figure, save_all
+    from fxt_jax.scenario import fixed
+    from fxt_jax.schema import from_dict, to_dict
+    from fxt_jax.simulation import rollout
+
+    params = load_params(args)
+    args.grid = None
+    args.x0_file = None
+    cfg = _config(args, sampling_of(args, default_box=3.0))
+    spec = scenario_of(args, params)
+    guard_output_dir(args)
+    out = falsify(params, cfg, spec, progress=print)
+    worst = out["worst"]
+    p = params.replace(x0=worst["x0"])
+    if spec is not None:  # the worst draw as fixed knob values
+        p, world = fixed(
+            spec.__class__(spec.name, {**spec.knobs, **worst["scenario"]}), p, args.seed
+        )
+    else:
+        world = None
+    traj = rollout(
+        from_dict(to_dict(p)), cfg.options, save=True, scenario=spec, world=world
+    ).trajectory
+    with staged_output(args.out, force=args.force) as tmp:
+        write_json(os.path.join(tmp, "falsify.json"), out)
+        written = [
+            "falsify.json",
+            *save_all({"falsify.png": lambda: falsify_figure(traj, out)}, tmp),
+        ]
+    base = out.get("random_baseline")
+    print(
+        f"worst: {worst['status']} at {worst['settling_time']:.3f} s from x0 = {worst['x0']}"
+        + (f" with {worst['scenario']}" if worst["scenario"] else "")
+        + f" ({out['evaluations']} evaluations)"
+    )
+    if base:
+        print(
+            f"random sampling at the same budget: {base['status']} at {base['settling_time']:.3f} s"
+        )
+    print(f"wrote {args.out}/{', '.join(written)}")
+
+
+def run_region(args) -> None:
+    from fxt_jax.outputs import staged_output, write_json
+    from fxt_jax.plotting import region_search_figure, save_all
+    from fxt_jax.region import region
+    from fxt_jax.sampling import Sampling
+    from fxt_jax.theory import theorem1
+
+    params = load_params(args)
+    if not (args.r_max > 0 and args.tol > 0):
+        raise CLIError(f"--r-max {args.r_max} / --tol {args.tol}: both must be > 0")
+    cfg = _config(args, Sampling("ball", args.r_max))
+    spec = scenario_of(args, params)
+    guard_output_dir(args)
+    out = region(params, cfg, r_max=args.r_max, tol=args.tol, scenario=spec, progress=print)
+    bound = theorem1(params)
+    out["theorem1"] = {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
+    with staged_output(args.out, force=args.force) as tmp:
+        write_json(os.path.join(tmp, "region.json"), out)
+        written = [
+            "region.json",
+            *save_all({"region.png": lambda: region_search_figure(out, params.n)}, tmp),
+        ]
+    print(out["statement"])
+    print(
+        f"Theorem 1 bound: {bound.T:.4g} s"
+        if bound.T
+        else f"Theorem 1 bound: none (fails: {'; '.join(out['theorem1']['failing'])})"
+    )
+    print(f"wrote {args.out}/{', '.join(written)}")
