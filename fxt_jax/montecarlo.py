@@ -21,7 +21,7 @@ from fxt_jax.options import SimOptions
 from fxt_jax.outputs import staged_output, write_json
 from fxt_jax.plant import get_plant
 from fxt_jax.sampling import Sampling, sample_initial_states
-from fxt_jax.scenario import ScenarioSpec, draw, worlds
+from fxt_jax.scenario import ScenarioSpec, batch_inputs
 from fxt_jax.simulation import plan_for
 from fxt_jax.verdict import statistics, verdict
 
@@ -140,15 +140,7 @@ def montecarlo(
     spec = with_perturbation(scenario, perturb, params)
     check_request(params, sampling, count, seed, n_bins, spec, options)
     x0s = sample_initial_states(sampling, params.n, count, seed)
-    kw, draws = {}, {}
-    if spec is not None:
-        values = draw(spec, get_plant(params.plant), params.plant_constants, len(x0s), seed)
-        kw = {
-            "plant_values": values["constants"],
-            "scenario": spec,
-            "worlds": worlds(values, seed, options.resolved_dtype),
-        }
-        draws = values["factors"]
+    kw, draws = batch_inputs(spec, params, len(x0s), seed, options.resolved_dtype)
     runs = {params.controller: params}
     if compare_finite_time and params.controller != "finite-time":
         runs["finite-time"] = params.replace(controller="finite-time")

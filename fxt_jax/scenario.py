@@ -242,3 +242,21 @@ def fixed(spec: ScenarioSpec, params, seed: int = 0, dtype="float64"):
     constants = {k: np.float64(v[0]) for k, v in values["constants"].items()}
     world = jax.tree_util.tree_map(lambda a: a[0], worlds(values, seed, dtype))
     return params.replace(plant_constants=constants), world
+
+
+def batch_inputs(
+    spec: ScenarioSpec | None, params, count: int, seed: int, dtype
+) -> tuple[dict, dict]:
+    """(``run_batch`` keyword arguments, each random knob's draws) for ``count`` samples of
+    ``spec`` (nothing for the nominal world)."""
+    if spec is None:
+        return {}, {}
+    from fxt_jax.plant import get_plant
+
+    values = draw(spec, get_plant(params.plant), params.plant_constants, count, seed)
+    kw = {
+        "plant_values": values["constants"],
+        "scenario": spec,
+        "worlds": worlds(values, seed, dtype),
+    }
+    return kw, values["factors"]

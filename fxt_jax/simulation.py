@@ -315,45 +315,20 @@ def rollout(
     return _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)
 
 
-def simulate(
-    params,
-    t1: float = 20.0,
-    dt: float = 1e-3,
-    *,
-    t0: float = 0.0,
-    integrator: str = "rk4",
-    eps: float = 0.02,
-    blowup: float = SimOptions.blowup,
-    dtype=None,
-) -> Trajectory:
+def simulate(params, t1: float = 20.0, dt: float = 1e-3, **options) -> Trajectory:
     """Simulate the closed loop of ``params`` from t0 to t1 and store the trajectory.
 
     Differentiable in every float leaf of ``params`` (``jax.grad`` of any scalar function of
     the result works); callable under ``jit``/``vmap`` with ``t1``, ``dt`` as Python floats.
-    The arguments are those of :class:`fxt_jax.options.SimOptions` (validated there).
+    Keyword arguments are the other fields of :class:`fxt_jax.options.SimOptions` (t0,
+    integrator, eps, dtype, blowup), validated there.
 
     Returns:
       :class:`Trajectory` with ``summary`` metrics.
     """
-    options = SimOptions(
-        t1=t1, dt=dt, t0=t0, eps=eps, integrator=integrator, dtype=dtype, blowup=blowup
-    )
-    return rollout(params, options, save=True).trajectory
+    return rollout(params, SimOptions(t1=t1, dt=dt, **options), save=True).trajectory
 
 
-def summarize(
-    params,
-    t1: float = 20.0,
-    dt: float = 1e-3,
-    *,
-    t0: float = 0.0,
-    integrator: str = "rk4",
-    eps: float = 0.02,
-    blowup: float = SimOptions.blowup,
-    dtype=None,
-) -> metrics.Summary:
+def summarize(params, t1: float = 20.0, dt: float = 1e-3, **options) -> metrics.Summary:
     """Like :func:`simulate` but keeps only the in-scan metrics (memory O(1) in the horizon)."""
-    options = SimOptions(
-        t1=t1, dt=dt, t0=t0, eps=eps, integrator=integrator, dtype=dtype, blowup=blowup
-    )
-    return rollout(params, options).summary
+    return rollout(params, SimOptions(t1=t1, dt=dt, **options)).summary

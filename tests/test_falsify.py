@@ -136,3 +136,66 @@ def test_cli_falsify_writes_json_and_figure(tmp_path, capsys):
         set(d["worst"]) >= {"x0", "scenario", "status", "settling_time"}
         and (out / "falsify.png").exists()
     )
+
+
+def test_cli_compare_puts_sets_side_by_side_on_the_same_states(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert (
+        main(
+            [
+                "compare",
+                "tuned-case1",
+                "paper-case1-damped",
+                "--n",
+                "12",
+                "--t1",
+                "4",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    rows = (out / "compare.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("set,settled,diverged") and len(rows) == 3
+    d = json.loads((out / "compare.json").read_text())
+    assert d["rows"]["tuned-case1"]["settled"] >= d["rows"]["paper-case1-damped"]["settled"]
+    assert d["rows"]["tuned-case1"]["count"] == d["rows"]["paper-case1-damped"]["count"] == 12
+    assert main(["compare", "tuned-case1", "nope", "--out", str(tmp_path / "x")]) == 2
+    assert (
+        main(["compare", "tuned-case1", "chain3", "--out", str(tmp_path / "y")]) == 2
+    )  # orders differ
+
+
+def test_adversarial_states_climb_and_stay_in_the_box():
+    from fxt_jax.options import SimOptions as Opt
+    from tuning.objective import Objective
+    from tuning.tuner import TuneConfig, tune
+
+    cfg = TuneConfig(
+        sampling=Sampling("box", 1.5),
+        n=4,
+        steps=3,
+        holdout_n=4,
+        holdout=Opt(t1=2.0),
+        objective=Objective(sim=Opt(t1=1.0, dt=2e-3)),
+        adversarial=3,
+        patience=10,
+    )
+    out = tune(presets.get("paper-case1-damped"), cfg, progress=lambda s: None)
+    assert out["config"]["adversarial"] == 3 and len(out["history"]) == 3
+    with pytest.raises(InputError, match="adversarial"):
+        TuneConfig(sampling=Sampling("file", path="x.csv"), adversarial=2)
+
+
+def test_tune_horizon_follows_the_controller(capsys):
+    from fxt_jax.cli import build_parser
+    from tuning.command import config_of
+
+    args = build_parser().parse_args(["tune", "--controller", "finite-time"])
+    assert config_of(args, 1e-3, None, "finite-time").objective.sim.t1 == 10.0
+    args = build_parser().parse_args(["tune"])
+    assert config_of(args, 1e-3, None, "fixed-time").objective.sim.t1 == 4.0
+    args = build_parser().parse_args(["tune", "--t1", "6", "--controller", "finite-time"])
+    assert config_of(args, 1e-3, None, "finite-time").objective.sim.t1 == 6.0

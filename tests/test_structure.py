@@ -122,8 +122,10 @@ def _defaults(command):
 def test_cli_defaults_are_the_configs_defaults():
     tune, cfg = _defaults("tune"), TuneConfig()
     o = cfg.objective
-    assert (tune["t1"], tune["dt"], tune["eps"], tune["integrator"]) == (
-        o.sim.t1,
+    assert (
+        tune["t1"] is None
+    )  # the training horizon follows the controller (tuning.command.horizon_for)
+    assert (tune["dt"], tune["eps"], tune["integrator"]) == (
         o.sim.dt,
         o.sim.eps,
         o.sim.integrator,

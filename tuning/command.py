@@ -34,7 +34,8 @@ DESCRIPTION = (
     "(psi, ell, delta > 0, b in (-1/n, 0), beta > 1). Writes a parameter set that fxt simulate/montecarlo --params "
     "take as is, with provenance and exact before/after metrics on held-out initial states, plus "
     "FILE-stem.history.json and FILE-stem.png. With no arguments: from paper-case1-damped over the box [-3, 3]^2, "
-    "writing tuned.json. Interrupted (Ctrl-C), it keeps FILE.ckpt.npz: the same command with --resume continues "
+    "writing tuned.json. The training horizon --t1 defaults to 4 s for the fixed-time controller and 10 s for the "
+    "finite-time one (--controller finite-time), whose settling times a 4 s horizon would not see. Interrupted (Ctrl-C), it keeps FILE.ckpt.npz: the same command with --resume continues "
     "it and gives the numbers of an uninterrupted run. A tuned set that settles none of the held-out states, or fewer "
     "than the start, is not presented as a result: it goes to FILE-stem.rejected.json and the exit status is 1 "
     "(--force writes it to FILE anyway). Then try a smaller --box (or start from a set that already settles part of "
@@ -47,6 +48,12 @@ def register(sub) -> None:
     o = D.objective
     add_param_source(p, default_preset="paper-case1-damped")
     add_sim_options(p, o.sim)
+    p.set_defaults(t1=None)  # the training horizon follows the controller (horizon_for)
+    for action in p._actions:
+        if action.dest == "t1":
+            action.help = (
+                "training horizon in seconds (default 4 for fixed-time, 10 for finite-time)"
+            )
     add_scenario_flags(p)
     add_sampling_flags(
         p,
@@ -109,6 +116,14 @@ def register(sub) -> None:
         "--fixed-batch", action="store_true", help="reuse one batch of initial states every step"
     )
     p.add_argument(
+        "--adversarial",
+        type=int,
+        default=D.adversarial,
+        metavar="K",
+        help="add K states to every batch that the falsifier moves uphill each step (a min-max: the tuned "
+        "worst case holds between sampled points; default 0, off)",
+    )
+    p.add_argument(
         "--free-damping",
         action="store_true",
         help="keep observer_damping at its starting value while delta is tuned (default: it follows "
@@ -146,10 +161,25 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def config_of(args, effort_weight: float, scenario=None) -> TuneConfig:
+FINITE_TIME_HORIZON = (
+    10.0  # the finite-time law settles in 6-7 s: a 4 s horizon sees a flat surrogate
+)
+
+
+def horizon_for(args, controller: str) -> float:
+    """The training horizon: --t1 if given, else 4 s for the fixed-time controller and 10 s for
+    the finite-time one, whose settling times (6-7 s) a 4 s horizon would never see."""
+    if args.t1 is not None:
+        return args.t1
+    return FINITE_TIME_HORIZON if controller == "finite-time" else D.objective.sim.t1
+
+
+def config_of(
+    args, effort_weight: float, scenario=None, controller: str = "fixed-time"
+) -> TuneConfig:
     """The validated TuneConfig of the flags (InputError naming the field if bad)."""
     objective = Objective(
-        sim=sim_options(args, D.objective.sim),
+        sim=sim_options(args, D.objective.sim.replace(t1=horizon_for(args, controller))),
         effort_weight=effort_weight,
         peak_weight=args.peak_weight,
         aggregate=args.aggregate,
@@ -169,6 +199,7 @@ def config_of(args, effort_weight: float, scenario=None) -> TuneConfig:
         objective=objective,
         keep_damping_ratio=not args.free_damping,
         scenario=scenario,
+        adversarial=args.adversarial,
     )
 
 
@@ -206,7 +237,7 @@ def run(args) -> None:
     params = load_params(args)
     weights = _weights(args)
     spec = scenario_of(args, params)
-    configs = [config_of(args, w, spec) for w in weights]
+    configs = [config_of(args, w, spec, params.controller) for w in weights]
     if configs[0].sampling.kind == "file":
         sample_initial_states(
             configs[0].sampling, params.n, 1, 0

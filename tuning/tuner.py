@@ -9,7 +9,6 @@ checkpoint so that an interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import platform
 import time
@@ -21,13 +20,16 @@ import optax
 
 from fxt_jax.batch import run_batch
 from fxt_jax.budget import gradient_bytes, require_memory
-from fxt_jax.errors import InputError, finite_number, require, whole_number
+from fxt_jax.errors import finite_number, require, whole_number
 from fxt_jax.metrics import Status
 from fxt_jax.options import SimOptions
 from fxt_jax.plant import get_plant
 from fxt_jax.sampling import Sampling, sample_initial_states
-from fxt_jax.scenario import ScenarioSpec, draw, worlds
+from fxt_jax.scenario import ScenarioSpec, batch_inputs, draw, worlds
 from fxt_jax.simulation import plan_for
+from tuning.checkpoint import fingerprint as _fingerprint
+from tuning.checkpoint import load as _load_checkpoint
+from tuning.checkpoint import save as _save_checkpoint
 from tuning.objective import Objective, loss
 from tuning.space import DEFAULT_TUNE, check_names, from_unconstrained, to_unconstrained
 
@@ -50,6 +52,10 @@ class TuneConfig:
       holdout: horizon and step of the held-out check.
       objective: what is minimised (``tuning.objective.Objective``).
       keep_damping_ratio: observer damping follows delta (``tuning.space``).
+      adversarial: this many extra states per batch that the falsifier moves: each step they
+        take one normalised gradient-ascent step on the cost (from the same backward pass),
+        projected onto the sampling region, so the batch keeps the current worst cases (a
+        min-max); 0 turns it off.
       scenario: train under this world (docs/scenarios.md): a fresh draw for every batch
         sample at every step (domain randomisation); the held-out check then reports the
         nominal plant and fresh scenario draws side by side.
@@ -69,6 +75,7 @@ class TuneConfig:
     objective: Objective = Objective()
     keep_damping_ratio: bool = True
     scenario: ScenarioSpec | None = None
+    adversarial: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "tune", check_names(self.tune))
@@ -77,6 +84,13 @@ class TuneConfig:
         whole_number("TuneConfig.seed", self.seed, 0, 2**63 - 1)
         whole_number("TuneConfig.patience", self.patience, 1)
         whole_number("TuneConfig.holdout_n", self.holdout_n, 1, 1_000_000)
+        whole_number("TuneConfig.adversarial", self.adversarial, 0, 100_000)
+        require(
+            not self.adversarial or self.sampling.kind in ("box", "ball"),
+            "TuneConfig.adversarial",
+            self.adversarial,
+            "needs a box or ball to move the states in (not a file)",
+        )
         for name in ("lr", "clip"):
             value = finite_number(f"TuneConfig.{name}", getattr(self, name))
             require(value > 0, f"TuneConfig.{name}", value, "must be > 0")
@@ -136,67 +150,20 @@ def _batch(cfg: TuneConfig, n_states: int, step: int) -> np.ndarray:
     )
 
 
-def _fingerprint(base, cfg: TuneConfig) -> dict:
-    """What a checkpoint must have been written for to be resumed: the start and every setting
-    of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
-    held-out check, which comes after the loop)."""
-    from fxt_jax.outputs import finite_or_none
-    from fxt_jax.schema import to_dict
-
-    loop = {k: v for k, v in cfg.record().items() if k not in ("steps", "holdout_n", "holdout")}
-    return json.loads(json.dumps(finite_or_none({"start": to_dict(base), "config": loop})))
+ADVERSARY_STEP = 0.05  # of the region's size r1, per tuning step
 
 
-def _save_checkpoint(path, fingerprint, step, z, opt_state, history, best, stale):
-    """All loop state (optimiser, best so far, early-stop counter, history), written atomically."""
-    leaves = jax.tree_util.tree_leaves((z, opt_state, best["z"]))
-    arrays = {f"leaf_{i}": np.asarray(v) for i, v in enumerate(leaves)}
-    meta = json.dumps(
-        {
-            "fingerprint": fingerprint,
-            "step": step,
-            "history": history,
-            "best_loss": best["loss"],
-            "best_step": best["step"],
-            "stale": stale,
-        }
+def _ascend_states(states, grad_x, sampling: Sampling):
+    """One normalised ascent step of each adversarial state, projected onto the region."""
+    from fxt_jax.falsify import project
+
+    norm = np.linalg.norm(grad_x, axis=1, keepdims=True)
+    step = (
+        np.where(norm > 0, grad_x / np.where(norm > 0, norm, 1.0), 0.0)
+        * ADVERSARY_STEP
+        * sampling.r1
     )
-    tmp = f"{path}.tmp.npz"
-    try:
-        np.savez(tmp, meta=np.array(meta), **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _load_checkpoint(path, fingerprint, z, opt_state):
-    """The loop state of a checkpoint written for the same start and config; InputError otherwise."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            treedef = jax.tree_util.tree_structure((z, opt_state, z))
-            template = jax.tree_util.tree_leaves((z, opt_state, z))
-            leaves = [np.asarray(data[f"leaf_{i}"]) for i in range(treedef.num_leaves)]
-    except Exception as exc:  # noqa: BLE001 -- truncated, corrupt or foreign: one clear refusal
-        raise InputError(
-            "checkpoint",
-            path,
-            f"cannot be read as a tuner checkpoint ({type(exc).__name__}); "
-            "delete it to start afresh",
-        ) from None
-    if meta.get("fingerprint") != fingerprint:
-        raise InputError(
-            "checkpoint",
-            path,
-            "was written for another start or configuration (tuned keys, seed, "
-            "lr, batch, objective...); delete it or rerun with the original options",
-        )
-    if any(a.shape != np.shape(b) for a, b in zip(leaves, template)):
-        raise InputError("checkpoint", path, "holds arrays of other shapes than this run's")
-    z, opt_state, best_z = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(v) for v in leaves])
-    best = {"loss": meta["best_loss"], "step": meta["best_step"], "z": best_z}
-    return meta["step"], z, opt_state, meta["history"], best, meta["stale"]
+    return np.asarray(project(jnp.asarray(states + step), sampling))
 
 
 def _step_record(step, value, gnorm, summary, soft, dt, seconds) -> dict:
@@ -290,9 +257,15 @@ def tune(
             lambda zz, x0s, w: loss(
                 zz, base, x0s, obj, cfg.keep_damping_ratio, None if w is None else (spec, *w)
             ),
+            argnums=(0, 1) if cfg.adversarial else 0,
             has_aux=True,
         )
     )
+    adversaries = None
+    if cfg.adversarial:
+        adversaries = sample_initial_states(
+            cfg.sampling, base.n, cfg.adversarial, cfg.seed + 20_000
+        )
 
     @jax.jit
     def apply(zz, state, grads):
@@ -305,10 +278,17 @@ def tune(
             break
         t_start = time.perf_counter()
         x0s = _batch(cfg, base.n, step)
+        if adversaries is not None:
+            x0s = np.concatenate([x0s, adversaries])
         world = batch_world(
-            int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]), cfg.n
+            int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]), len(x0s)
         )
         (value, (summary, soft)), grads = value_and_grad(z, jnp.asarray(x0s, dtype), world)
+        if adversaries is not None:
+            grads, g_x = grads
+            adversaries = _ascend_states(
+                adversaries, np.asarray(g_x)[-cfg.adversarial :], cfg.sampling
+            )
         gnorm = float(optax.tree.norm(grads))
         value = float(value)
         if not np.isfinite(value) or not np.isfinite(gnorm):
@@ -345,12 +325,9 @@ def tune(
     scenario_metrics = {}
     if spec is not None:
         progress(f"held-out check under scenario {spec.name}: a fresh draw per initial state")
-        values = draw(spec, plant, base.plant_constants, len(holdout), cfg.seed + 10_000)
-        kw = {
-            "plant_values": values["constants"],
-            "scenario": spec,
-            "worlds": worlds(values, cfg.seed + 10_000, cfg.holdout.resolved_dtype),
-        }
+        kw, _ = batch_inputs(
+            spec, base, len(holdout), cfg.seed + 10_000, cfg.holdout.resolved_dtype
+        )
         for label, p in (("before", base), ("after", tuned)):
             runs[f"{label} ({spec.name})"] = run_batch(p, holdout, cfg.holdout, **kw)
             scenario_metrics[f"{label}_scenario"] = exact_metrics(runs[f"{label} ({spec.name})"])

@@ -20,7 +20,7 @@ from importlib.metadata import entry_points
 
 import fxt_jax
 from fxt_jax import hostconfig
-from fxt_jax.cli import bound, falsify, montecarlo, reproduce, simulate
+from fxt_jax.cli import bound, compare, falsify, montecarlo, reproduce, simulate
 from fxt_jax.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -30,7 +30,7 @@ from fxt_jax.cli.common import (
     flag_message,
 )
 
-CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify)
+CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify, compare)
 BATCHED_COMMANDS = (
     "montecarlo",
     "tune",
@@ -50,6 +50,7 @@ as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
   fxt tune                                     tune psi, ell, b, delta for [-3, 3]^2 -> tuned.json
   fxt falsify --preset tuned-case1 --box 3     search for the slowest initial state
   fxt region --preset paper-case1-damped       largest ball with no counterexample found
+  fxt compare tuned-case1 tuned-robust-arm --scenario robust-arm   sets side by side
 """
 
 

@@ -219,7 +219,11 @@ def add_sim_options(p: argparse.ArgumentParser, defaults: SimOptions = SimOption
 def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
     """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad)."""
     return base.replace(
-        t1=args.t1, dt=args.dt, integrator=args.integrator, eps=args.eps, dtype=args.dtype
+        t1=base.t1 if args.t1 is None else args.t1,
+        dt=args.dt,
+        integrator=args.integrator,
+        eps=args.eps,
+        dtype=args.dtype,
     )
 
 

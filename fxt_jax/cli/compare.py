@@ -1,0 +1,113 @@
+"""``fxt compare``: several parameter sets on the same held-out states (and scenario draws)."""
+
+from __future__ import annotations
+
+import os
+
+from fxt_jax.cli.common import (
+    CLIError,
+    add_output,
+    add_scenario_flags,
+    add_sim_options,
+    guard_output_dir,
+    sim_options,
+)
+from fxt_jax.options import SimOptions
+
+DEFAULTS = SimOptions(t1=10.0)
+HELP = "several parameter sets on the same held-out initial states: one table, one figure"
+DESCRIPTION = (
+    "Run every SET (a preset name or a parameter-set file) from the same initial states and, with --scenario, the "
+    "same draws; print and write a table (settled, diverged, worst/median/p95 settling, median effort, peak |u|, "
+    "the radius within which every sample settled) and a figure of settling time against ||x0||. Writes "
+    "DIR/compare.json, DIR/compare.csv and DIR/compare.png."
+)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help=HELP, description=DESCRIPTION)
+    p.add_argument("sets", nargs="+", metavar="SET", help="preset names or parameter-set files")
+    add_sim_options(p, DEFAULTS)
+    add_scenario_flags(p)
+    p.add_argument(
+        "--box",
+        type=float,
+        default=3.0,
+        metavar="R",
+        help="states uniform in [-R, R]^n (default 3)",
+    )
+    p.add_argument("--n", type=int, default=400, help="number of states (default 400)")
+    p.add_argument(
+        "--seed", type=int, default=10_000, help="seed of the states and draws (default 10000)"
+    )
+    add_output(p, "out/compare")
+    p.set_defaults(func=run)
+
+
+def _load(name):
+    from fxt_jax import presets
+    from fxt_jax.paramfile import load_json
+
+    if name in presets.PRESETS:
+        return presets.get(name)
+    if os.path.exists(name):
+        return load_json(name)[0]
+    raise CLIError(f"SET {name!r}: neither a preset ({', '.join(presets.PRESETS)}) nor a file")
+
+
+def run(args) -> None:
+    from fxt_jax.compare import compare
+    from fxt_jax.errors import whole_number
+    from fxt_jax.outputs import staged_output, write_atomic, write_json
+    from fxt_jax.plotting import save_all, settling_vs_norm_figure
+    from fxt_jax.sampling import Sampling
+
+    sets = {name: _load(name) for name in args.sets}
+    if len(sets) != len(args.sets):
+        raise CLIError("a SET is named twice")
+    if len({p.n for p in sets.values()}) > 1:
+        raise CLIError("the sets are of different orders n: compare sets of one plant")
+    options = sim_options(args, DEFAULTS)
+    sampling = Sampling("box", args.box)
+    whole_number("count", args.n, 1)
+    whole_number("seed", args.seed, 0)
+    spec = scenario_of_first(args, sets)
+    guard_output_dir(args)
+    out = compare(
+        sets, sampling, count=args.n, seed=args.seed, options=options, scenario=spec, progress=print
+    )
+    keys = [
+        "settled",
+        "diverged",
+        "worst_settling_time",
+        "median_settling_time",
+        "p95_settling_time",
+        "median_effort",
+        "max_peak_u",
+        "all_settled_radius",
+    ]
+    lines = ["set," + ",".join(keys)] + [
+        f"{k}," + ",".join(str(r[c]) for c in keys) for k, r in out["rows"].items()
+    ]
+    with staged_output(args.out, force=args.force) as tmp:
+        write_json(
+            os.path.join(tmp, "compare.json"),
+            {k: v for k, v in out.items() if k not in ("x0", "results")},
+        )
+        write_atomic(os.path.join(tmp, "compare.csv"), "\n".join(lines) + "\n")
+        fig = lambda: settling_vs_norm_figure(out["x0"], out["results"], options.t1)  # noqa: E731
+        written = ["compare.json", "compare.csv", *save_all({"compare.png": fig}, tmp)]
+    fmt = lambda v: "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))  # noqa: E731
+    print(
+        "\n".join(
+            ["  ".join(keys)]
+            + [f"{k}: " + "  ".join(fmt(r[c]) for c in keys) for k, r in out["rows"].items()]
+        )
+    )
+    print(f"wrote {args.out}/{', '.join(written)}")
+
+
+def scenario_of_first(args, sets):
+    from fxt_jax.cli.common import scenario_of
+
+    return scenario_of(args, next(iter(sets.values())))

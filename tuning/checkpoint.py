@@ -1,0 +1,80 @@
+"""The tuner's checkpoint: all loop state, written atomically, resumable only by the same run.
+
+It holds the optimiser state, the best set so far, the early-stop counter and the history,
+with a fingerprint of the start and of every setting of the optimisation loop; a
+checkpoint of another configuration, or a truncated file, is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fxt_jax.errors import InputError
+
+
+def fingerprint(base, cfg) -> dict:
+    """What a checkpoint must have been written for to be resumed: the start and every setting
+    of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
+    held-out check, which comes after the loop)."""
+    from fxt_jax.outputs import finite_or_none
+    from fxt_jax.schema import to_dict
+
+    loop = {k: v for k, v in cfg.record().items() if k not in ("steps", "holdout_n", "holdout")}
+    return json.loads(json.dumps(finite_or_none({"start": to_dict(base), "config": loop})))
+
+
+def save(path, fingerprint, step, z, opt_state, history, best, stale):
+    """All loop state (optimiser, best so far, early-stop counter, history), written atomically."""
+    leaves = jax.tree_util.tree_leaves((z, opt_state, best["z"]))
+    arrays = {f"leaf_{i}": np.asarray(v) for i, v in enumerate(leaves)}
+    meta = json.dumps(
+        {
+            "fingerprint": fingerprint,
+            "step": step,
+            "history": history,
+            "best_loss": best["loss"],
+            "best_step": best["step"],
+            "stale": stale,
+        }
+    )
+    tmp = f"{path}.tmp.npz"
+    try:
+        np.savez(tmp, meta=np.array(meta), **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def load(path, fingerprint, z, opt_state):
+    """The loop state of a checkpoint written for the same start and config; InputError otherwise."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            treedef = jax.tree_util.tree_structure((z, opt_state, z))
+            template = jax.tree_util.tree_leaves((z, opt_state, z))
+            leaves = [np.asarray(data[f"leaf_{i}"]) for i in range(treedef.num_leaves)]
+    except Exception as exc:  # noqa: BLE001 -- truncated, corrupt or foreign: one clear refusal
+        raise InputError(
+            "checkpoint",
+            path,
+            f"cannot be read as a tuner checkpoint ({type(exc).__name__}); "
+            "delete it to start afresh",
+        ) from None
+    if meta.get("fingerprint") != fingerprint:
+        raise InputError(
+            "checkpoint",
+            path,
+            "was written for another start or configuration (tuned keys, seed, "
+            "lr, batch, objective...); delete it or rerun with the original options",
+        )
+    if any(a.shape != np.shape(b) for a, b in zip(leaves, template)):
+        raise InputError("checkpoint", path, "holds arrays of other shapes than this run's")
+    z, opt_state, best_z = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(v) for v in leaves])
+    best = {"loss": meta["best_loss"], "step": meta["best_step"], "z": best_z}
+    return meta["step"], z, opt_state, meta["history"], best, meta["stale"]
