@@ -67,7 +67,11 @@ PRESETS = {
     "chain3": _CHAIN3,
 }
 
-_TUNED_FILES = {"tuned-case1": "tuned-case1.json", "tuned-robust-arm": "tuned-robust-arm.json"}
+_TUNED_FILES = {
+    "tuned-case1": "tuned-case1.json",
+    "tuned-robust-arm": "tuned-robust-arm.json",
+    "tuned-box10": "tuned-box10.json",
+}
 
 
 def _load_tuned(file_name: str) -> dict:
@@ -88,6 +92,7 @@ DESCRIPTIONS = {
     "chain3": "third-order chain (n = 3), b = -0.1, damped observers (oscillates: not_settled)",
     "tuned-case1": "fxt tune (defaults) from paper-case1-damped over [-3, 3]^2: the README's headline set",
     "tuned-robust-arm": "fxt tune --scenario robust-arm from tuned-case1 (domain randomisation, CVaR): README",
+    "tuned-box10": "fxt tune --box 10 --adversarial 16 from tuned-case1: settles every sampled ||x0|| <= 100",
 }
 
 

@@ -304,7 +304,7 @@ def tune(
             step, value, gnorm, summary, soft, obj.sim.dt, time.perf_counter() - t_start
         )
         history.append(record)
-        progress(_progress_line(record, cfg.steps, cfg.n))
+        progress(_progress_line(record, cfg.steps, len(x0s)))
         if checkpoint_path:
             _save_checkpoint(
                 checkpoint_path, fingerprint, step + 1, z, opt_state, history, best, stale
