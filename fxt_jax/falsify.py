@@ -28,7 +28,7 @@ from fxt_jax.metrics import SoftSettings, Status
 from fxt_jax.options import SimOptions
 from fxt_jax.plant import get_plant
 from fxt_jax.sampling import Sampling, sample_initial_states
-from fxt_jax.scenario import STRUCTURAL, ScenarioSpec, draw, nominal_world, worlds
+from fxt_jax.scenario import STRUCTURAL, ScenarioSpec, batch_inputs, nominal_world
 from fxt_jax.simulation import rollout
 
 
@@ -145,18 +145,12 @@ def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
     return names, np.asarray(lo, np.float64), np.asarray(hi, np.float64), to_world
 
 
-def _exact_batch(params, x0s, cfg, spec, plant, names, seed):
+def _exact_batch(params, x0s, cfg, spec, names, seed):
     """Exact scores of a batch (a draw of the ranged knobs per state); (scores, knob values, results)."""
-    kw, knob_values = {}, np.zeros((len(x0s), len(names)))
-    if spec is not None:
-        values = draw(spec, plant, params.plant_constants, len(x0s), seed)
-        kw = {
-            "plant_values": values["constants"],
-            "scenario": spec,
-            "worlds": worlds(values, seed, cfg.options.resolved_dtype),
-        }
-        for j, k in enumerate(names):
-            knob_values[:, j] = values["u_max"] if k == "u_max" else values["factors"][k]
+    kw, drawn = batch_inputs(spec, params, len(x0s), seed, cfg.options.resolved_dtype)
+    knob_values = np.zeros((len(x0s), len(names)))
+    for j, k in enumerate(names):
+        knob_values[:, j] = np.asarray(kw["worlds"].u_max) if k == "u_max" else drawn[k]
     res = run_batch(params, x0s, cfg.options, **kw)
     return (
         exact_score(res["status"], res["settling_time"], res["t_fail"], cfg.options.t1),
@@ -199,7 +193,7 @@ def falsify(
     say = progress or (lambda s: None)
 
     x_rand = sample_initial_states(cfg.region, n, cfg.random_budget, cfg.seed)
-    score, knob_values, res = _exact_batch(params, x_rand, cfg, scenario, plant, names, cfg.seed)
+    score, knob_values, res = _exact_batch(params, x_rand, cfg, scenario, names, cfg.seed)
     order = np.argsort(-score, kind="stable")
     best = _record(
         x_rand[order[0]],
@@ -286,7 +280,7 @@ def falsify(
     }
     if baseline:
         x_base = sample_initial_states(cfg.region, n, cfg.budget, cfg.seed)
-        s_base, k_base, r_base = _exact_batch(params, x_base, cfg, scenario, plant, names, cfg.seed)
+        s_base, k_base, r_base = _exact_batch(params, x_base, cfg, scenario, names, cfg.seed)
         j = int(np.argmax(s_base))
         out["random_baseline"] = {
             **_record(

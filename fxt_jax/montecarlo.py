@@ -57,19 +57,10 @@ def check_request(
 ) -> None:
     """Refuse a bad Monte-Carlo request before any work (the CLI calls it before touching
     its output folder): sample count and seed, bins, the scenario's knobs and ranges."""
-    from fxt_jax.sampling import MAX_SAMPLES
+    from fxt_jax.sampling import check_request as check_sampling
 
     whole_number("n_bins", n_bins, 1)
-    whole_number("seed", seed, 0)
-    if sampling.kind in ("box", "ball"):
-        whole_number("count", count, 1)
-    total = sampling.count(params.n, count)
-    require(
-        total is None or total <= MAX_SAMPLES,
-        "count",
-        total,
-        f"at most {MAX_SAMPLES:.0e} initial states per run",
-    )
+    check_sampling(sampling, params.n, count, seed)
     if scenario is not None:
         scenario.check(get_plant(params.plant), options.dt)
         plan_for(options, scenario)

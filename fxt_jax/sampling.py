@@ -65,23 +65,27 @@ class Sampling:
         return requested
 
 
+def check_request(sampling: Sampling, n: int, count: int, seed: int) -> None:
+    """Refuse a bad sample count or seed before anything is drawn (a file is read later)."""
+    if sampling.kind in ("box", "ball"):
+        whole_number("count", count, 1)
+    total = sampling.count(n, count)
+    require(
+        total is None or total <= MAX_SAMPLES,
+        "count",
+        total,
+        f"at most {MAX_SAMPLES:.0e} initial states per run",
+    )
+    whole_number("seed", seed, 0)
+
+
 def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> np.ndarray:
     """Initial states, shape (N, n) float64, reproducible from ``seed``.
 
     ``count`` is the number of samples for box and ball; a grid has ``per_axis**n`` and a
     file its rows.
     """
-    total = sampling.count(n, count)
-    if sampling.kind in ("box", "ball"):
-        whole_number("count", count, 1)
-    if total is not None:
-        require(
-            total <= MAX_SAMPLES,
-            "count",
-            total,
-            f"at most {MAX_SAMPLES:.0e} initial states per run",
-        )
-    whole_number("seed", seed, 0)
+    check_request(sampling, n, count, seed)
     rng = np.random.default_rng(seed)
     if sampling.kind == "box":
         return rng.uniform(-sampling.r1, sampling.r1, size=(count, n))

@@ -102,8 +102,6 @@ def run_falsify(args) -> None:
     from fxt_jax.simulation import rollout
 
     params = load_params(args)
-    args.grid = None
-    args.x0_file = None
     cfg = _config(args, sampling_of(args, default_box=3.0))
     spec = scenario_of(args, params)
     guard_output_dir(args)

@@ -95,7 +95,7 @@ def sampling_of(args, default_box: float):
     """The validated Sampling named by the flags of :func:`add_sampling_flags`."""
     from fxt_jax.sampling import Sampling
 
-    if args.x0_file is not None:
+    if getattr(args, "x0_file", None) is not None:
         args.sampling_flag = "--x0-file"
         return Sampling("file", path=args.x0_file)
     if getattr(args, "grid", None):
