@@ -12,6 +12,12 @@ Library calls (one per CLI command)::
     fxt_jax.bound(p)                                             # fxt bound
     fxt_jax.reproduce("out/reproduce")                           # fxt reproduce
 
+A plant of your own (``fxt_jax.Plant``, docs/user-plant.py)::
+
+    fxt_jax.register_plant(fxt_jax.Plant(name="my-plant", n=2, constants={}, drift=f))
+    d = {**fxt_jax.presets.as_dict("paper-case1-damped"), "plant": "my-plant"}
+    p = fxt_jax.from_dict({**d, "plant_constants": {}})  # validated, checked at x0
+
 Tuning (``fxt tune``) is the separate package ``tuning``, built on this one.
 """
 
@@ -29,6 +35,7 @@ from fxt_jax.montecarlo import montecarlo, write_montecarlo  # noqa: E402
 from fxt_jax.options import SimOptions  # noqa: E402
 from fxt_jax.paramfile import load_json, save_json  # noqa: E402
 from fxt_jax.params import ParamError, ParamSet, with_damped_observer  # noqa: E402
+from fxt_jax.plant import Plant, PlantError, load_plant_file, register_plant  # noqa: E402
 from fxt_jax.reproduce import reproduce  # noqa: E402
 from fxt_jax.sampling import Sampling  # noqa: E402
 from fxt_jax.schema import from_dict, to_dict  # noqa: E402
@@ -39,6 +46,8 @@ __all__ = [
     "InputError",
     "ParamError",
     "ParamSet",
+    "Plant",
+    "PlantError",
     "Rollout",
     "Sampling",
     "SimOptions",
@@ -47,10 +56,12 @@ __all__ = [
     "bound",
     "from_dict",
     "load_json",
+    "load_plant_file",
     "metrics",
     "montecarlo",
     "params",
     "presets",
+    "register_plant",
     "reproduce",
     "rollout",
     "save_json",

@@ -51,21 +51,30 @@ def error_variable(x_i, sigma_i, tau_i):
     return sig(x_i, 1.0 / tau_i) - sig(sigma_i, 1.0 / tau_i)
 
 
-def stabilising_law(vartheta_i, tau_next, chi_hat, theta_phi_i, psi_hat_i, p, *, last: bool):
+def stabilising_law(
+    vartheta_i, tau_next, chi_hat, theta_phi_i, psi_hat_i, kappa_i, p, *, last: bool
+):
     """sigma_{i+1} of (20)/(30)/(44), or u of (52) when ``last``.
 
     fixed-time:
-      -sig^tau(v)(ell chi_hat + 1 + psi) - sig^(2-tau)(v)/4 - theta_hat^T varphi - Psi_hat
-      - 2^(3 beta - 2) sig^(eta + tau - 2)(v), with tau = tau_{i+1}; (52) has no "+ 1".
+      -kappa_i [sig^tau(v)(ell chi_hat + 1 + psi) + sig^(2-tau)(v)/4
+                + 2^(3 beta - 2) sig^(eta + tau - 2)(v)] - theta_hat^T varphi - Psi_hat,
+      with tau = tau_{i+1}; (52) has no "+ 1".
+    kappa_i, the step gain, multiplies the feedback but not the compensation terms; it is a
+      deviation (docs/paper-notes.md, "Step gains"); kappa_i = 1 is the paper. For n = 3 the
+      paper's u has a smaller gain k' than the first virtual control's k, which leaves the
+      linearised chain unstable (Routh: it needs kappa_3 k' > kappa_1 k); kappa fixes it.
     finite-time (Section 4): the Psi_hat and 2^(3 beta - 2) terms dropped (the paper prints
       only u; the virtual controls follow the same pattern, see docs/paper-notes.md).
     """
     gain = p.ell * chi_hat + p.psi + (0.0 if last else 1.0)
-    v = -sig(vartheta_i, tau_next) * gain - 0.25 * sig(vartheta_i, 2.0 - tau_next) - theta_phi_i
+    feedback = sig(vartheta_i, tau_next) * gain + 0.25 * sig(vartheta_i, 2.0 - tau_next)
+    compensation = theta_phi_i
     if p.controller == "fixed-time":
         power = eta(p.beta, p.b) + tau_next - 2.0
-        v = v - psi_hat_i - jnp.exp2(3.0 * p.beta - 2.0) * sig(vartheta_i, power)
-    return v
+        feedback = feedback + jnp.exp2(3.0 * p.beta - 2.0) * sig(vartheta_i, power)
+        compensation = compensation + psi_hat_i
+    return -kappa_i * feedback - compensation
 
 
 def control(y, p) -> ControlSignals:
@@ -88,7 +97,14 @@ def control(y, p) -> ControlSignals:
         bases.append(basis_i)
         theta_phis.append(theta_phi_i)
         sigma_i = stabilising_law(
-            vartheta_i, tau[i + 1], y.chi_hat, theta_phi_i, y.psi_hat[i], p, last=(i == n - 1)
+            vartheta_i,
+            tau[i + 1],
+            y.chi_hat,
+            theta_phi_i,
+            y.psi_hat[i],
+            p.kappa[i],
+            p,
+            last=(i == n - 1),
         )
     return ControlSignals(
         u=sigma_i,

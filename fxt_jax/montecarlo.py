@@ -211,7 +211,7 @@ def write_montecarlo(out_dir, out: dict, *, force: bool = False) -> list:
                 out["x0"], runs, t1, out["theory"]["T"]
             )
         }
-        if n == 2:
+        if n >= 2:  # n > 2: the projection on (x_1, x_2), labelled
             per_axis = out["sampling"]["per_axis"] if out["sampling"]["kind"] == "grid" else 0
             figures["region.png"] = lambda: plotting.region_figure(out["x0"], runs, t1, per_axis)
         first = out[out["controllers"][0]]["summary"]

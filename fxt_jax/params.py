@@ -48,6 +48,7 @@ class ParamSet:
     gamma: Any
     delta: Any
     observer_damping: Any
+    kappa: Any
     chi_hat0: Any
     x0: Any
     psi_hat0: Any

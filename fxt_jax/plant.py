@@ -1,32 +1,65 @@
-"""Strict-feedback plants of the form (1):
+"""Strict-feedback plants of the form (1), and the registry every command reads:
 
     x_i' = f_i(x_1..x_i) + x_{i+1} + d_i(t, x),   i < n
     x_n' = f_n(x_1..x_n) + g u + d_n(t, x)
 
-A plant is a name, an order n, default physical constants, and three pure functions of
+A plant is a name, an order n, default physical constants, and pure JAX functions of
 ``(t, x, constants)``. The controller never sees f, d or g: they are what the fuzzy systems
-and observers must absorb. Eq. (1) has unit input gain g = 1; the arm's g = 1/N is 1 at the
-paper's N = 1 and a model mismatch otherwise.
+and observers must absorb. Eq. (1) has unit input gain g = 1; any other g is a model
+mismatch the last observer absorbs.
+
+A user's plant::
+
+    import jax.numpy as jnp
+    from fxt_jax import Plant
+
+    PENDULUM = Plant(
+        name="my-pendulum", n=2, constants={"k": 2.0},
+        drift=lambda x, c: jnp.stack([0.0 * x[0], -c["k"] * jnp.sin(x[0])]),
+    )
+
+``fxt_jax.register_plant(PENDULUM)`` (or ``--plant-file FILE.py`` on any command, which
+registers every Plant the file defines) makes it usable by name in a parameter set.
+The built-in plants are in :mod:`fxt_jax.plant_library`.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import math
+import sys
+import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
+import numpy as np
+
+from fxt_jax.scenario import STRUCTURAL, WORLD_KNOBS
+
+
+def no_disturbance(t, x, c):
+    """d = 0: the default disturbance."""
+    return jnp.zeros_like(x)
+
+
+def unit_gain(c):
+    """g = 1: the default input gain, eq. (1)."""
+    return 1.0
 
 
 class Plant(NamedTuple):
     """A strict-feedback plant (eq. 1).
 
     Attributes:
-      name: registry key.
-      n: order (number of states).
-      constants: default physical constants, name -> float.
-      drift: ``f(x, c) -> (n,)``, the unknown functions f_i(x_bar_i).
-      disturbance: ``d(t, x, c) -> (n,)``, the mismatched disturbances d_i.
-      input_gain: ``g(c) -> scalar``, the gain of u in the last equation.
+      name: registry key (the ``plant`` of a parameter set).
+      n: order (number of states), >= 1.
+      constants: default physical constants, name -> float (``plant_constants`` overrides).
+      drift: ``f(x, c) -> (n,)``, the unknown functions f_i(x_bar_i), in jax.numpy.
+      disturbance: ``d(t, x, c) -> (n,)``, the mismatched disturbances d_i (default 0).
+      input_gain: ``g(c) -> scalar``, the gain of u in the last equation (default 1).
       description: one line for ``--help`` and the README.
       positive: names of constants that must be > 0 (a mass, a length, gravity).
       nonnegative: names of constants that must be >= 0 (a friction coefficient).
@@ -37,9 +70,9 @@ class Plant(NamedTuple):
     n: int
     constants: dict
     drift: Callable
-    disturbance: Callable
-    input_gain: Callable
-    description: str
+    disturbance: Callable = no_disturbance
+    input_gain: Callable = unit_gain
+    description: str = ""
     positive: tuple = ()
     nonnegative: tuple = ()
     disturbance_amplitudes: tuple = ()
@@ -51,81 +84,159 @@ def plant_rhs(plant: Plant, t, x, u, constants):
     return plant.drift(x, constants) + chain + plant.disturbance(t, x, constants)
 
 
-# --- the one-link arm of Section 4, eqs. (69)-(70) -------------------------------------------
+# --- checks ---------------------------------------------------------------------------------
 
 
-def _arm_drift(x, c):
-    """f_1 = 0, f_2 = -(M x_2 + m g L sin x_1) / N, from N q'' + M q' + R sin q = F (69)."""
-    f2 = -(c["M"] * x[1] + c["m"] * c["g"] * c["L"] * jnp.sin(x[0])) / c["N"]
-    return jnp.stack([jnp.zeros_like(x[0]), f2])
+class PlantError(ValueError):
+    """A plant definition, or a plant evaluated at a parameter set's x0, is unusable."""
 
 
-def _arm_disturbance(t, x, c):
-    """d_1 = d1_amp cos(x_1) sin(x_2), d_2 = d2_amp sin(d2_omega t); the paper (Section 4,
-    before eq. 70) has d1_amp = 0.1, d2_amp = 1, d2_omega = 0.01."""
-    return jnp.stack(
-        [c["d1_amp"] * jnp.cos(x[0]) * jnp.sin(x[1]), c["d2_amp"] * jnp.sin(c["d2_omega"] * t)]
-    )
+_JITTED: dict[str, tuple] = {}
 
 
-ONE_LINK_ARM = Plant(
-    name="one-link-arm",
-    n=2,
-    constants={
-        "N": 1.0,
-        "M": 1.0,
-        "m": 1.0,
-        "g": 10.0,
-        "L": 1.0,
-        "d1_amp": 0.1,
-        "d2_amp": 1.0,
-        "d2_omega": 0.01,
-    },
-    drift=_arm_drift,
-    disturbance=_arm_disturbance,
-    input_gain=lambda c: 1.0 / c["N"],
-    description="one-link robot arm N q'' + M q' + m g L sin q = F, eqs. (69)-(70)",
-    positive=("N", "m", "g", "L"),
-    nonnegative=("M", "d1_amp", "d2_amp", "d2_omega"),
-    disturbance_amplitudes=("d1_amp", "d2_amp"),
-)
+def _terms_function(plant: Plant):
+    """``(t, x, c) -> (f, d, g)`` under ``jax.jit``, one per registered plant object."""
+    cached = _JITTED.get(plant.name)
+    if cached is None or cached[0] is not plant:
+        fn = jax.jit(
+            lambda t, x, c: (plant.drift(x, c), plant.disturbance(t, x, c), plant.input_gain(c))
+        )
+        cached = _JITTED[plant.name] = (plant, fn)
+    return cached[1]
 
 
-# --- a third-order example, so that n > 2 is exercised ----------------------------------------
+def _terms(plant: Plant, t, x, constants):
+    """(f(x), d(t, x), g) evaluated through ``jax.jit``, so non-JAX code fails here."""
+    fn = _terms_function(plant)
+    cst = {k: np.asarray(v, np.float64) for k, v in constants.items()}
+    try:
+        return fn(np.asarray(t, np.float64), np.asarray(x, np.float64), cst)
+    except Exception as exc:  # a user's code can raise anything; say whose code it was
+        raise PlantError(
+            f"plant {plant.name!r}: drift/disturbance/input_gain failed under jax.jit "
+            f"(write them with jax.numpy, indexing x[0]..x[{plant.n - 1}] and constants "
+            f"c['name']): {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        ) from None
 
 
-def _chain_drift(x, c):
-    """f_1 = a sin x_1, f_2 = -a x_2 + a sin(x_1) cos(x_2), f_3 = -x_3 - k sin x_1."""
-    a, k = c["a"], c["k"]
-    return jnp.stack(
-        [
-            a * jnp.sin(x[0]),
-            -a * x[1] + a * jnp.sin(x[0]) * jnp.cos(x[1]),
-            -x[2] - k * jnp.sin(x[0]),
-        ]
-    )
+def check_terms(plant: Plant, x, constants, where: str) -> None:
+    """f and d return finite arrays of shape (n,) at ``x``, and g is a finite non-zero
+    scalar; PlantError naming the plant, the function and ``where`` otherwise."""
+    f, d, g = _terms(plant, 0.0, x, constants)
+    for label, value in (("drift", f), ("disturbance", d)):
+        if np.shape(value) != (plant.n,):
+            raise PlantError(
+                f"plant {plant.name!r}: {label} returned shape {np.shape(value)} at {where}; "
+                f"expected ({plant.n},), one value per state"
+            )
+        if not np.all(np.isfinite(np.asarray(value))):
+            raise PlantError(f"plant {plant.name!r}: {label} is not finite at {where}")
+    if np.shape(g) != () or not math.isfinite(float(g)) or float(g) <= 0.0:
+        raise PlantError(
+            f"plant {plant.name!r}: input_gain must return a finite scalar > 0 at {where} "
+            f"(the controller assumes u pushes x_n up), got {np.asarray(g)!r}"
+        )
 
 
-def _chain_disturbance(t, x, c):
-    """d_1 = e sin t, d_2 = e cos(x_1) sin(0.5 t), d_3 = sin(0.01 t), all mismatched but d_3."""
-    e = c["e"]
-    return jnp.stack([e * jnp.sin(t), e * jnp.cos(x[0]) * jnp.sin(0.5 * t), jnp.sin(0.01 * t)])
+# knob names a scenario reads beside the plant constants
+RESERVED_CONSTANTS = (*WORLD_KNOBS, *STRUCTURAL)
 
 
-THIRD_ORDER_CHAIN = Plant(
-    name="third-order-chain",
-    n=3,
-    constants={"a": 0.5, "k": 1.0, "e": 0.1},
-    drift=_chain_drift,
-    disturbance=_chain_disturbance,
-    input_gain=lambda c: 1.0,
-    description=(
-        "third-order strict-feedback chain with bounded nonlinearities "
-        "(a sin x1; -a x2 + a sin x1 cos x2; -x3 - k sin x1) and mismatched disturbances"
-    ),
-)
+def check_definition(plant: Plant) -> None:
+    """The fields have the right types and the functions run at the origin with the
+    default constants; PlantError naming the field otherwise."""
+    if (
+        not isinstance(plant.name, str)
+        or not plant.name.strip()
+        or plant.name != plant.name.strip()
+    ):
+        raise PlantError(
+            f"Plant.name = {plant.name!r}: a non-empty name without spaces at the ends"
+        )
+    if isinstance(plant.n, bool) or not isinstance(plant.n, int) or not 1 <= plant.n <= 16:
+        raise PlantError(f"plant {plant.name!r}: Plant.n = {plant.n!r}: an integer in 1..16")
+    if not isinstance(plant.constants, dict):
+        raise PlantError(f"plant {plant.name!r}: Plant.constants must be a dict name -> float")
+    for k, v in plant.constants.items():
+        if not isinstance(k, str) or isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise PlantError(f"plant {plant.name!r}: Plant.constants[{k!r}] = {v!r}: a number")
+        if not math.isfinite(float(v)):
+            raise PlantError(f"plant {plant.name!r}: Plant.constants[{k!r}] = {v!r}: finite")
+    reserved = [k for k in plant.constants if k in RESERVED_CONSTANTS]
+    if reserved:
+        raise PlantError(
+            f"plant {plant.name!r}: constant name(s) {reserved} are scenario knobs; rename them"
+        )
+    for field in ("positive", "nonnegative", "disturbance_amplitudes"):
+        names = getattr(plant, field)
+        if not isinstance(names, tuple) or not all(isinstance(k, str) for k in names):
+            raise PlantError(f"plant {plant.name!r}: Plant.{field} must be a tuple of names")
+        unknown = [k for k in names if k not in plant.constants]
+        if unknown:
+            raise PlantError(
+                f"plant {plant.name!r}: Plant.{field} names {unknown}, not in its constants"
+            )
+    for k in plant.positive:
+        if not plant.constants[k] > 0:
+            raise PlantError(f"plant {plant.name!r}: default {k} = {plant.constants[k]!r}: > 0")
+    for k in plant.nonnegative:
+        if not plant.constants[k] >= 0:
+            raise PlantError(f"plant {plant.name!r}: default {k} = {plant.constants[k]!r}: >= 0")
+    for field in ("drift", "disturbance", "input_gain"):
+        if not callable(getattr(plant, field)):
+            raise PlantError(f"plant {plant.name!r}: Plant.{field} must be a function")
+    check_terms(plant, np.zeros(plant.n), plant.constants, "x = 0 with its default constants")
 
-PLANTS = {p.name: p for p in (ONE_LINK_ARM, THIRD_ORDER_CHAIN)}
+
+def origin_offsets(plant: Plant, constants=None, times=(0.0, 0.37, 1.0, 2.9, 7.3)) -> np.ndarray:
+    """max over ``times`` of |f_i(0) + d_i(t, 0)| for the unactuated channels i < n.
+
+    Where it is non-zero the origin is not an equilibrium of channel i: x_{i+1} must cancel
+    it, so max_i |x_i| cannot settle below it whatever the controller does.
+    """
+    c = plant.constants if constants is None else constants
+    zero = np.zeros(plant.n)
+    worst = np.zeros(max(plant.n - 1, 0))
+    for t in times:
+        f, d, _ = _terms(plant, t, zero, c)
+        worst = np.maximum(worst, np.abs(np.asarray(f + d))[: plant.n - 1])
+    return worst
+
+
+# --- the registry -----------------------------------------------------------------------------
+
+PLANTS: dict[str, Plant] = {}
+
+
+def register_plant(plant: Plant, *, check: bool = True) -> Plant:
+    """Add ``plant`` to the registry, so that parameter sets can name it.
+
+    Registering the same object twice is a no-op; another plant under a taken name is a
+    PlantError. With ``check`` the definition is validated (:func:`check_definition`) and a
+    warning is issued where the origin is not an equilibrium (:func:`origin_offsets`).
+    """
+    if not isinstance(plant, Plant):
+        raise PlantError(f"register_plant: expected a fxt_jax.Plant, got {type(plant).__name__}")
+    taken = PLANTS.get(plant.name)
+    if taken is plant:
+        return plant
+    if taken is not None:
+        raise PlantError(
+            f"plant {plant.name!r} is already registered ({taken.description or 'another plant'}); "
+            "choose another name"
+        )
+    if check:
+        check_definition(plant)
+        offsets = origin_offsets(plant)
+        if np.any(offsets > 1e-12):
+            i = int(np.argmax(offsets))
+            warnings.warn(
+                f"plant {plant.name!r}: f_{i + 1}(0) + d_{i + 1}(t, 0) reaches {offsets[i]:.3g}, "
+                "so the origin is not an equilibrium and max_i |x_i| cannot settle below that",
+                stacklevel=2,
+            )
+    PLANTS[plant.name] = plant
+    return plant
 
 
 def get_plant(name: str) -> Plant:
@@ -133,4 +244,50 @@ def get_plant(name: str) -> Plant:
     try:
         return PLANTS[name]
     except KeyError:
-        raise ValueError(f"unknown plant {name!r}; choose one of {sorted(PLANTS)}") from None
+        raise ValueError(
+            f"unknown plant {name!r}; registered: {', '.join(sorted(PLANTS))} "
+            "(a plant of your own: --plant-file FILE.py, or fxt_jax.register_plant)"
+        ) from None
+
+
+def load_plant_file(path: str) -> list[Plant]:
+    """Import the Python file ``path`` and register every :class:`Plant` it defines at module
+    level (its own ``register_plant`` calls are fine too). Returns the plants, in file order.
+
+    PlantError when the file is missing, fails to import, or defines no Plant.
+    """
+    file = Path(path)
+    if not file.is_file():
+        raise PlantError(f"--plant-file {path}: no such file")
+    module_name = f"fxt_user_plants_{abs(hash(str(file.resolve())))}"
+    before = dict(PLANTS)
+    if module_name in sys.modules:
+        module = sys.modules[module_name]
+    else:
+        spec = importlib.util.spec_from_file_location(module_name, file)
+        if spec is None or spec.loader is None:
+            raise PlantError(f"--plant-file {path}: not an importable Python file")
+        module = importlib.util.module_from_spec(spec)
+        try:
+            spec.loader.exec_module(module)
+        except PlantError:
+            raise
+        except Exception as exc:
+            raise PlantError(
+                f"--plant-file {path}: importing it failed: {type(exc).__name__}: {exc}"
+            ) from None
+        sys.modules[module_name] = module
+    found = [v for v in vars(module).values() if isinstance(v, Plant)]
+    found += [p for name, p in PLANTS.items() if before.get(name) is not p and p not in found]
+    if not found:
+        raise PlantError(
+            f"--plant-file {path}: defines no fxt_jax.Plant at module level "
+            "(see docs/user-plant.py)"
+        )
+    return [register_plant(p) for p in found]
+
+
+from fxt_jax import plant_library  # noqa: E402  (defines the built-ins with Plant above)
+
+for _plant in plant_library.BUILT_IN:
+    register_plant(_plant, check=False)

@@ -119,6 +119,10 @@ def save_all(figures: dict, out_dir) -> list:
     A figure that cannot be drawn (say, an initial state of 1e308 that no axis can span) is a
     warning, never an error: the data it would have shown are already written.
     """
+    from fxt_jax.outputs import is_writer
+
+    if not is_writer():
+        return list(figures)
     written = []
     for name, make in figures.items():
         try:
@@ -171,11 +175,15 @@ def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
 
 
 def region_figure(x0s, runs: dict, t1: float, per_axis: int = 0):
-    """Region of attraction of a 2-D system: settling time over x0, diverged cells marked.
+    """Region of attraction: settling time over x0, diverged cells marked.
 
-    With ``per_axis`` > 0 (a regular grid) the panels are heatmaps; otherwise scatters.
+    With ``per_axis`` > 0 (a regular grid) and n = 2 the panels are heatmaps; otherwise
+    scatters. For n > 2 the scatter is the projection on (x_1(0), x_2(0)), labelled so.
     """
     x0s = np.asarray(x0s)
+    n = x0s.shape[1]
+    per_axis = per_axis if n == 2 else 0
+    projected = "" if n == 2 else f" (projection of {n} states)"
     fig = Figure(figsize=(5.2 * len(runs), 4.4))
     axes = fig.subplots(1, len(runs), squeeze=False)
     for ax, (label, res) in zip(axes[0], runs.items()):
@@ -207,8 +215,8 @@ def region_figure(x0s, runs: dict, t1: float, per_axis: int = 0):
             img = ax.scatter(x0s[:, 0], x0s[:, 1], c=st, s=8, cmap="viridis", vmin=0, vmax=t1)
             dead = status == Status.DIVERGED
             ax.scatter(x0s[dead, 0], x0s[dead, 1], s=10, marker="x", color="r", label="diverged")
-            ax.set_xlabel("$x_1(0)$")
-            ax.set_ylabel("$x_2(0)$")
+            ax.set_xlabel("$x_1(0)$" + projected)
+            ax.set_ylabel("$x_2(0)$" + projected)
             if dead.any():
                 ax.legend(fontsize=8, loc="upper right")
         ax.set_title(f"{label}: settled {int(np.sum(status == Status.SETTLED))}/{status.size}")

@@ -3,11 +3,12 @@
 ``paper-case1`` and ``paper-case2`` are Section 4's two cases exactly as printed: observer as
 printed (observer_damping 0), Psi_hat(0) = 0, gamma_2 = 1 and, since the paper does not give
 it, gamma_1 = 1. The ``-damped`` variants add the critically damping k_i = 2 sqrt(delta_i)
-(see :func:`fxt_jax.params.with_damped_observer`). ``chain3`` exercises n = 3; with the
-paper's gains it does not settle (it ends in a bounded oscillation of amplitude ~0.2-0.6:
-the design has no term for the virtual controls' derivatives beyond chi_hat, which stays
-small), and from x0 = [0.5, -0.5, 0.2] it diverges within 10 ms. It is there to exercise
-and test the order-n recursion, not as a showcase.
+(see :func:`fxt_jax.params.with_damped_observer`). ``chain3`` exercises n = 3 with the
+paper's gains but step gains kappa = [1, 2, 4] and ell = 0.05 (without them the order-3 loop
+is unstable: docs/paper-notes.md, "Order three"); it settles [-1, 1]^3.
+
+``motor-arm``, ``duffing`` and ``van-der-pol`` are tuned sets for the plants of the same
+names (:mod:`fxt_jax.plant_library`), with their provenance; README, "Plants".
 
 ``tuned-case1`` is the README's headline tuned set: what ``fxt tune`` (defaults) wrote,
 shipped in ``fxt_jax/data/tuned-case1.json`` with its provenance (:func:`provenance`), so
@@ -50,6 +51,8 @@ _CHAIN3 = {
     **_CASE1,
     "plant": "third-order-chain",
     "b": -0.1,
+    "ell": 0.05,
+    "kappa": [1.0, 2.0, 4.0],
     "gamma": [1.0, 1.0, 1.0],
     "delta": [2.0, 2.0, 2.0],
     "observer_damping": [2 * math.sqrt(2.0)] * 3,
@@ -71,6 +74,9 @@ _TUNED_FILES = {
     "tuned-case1": "tuned-case1.json",
     "tuned-robust-arm": "tuned-robust-arm.json",
     "tuned-box10": "tuned-box10.json",
+    "motor-arm": "motor-arm.json",
+    "duffing": "duffing.json",
+    "van-der-pol": "van-der-pol.json",
 }
 
 
@@ -89,10 +95,13 @@ DESCRIPTIONS = {
     "paper-case2": "Section 4, case 2 as printed (one-link arm, b = -2/5, x0 = [-0.5, 1.5])",
     "paper-case1-damped": "case 1 with observer damping k_i = 2 sqrt(delta_i)",
     "paper-case2-damped": "case 2 with observer damping k_i = 2 sqrt(delta_i)",
-    "chain3": "third-order chain (n = 3), b = -0.1, damped observers (oscillates: not_settled)",
+    "chain3": "third-order chain (n = 3), b = -0.1, damped observers, step gains kappa = 1, 2, 4",
     "tuned-case1": "fxt tune (defaults) from paper-case1-damped over [-3, 3]^2: the README's headline set",
     "tuned-robust-arm": "fxt tune --scenario robust-arm from tuned-case1 (domain randomisation, CVaR): README",
     "tuned-box10": "fxt tune --box 10 --adversarial 16 from tuned-case1: settles every sampled ||x0|| <= 100",
+    "motor-arm": "fxt tune for plant motor-arm (DC-motor-driven arm, n = 3) over [-1, 1]^3 from chain3's gains",
+    "duffing": "fxt tune for plant duffing (forced double-well Duffing oscillator) over [-3, 3]^2",
+    "van-der-pol": "fxt tune for plant van-der-pol (forced van der Pol oscillator) over [-3, 3]^2",
 }
 
 

@@ -6,7 +6,8 @@ Keys use the paper's symbols (Section 3, Case 1/2 of Section 4):
 key                    meaning                                                 allowed
 =====================  ======================================================  ===============
 schema                 file format version                                     1
-plant                  plant name (``fxt_jax.plant.PLANTS``)                   registered name
+plant                  plant name (``fxt_jax.plant.PLANTS``); its drift and    registered name
+                       disturbance must be finite, shape (n,), at x0
 plant_constants        physical constants of the plant (optional)              finite; arm: N, m,
                                                                                g, L > 0, M >= 0
 controller             ``fixed-time`` (Section 3) | ``finite-time`` (Sec. 4)   either
@@ -18,6 +19,8 @@ beta                   eta = beta (2 - b), below (21)                          >
 gamma                  gamma_i in (21)/(31)/(45)/(53), one per state           each > 0
 delta                  delta_i in observers (22)/(32)/(43)/(51)                each > 0
 observer_damping       k_i added as k_i (x_i - phi_i) to phi_i' (0 = paper)   each >= 0
+kappa                  step gains kappa_i on the feedback of sigma_(i+1), u    each > 0
+                       (optional, default 1 = paper; docs/paper-notes.md)
 chi_hat0               chi_hat(0)                                              >= 0
 x0                     initial state x(0)                                      finite
 psi_hat0               Psi_hat_i(0) (optional, default 0 as in Section 4)      finite
@@ -39,12 +42,12 @@ import numpy as np
 
 from fxt_jax.fuzzy import RULE_LAYOUTS
 from fxt_jax.params import ParamError, ParamSet
-from fxt_jax.plant import PLANTS, get_plant
+from fxt_jax.plant import PLANTS, PlantError, check_terms, get_plant
 
 SCHEMA = 1
 CONTROLLERS = ("fixed-time", "finite-time")
 _SCALARS = ("psi", "ell", "mu", "b", "beta", "chi_hat0")
-_PER_STATE = ("gamma", "delta", "observer_damping", "x0", "psi_hat0")
+_PER_STATE = ("gamma", "delta", "observer_damping", "kappa", "x0", "psi_hat0")
 REQUIRED = (
     "schema",
     "plant",
@@ -56,7 +59,7 @@ REQUIRED = (
     "x0",
     "fuzzy",
 )
-OPTIONAL = ("plant_constants", "psi_hat0", "provenance", "name")
+OPTIONAL = ("plant_constants", "psi_hat0", "kappa", "provenance", "name")
 STRING_KEYS = ("plant", "controller", "fuzzy.rules")
 LIST_KEYS = (*_PER_STATE, "fuzzy.centers")
 
@@ -81,14 +84,21 @@ def _number(key, value):
     return number
 
 
-def _number_list(key, value, length=None):
+def _number_list(key, value, length=None, plant=None):
     if not isinstance(value, (list, tuple)):
         raise ParamError(
             f"{key}: expected a list of numbers, got {_short(value)} ({type(value).__name__})"
         )
     if length is not None and len(value) != length:
+        whose = f"plant {plant!r} has n = {length}" if plant else f"n = {length}"
         raise ParamError(
-            f"{key}: expected {length} values (one per state, n = {length}), got {len(value)}"
+            f"{key}: expected {length} values (one per state: {whose}), got {len(value)}"
+            + (
+                f"; give it {length} comma-separated values (--set {key}=...), or start from a "
+                f"preset of order {length}"
+                if plant
+                else ""
+            )
         )
     if len(value) == 0:
         raise ParamError(f"{key}: expected at least one value, got an empty list")
@@ -126,7 +136,12 @@ def from_dict(d: dict) -> ParamSet:
         raise ParamError(
             f"schema = {_short(d['schema'])}: this version reads schema {SCHEMA} (the integer)"
         )
-    plant = get_plant(_choice("plant", d["plant"], sorted(PLANTS)))
+    if not isinstance(d["plant"], str) or d["plant"] not in PLANTS:
+        raise ParamError(
+            f"plant = {_short(d['plant'])}: must be a registered plant "
+            f"({', '.join(map(repr, sorted(PLANTS)))}); a plant of your own: --plant-file FILE.py"
+        )
+    plant = get_plant(d["plant"])
     n = plant.n
     controller = _choice("controller", d["controller"], CONTROLLERS)
 
@@ -143,9 +158,14 @@ def from_dict(d: dict) -> ParamSet:
     _check("beta", s["beta"], s["beta"] > 1, "beta > 1 (eta = beta (2 - b) > 2 - b)")
     _check("chi_hat0", s["chi_hat0"], s["chi_hat0"] >= 0, "chi_hat0 >= 0")
 
-    v = {k: _number_list(k, d[k], n) for k in ("gamma", "delta", "observer_damping", "x0")}
-    v["psi_hat0"] = _number_list("psi_hat0", d.get("psi_hat0", [0.0] * n), n)
+    v = {
+        k: _number_list(k, d[k], n, plant.name)
+        for k in ("gamma", "delta", "observer_damping", "x0")
+    }
+    v["psi_hat0"] = _number_list("psi_hat0", d.get("psi_hat0", [0.0] * n), n, plant.name)
+    v["kappa"] = _number_list("kappa", d.get("kappa", [1.0] * n), n, plant.name)
     for k, cond, allowed in (
+        ("kappa", lambda g: g > 0, "> 0"),
         ("gamma", lambda g: g > 0, "> 0"),
         ("delta", lambda g: g > 0, "> 0"),
         ("observer_damping", lambda g: g >= 0, ">= 0"),
@@ -185,6 +205,10 @@ def from_dict(d: dict) -> ParamSet:
         _check(f"plant_constants.{k}", constants[k], constants[k] > 0, f"{k} > 0")
     for k in plant.nonnegative:
         _check(f"plant_constants.{k}", constants[k], constants[k] >= 0, f"{k} >= 0")
+    try:
+        check_terms(plant, v["x0"], constants, f"x0 = {v['x0']}")
+    except PlantError as exc:
+        raise ParamError(str(exc)) from None
 
     f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
     return ParamSet(

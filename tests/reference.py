@@ -8,7 +8,8 @@ Readings of the paper it shares with the library (docs/paper-notes.md), so an ag
 does not test these: x_{n+1} := u in the last observer (51); |v|^eta sig^(tau-2)(v) as one
 power; the finite-time comparison law with the Psi_hat and 2^(3 beta - 2) terms dropped
 from u and, by the same pattern, from the virtual controls; the observer damping k_i (a
-deviation, 0 = the paper); the open choices (Gaussian memberships, shared or grid rules,
+deviation, 0 = the paper); the step gains kappa_i on the feedback terms (a deviation, 1 = the
+paper); the open choices (Gaussian memberships, shared or grid rules,
 theta_hat(0) = 0, phi(0) = x(0)). Everything else (the recursion (15)/(20)/(30)/(44)/(52),
 the adaptive laws, the plants) is written here independently.
 
@@ -40,10 +41,30 @@ def plant_terms(name, c, t, x):
     if name == "third-order-chain":
         a, k, e = c["a"], c["k"], c["e"]
         f = [
-            a * np.sin(x[0]) + e * np.sin(t),
-            -a * x[1] + a * np.sin(x[0]) * np.cos(x[1]) + e * np.cos(x[0]) * np.sin(0.5 * t),
+            a * np.sin(x[0]) + e * np.sin(x[0]) * np.sin(t),
+            -a * x[1] + a * np.sin(x[0]) * np.cos(x[1]) + e * x[1] * np.cos(x[0]) * np.sin(0.5 * t),
             -x[2] - k * np.sin(x[0]) + np.sin(0.01 * t),
         ]
+        return np.array(f), 1.0
+    if name == "motor-arm":
+        # physical variables: q = x1, q' = x2, armature current I = D x3, voltage V = u
+        q, dq, current = x[0], x[1], c["D"] * x[2]
+        torque_disturbance = c["tl_amp"] * dq * np.cos(t)
+        ddq = (current - c["B"] * dq - c["N"] * np.sin(q) + torque_disturbance) / c["D"]
+        voltage_disturbance = c["v_amp"] * np.sin(c["v_omega"] * t)
+        # La I' = V + v_d - R I - Km q'  and  x3' = I' / D: split into f + d and the u part
+        dcurrent_free = (voltage_disturbance - c["R"] * current - c["Km"] * dq) / c["La"]
+        f = [0.0, ddq - x[2], dcurrent_free / c["D"]]
+        return np.array(f), 1.0 / (c["La"] * c["D"])
+    if name == "duffing":
+        # x'' + c x' + a x + b x^3 = u + F cos(omega t)
+        xx, v = x
+        f = [0.0, -c["c"] * v - c["a"] * xx - c["b"] * xx**3 + c["F"] * np.cos(c["omega"] * t)]
+        return np.array(f), 1.0
+    if name == "van-der-pol":
+        # x'' - mu (1 - x^2) x' + x = u + F sin(omega t)
+        xx, v = x
+        f = [0.0, c["mu"] * (1 - xx**2) * v - xx + c["F"] * np.sin(c["omega"] * t)]
         return np.array(f), 1.0
     raise KeyError(name)
 
@@ -107,11 +128,15 @@ class Loop:
             )
             tphi = float(thetas[i] @ phi_i)
             one = 1.0 if i < n - 1 else 0.0
-            new = -sig(v, tau_next) * (ell * chi + one + psi) - 0.25 * sig(v, 2 - tau_next) - tphi
+            kappa = P.get("kappa", [1.0] * n)[i]
+            feedback = sig(v, tau_next) * (ell * chi + one + psi) + 0.25 * sig(v, 2 - tau_next)
+            compensate = tphi
             if fixed:
                 # |v|^eta * sig^(tau-2)(v), written as the paper prints it (v != 0 here)
                 term = abs(v) ** eta * sig(v, tau_next - 2) if v != 0 else 0.0
-                new += -psi_hat[i] - 2 ** (3 * beta - 2) * term
+                feedback += 2 ** (3 * beta - 2) * term
+                compensate += psi_hat[i]
+            new = -kappa * feedback - compensate
             varthetas.append(v)
             bases.append(phi_i)
             tphis.append(tphi)

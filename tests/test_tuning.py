@@ -310,12 +310,17 @@ def test_cli_resume_continues_an_interrupted_run(tmp_path, capsys, monkeypatch):
 
 
 def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
-    """chain3 with the paper's gains settles nothing: the tuned set is rejected, exit 1."""
+    """chain3 without its step gains (kappa = 1, ell = 0.5: the paper's gains) settles
+    nothing, in training or held out: the tuned set is rejected, exit 1."""
     out = tmp_path / "c.json"
     argv = [
         "tune",
         "--preset",
         "chain3",
+        "--set",
+        "kappa=1,1,1",
+        "--set",
+        "ell=0.5",
         "--box",
         "0.5",
         "--n",

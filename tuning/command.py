@@ -19,6 +19,7 @@ from fxt_jax.cli.common import (
     load_params,
     scenario_of,
     sim_options,
+    source_changes,
     source_label,
 )
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
@@ -39,7 +40,11 @@ DESCRIPTION = (
     "it and gives the numbers of an uninterrupted run. A tuned set that settles none of the held-out states, or fewer "
     "than the start, is not presented as a result: it goes to FILE-stem.rejected.json and the exit status is 1 "
     "(--force writes it to FILE anyway). Then try a smaller --box (or start from a set that already settles part of "
-    "it), more --steps, a lower --lr, --aggregate softmax, a longer --t1 for slow controllers, or --tune with more keys."
+    "it), more --steps, a lower --lr, --aggregate softmax, a longer --t1 for slow controllers, or --tune with more keys. When the start settles nothing the surrogate's "
+    "gradient is nearly flat: give it a start that settles part of the box. Persistent or fast disturbances need "
+    "a faster observer (--set delta=50,50) and a stronger near-origin gain (--set psi=5); chi_hat's runaway from "
+    "large states needs a smaller ell (--set ell=0.05); order n >= 3 needs step gains rising along the chain "
+    '(--set kappa=1,2,4, --tune psi,ell,b,delta,kappa; docs/paper-notes.md, "Order three").'
 )
 
 
@@ -280,17 +285,18 @@ def run(args) -> None:
             )
         elif failure:
             print(f"warning: {failure}; written anyway because of --force")
-        written = write_tuned(result, path, source_label(args))
+        written = write_tuned(result, path, source_label(args), source_changes(args))
         if os.path.exists(ckpt):
             os.unlink(ckpt)
         for label in ("before", "after", "before_scenario", "after_scenario"):
             if label not in result:
                 continue
             m = result[label]
+            num = lambda v: "none" if v is None else f"{v:.4g}"  # noqa: E731
             print(
                 f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled {m['settled']}/{m['count']} "
-                f"(diverged {m['diverged']}), worst settling {m['worst_settling_time']} s, p95 "
-                f"{m['p95_settling_time']} s, median effort {m['median_effort']}"
+                f"(diverged {m['diverged']}), worst settling {num(m['worst_settling_time'])} s, p95 "
+                f"{num(m['p95_settling_time'])} s, median effort {num(m['median_effort'])}"
             )
         print(f"wrote {', '.join(written)}")
         front.append((w, result["after"], path))

@@ -25,13 +25,13 @@ def side_paths(out_path: str) -> dict:
     }
 
 
-def write_tuned(result: dict, out_path: str, origin: str) -> list:
+def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None = None) -> list:
     """The tuned parameter set (with provenance), its history and its before/after figure.
 
     Data first, the figure last (a figure failure is a warning). Returns the paths written.
     """
     paths = side_paths(out_path)
-    save_json(result["params"], paths["params"], provenance=provenance(result, origin), force=True)
+    save_json(result["params"], paths["params"], provenance=provenance(result, origin, changes), force=True)
     write_json(paths["history"], result["history"])
 
     def figure():

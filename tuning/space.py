@@ -7,6 +7,7 @@ key                parameter from z                keeps
 =================  ==============================  ==========================
 psi, ell, mu       exp(z)                          > 0
 delta, gamma       exp(z) (per state)              > 0
+kappa              exp(z) (per step)               > 0
 observer_damping   exp(z) (per state)              > 0 (a 0 start becomes 1e-3)
 beta               1 + exp(z)                      > 1
 b                  -(1/n) sigmoid(z)               in (-1/n, 0)
@@ -36,9 +37,9 @@ import numpy as np
 
 from fxt_jax.errors import InputError
 
-TUNABLE = ("psi", "ell", "b", "delta", "observer_damping", "beta", "gamma", "mu")
+TUNABLE = ("psi", "ell", "b", "delta", "observer_damping", "beta", "gamma", "mu", "kappa")
 DEFAULT_TUNE = ("psi", "ell", "b", "delta")
-_POSITIVE = ("psi", "ell", "mu", "delta", "gamma", "observer_damping")
+_POSITIVE = ("psi", "ell", "mu", "delta", "gamma", "observer_damping", "kappa")
 _FLOOR = 1e-3  # a zero observer_damping has no logarithm; it starts from this instead
 Z_CLIP = 30.0  # |z| bound for b and beta (module docstring)
 

@@ -344,15 +344,19 @@ def tune(
     }
 
 
-def provenance(result: dict, origin: str) -> dict:
-    """The provenance block written into a tuned parameter set."""
+def provenance(result: dict, origin: str, changes: dict | None = None) -> dict:
+    """The provenance block written into a tuned parameter set: ``start`` is where the
+    parameters came from (``preset NAME`` or ``file PATH``), ``changes`` the ``--set``
+    assignments and ``--plant-file`` paths applied to it."""
     cfg = result["config"]
     return {
         "tool": "fxt tune",
         "start": origin,
+        **(changes or {"overrides": [], "plant_files": []}),
         "config": cfg,
         "best_step": result["best_step"] + 1,
         "steps_run": len(result["history"]),
+        "training_seconds": round(sum(h["seconds"] for h in result["history"]), 1),
         "holdout": {
             "count": len(result["holdout"]),
             "t1": cfg["holdout"]["t1"],

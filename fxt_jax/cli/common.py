@@ -77,7 +77,7 @@ def flag_message(exc: InputError, args=None) -> str:
 
 
 def add_param_source(p: argparse.ArgumentParser, default_preset: str | None = None) -> None:
-    """--preset NAME | --params FILE, repeatable --set KEY=VALUE and --controller."""
+    """--preset NAME | --params FILE, repeatable --set KEY=VALUE, --controller, --plant-file."""
     src = p.add_mutually_exclusive_group(required=default_preset is None)
     src.add_argument(
         "--preset",
@@ -103,6 +103,30 @@ def add_param_source(p: argparse.ArgumentParser, default_preset: str | None = No
         choices=CONTROLLERS,
         help="override the controller: fixed-time (Section 3) or finite-time (Section 4)",
     )
+    add_plant_file(p)
+
+
+def add_plant_file(p: argparse.ArgumentParser) -> None:
+    """--plant-file FILE.py (repeatable)."""
+    p.add_argument(
+        "--plant-file",
+        metavar="FILE.py",
+        action="append",
+        default=[],
+        help="a Python file defining fxt_jax.Plant objects: each is registered before the "
+        "parameters are read, so --set plant=NAME can name it (repeatable; docs/user-plant.py)",
+    )
+
+
+def register_plant_files(args) -> None:
+    """Import and register every ``--plant-file``; CLIError (exit 2) when one is unusable."""
+    from fxt_jax.plant import PlantError, load_plant_file
+
+    for path in getattr(args, "plant_file", None) or ():
+        try:
+            load_plant_file(path)
+        except PlantError as exc:
+            raise CLIError(str(exc)) from None
 
 
 def _parse_value(key: str, text: str):
@@ -157,6 +181,7 @@ def load_params(args):
     """The validated ParamSet named by ``--preset``/``--params`` with ``--set`` applied."""
     from fxt_jax.paramfile import load_json
 
+    register_plant_files(args)
     if getattr(args, "params", None):
         _, raw = load_json(args.params)
         raw = {k: v for k, v in raw.items() if k not in ("provenance", "name")}
@@ -170,7 +195,19 @@ def load_params(args):
     if getattr(args, "controller", None):
         raw["controller"] = args.controller
     try:
-        return from_dict(apply_overrides(raw, args.overrides))
+        changed = apply_overrides(raw, args.overrides)
+        if changed.get("plant") != raw.get("plant"):
+            # the set's constants belong to its old plant: start from the new plant's defaults
+            given = apply_overrides(
+                {},
+                [
+                    a
+                    for a in args.overrides
+                    if a.split("=", 1)[0].strip().startswith("plant_constants.")
+                ],
+            )
+            changed["plant_constants"] = given.get("plant_constants", {})
+        return from_dict(changed)
     except ParamError as exc:
         raise CLIError(f"{origin}: {exc}") from None
 
@@ -180,6 +217,14 @@ def source_label(args) -> str:
     return (
         f"preset {args.preset}" if getattr(args, "params", None) is None else f"file {args.params}"
     )
+
+
+def source_changes(args) -> dict:
+    """The ``--set`` assignments and ``--plant-file`` paths applied to the source (provenance)."""
+    return {
+        "overrides": list(getattr(args, "overrides", None) or ()),
+        "plant_files": list(getattr(args, "plant_file", None) or ()),
+    }
 
 
 # --- simulation options ----------------------------------------------------------------------------

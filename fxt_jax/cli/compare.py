@@ -7,9 +7,11 @@ import os
 from fxt_jax.cli.common import (
     CLIError,
     add_output,
+    add_plant_file,
     add_scenario_flags,
     add_sim_options,
     guard_output_dir,
+    register_plant_files,
     sim_options,
 )
 from fxt_jax.options import SimOptions
@@ -29,6 +31,7 @@ def register(sub) -> None:
     p.add_argument("sets", nargs="+", metavar="SET", help="preset names or parameter-set files")
     add_sim_options(p, DEFAULTS)
     add_scenario_flags(p)
+    add_plant_file(p)
     p.add_argument(
         "--box",
         type=float,
@@ -62,6 +65,7 @@ def run(args) -> None:
     from fxt_jax.plotting import save_all, settling_vs_norm_figure
     from fxt_jax.sampling import Sampling
 
+    register_plant_files(args)
     sets = {name: _load(name) for name in args.sets}
     if len(sets) != len(args.sets):
         raise CLIError("a SET is named twice")

@@ -21,7 +21,7 @@ DESCRIPTION = (
     "accumulated in the scan, processed in chunks) and report the status of every sample, statistics "
     "over the settled ones, and a verdict on settling time against ||x0||: bounded and flat, growing, "
     "or not stable beyond a radius. Writes DIR/samples.npz, DIR/summary.json, DIR/settling_vs_norm.png "
-    "and, for 2-D plants, DIR/region.png."
+    "and DIR/region.png (for n > 2 the projection on x_1, x_2)."
 )
 DEFAULTS = SimOptions(t1=10.0)
 
