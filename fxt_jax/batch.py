@@ -174,6 +174,10 @@ def run_batch(
     whole_number("chunk", chunk, 1)
     whole_number("segment", segment, 1)
     check_batch(count, n, options.n_steps, announce=progress)
+    if devices is None and jax.process_count() > 1:
+        return _across_processes(
+            params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress
+        )
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(options.resolved_dtype)
     plan = plan_for(options, scenario)
@@ -260,3 +264,68 @@ def run_batch(
     joined["n_steps"] = n_steps
     joined["steps_simulated"] = simulated
     return joined
+
+
+def _across_processes(
+    params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress
+):
+    """run_batch under ``jax.distributed``: process p runs the p-th contiguous share of the
+    samples on its own devices; the shares are gathered with ``process_allgather``, so every
+    process returns the whole result (identical to one process's run: a sample's result does
+    not depend on its chunk or device, see :func:`run_batch`)."""
+    from jax.experimental import multihost_utils
+
+    count, processes, me = x0s.shape[0], jax.process_count(), jax.process_index()
+    _value_table(params, plant_values, count)  # validate before slicing
+    for leaf in jax.tree_util.tree_leaves(worlds):
+        require(
+            np.shape(leaf)[:1] == (count,), "worlds", f"{np.shape(leaf)}", f"leading axis {count}"
+        )
+    share = -(-count // processes)
+    mine = np.arange(me * share, min(count, (me + 1) * share))
+    valid = mine.size
+    index = mine if valid else np.zeros(1, np.int64)  # an empty share still joins the gather
+    local = run_batch(
+        params,
+        x0s[index],
+        options,
+        chunk=chunk,
+        segment=segment,
+        devices=jax.local_devices(),
+        plant_values={k: np.asarray(v)[index] for k, v in (plant_values or {}).items()},
+        scenario=scenario,
+        worlds=None
+        if worlds is None
+        else jax.tree_util.tree_map(lambda a: np.asarray(a)[index], worlds),
+        progress=(lambda line: progress(f"{line} [process 0 of {processes}: its share]"))
+        if progress and me == 0
+        else None,
+    )
+    rows = {
+        k: v for k, v in local.items() if isinstance(v, np.ndarray) and v.shape[:1] == (index.size,)
+    }
+    padded = {k: _padded_rows(v[:valid], share) for k, v in rows.items()}
+    every = multihost_utils.process_allgather(padded)  # leaves (processes, share, ...)
+    joined = {
+        k: np.asarray(v).reshape((processes * share,) + v.shape[2:])[:count]
+        for k, v in every.items()
+    }
+    steps = int(local["steps_simulated"]) if valid else 0
+    totals = multihost_utils.process_allgather(  # int32 halves: x64 may be off (float32 runs)
+        {
+            "seconds": np.float32(local["seconds"]),
+            "steps": np.array(divmod(steps, 2**30), np.int32),
+        }
+    )
+    joined["seconds"] = float(np.max(totals["seconds"]))
+    joined["devices"] = [str(d) for d in jax.devices()]
+    joined["n_steps"] = local["n_steps"]
+    joined["steps_simulated"] = sum(
+        int(hi) * 2**30 + int(lo) for hi, lo in np.asarray(totals["steps"])
+    )
+    return joined
+
+
+def _padded_rows(a, size):
+    """``a`` with zero rows appended up to ``size`` rows (every process gathers one shape)."""
+    return np.concatenate([a, np.zeros((size - a.shape[0],) + a.shape[1:], a.dtype)])

@@ -3,6 +3,8 @@
 * :func:`write_atomic`: a file through a temporary file and a rename (never half-written).
 * :func:`staged_output`: a folder filled in a hidden temporary sibling and moved into place
   on success (a failed run leaves no partial output, and no temporary folder).
+* :func:`is_writer`: under ``jax.distributed`` only process 0 writes; the others run the same
+  checks and computations and their writers do nothing (every process sees the same result).
 * :func:`to_json`: strict JSON. Non-finite floats (NaN, +-inf) become ``null``; the statuses
   beside them say why, so no file this package writes contains ``NaN`` or ``Infinity``.
 """
@@ -41,6 +43,13 @@ def to_json(payload, indent: int | None = 2) -> str:
     return json.dumps(finite_or_none(payload), indent=indent, allow_nan=False) + "\n"
 
 
+def is_writer() -> bool:
+    """True in a single process and in process 0 of a ``jax.distributed`` run."""
+    import jax
+
+    return jax.process_index() == 0
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -55,6 +64,8 @@ def write_atomic(path, text: str, force: bool = True) -> None:
     path = os.fspath(path)
     if not force and os.path.exists(path):
         raise FileExistsError(f"{path} exists; pass --force to overwrite")
+    if not is_writer():
+        return
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
@@ -84,6 +95,13 @@ def staged_output(out_dir, force: bool = False):
     """
     out_dir = os.path.abspath(os.fspath(out_dir))
     check_output_dir(out_dir, force)
+    if not is_writer():  # fill a scratch folder that is thrown away
+        scratch = tempfile.mkdtemp(prefix=".fxt-scratch-")
+        try:
+            yield scratch
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+        return
     parent = os.path.dirname(out_dir)
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=".fxt-", dir=parent)

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError
+from fxt_jax.outputs import is_writer
 
 
 def fingerprint(base, cfg) -> dict:
@@ -29,7 +30,10 @@ def fingerprint(base, cfg) -> dict:
 
 
 def save(path, fingerprint, step, z, opt_state, history, best, stale):
-    """All loop state (optimiser, best so far, early-stop counter, history), written atomically."""
+    """All loop state (optimiser, best so far, early-stop counter, history), written atomically
+    (by process 0 alone under ``jax.distributed``)."""
+    if not is_writer():
+        return
     leaves = jax.tree_util.tree_leaves((z, opt_state, best["z"]))
     arrays = {f"leaf_{i}": np.asarray(v) for i, v in enumerate(leaves)}
     meta = json.dumps(

@@ -20,7 +20,7 @@ from importlib.metadata import entry_points
 
 import fxt_jax
 from fxt_jax import hostconfig
-from fxt_jax.cli import bound, compare, falsify, montecarlo, reproduce, simulate
+from fxt_jax.cli import bound, compare, distributed, falsify, montecarlo, reproduce, simulate
 from fxt_jax.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -73,6 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fxt", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--version", action="version", version=f"fxt-jax {fxt_jax.__version__}")
+    multi = parser.add_argument_group(
+        "several processes (jax.distributed; start the same command once per process)"
+    )
+    multi.add_argument(
+        "--coordinator", metavar="HOST:PORT", help="address of process 0's coordinator service"
+    )
+    multi.add_argument("--num-processes", type=int, metavar="P", help="number of processes")
+    multi.add_argument("--process-id", type=int, metavar="I", help="this process, 0..P-1")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for command in (*CORE_COMMANDS, *plugin_commands()):
@@ -97,6 +105,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", getattr(args, "dtype", "float64") == "float64")
     try:
+        distributed.join(args)
         args.func(args)
     except InputError as exc:
         print(f"fxt {args.command}: error: {flag_message(exc, args)}", file=sys.stderr)
