@@ -52,7 +52,9 @@ def main(argv=None) -> int:
             "count": s["count"],
             "worst_settling_time": st.get("max"),
             "median_settling_time": st.get("median"),
-            "tuning": prov.get("start", "hand-set (docs/paper-notes.md)"),
+            "tuning": " ".join([prov["start"], *(f"--set {o}" for o in prov.get("overrides", []))])
+            if prov
+            else "hand-set (docs/paper-notes.md)",
             "training_seconds": prov.get("training_seconds"),
         }
         records.append(record)

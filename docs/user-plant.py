@@ -15,8 +15,11 @@ The plant must be in the strict-feedback form of eq. (1) of the paper:
 Write f, d and g with jax.numpy (they are traced, vmapped and differentiated), index the
 state as x[0]..x[n-1] and read constants from the dict c. Parameter sets name the plant, so
 pass the same --plant-file whenever you use a set tuned for it. A preset of another order
-needs its per-state lists set as well (gamma, delta, observer_damping, x0, kappa): start
-from ``chain3`` or ``motor-arm`` for n = 3.
+needs its per-state lists set as well (gamma, delta, observer_damping, kappa, x0, psi_hat0):
+start from ``chain3`` or ``motor-arm`` for n = 3. If ``fxt tune`` refuses its result because
+nothing settled, read ``fxt tune --help``: a persistent disturbance needs a faster observer
+and a stronger gain near the origin (``--set psi=5 --set ell=0.05 --set delta=50,50
+--set observer_damping=14.142,14.142`` settles the forced Duffing and van der Pol plants).
 
 Keep disturbances on the unactuated channels (i < n) zero at the origin: otherwise x_{i+1}
 must cancel them and max_i |x_i| cannot settle (registration warns).

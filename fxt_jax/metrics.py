@@ -4,7 +4,9 @@ Definitions (eps = 0.02 by default; samples at t_k = t0 + k dt, k = 0..N):
 
 * settling_time: the first sample time after the last sample with max_i |x_i| > eps
   (0 if it never leaves the band); status ``not_settled`` and settling_time = t1 when the
-  final sample is outside the band.
+  final sample is outside the band. With ``SimOptions.settle = "crossing"`` the time is
+  instead where log max_i |x_i|, interpolated linearly between that last outside sample and
+  the next, crosses log eps (so it does not move in steps of dt).
 * final_abs: |x_i(t1)| (the paper's "precision at 20 s"); tail_max: max |x_i| over the last
   10% of the horizon.
 * effort: integral of u^2 dt, integrated by the same integrator as the state.
@@ -54,6 +56,8 @@ class Accumulator(NamedTuple):
     alive: jnp.ndarray  # bool: no failure so far
     t_fail: jnp.ndarray  # time of the first failed state, inf if none
     last_outside: jnp.ndarray  # int32: last sample index with max|x| > eps, -1 if none
+    m_outside: jnp.ndarray  # max|x| at that sample
+    m_after: jnp.ndarray  # max|x| at the sample after it (once there is one)
     peak_u: jnp.ndarray
     tail_max: jnp.ndarray  # (n,)
     final_abs: jnp.ndarray  # (n,)
@@ -83,6 +87,8 @@ def init_accumulator(n: int, dtype) -> Accumulator:
         alive=jnp.asarray(True),
         t_fail=jnp.asarray(jnp.inf, dtype),
         last_outside=jnp.asarray(-1, jnp.int32),
+        m_outside=jnp.asarray(0.0, dtype),
+        m_after=jnp.asarray(0.0, dtype),
         peak_u=jnp.asarray(0.0, dtype),
         tail_max=jnp.zeros((n,), dtype),
         final_abs=jnp.zeros((n,), dtype),
@@ -98,7 +104,9 @@ def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps, saturated=False) -> 
     into ``acc`` if the trajectory is alive."""
     abs_x = jnp.abs(x_k)
     alive = acc.alive
-    outside = alive & (jnp.max(abs_x) > eps)
+    m_k = jnp.max(abs_x)
+    outside = alive & (m_k > eps)
+    just_after = alive & ~outside & (acc.last_outside == k - 1)
     step_u = jnp.where(alive & (acc.samples > 0), jnp.abs(u_k - acc.last_u), 0.0)
     return acc._replace(
         samples=acc.samples + alive.astype(jnp.int32),
@@ -106,6 +114,8 @@ def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps, saturated=False) -> 
         variation_u=acc.variation_u + step_u,
         last_u=jnp.where(alive, u_k, acc.last_u),
         last_outside=jnp.where(outside, jnp.asarray(k, jnp.int32), acc.last_outside),
+        m_outside=jnp.where(outside, m_k, acc.m_outside),
+        m_after=jnp.where(just_after, m_k, acc.m_after),
         peak_u=jnp.where(alive, jnp.maximum(acc.peak_u, jnp.abs(u_k)), acc.peak_u),
         tail_max=jnp.where(alive & in_tail, jnp.maximum(acc.tail_max, abs_x), acc.tail_max),
         final_abs=jnp.where(alive, abs_x, acc.final_abs),
@@ -118,11 +128,14 @@ def record_failure(acc: Accumulator, failed_now, t_next) -> Accumulator:
     return acc._replace(alive=acc.alive & ~failed_now, t_fail=jnp.where(newly, t_next, acc.t_fail))
 
 
-def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
+def finalize(
+    acc: Accumulator, effort, n_steps: int, t0, dt, growth, eps=None, crossing=False
+) -> Summary:
     """Turn the running accumulator into a :class:`Summary` (statuses as ints).
 
     ``growth`` is |v| / (1 + |v(0)|) for the components of the final state, which for a
-    diverged trajectory is its last good state (it is frozen there).
+    diverged trajectory is its last good state (it is frozen there). With ``crossing`` (a
+    traced bool) the settling time is the interpolated band crossing (module docstring).
     """
     settled = acc.last_outside < n_steps
     status = jnp.where(
@@ -132,6 +145,12 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
     )
     status = status.astype(jnp.int32)
     settling = t0 + (acc.last_outside + 1).astype(effort.dtype) * dt
+    if eps is not None:
+        settling = jnp.where(
+            crossing & (acc.last_outside >= 0),
+            t0 + (acc.last_outside.astype(effort.dtype) + crossing_fraction(acc, eps)) * dt,
+            settling,
+        )
     horizon = t0 + n_steps * dt
     return Summary(
         status=status,
@@ -145,6 +164,17 @@ def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth) -> Summary:
         saturation_fraction=acc.saturated / jnp.maximum(acc.samples, 1).astype(effort.dtype),
         chattering=acc.variation_u / (n_steps * dt),
     )
+
+
+def crossing_fraction(acc: Accumulator, eps):
+    """Where in (0, 1] of the step after the last outside sample log max|x| crosses log eps
+    (linear interpolation of the log; 1 when the next sample's value is not usable)."""
+    tiny = jnp.finfo(acc.m_outside.dtype).tiny
+    lo = jnp.log(jnp.maximum(acc.m_after, tiny))
+    hi = jnp.log(jnp.maximum(acc.m_outside, tiny))
+    drop = hi - lo
+    safe = jnp.where(drop > 0, drop, 1.0)
+    return jnp.where(drop > 0, jnp.clip((hi - jnp.log(eps)) / safe, 0.0, 1.0), 1.0)
 
 
 def summary_to_dict(s: Summary) -> dict:

@@ -45,6 +45,9 @@ def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
     return n
 
 
+SETTLE_MODES = ("sample", "crossing")
+
+
 @dataclasses.dataclass(frozen=True)
 class SimOptions:
     """How one closed-loop trajectory is simulated and judged.
@@ -57,6 +60,10 @@ class SimOptions:
       integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.integrators``).
       dtype: ``"float64"``, ``"float32"`` or None (float64 when x64 is enabled).
       blowup: a state component beyond this magnitude counts as divergence.
+      settle: how the settling time is read off the samples: ``"sample"`` (the first sample
+        after the last one outside the band) or ``"crossing"`` (the band crossing located
+        between those two samples by log-linear interpolation of max_i |x_i|, so that a
+        larger dt does not quantise it; :func:`fxt_jax.metrics.finalize`).
     """
 
     t1: float = 20.0
@@ -66,6 +73,7 @@ class SimOptions:
     integrator: str = "rk4"
     dtype: str | None = None
     blowup: float = 1e6
+    settle: str = "sample"
 
     def __post_init__(self):
         for name in ("t1", "dt", "t0", "eps", "blowup"):
@@ -73,6 +81,7 @@ class SimOptions:
         require(self.eps > 0, "SimOptions.eps", self.eps, "must be > 0")
         require(self.blowup > 0, "SimOptions.blowup", self.blowup, "must be > 0")
         choice("SimOptions.integrator", self.integrator, INTEGRATORS)
+        choice("SimOptions.settle", self.settle, SETTLE_MODES)
         if self.dtype is not None:
             object.__setattr__(
                 self, "dtype", choice("SimOptions.dtype", str(_dtype_name(self.dtype)), DTYPES)

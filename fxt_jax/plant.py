@@ -134,7 +134,7 @@ def check_terms(plant: Plant, x, constants, where: str) -> None:
     if np.shape(g) != () or not math.isfinite(float(g)) or float(g) <= 0.0:
         raise PlantError(
             f"plant {plant.name!r}: input_gain must return a finite scalar > 0 at {where} "
-            f"(the controller assumes u pushes x_n up), got {np.asarray(g)!r}"
+            f"(the controller assumes u pushes x_n up), got {np.asarray(g).tolist()!r}"
         )
 
 

@@ -116,6 +116,22 @@ def _choice(key, value, choices):
     return value
 
 
+def _check_order(d: dict, n: int, plant: str) -> None:
+    """Every per-state list of another length than n, named in one message (a set written
+    for another plant order has several)."""
+    wrong = [
+        f"{k} ({len(d[k])})"
+        for k in _PER_STATE
+        if isinstance(d.get(k), (list, tuple)) and len(d[k]) != n
+    ]
+    if len(wrong) > 1:
+        raise ParamError(
+            f"plant {plant!r} has n = {n}, but these per-state lists have another length: "
+            f"{', '.join(wrong)}; give each {n} values (--set KEY=v1,...,v{n}) or start from a "
+            f"preset of order {n}"
+        )
+
+
 def from_dict(d: dict) -> ParamSet:
     """Validate a JSON-style dict and build a :class:`ParamSet`.
 
@@ -158,6 +174,7 @@ def from_dict(d: dict) -> ParamSet:
     _check("beta", s["beta"], s["beta"] > 1, "beta > 1 (eta = beta (2 - b) > 2 - b)")
     _check("chi_hat0", s["chi_hat0"], s["chi_hat0"] >= 0, "chi_hat0 >= 0")
 
+    _check_order(d, n, plant.name)
     v = {
         k: _number_list(k, d[k], n, plant.name)
         for k in ("gamma", "delta", "observer_damping", "x0")

@@ -71,13 +71,15 @@ class Plan:
 
 class Clock(NamedTuple):
     """The traced numbers of a scan, in its dtype: t_k = t0 + k dt; the metrics' band eps; the
-    blow-up bound; the start of the tail over which ``tail_max`` is taken."""
+    blow-up bound; the start of the tail over which ``tail_max`` is taken; 1 where the settling
+    time is located at the band crossing (``SimOptions.settle``), else 0."""
 
     dt: jnp.ndarray
     t0: jnp.ndarray
     eps: jnp.ndarray
     blowup: jnp.ndarray
     tail_start: jnp.ndarray
+    crossing: jnp.ndarray
 
 
 def clock(options: SimOptions, dtype=None) -> Clock:
@@ -86,7 +88,8 @@ def clock(options: SimOptions, dtype=None) -> Clock:
     dt, t0, eps, blowup = (
         jnp.asarray(v, dtype) for v in (options.dt, options.t0, options.eps, options.blowup)
     )
-    return Clock(dt, t0, eps, blowup, t0 + (TAIL_FRACTION * options.n_steps) * dt)
+    crossing = jnp.asarray(options.settle == "crossing")
+    return Clock(dt, t0, eps, blowup, t0 + (TAIL_FRACTION * options.n_steps) * dt, crossing)
 
 
 class Carry(NamedTuple):
@@ -235,7 +238,9 @@ def engine(plan: Plan) -> Engine:
         acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, clk.eps, saturated)
         # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
         growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
-        summary = metrics.finalize(acc, effort_n, n_steps, clk.t0, clk.dt, growth)
+        summary = metrics.finalize(
+            acc, effort_n, n_steps, clk.t0, clk.dt, growth, clk.eps, clk.crossing
+        )
         trajectory = None
         if records is not None:
             last = _record(y_n, signals_n, effort_n, acc.alive)

@@ -206,3 +206,31 @@ def test_checkpoint_placements_give_the_same_value_and_gradient():
         got = jax.value_and_grad(objective)(jnp.float64(0.3), checkpoint)
         np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-12)
     assert float(ref[1]) != 0.0
+
+
+def test_crossing_fraction_interpolates_the_log_of_the_band():
+    import jax.numpy as jnp
+
+    from fxt_jax import metrics
+
+    acc = metrics.init_accumulator(2, jnp.float64)._replace(
+        last_outside=jnp.asarray(7, jnp.int32),
+        m_outside=jnp.asarray(0.04),
+        m_after=jnp.asarray(0.01),
+    )
+    assert float(metrics.crossing_fraction(acc, 0.02)) == pytest.approx(0.5, abs=1e-15)
+    # a next sample that is not below the last outside one: the whole step (the sample rule)
+    flat = acc._replace(m_after=jnp.asarray(0.04))
+    assert float(metrics.crossing_fraction(flat, 0.02)) == 1.0
+
+
+def test_crossing_settling_time_does_not_move_with_the_step():
+    """On the sample rule a coarser dt moves the settling time by up to dt; located at the
+    crossing it stays within a fraction of the fine value (and never above the sample one)."""
+    p = presets.get("paper-case1-damped")
+    fine = float(sim.summarize(p, t1=8.0, dt=1e-4, settle="crossing").settling_time)
+    for dt in (2e-3, 4e-3):
+        sample = float(sim.summarize(p, t1=8.0, dt=dt).settling_time)
+        crossing = float(sim.summarize(p, t1=8.0, dt=dt, settle="crossing").settling_time)
+        assert crossing <= sample and sample - crossing < dt + 1e-12
+        assert abs(crossing - fine) < 0.2 * dt, (dt, crossing, fine, sample)

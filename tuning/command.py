@@ -42,7 +42,8 @@ DESCRIPTION = (
     "(--force writes it to FILE anyway). Then try a smaller --box (or start from a set that already settles part of "
     "it), more --steps, a lower --lr, --aggregate softmax, a longer --t1 for slow controllers, or --tune with more keys. When the start settles nothing the surrogate's "
     "gradient is nearly flat: give it a start that settles part of the box. Persistent or fast disturbances need "
-    "a faster observer (--set delta=50,50) and a stronger near-origin gain (--set psi=5); chi_hat's runaway from "
+    "a faster observer (--set delta=50,50 --set observer_damping=14.1,14.1, critically damped: 2 sqrt(delta)) and "
+    "a stronger near-origin gain (--set psi=5); chi_hat's runaway from "
     "large states needs a smaller ell (--set ell=0.05); order n >= 3 needs step gains rising along the chain "
     '(--set kappa=1,2,4, --tune psi,ell,b,delta,kappa; docs/paper-notes.md, "Order three").'
 )
@@ -292,11 +293,11 @@ def run(args) -> None:
             if label not in result:
                 continue
             m = result[label]
-            num = lambda v: "none" if v is None else f"{v:.4g}"  # noqa: E731
+            num = lambda v, unit="": "none" if v is None else f"{v:.4g}{unit}"  # noqa: E731
             print(
                 f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled {m['settled']}/{m['count']} "
-                f"(diverged {m['diverged']}), worst settling {num(m['worst_settling_time'])} s, p95 "
-                f"{num(m['p95_settling_time'])} s, median effort {num(m['median_effort'])}"
+                f"(diverged {m['diverged']}), worst settling {num(m['worst_settling_time'], ' s')}, p95 "
+                f"{num(m['p95_settling_time'], ' s')}, median effort {num(m['median_effort'])}"
             )
         print(f"wrote {', '.join(written)}")
         front.append((w, result["after"], path))

@@ -31,7 +31,12 @@ def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None =
     Data first, the figure last (a figure failure is a warning). Returns the paths written.
     """
     paths = side_paths(out_path)
-    save_json(result["params"], paths["params"], provenance=provenance(result, origin, changes), force=True)
+    save_json(
+        result["params"],
+        paths["params"],
+        provenance=provenance(result, origin, changes),
+        force=True,
+    )
     write_json(paths["history"], result["history"])
 
     def figure():

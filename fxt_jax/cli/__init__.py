@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from importlib.metadata import entry_points
 
 import fxt_jax
@@ -88,6 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    """``fxt: warning: MESSAGE`` (no source path and line: the user did not write that code)."""
+    return f"fxt: warning: {message}\n"
+
+
 def main(argv=None) -> int:
     """Run one ``fxt`` command; returns the exit status (0; 1 when the command failed at its
     job; 2 for bad input; 130 on Ctrl-C)."""
@@ -95,6 +101,7 @@ def main(argv=None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    warnings.formatwarning = _one_line_warning
     if hasattr(sys.stdout, "reconfigure"):
         sys.stdout.reconfigure(
             line_buffering=True

@@ -15,7 +15,7 @@ import os
 from fxt_jax import presets
 from fxt_jax.errors import InputError
 from fxt_jax.integrators import INTEGRATORS
-from fxt_jax.options import DTYPES, SimOptions
+from fxt_jax.options import DTYPES, SETTLE_MODES, SimOptions
 from fxt_jax.params import ParamError
 from fxt_jax.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
 
@@ -259,6 +259,13 @@ def add_sim_options(p: argparse.ArgumentParser, defaults: SimOptions = SimOption
     p.add_argument(
         "--dtype", choices=DTYPES, default=defaults.dtype or DTYPES[0], help=f"default {DTYPES[0]}"
     )
+    p.add_argument(
+        "--settle",
+        choices=SETTLE_MODES,
+        default=defaults.settle,
+        help="settling time at the first sample after the last one outside the band, or at the "
+        f"interpolated band crossing (steadier under a larger --dt; default {defaults.settle})",
+    )
 
 
 def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
@@ -269,6 +276,7 @@ def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
         integrator=args.integrator,
         eps=args.eps,
         dtype=args.dtype,
+        settle=args.settle,
     )
 
 

@@ -1,0 +1,105 @@
+"""The larger-step lever for the Monte-Carlo target (issue 14, target 1), measured.
+
+    python benchmarks/montecarlo_step.py [--subset 10000] [--full 100000] [--json ...]
+
+paper-case1-damped over [-3, 3]^2, 10 s, float64, RK4. On a subset of states it runs the
+reference step dt = 1e-3 (the sample rule, what ``fxt montecarlo`` does by default), a
+refinement dt = 5e-4 (how much the reference itself moves), and larger steps with the
+settling time read at the sample or at the interpolated band crossing (``--settle
+crossing``): statuses identical or not, how many settled samples move by more than 2 ms,
+p99 and max of the move, and wall time. Then, unless ``--full 0``, the end-to-end library
+call for 10^5 states at the largest step whose statuses were identical, beside the default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import table, write_json  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from fxt_jax import presets  # noqa: E402
+from fxt_jax.batch import run_batch  # noqa: E402
+from fxt_jax.montecarlo import montecarlo  # noqa: E402
+from fxt_jax.options import SimOptions  # noqa: E402
+from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
+
+CANDIDATES = [
+    (5e-4, "sample"),
+    (2e-3, "sample"),
+    (2e-3, "crossing"),
+    (4e-3, "crossing"),
+    (5e-3, "crossing"),
+]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--subset", type=int, default=10_000)
+    ap.add_argument("--full", type=int, default=100_000)
+    ap.add_argument("--json", default="benchmarks/results/bench_montecarlo_step.json")
+    args = ap.parse_args(argv)
+    p = presets.get("paper-case1-damped")
+    x0s = sample_initial_states(Sampling("box", 3.0), 2, args.subset, seed=0)
+    ref = run_batch(p, x0s, SimOptions(t1=10.0, dt=1e-3))
+    settled = ref["status"] == 0
+    rows = [["1e-3 (reference)", "sample", "-", "-", "-", "-", f"{ref['seconds']:.1f}"]]
+    records = [{"dt": 1e-3, "settle": "sample", "seconds": ref["seconds"]}]
+    for dt, settle in CANDIDATES:
+        r = run_batch(p, x0s, SimOptions(t1=10.0, dt=dt, settle=settle))
+        same = bool(np.array_equal(r["status"], ref["status"]))
+        move = np.abs(r["settling_time"] - ref["settling_time"])[settled & (r["status"] == 0)]
+        rec = {
+            "dt": dt,
+            "settle": settle,
+            "statuses_identical": same,
+            "status_changes": int(np.sum(r["status"] != ref["status"])),
+            "settled": int(settled.sum()),
+            "moved_over_2ms": int(np.sum(move > 2e-3)),
+            "p99_move_ms": float(np.quantile(move, 0.99) * 1e3),
+            "max_move_ms": float(move.max() * 1e3),
+            "seconds": r["seconds"],
+        }
+        records.append(rec)
+        rows.append(
+            [
+                f"{dt:g}",
+                settle,
+                "yes" if same else f"no ({rec['status_changes']})",
+                f"{rec['moved_over_2ms']}/{rec['settled']}",
+                f"{rec['p99_move_ms']:.2f}",
+                f"{rec['max_move_ms']:.1f}",
+                f"{r['seconds']:.1f}",
+            ]
+        )
+    print(f"subset: {args.subset} states in [-3, 3]^2, 10 s, float64; moves against dt = 1e-3")
+    print(
+        table(
+            rows,
+            ["dt", "settle", "statuses same", "moved > 2 ms", "p99 ms", "max ms", "seconds"],
+        )
+    )
+    full = {}
+    if args.full:
+        ok = [r for r in records[1:] if r.get("statuses_identical") and r["dt"] > 1e-3]
+        dt, settle = (ok[-1]["dt"], ok[-1]["settle"]) if ok else (1e-3, "sample")
+        for label, options in (
+            ("default dt = 1e-3", SimOptions(t1=10.0)),
+            (f"dt = {dt:g}, {settle}", SimOptions(t1=10.0, dt=dt, settle=settle)),
+        ):
+            t = time.perf_counter()
+            out = montecarlo(p, Sampling("box", 3.0), count=args.full, options=options)
+            seconds = time.perf_counter() - t
+            full[label] = {"seconds": seconds, **out["fixed-time"]["summary"]["counts"]}
+            print(f"{args.full} states, {label}: {seconds:.1f} s end to end, {full[label]}")
+    write_json(args.json, {"subset": args.subset, "rows": records, "full": full})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
