@@ -128,9 +128,7 @@ def record_failure(acc: Accumulator, failed_now, t_next) -> Accumulator:
     return acc._replace(alive=acc.alive & ~failed_now, t_fail=jnp.where(newly, t_next, acc.t_fail))
 
 
-def finalize(
-    acc: Accumulator, effort, n_steps: int, t0, dt, growth, eps=None, crossing=False
-) -> Summary:
+def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth, eps, crossing) -> Summary:
     """Turn the running accumulator into a :class:`Summary` (statuses as ints).
 
     ``growth`` is |v| / (1 + |v(0)|) for the components of the final state, which for a
@@ -144,13 +142,8 @@ def finalize(
         jnp.where(settled, int(Status.SETTLED), int(Status.NOT_SETTLED)),
     )
     status = status.astype(jnp.int32)
-    settling = t0 + (acc.last_outside + 1).astype(effort.dtype) * dt
-    if eps is not None:
-        settling = jnp.where(
-            crossing & (acc.last_outside >= 0),
-            t0 + (acc.last_outside.astype(effort.dtype) + crossing_fraction(acc, eps)) * dt,
-            settling,
-        )
+    step = jnp.where(crossing & (acc.last_outside >= 0), crossing_fraction(acc, eps), 1.0)
+    settling = t0 + (acc.last_outside.astype(effort.dtype) + step) * dt
     horizon = t0 + n_steps * dt
     return Summary(
         status=status,

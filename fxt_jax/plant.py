@@ -258,7 +258,7 @@ def load_plant_file(path: str) -> list[Plant]:
     """
     file = Path(path)
     if not file.is_file():
-        raise PlantError(f"--plant-file {path}: no such file")
+        raise PlantError(f"--plant-file {path}: no such file (or it is a folder)")
     module_name = f"fxt_user_plants_{abs(hash(str(file.resolve())))}"
     before = dict(PLANTS)
     if module_name in sys.modules:

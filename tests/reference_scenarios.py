@@ -344,6 +344,15 @@ def simulate_sampled(p, constants, scenario, t1, dt, control_period, noise):
     x = np.array(p["x0"], float)
     c = initial_controller_state(loop)
     xs, cs, ucs, uas, ws = [], [], [], [], []
+
+    def keep(x_k, c_k, u_c, u_a, w):
+        """One grid sample: state, controller state, commanded/applied control, weight."""
+        xs.append(x_k.copy())
+        cs.append(c_k.copy())
+        ucs.append(u_c)
+        uas.append(u_a)
+        ws.append(w)
+
     diverged_at = escape_time = None
     samples = []
     for j in range(J):
@@ -355,11 +364,7 @@ def simulate_sampled(p, constants, scenario, t1, dt, control_period, noise):
             break
         samples.append(y)
         k1 = min(k0 + m, N)
-        xs.append(x.copy())
-        cs.append(c.copy())
-        ucs.append(u_c)
-        uas.append(u_a)
-        ws.append(w)
+        keep(x, c, u_c, u_a, w)
         x_in, esc = _integrate_period(
             p["plant"], constants, x, u_a, t_grid[k0], t_grid[k0 + 1 : k1 + 1]
         )
@@ -369,11 +374,7 @@ def simulate_sampled(p, constants, scenario, t1, dt, control_period, noise):
                 diverged_at = float(t_grid[k])
                 break
             if k < k1:  # interior grid sample of this period: held c and u
-                xs.append(xi.copy())
-                cs.append(c.copy())
-                ucs.append(u_c)
-                uas.append(u_a)
-                ws.append(w)
+                keep(xi, c, u_c, u_a, w)
         if diverged_at is not None:
             break
         if esc is not None or len(x_in) < k1 - k0:
@@ -387,11 +388,7 @@ def simulate_sampled(p, constants, scenario, t1, dt, control_period, noise):
             if out_of_bounds(x):
                 diverged_at = float(t_grid[N])
             else:
-                xs.append(x.copy())
-                cs.append(c.copy())
-                ucs.append(u_c)
-                uas.append(u_a)
-                ws.append(w)
+                keep(x, c, u_c, u_a, w)
             break
     else:
         # t1 is the boundary t_J: the control the controller computes there
@@ -400,11 +397,7 @@ def simulate_sampled(p, constants, scenario, t1, dt, control_period, noise):
         if out_of_bounds(x, c) or not np.isfinite(u_c):
             diverged_at = float(t_grid[N])
         else:
-            xs.append(x.copy())
-            cs.append(c.copy())
-            ucs.append(u_c)
-            uas.append(u_a)
-            ws.append(w)
+            keep(x, c, u_c, u_a, w)
 
     K = len(xs)
     uas_arr = np.array(uas, float)

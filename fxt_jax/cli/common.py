@@ -198,15 +198,7 @@ def load_params(args):
         changed = apply_overrides(raw, args.overrides)
         if changed.get("plant") != raw.get("plant"):
             # the set's constants belong to its old plant: start from the new plant's defaults
-            given = apply_overrides(
-                {},
-                [
-                    a
-                    for a in args.overrides
-                    if a.split("=", 1)[0].strip().startswith("plant_constants.")
-                ],
-            )
-            changed["plant_constants"] = given.get("plant_constants", {})
+            changed = apply_overrides({**raw, "plant_constants": {}}, args.overrides)
         return from_dict(changed)
     except ParamError as exc:
         raise CLIError(f"{origin}: {exc}") from None
