@@ -1,6 +1,9 @@
 """The tuner: reparameterisation, surrogate vs exact, finite gradients, resume, CLI."""
 
 import json
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -9,11 +12,12 @@ import pytest
 
 from fxt_jax import presets, schema
 from fxt_jax.cli import main
+from fxt_jax.errors import InputError
 from fxt_jax.options import SimOptions
 from fxt_jax.sampling import Sampling
 from tuning.objective import Objective, aggregate, loss, per_sample
 from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
-from tuning.tuner import TuneConfig, tune
+from tuning.tuner import TuneConfig, gradient_mode, tune, value_and_forward_grad
 
 BASE = presets.get("paper-case1-damped")
 SMALL = Objective(sim=SimOptions(t1=1.0, dt=2e-3))
@@ -106,6 +110,50 @@ def test_loss_and_gradient_finite_with_diverging_samples():
     assert any(float(jnp.abs(v).sum()) > 0 for v in g.values())
 
 
+@pytest.mark.parametrize(
+    "x0s,z",
+    [
+        # a diverging sample, a plain one and the origin (sig's derivative convention at 0)
+        ([[2.5, 2.5], [0.5, -1.5], [0.0, 0.0]], None),
+        # the sample whose RK4 stages overflow in the step that diverges (regression below)
+        (
+            [[2.7586708156255764, 1.5495781036179146]],
+            {
+                "b": 0.2376820738257888,
+                "delta": [0.643149935192055, 0.7431469748243194],
+                "ell": -0.7431471800231355,
+                "psi": -2.822588580879477,
+            },
+        ),
+    ],
+)
+def test_forward_mode_gradient_equals_reverse_mode(x0s, z):
+    x0s = jnp.asarray(x0s)
+    z = to_unconstrained(BASE, ("psi", "ell", "b", "delta")) if z is None else z
+    z = {k: jnp.asarray(v, jnp.float64) for k, v in z.items()}
+    f = lambda zz: loss(zz, BASE, x0s, SMALL)  # noqa: E731
+    (v_r, (s_r, _)), g_r = jax.value_and_grad(f, has_aux=True)(z)
+    (v_f, (s_f, _)), g_f = jax.jit(value_and_forward_grad(f))(z)
+    assert float(v_f) == pytest.approx(float(v_r), rel=1e-12)
+    np.testing.assert_array_equal(np.asarray(s_f.status), np.asarray(s_r.status))
+    for k in z:
+        assert np.all(np.isfinite(np.asarray(g_f[k])))
+        np.testing.assert_allclose(np.asarray(g_f[k]), np.asarray(g_r[k]), rtol=1e-8, atol=1e-10)
+
+
+def test_gradient_mode_resolution_and_refusal():
+    few = {"psi": np.zeros(()), "delta": np.zeros(2)}
+    many = {"theta": np.zeros(17)}
+    assert gradient_mode(TuneConfig(), few) == "forward"
+    assert gradient_mode(TuneConfig(), many) == "reverse"
+    assert gradient_mode(TuneConfig(adversarial=2), few) == "reverse"
+    assert gradient_mode(TuneConfig(gradient="reverse"), few) == "reverse"
+    with pytest.raises(InputError, match="TuneConfig.gradient"):
+        TuneConfig(gradient="sideways")
+    with pytest.raises(InputError, match="adversarial states need"):
+        TuneConfig(gradient="forward", adversarial=2)
+
+
 CFG = TuneConfig(
     sampling=Sampling("box", 1.5),
     n=4,
@@ -115,6 +163,41 @@ CFG = TuneConfig(
     objective=SMALL,
     patience=100,
 )
+
+
+def test_tune_takes_the_same_steps_in_forward_and_reverse_mode():
+    runs = [
+        tune(BASE, CFG.replace(steps=3, gradient=g), progress=lambda s: None)
+        for g in ("forward", "reverse")
+    ]
+    for key in ("loss", "grad_norm"):
+        np.testing.assert_allclose(*[[h[key] for h in r["history"]] for r in runs], rtol=1e-8)
+    for k in ("psi", "ell", "b", "delta"):
+        np.testing.assert_allclose(*[np.asarray(getattr(r["params"], k)) for r in runs], rtol=1e-8)
+
+
+TWO_DEVICES = """
+import json, jax
+jax.config.update("jax_enable_x64", True)
+from test_tuning import BASE, CFG
+from tuning.tuner import tune
+assert len(jax.devices()) == 2
+out = tune(BASE, CFG.replace(steps=2), progress=lambda s: None)
+print(json.dumps({"loss": [h["loss"] for h in out["history"]], "psi": float(out["params"].psi)}))
+"""
+
+
+def test_tune_batch_split_over_two_devices_takes_the_same_steps():
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
+    done = subprocess.run(
+        [sys.executable, "-c", TWO_DEVICES], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    two = json.loads(done.stdout.strip().splitlines()[-1])
+    one = tune(BASE, CFG.replace(steps=2), progress=lambda s: None)
+    np.testing.assert_allclose(two["loss"], [h["loss"] for h in one["history"]], rtol=1e-10)
+    assert two["psi"] == pytest.approx(float(one["params"].psi), rel=1e-10)
 
 
 def test_resume_continues_where_it_stopped(tmp_path):

@@ -25,13 +25,13 @@ from fxt_jax.cli.common import (
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
 from tuning.objective import AGGREGATES, Objective
 from tuning.space import TUNABLE
-from tuning.tuner import TuneConfig
+from tuning.tuner import FORWARD_MAX_SCALARS, GRADIENT_MODES, TuneConfig
 
 D = TuneConfig()
 HELP = "gradient-based tuning of psi, ell, b, delta (the main job)"
 DESCRIPTION = (
     "Minimise a smooth surrogate of settling time plus a weighted control effort over a batch of initial states "
-    "with Adam (optax), differentiating through the checkpointed scan. Constraints are kept by reparameterisation "
+    "with Adam (optax), differentiating through the scan (forward mode for the few tuned scalars). Constraints are kept by reparameterisation "
     "(psi, ell, delta > 0, b in (-1/n, 0), beta > 1). Writes a parameter set that fxt simulate/montecarlo --params "
     "take as is, with provenance and exact before/after metrics on held-out initial states, plus "
     "FILE-stem.history.json and FILE-stem.png. With no arguments: from paper-case1-damped over the box [-3, 3]^2, "
@@ -130,6 +130,15 @@ def register(sub) -> None:
         "worst case holds between sampled points; default 0, off)",
     )
     p.add_argument(
+        "--gradient",
+        choices=GRADIENT_MODES,
+        default=D.gradient,
+        help="how the gradient is taken: forward (one tangent per tuned scalar, memory independent of "
+        "the horizon), reverse (one backward pass through the checkpointed scan), or auto: forward for "
+        f"at most {FORWARD_MAX_SCALARS} tuned scalars without --adversarial, else reverse (default "
+        f"{D.gradient}); both give the same gradient to rounding",
+    )
+    p.add_argument(
         "--free-damping",
         action="store_true",
         help="keep observer_damping at its starting value while delta is tuned (default: it follows "
@@ -206,6 +215,7 @@ def config_of(
         keep_damping_ratio=not args.free_damping,
         scenario=scenario,
         adversarial=args.adversarial,
+        gradient=args.gradient,
     )
 
 
