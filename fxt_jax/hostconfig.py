@@ -4,6 +4,10 @@ The closed loop is a few hundred tiny element-wise operations per step. On jaxli
 hands element-wise fusions to YNNPACK by default, which runs each operation as its own kernel;
 turning that off lets XLA emit its own fused loops, measured 27% faster on 10^4 samples x 10 s
 (``benchmarks/montecarlo_throughput.py``) and a few percent on one trajectory.
+
+The command line also keeps XLA's compiled programs between runs (JAX's persistent
+compilation cache, :func:`enable_compilation_cache`): a second ``fxt tune`` skips about 10 s
+of compilation, a second ``fxt montecarlo`` or ``fxt simulate`` about 1.5 s.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import os
 from importlib import metadata
 
 YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
+CACHE_ENV = "FXT_COMPILATION_CACHE"  # a folder, or "off"
 
 
 def _jaxlib_has_ynn_flag() -> bool:
@@ -48,3 +53,38 @@ def cpu_cores() -> int:
     return (
         len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     )
+
+
+def compilation_cache_dir() -> str | None:
+    """Where the command line keeps compiled programs: ``$FXT_COMPILATION_CACHE`` (``off``
+    turns the cache off), else ``$XDG_CACHE_HOME/fxt-jax/xla``, else ``~/.cache/fxt-jax/xla``."""
+    chosen = os.environ.get(CACHE_ENV)
+    if chosen is not None:
+        return None if chosen.strip().lower() in ("off", "0", "") else chosen
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(root, "fxt-jax", "xla")
+
+
+def enable_compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache in :func:`compilation_cache_dir` for every
+    program (however quick to compile) and return the folder; None (and no cache) when it is
+    off, cannot be created or written, or the user already set ``jax_compilation_cache_dir``
+    (theirs is kept). A program is looked up by its HLO, flags and versions, so a cached one
+    is the program that would have been compiled."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
+    path = compilation_cache_dir()
+    if path is None:
+        return None
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return None
+    if not os.access(path, os.W_OK | os.X_OK):
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path

@@ -6,8 +6,13 @@ an explicit dtype argument.
 
 import os
 import sys
+import tempfile
 
-import jax
+# the command line keeps compiled programs (fxt_jax.hostconfig.enable_compilation_cache): the
+# suite, and every process it starts, shares one fresh folder instead of the user's cache
+os.environ["FXT_COMPILATION_CACHE"] = tempfile.mkdtemp(prefix="fxt-test-xla-cache-")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")

@@ -111,6 +111,7 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", getattr(args, "dtype", "float64") == "float64")
+    hostconfig.enable_compilation_cache()
     try:
         distributed.join(args)
         args.func(args)
