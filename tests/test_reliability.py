@@ -104,7 +104,7 @@ BAD_FLAGS = [
     (["tune", "--temperature", "0"], "--temperature"),
     (["tune", "--cvar-alpha", "2"], "--cvar-alpha"),
     (["tune", "--seed=-1"], "--seed"),
-    (["tune", "--n", "100000", "--t1", "100"], "memory"),
+    (["tune", "--gradient", "reverse", "--n", "100000", "--t1", "100"], "memory"),
     (["tune", "--out", "t.png"], ".json"),
     (["tune", "--sweep", "1e-3,0.001"], "repeated"),
     (["bound", "--preset", "paper-case1", "--eta0", "nan"], "--eta0"),

@@ -15,9 +15,10 @@ from fxt_jax.cli import main
 from fxt_jax.errors import InputError
 from fxt_jax.options import SimOptions
 from fxt_jax.sampling import Sampling
+from tuning.gradient import gradient_mode, value_and_forward_grad
 from tuning.objective import Objective, aggregate, loss, per_sample
 from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
-from tuning.tuner import TuneConfig, gradient_mode, tune, value_and_forward_grad
+from tuning.tuner import TuneConfig, tune
 
 BASE = presets.get("paper-case1-damped")
 SMALL = Objective(sim=SimOptions(t1=1.0, dt=2e-3))

@@ -23,9 +23,10 @@ from fxt_jax.cli.common import (
     source_label,
 )
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
+from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, Objective
 from tuning.space import TUNABLE
-from tuning.tuner import FORWARD_MAX_SCALARS, GRADIENT_MODES, TuneConfig
+from tuning.tuner import TuneConfig
 
 D = TuneConfig()
 HELP = "gradient-based tuning of psi, ell, b, delta (the main job)"

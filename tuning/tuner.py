@@ -1,15 +1,10 @@
 """The optax loop: gradients of the smooth objective through the scan.
 
-The gradient is taken in forward mode (``jax.jvp`` pushed along each tuned scalar, vmapped:
-no residuals are stored, so memory does not grow with the horizon) when few scalars are
-tuned, and in reverse mode (``jax.value_and_grad`` through the checkpointed scan) when many
-are, or when adversarial states need the gradient with respect to every initial state
-(``TuneConfig.gradient``). Both give the same gradient to rounding.
-
 ``tune`` is the library call behind ``fxt tune``. Each step draws a fresh batch of initial
 states (or reuses a fixed one), takes one Adam step (with global-norm clipping) on the
 unconstrained parameters of ``tuning.space``, prints one line of progress, and writes a
-checkpoint so that an interrupted run resumes where it stopped.
+checkpoint so that an interrupted run resumes where it stopped. The gradient is taken in
+forward or reverse mode (``tuning.gradient``).
 """
 
 from __future__ import annotations
@@ -23,8 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jax.flatten_util import ravel_pytree
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import PartitionSpec
 
 from fxt_jax.batch import run_batch
 from fxt_jax.budget import gradient_bytes, require_memory
@@ -38,11 +32,16 @@ from fxt_jax.simulation import plan_for
 from tuning.checkpoint import fingerprint as _fingerprint
 from tuning.checkpoint import load as _load_checkpoint
 from tuning.checkpoint import save as _save_checkpoint
+from tuning.gradient import (
+    GRADIENT_MODES,
+    batch_mesh,
+    gradient_mode,
+    placed,
+    scalar_count,
+    value_and_gradient,
+)
 from tuning.objective import Objective, loss
 from tuning.space import DEFAULT_TUNE, check_names, from_unconstrained, to_unconstrained
-
-GRADIENT_MODES = ("auto", "forward", "reverse")
-FORWARD_MAX_SCALARS = 16  # forward mode costs one tangent per tuned scalar
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,53 +220,6 @@ def _progress_line(record, steps, batch) -> str:
     )
 
 
-def _scalar_count(z) -> int:
-    return sum(int(np.size(v)) for v in z.values())
-
-
-def batch_mesh(batch: int) -> Mesh:
-    """The devices a training batch of ``batch`` states is split over along the sample axis:
-    as many of this process's devices as divide it evenly (each CPU device is one thread, so
-    2 devices halve a step's time). Under jax.distributed every process tunes the same
-    replicated batch on its first device."""
-    devices = jax.local_devices() if jax.process_count() == 1 else jax.local_devices()[:1]
-    used = max(d for d in range(1, len(devices) + 1) if batch % d == 0)
-    return Mesh(np.asarray(devices[:used]), ("batch",))
-
-
-def _placed(tree, mesh: Mesh, spec: PartitionSpec = PartitionSpec()):
-    """``tree`` on ``mesh`` (replicated by default): the optimiser state, z and the batch keep
-    one placement from step to step, so the gradient compiles once."""
-    return jax.device_put(tree, NamedSharding(mesh, spec))
-
-
-def gradient_mode(cfg: TuneConfig, z) -> str:
-    """``cfg.gradient`` resolved for the unconstrained parameters ``z``: ``"auto"`` is forward
-    mode for at most FORWARD_MAX_SCALARS scalars without adversarial states, else reverse."""
-    if cfg.gradient != "auto":
-        return cfg.gradient
-    few = _scalar_count(z) <= FORWARD_MAX_SCALARS
-    return "forward" if few and not cfg.adversarial else "reverse"
-
-
-def value_and_forward_grad(fun):
-    """``jax.value_and_grad(fun, has_aux=True)`` in forward mode, for a scalar ``fun(z, *args)
-    -> (value, aux)`` of a small pytree z: one ``jax.jvp`` per scalar of z along the unit
-    vectors, vmapped, so the primal runs once and the tangents ride along with it."""
-
-    def wrapped(z, *args):
-        flat, unravel = ravel_pytree(z)
-
-        def push(tangent):
-            return jax.jvp(lambda v: fun(unravel(v), *args), (flat,), (tangent,), has_aux=True)
-
-        value, tangents, aux = jax.vmap(push)(jnp.eye(flat.size, dtype=flat.dtype))
-        first = jax.tree_util.tree_map(lambda a: a[0], (value, aux))
-        return first, unravel(tangents)
-
-    return wrapped
-
-
 def tune(
     base,
     cfg: TuneConfig = TuneConfig(),
@@ -300,9 +252,9 @@ def tune(
     else:  # nothing is stored for a backward pass
         obj = obj.replace(checkpoint="none")
     mesh = batch_mesh(cfg.n + cfg.adversarial)
-    z = _placed(z, mesh)
+    z = placed(z, mesh)
     optimiser = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
-    opt_state = _placed(optimiser.init(z), mesh)
+    opt_state = placed(optimiser.init(z), mesh)
     history, start, stale = [], 0, 0
     best = {"loss": float("inf"), "step": -1, "z": z}
     fingerprint = _fingerprint(base, cfg)
@@ -310,7 +262,7 @@ def tune(
         start, z, opt_state, history, best, stale = _load_checkpoint(
             checkpoint_path, fingerprint, z, opt_state
         )
-        z, opt_state = _placed((z, opt_state), mesh)
+        z, opt_state = placed((z, opt_state), mesh)
         progress(f"resumed from {checkpoint_path} at step {start}")
 
     spec = cfg.scenario
@@ -332,13 +284,8 @@ def tune(
         world = None if w is None else (spec, *w)
         return loss(zz, base, x0s, obj, cfg.keep_damping_ratio, world)
 
-    if mode == "forward":
-        value_and_grad = jax.jit(value_and_forward_grad(objective))
-    else:
-        value_and_grad = jax.jit(
-            jax.value_and_grad(objective, argnums=(0, 1) if cfg.adversarial else 0, has_aux=True)
-        )
-    progress(f"gradient: {mode} mode over {_scalar_count(z)} tuned scalars")
+    value_and_grad = value_and_gradient(objective, mode, with_states=bool(cfg.adversarial))
+    progress(f"gradient: {mode} mode over {scalar_count(z)} tuned scalars")
     adversaries = None
     if cfg.adversarial:
         adversaries = sample_initial_states(
@@ -361,7 +308,7 @@ def tune(
         world = batch_world(
             int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]), len(x0s)
         )
-        x0s = _placed(jnp.asarray(x0s, dtype), mesh, PartitionSpec("batch"))
+        x0s = placed(jnp.asarray(x0s, dtype), mesh, PartitionSpec("batch"))
         (value, (summary, soft)), grads = value_and_grad(z, x0s, world)
         if adversaries is not None:
             grads, g_x = grads
