@@ -10,9 +10,15 @@ the jitted function (compile apart), float64, one trajectory, on this machine's 
 * fxt simulate: ``fxt_jax.simulate`` (RK4 at fixed dt, metrics and stored trajectory).
 * plain RK4 scan: the same vector field (``fxt_jax.closed_loop.vector_field``) in the
   simplest ``lax.scan`` a user would write: flat state, no metrics, no divergence handling.
-* diffrax Tsit5 + PID: ``diffrax.diffeqsolve`` on the same vector field, saved on the grid,
-  rtol from 1e-3 to 1e-10 (atol = rtol / 100). diffrax is optional (``pip install diffrax``);
-  without it that curve is skipped.
+* diffrax Tsit5 + PID, flat: the anchor a user would pick instead (issue 14, target 3):
+  ``diffrax.diffeqsolve`` on the same equations written by hand on one flat state vector
+  (:func:`flat_vector_field`, the two-state fixed-time loop of the one-link arm), saved on
+  the grid, rtol from 1e-3 to 1e-10 (atol = rtol / 100).
+* diffrax Tsit5 + PID, pytree: the same solver on the package's own vector field
+  (``fxt_jax.closed_loop.vector_field``, a LoopState pytree): what the pytree costs.
+
+diffrax is optional (``pip install -e ".[bench]"``); without it those curves are skipped and
+the script says so.
 """
 
 from __future__ import annotations
@@ -73,28 +79,87 @@ def plain_rk4(t1: float, dt: float):
     return jax.jit(run)
 
 
-def diffrax_tsit5(t1: float, rtol: float):
+def flat_vector_field(t, z, p):
+    """The two-state fixed-time loop with the one-link arm (paper eqs. 1, 12-13, 15, 20, 22,
+    52, 21, 54, with the observer damping and step gains of docs/paper-notes.md), written the
+    way a user would for diffrax: one flat vector z = [x1, x2, theta_1 (m), theta_2 (m),
+    Psi_hat (2), phi (2), chi_hat], plain jax.numpy, shared rules."""
+    m = p.centers.shape[0]
+    x, th1, th2 = z[0:2], z[2 : 2 + m], z[2 + m : 2 + 2 * m]
+    psi_hat, phi, chi = z[2 + 2 * m : 4 + 2 * m], z[4 + 2 * m : 6 + 2 * m], z[6 + 2 * m]
+    sig = lambda v, a: jnp.sign(v) * jnp.abs(v) ** a  # noqa: E731
+    tau2, tau3 = 1 + p.b, 1 + 2 * p.b
+    eta, c = p.beta * (2 - p.b), 2.0 ** (3 * p.beta - 2)
+    w2 = 2 * p.width**2
+    phi1 = jax.nn.softmax(-((x[0] - p.centers) ** 2) / w2)
+    phi2 = jax.nn.softmax(-((x[0] - p.centers) ** 2 + (x[1] - p.centers) ** 2) / w2)
+    tp1, tp2 = th1 @ phi1, th2 @ phi2
+    v1 = x[0]
+    gain = p.ell * chi + p.psi
+    sigma2 = (
+        -p.kappa[0]
+        * (sig(v1, tau2) * (gain + 1) + sig(v1, 2 - tau2) / 4 + c * sig(v1, eta + tau2 - 2))
+        - tp1
+        - psi_hat[0]
+    )
+    v2 = sig(x[1], 1 / tau2) - sig(sigma2, 1 / tau2)
+    u = (
+        -p.kappa[1] * (sig(v2, tau3) * gain + sig(v2, 2 - tau3) / 4 + c * sig(v2, eta + tau3 - 2))
+        - tp2
+        - psi_hat[1]
+    )
+    k = p.plant_constants
+    dx = jnp.stack(
+        [
+            x[1] + 0.1 * jnp.cos(x[0]) * jnp.sin(x[1]),
+            (u - k["M"] * x[1] - k["m"] * k["g"] * k["L"] * jnp.sin(x[0])) / k["N"]
+            + jnp.sin(0.01 * t),
+        ]
+    )
+    dth1 = sig(v1, 2 - tau2) * phi1 - p.gamma[0] * th1
+    dth2 = sig(v2, 2 - tau3) * phi2 - p.gamma[1] * th2
+    e = x - phi
+    dphi = jnp.stack([x[1], u]) + jnp.stack([tp1, tp2]) + psi_hat + p.observer_damping * e
+    dchi = p.ell * (v1**2 + v2**2) - p.mu * p.psi * chi
+    return jnp.concatenate([dx, dth1, dth2, p.delta * e, dphi, dchi[None]])
+
+
+def diffrax_tsit5(t1: float, rtol: float, flat: bool):
+    """x on the grid from diffrax Tsit5 + PID on the flat or the pytree vector field."""
     import diffrax
 
     ts = jnp.arange(round(t1 / GRID) + 1) * GRID
 
     def run(p):
         p = cast_params(p, jnp.float64)
+        y0 = initial_state(p, jnp.float64)
+        if flat:
+            y0 = jnp.concatenate([y0.x, *y0.theta_hat, y0.psi_hat, y0.phi, y0.chi_hat[None]])
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(vector_field),
+            diffrax.ODETerm(flat_vector_field if flat else vector_field),
             diffrax.Tsit5(),
             0.0,
             t1,
             None,
-            initial_state(p, jnp.float64),
+            y0,
             args=p,
             saveat=diffrax.SaveAt(ts=ts),
             stepsize_controller=diffrax.PIDController(rtol=rtol, atol=rtol / 100),
             max_steps=200_000,
         )
-        return sol.ys.x, sol.stats["num_steps"]
+        return (sol.ys[:, :2] if flat else sol.ys.x), sol.stats["num_steps"]
 
     return jax.jit(run)
+
+
+def require_flat_anchor(p) -> None:
+    """The hand-written flat vector field covers one case only; refuse any other plainly."""
+    ok = p.plant == "one-link-arm" and p.n == 2 and p.rules == "shared"
+    if not (ok and p.controller == "fixed-time"):
+        sys.exit(
+            f"work_precision: the flat diffrax anchor is written for the two-state fixed-time loop "
+            f"of the one-link arm with shared rules; {p.plant}/{p.controller}/{p.rules} is not it"
+        )
 
 
 def main() -> None:
@@ -155,10 +220,15 @@ def main() -> None:
         have_diffrax = False
         print("  diffrax not installed: its curve is skipped")
     if have_diffrax:
-        for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10):
-            run = diffrax_tsit5(args.t1, rtol)
-            x, steps = run(p)
-            add("diffrax Tsit5 PID", f"rtol={rtol:g}", x, median_time(run, p, args.repeats), steps)
+        require_flat_anchor(p)
+        for flat, method in (
+            (True, "diffrax Tsit5 PID, flat"),
+            (False, "diffrax Tsit5 PID, pytree"),
+        ):
+            for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10):
+                run = diffrax_tsit5(args.t1, rtol, flat)
+                x, steps = run(p)
+                add(method, f"rtol={rtol:g}", x, median_time(run, p, args.repeats), steps)
     rows = [
         [r["method"], r["setting"], f"{r['error']:.2e}", f"{r['ms']:.2f}", r["steps"]]
         for r in records
