@@ -6,7 +6,8 @@ paper-case1-damped over [-3, 3]^2, 10 s, float64, RK4. On a subset of states it 
 reference step dt = 1e-3 (the sample rule, what ``fxt montecarlo`` does by default), a
 refinement dt = 5e-4 (how much the reference itself moves), and larger steps with the
 settling time read at the sample or at the interpolated band crossing (``--settle
-crossing``): statuses identical or not, how many settled samples move by more than 2 ms,
+crossing``): statuses identical or not (and how many differ from the refinement's, so a
+sample that the reference itself has not resolved is seen as such), how many settled samples move by more than 2 ms,
 p99 and max of the move, and wall time. Then, unless ``--full 0``, the end-to-end library
 call for 10^5 states at the largest step whose statuses were identical, beside the default.
 """
@@ -48,10 +49,12 @@ def main(argv=None) -> int:
     x0s = sample_initial_states(Sampling("box", 3.0), 2, args.subset, seed=0)
     ref = run_batch(p, x0s, SimOptions(t1=10.0, dt=1e-3))
     settled = ref["status"] == 0
-    rows = [["1e-3 (reference)", "sample", "-", "-", "-", "-", f"{ref['seconds']:.1f}"]]
+    rows = [["1e-3 (reference)", "sample", "-", "-", "-", "-", "-", f"{ref['seconds']:.1f}"]]
     records = [{"dt": 1e-3, "settle": "sample", "seconds": ref["seconds"]}]
+    refined = None  # the statuses at dt = 5e-4, the first candidate
     for dt, settle in CANDIDATES:
         r = run_batch(p, x0s, SimOptions(t1=10.0, dt=dt, settle=settle))
+        refined = r["status"] if refined is None else refined
         same = bool(np.array_equal(r["status"], ref["status"]))
         move = np.abs(r["settling_time"] - ref["settling_time"])[settled & (r["status"] == 0)]
         rec = {
@@ -59,6 +62,8 @@ def main(argv=None) -> int:
             "settle": settle,
             "statuses_identical": same,
             "status_changes": int(np.sum(r["status"] != ref["status"])),
+            "changed_samples": np.flatnonzero(r["status"] != ref["status"]).tolist(),
+            "status_changes_vs_5e-4": int(np.sum(r["status"] != refined)),
             "settled": int(settled.sum()),
             "moved_over_2ms": int(np.sum(move > 2e-3)),
             "p99_move_ms": float(np.quantile(move, 0.99) * 1e3),
@@ -71,6 +76,7 @@ def main(argv=None) -> int:
                 f"{dt:g}",
                 settle,
                 "yes" if same else f"no ({rec['status_changes']})",
+                rec["status_changes_vs_5e-4"],
                 f"{rec['moved_over_2ms']}/{rec['settled']}",
                 f"{rec['p99_move_ms']:.2f}",
                 f"{rec['max_move_ms']:.1f}",
@@ -81,7 +87,16 @@ def main(argv=None) -> int:
     print(
         table(
             rows,
-            ["dt", "settle", "statuses same", "moved > 2 ms", "p99 ms", "max ms", "seconds"],
+            [
+                "dt",
+                "settle",
+                "statuses same",
+                "differ from 5e-4",
+                "moved > 2 ms",
+                "p99 ms",
+                "max ms",
+                "seconds",
+            ],
         )
     )
     full = {}
