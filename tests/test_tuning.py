@@ -182,13 +182,15 @@ import json, jax
 jax.config.update("jax_enable_x64", True)
 from test_tuning import BASE, CFG
 from tuning.tuner import tune
+from fxt_jax.simulation import TRACE_COUNT
 assert len(jax.devices()) == 2
-out = tune(BASE, CFG.replace(steps=2), progress=lambda s: None)
-print(json.dumps({"loss": [h["loss"] for h in out["history"]], "psi": float(out["params"].psi)}))
+out = tune(BASE, CFG.replace(steps=3), progress=lambda s: None)
+print(json.dumps({"loss": [h["loss"] for h in out["history"]], "psi": float(out["params"].psi),
+                  "traces": TRACE_COUNT["rollout"]}))
 """
 
 
-def test_tune_batch_split_over_two_devices_takes_the_same_steps():
+def test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
     done = subprocess.run(
@@ -196,9 +198,11 @@ def test_tune_batch_split_over_two_devices_takes_the_same_steps():
     )
     assert done.returncode == 0, done.stderr
     two = json.loads(done.stdout.strip().splitlines()[-1])
-    one = tune(BASE, CFG.replace(steps=2), progress=lambda s: None)
+    one = tune(BASE, CFG.replace(steps=3), progress=lambda s: None)
     np.testing.assert_allclose(two["loss"], [h["loss"] for h in one["history"]], rtol=1e-10)
     assert two["psi"] == pytest.approx(float(one["params"].psi), rel=1e-10)
+    # z and the optimiser state keep one placement: the gradient is traced once, not per step
+    assert two["traces"] == 1
 
 
 def test_resume_continues_where_it_stopped(tmp_path):
