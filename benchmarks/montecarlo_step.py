@@ -83,6 +83,8 @@ def main(argv=None) -> int:
                 f"{r['seconds']:.1f}",
             ]
         )
+    rows[0][3] = records[1]["status_changes"]  # the reference against the refinement
+    rows[1][3] = "-"
     print(f"subset: {args.subset} states in [-3, 3]^2, 10 s, float64; moves against dt = 1e-3")
     print(
         table(

@@ -5,7 +5,8 @@ processes joined by jax.distributed (issue 14, item 5: the scaling story, measur
 
 Each configuration runs the command a user types, ``fxt montecarlo --preset
 paper-case1-damped --box 0.5 --n N --t1 T`` (float64, RK4 at dt = 1e-3; in [-0.5, 0.5]^2
-every sample settles, so every requested sample-step is simulated), in fresh processes:
+no sample diverges, so every requested sample-step is simulated; the script stops if one
+does), in fresh processes:
 
 * 1 process, 1 device: ``XLA_FLAGS=--xla_force_host_platform_device_count=1``;
 * 1 process, 2 devices: the CLI's own default on this 2-core machine (one device a core);
@@ -116,6 +117,10 @@ def main() -> int:
             run = json.load(f)["fixed-time"]
         steps_per_s = float(run["trajectory_steps_per_second"])
         settled = int(run["counts"]["settled"])
+        if int(run["counts"]["diverged"]):
+            sys.exit(
+                f"scaling: {run['counts']['diverged']} samples diverged; throughput would be wrong"
+            )
         records.append(
             {
                 "configuration": name,
@@ -124,6 +129,7 @@ def main() -> int:
                 "steps_per_s": steps_per_s,
                 "per_device": steps_per_s / devices,
                 "settled": settled,
+                "diverged": 0,
             }
         )
         print(f"  {name:28s} {run['seconds']:.2f} s  {steps_per_s:.3g} steps/s", flush=True)

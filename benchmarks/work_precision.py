@@ -111,9 +111,9 @@ def flat_vector_field(t, z, p):
     k = p.plant_constants
     dx = jnp.stack(
         [
-            x[1] + 0.1 * jnp.cos(x[0]) * jnp.sin(x[1]),
+            x[1] + k["d1_amp"] * jnp.cos(x[0]) * jnp.sin(x[1]),
             (u - k["M"] * x[1] - k["m"] * k["g"] * k["L"] * jnp.sin(x[0])) / k["N"]
-            + jnp.sin(0.01 * t),
+            + k["d2_amp"] * jnp.sin(k["d2_omega"] * t),
         ]
     )
     dth1 = sig(v1, 2 - tau2) * phi1 - p.gamma[0] * th1
@@ -152,14 +152,11 @@ def diffrax_tsit5(t1: float, rtol: float, flat: bool):
     return jax.jit(run)
 
 
-def require_flat_anchor(p) -> None:
-    """The hand-written flat vector field covers one case only; refuse any other plainly."""
+def flat_anchor_covers(p) -> bool:
+    """The hand-written flat vector field covers one case only: the two-state fixed-time
+    loop of the one-link arm with shared rules."""
     ok = p.plant == "one-link-arm" and p.n == 2 and p.rules == "shared"
-    if not (ok and p.controller == "fixed-time"):
-        sys.exit(
-            f"work_precision: the flat diffrax anchor is written for the two-state fixed-time loop "
-            f"of the one-link arm with shared rules; {p.plant}/{p.controller}/{p.rules} is not it"
-        )
+    return ok and p.controller == "fixed-time"
 
 
 def main() -> None:
@@ -219,12 +216,15 @@ def main() -> None:
     except ImportError:
         have_diffrax = False
         print("  diffrax not installed: its curve is skipped")
+    anchors = [(False, "diffrax Tsit5 PID, pytree")]
+    if flat_anchor_covers(p):
+        anchors.insert(0, (True, "diffrax Tsit5 PID, flat"))
+    elif have_diffrax:
+        print(
+            f"  the flat anchor covers the one-link arm's fixed-time loop only: skipped for {args.preset}"
+        )
     if have_diffrax:
-        require_flat_anchor(p)
-        for flat, method in (
-            (True, "diffrax Tsit5 PID, flat"),
-            (False, "diffrax Tsit5 PID, pytree"),
-        ):
+        for flat, method in anchors:
             for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10):
                 run = diffrax_tsit5(args.t1, rtol, flat)
                 x, steps = run(p)

@@ -60,17 +60,19 @@ def compilation_cache_dir() -> str | None:
     turns the cache off), else ``$XDG_CACHE_HOME/fxt-jax/xla``, else ``~/.cache/fxt-jax/xla``."""
     chosen = os.environ.get(CACHE_ENV)
     if chosen is not None:
-        return None if chosen.strip().lower() in ("off", "0", "") else chosen
+        return None if chosen.strip().lower() in ("off", "0", "") else os.path.expanduser(chosen)
     root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(root, "fxt-jax", "xla")
 
 
 def enable_compilation_cache() -> str | None:
     """Turn on JAX's persistent compilation cache in :func:`compilation_cache_dir` for every
-    program (however quick to compile) and return the folder; None (and no cache) when it is
-    off, cannot be created or written, or the user already set ``jax_compilation_cache_dir``
-    (theirs is kept). A program is looked up by its HLO, flags and versions, so a cached one
-    is the program that would have been compiled."""
+    program (however quick to compile) and return the folder: the user's own folder when
+    ``jax_compilation_cache_dir`` is already set (it is kept), None (and no cache) when the
+    cache is off or its folder cannot be created or written. A program is looked up by its
+    HLO, flags and versions, so a cached one is the program that would have been compiled.
+    The folder is not capped (JAX's cap needs the ``filelock`` package, not a dependency
+    here): it grows with every new program and can be deleted at any time."""
     import jax
 
     if jax.config.jax_compilation_cache_dir:

@@ -48,13 +48,9 @@ def _sig_jvp(primals, tangents):
     dx, da = tangents
     log_ax = _safe_log_abs(x)
     nonzero = x != 0
-    magnitude = jnp.exp(a * log_ax)
-    value = jnp.where(nonzero, jnp.sign(x) * magnitude, jnp.zeros_like(x))
+    value = jnp.where(nonzero, jnp.sign(x) * jnp.exp(a * log_ax), jnp.zeros_like(x))
     at_zero = jnp.where(a == 1, jnp.ones_like(value), jnp.zeros_like(value))
-    # a |x|^(a-1) = a |x|^a / |x|: one division instead of a second exp (double where: |x|
-    # is only divided by where it is non-zero)
-    safe_ax = jnp.where(nonzero, jnp.abs(x), jnp.ones_like(x))
-    dvalue_dx = jnp.where(nonzero, a * magnitude / safe_ax, at_zero)
+    dvalue_dx = jnp.where(nonzero, a * jnp.exp((a - 1) * log_ax), at_zero)
     dvalue_da = value * log_ax
     return value, dvalue_dx * dx + dvalue_da * da
 

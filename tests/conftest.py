@@ -4,13 +4,17 @@ x64 is set once here, never flipped inside a test; float32 runs go through a sub
 an explicit dtype argument.
 """
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 
 # the command line keeps compiled programs (fxt_jax.hostconfig.enable_compilation_cache): the
 # suite, and every process it starts, shares one fresh folder instead of the user's cache
-os.environ["FXT_COMPILATION_CACHE"] = tempfile.mkdtemp(prefix="fxt-test-xla-cache-")
+_CACHE = tempfile.mkdtemp(prefix="fxt-test-xla-cache-")
+os.environ["FXT_COMPILATION_CACHE"] = _CACHE
+atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 import jax  # noqa: E402
 

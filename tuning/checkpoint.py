@@ -21,11 +21,13 @@ from fxt_jax.outputs import is_writer
 def fingerprint(base, cfg) -> dict:
     """What a checkpoint must have been written for to be resumed: the start and every setting
     of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
-    held-out check, which comes after the loop)."""
+    held-out check, which comes after the loop, nor the gradient mode, which gives the same
+    gradient to rounding)."""
     from fxt_jax.outputs import finite_or_none
     from fxt_jax.schema import to_dict
 
-    loop = {k: v for k, v in cfg.record().items() if k not in ("steps", "holdout_n", "holdout")}
+    skip = ("steps", "holdout_n", "holdout", "gradient")
+    loop = {k: v for k, v in cfg.record().items() if k not in skip}
     return json.loads(json.dumps(finite_or_none({"start": to_dict(base), "config": loop})))
 
 

@@ -236,7 +236,7 @@ def tune(
 
     Returns:
       {"params": ParamSet, "history": [per-step dicts], "before"/"after": exact held-out
-       metrics, "holdout": the held-out states, "holdout_results", "best_step", "config"}.
+       metrics, "holdout": the held-out states, "holdout_results", "best_step", "config", "gradient_mode"}.
     """
     obj = cfg.objective
     dtype = jnp.dtype(obj.sim.resolved_dtype)
@@ -244,10 +244,11 @@ def tune(
     mode = gradient_mode(cfg, z)
     if mode == "reverse":
         require_memory(
-            gradient_bytes(cfg.n, obj.sim.n_steps, base.n),
+            gradient_bytes(cfg.n + cfg.adversarial, obj.sim.n_steps, base.n),
             "TuneConfig.n",
             cfg.n,
-            "a smaller batch, a shorter training horizon or a larger dt",
+            "a smaller batch, a shorter training horizon, a larger dt"
+            + ("" if cfg.adversarial else " or --gradient forward (nothing stored per step)"),
         )
     else:  # nothing is stored for a backward pass
         obj = obj.replace(checkpoint="none")
@@ -367,6 +368,7 @@ def tune(
         "holdout_results": runs,
         "best_step": best["step"],
         "config": cfg.record(),
+        "gradient_mode": mode,
     }
 
 
@@ -380,6 +382,7 @@ def provenance(result: dict, origin: str, changes: dict | None = None) -> dict:
         "start": origin,
         **(changes or {"overrides": [], "plant_files": []}),
         "config": cfg,
+        "gradient_mode": result["gradient_mode"],
         "best_step": result["best_step"] + 1,
         "steps_run": len(result["history"]),
         "training_seconds": round(sum(h["seconds"] for h in result["history"]), 1),
