@@ -88,6 +88,9 @@ def main() -> int:
             ["run", "wall s", "training s", "settled", "worst s", "median effort"],
         )
     )
+    for r in records:
+        verdict = "met" if r["time_met"] and r["quality_met"] else "MISSED"
+        print(f"{r['run']}: target (<= {TARGET['seconds']:g} s and the quality bar) {verdict}")
     write_json(args.json, {"benchmark": "tune_wall", "target": TARGET, "records": records})
     return 0 if all(r["quality_met"] for r in records) else 1
 

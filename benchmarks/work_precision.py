@@ -18,7 +18,7 @@ the jitted function (compile apart), float64, one trajectory, on this machine's 
   (``fxt_jax.closed_loop.vector_field``, a LoopState pytree): what the pytree costs.
 
 diffrax is optional (``pip install -e ".[bench]"``); without it those curves are skipped and
-the script says so.
+the script says so and exits 1.
 """
 
 from __future__ import annotations
@@ -159,7 +159,7 @@ def flat_anchor_covers(p) -> bool:
     return ok and p.controller == "fixed-time"
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -256,6 +256,10 @@ def main() -> None:
         },
     )
     plot(records, args.plot)
+    if not have_diffrax or not flat_anchor_covers(p):
+        print("work_precision: the flat diffrax anchor was not run, so target 3 is not compared")
+        return 1
+    return 0
 
 
 def plot(records, path):
@@ -281,4 +285,4 @@ def plot(records, path):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
