@@ -2,7 +2,7 @@
 
 Importing this module prepares a benchmark process the way the command line prepares its own:
 the repository root and tests/ (for the independent ``reference`` implementation) on the
-path, this package's XLA flags (``fxt_jax.hostconfig``; set any device count or affinity
+path, this package's XLA flags (``fxt_jax.io.hostconfig``; set any device count or affinity
 before importing), and float64 enabled. JAX's backend is not started here.
 """
 
@@ -16,7 +16,7 @@ import sys
 _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.join(_HERE, ".."), os.path.join(_HERE, "..", "tests")]
 
-from fxt_jax import hostconfig  # noqa: E402
+from fxt_jax.io import hostconfig
 
 hostconfig.configure()
 import jax  # noqa: E402
@@ -24,7 +24,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 # the README's headline tuned set, shipped as the preset tuned-case1 (with its provenance)
-TUNED_PRESET = os.path.join(_HERE, "..", "fxt_jax", "data", "tuned-case1.json")
+TUNED_PRESET = os.path.join(_HERE, "..", "fxt_jax", "params", "data", "tuned-case1.json")
 
 
 def machine() -> dict:

@@ -23,15 +23,15 @@ from common import table, write_json  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.batch import run_batch  # noqa: E402
-from fxt_jax.falsify import FalsifyConfig, exact_score, falsify  # noqa: E402
-from fxt_jax.metrics import Status  # noqa: E402
-from fxt_jax.montecarlo import montecarlo  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.region import region  # noqa: E402
-from fxt_jax.sampling import Sampling  # noqa: E402
-from fxt_jax.scenario import ScenarioSpec  # noqa: E402
+from fxt_jax.params import presets
+from fxt_jax.analysis.batch import run_batch  # noqa: E402
+from fxt_jax.search.falsify import FalsifyConfig, exact_score, falsify  # noqa: E402
+from fxt_jax.sim.metrics import Status  # noqa: E402
+from fxt_jax.analysis.montecarlo import montecarlo  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.search.region import region  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling  # noqa: E402
+from fxt_jax.sim.scenario import ScenarioSpec  # noqa: E402
 
 TEN = SimOptions(t1=10.0, dt=1e-3)
 
@@ -54,25 +54,25 @@ def main() -> None:
     grid, t_grid = timed(
         lambda: montecarlo(tuned, Sampling("grid", 3.0, per_axis=101), options=TEN)
     )
-    g = grid["fixed-time"]["summary"]
+    g = grid.runs["fixed-time"].summary
     rows.append(["1 grid 101x101", 10201, f"{g['settling_time']['max']:.3f}", f"{t_grid:.0f}"])
     fal, t_fal = timed(
         lambda: falsify(tuned, FalsifyConfig(region=Sampling("box", 3.0), budget=2000))
     )
     rows.append(
-        ["1 falsify", fal["evaluations"], f"{fal['worst']['settling_time']:.3f}", f"{t_fal:.0f}"]
+        ["1 falsify", fal.evaluations, f"{fal.worst['settling_time']:.3f}", f"{t_fal:.0f}"]
     )
     rows.append(
-        ["1 random, same budget", 2000, f"{fal['random_baseline']['settling_time']:.3f}", "-"]
+        ["1 random, same budget", 2000, f"{fal.random_baseline['settling_time']:.3f}", "-"]
     )
     record["grid_vs_falsifier"] = {
         "grid_worst": g["settling_time"]["max"],
         "grid_runs": 10201,
         "grid_seconds": t_grid,
-        "falsifier": fal["worst"],
-        "falsifier_evaluations": fal["evaluations"],
+        "falsifier": fal.worst,
+        "falsifier_evaluations": fal.evaluations,
         "falsifier_seconds": t_fal,
-        "random_baseline": fal["random_baseline"],
+        "random_baseline": fal.random_baseline,
     }
 
     spec = ScenarioSpec("plant-constants", {k: {"scale": [0.7, 1.3]} for k in ("m", "L", "M")})
@@ -81,8 +81,8 @@ def main() -> None:
             tuned, Sampling("box", 3.0), count=10_000, seed=7, options=TEN, scenario=spec
         )
     )
-    r = rnd["fixed-time"]["results"]
-    worst_random = float(np.max(exact_score(r["status"], r["settling_time"], r["t_fail"], TEN.t1)))
+    r = rnd.runs["fixed-time"].result.summary
+    worst_random = float(np.max(exact_score(r.status, r.settling_time, r.t_fail, TEN.t1)))
     rows.append(["2 random 10^4 (x0, draw)", 10_000, f"{worst_random:.3f}", f"{t_rnd:.0f}"])
     fs, t_fs = timed(
         lambda: falsify(
@@ -92,16 +92,16 @@ def main() -> None:
     rows.append(
         [
             "2 falsify (x0 and draw)",
-            fs["evaluations"],
-            f"{fs['worst']['settling_time']:.3f}",
+            fs.evaluations,
+            f"{fs.worst['settling_time']:.3f}",
             f"{t_fs:.0f}",
         ]
     )
     record["scenario"] = {
         "random_worst": worst_random,
         "random_runs": 10_000,
-        "falsifier": fs["worst"],
-        "falsifier_evaluations": fs["evaluations"],
+        "falsifier": fs.worst,
+        "falsifier_evaluations": fs.evaluations,
     }
 
     paper = presets.get("paper-case1-damped")
@@ -109,7 +109,7 @@ def main() -> None:
     angles = np.linspace(0, 2 * np.pi, 180, endpoint=False)
     x0s = np.array([[r * np.cos(a), r * np.sin(a)] for r in radii for a in angles])
     scan, t_scan = timed(lambda: run_batch(paper, x0s, TEN))
-    failed = scan["status"] != Status.SETTLED
+    failed = scan.summary.status != Status.SETTLED
     scan_radius = float(np.min(np.linalg.norm(x0s[failed], axis=1))) if failed.any() else None
     rows.append(
         ["3 polar scan: smallest failing ||x0||", len(x0s), f"{scan_radius:.3f}", f"{t_scan:.0f}"]
@@ -120,8 +120,8 @@ def main() -> None:
     rows.append(
         [
             "3 fxt region: radius / failure found",
-            reg["evaluations"],
-            f"{reg['radius']:.3f} / {reg['counterexample_norm']:.3f}",
+            reg.evaluations,
+            f"{reg.radius:.3f} / {reg.counterexample_norm:.3f}",
             f"{t_reg:.0f}",
         ]
     )
@@ -129,11 +129,11 @@ def main() -> None:
         "scan_smallest_failing_norm": scan_radius,
         "scan_runs": len(x0s),
         "scan_seconds": t_scan,
-        "region_radius": reg["radius"],
-        "region_counterexample_norm": reg["counterexample_norm"],
-        "region_evaluations": reg["evaluations"],
+        "region_radius": reg.radius,
+        "region_counterexample_norm": reg.counterexample_norm,
+        "region_evaluations": reg.evaluations,
         "region_seconds": t_reg,
-        "statement": reg["statement"],
+        "statement": reg.statement,
     }
     print(table(rows, ["what", "trajectories", "worst settling [s] / radius", "seconds"]))
     write_json(args.json, record)

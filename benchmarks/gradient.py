@@ -39,9 +39,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fxt_jax import presets, simulate  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
-from fxt_jax.simulation import CHECKPOINTS  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.sim.engine import CHECKPOINTS  # noqa: E402
 from tuning.objective import Objective, loss  # noqa: E402
 from tuning.space import DEFAULT_TUNE, to_unconstrained  # noqa: E402
 from tuning.gradient import value_and_forward_grad  # noqa: E402

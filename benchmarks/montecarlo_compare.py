@@ -35,21 +35,21 @@ from common import table, write_json  # noqa: E402
 CHILD = r"""
 import json, os, sys, time
 sys.path.insert(0, os.path.join(os.getcwd(), "tests"))
-from fxt_jax import hostconfig
+from fxt_jax.io import hostconfig
 hostconfig.configure()
 import jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
-from fxt_jax import presets, schema
-from fxt_jax.batch import run_batch
-from fxt_jax.closed_loop import initial_state, vector_field
-from fxt_jax.metrics import Status
-from fxt_jax.options import SimOptions
-from fxt_jax.params import cast_params
-from fxt_jax.sampling import Sampling, sample_initial_states
-
+from fxt_jax.params import presets
+from fxt_jax.params import schema
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.sim.loop import initial_state, vector_field
+from fxt_jax.sim.metrics import Status
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.params.paramset import cast_params
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 mode, count, dtype_name = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 T1, DT, EPS = 10.0, 1e-3, 0.02
 p = presets.get("paper-case1-damped")

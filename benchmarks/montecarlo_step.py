@@ -24,11 +24,11 @@ from common import table, write_json  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.batch import run_batch  # noqa: E402
-from fxt_jax.montecarlo import montecarlo  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.params import presets
+from fxt_jax.analysis.batch import run_batch  # noqa: E402
+from fxt_jax.analysis.montecarlo import montecarlo  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
 
 CANDIDATES = [
     (5e-4, "sample"),

@@ -23,15 +23,15 @@ from common import table, write_json  # noqa: E402
 
 CHILD = r"""
 import json, sys, time
-from fxt_jax import hostconfig
+from fxt_jax.io import hostconfig
 hostconfig.configure()
 import jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
-from fxt_jax import presets
-from fxt_jax.batch import run_batch
-from fxt_jax.options import SimOptions
-from fxt_jax.sampling import Sampling, sample_initial_states
+from fxt_jax.params import presets
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 count, t1, dtype, chunk = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3], int(sys.argv[4])
 p = presets.get("paper-case1-damped")
 x0s = sample_initial_states(Sampling("box", 3.0), 2, count, 0)

@@ -16,10 +16,10 @@ import sys
 sys.path.insert(0, os.path.dirname(__file__))
 from common import table, write_json  # noqa: E402
 
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.montecarlo import montecarlo  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.sampling import Sampling  # noqa: E402
+from fxt_jax.params import presets
+from fxt_jax.analysis.montecarlo import montecarlo  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling  # noqa: E402
 
 # (preset, documented box R: every held-out state in [-R, R]^n settles)
 ROWS = (

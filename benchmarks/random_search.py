@@ -29,11 +29,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fxt_jax import load_json, presets  # noqa: E402
-from fxt_jax.batch import run_batch  # noqa: E402
-from fxt_jax.metrics import Status  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
-from fxt_jax.simulation import rollout  # noqa: E402
+from fxt_jax.analysis.batch import run_batch  # noqa: E402
+from fxt_jax.sim.metrics import Status  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.sim.engine import rollout  # noqa: E402
 from tuning.space import assign  # noqa: E402
 from tuning.tuner import exact_metrics  # noqa: E402
 

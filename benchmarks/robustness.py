@@ -18,11 +18,14 @@ import sys
 sys.path.insert(0, os.path.dirname(__file__))
 from common import table, write_json  # noqa: E402
 
-from fxt_jax import plotting, presets  # noqa: E402
-from fxt_jax.montecarlo import montecarlo  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.sampling import Sampling  # noqa: E402
-from fxt_jax.scenario import ScenarioSpec  # noqa: E402
+from fxt_jax.io.files import save_figure  # noqa: E402
+from matplotlib.figure import Figure
+
+from fxt_jax.params import presets
+from fxt_jax.analysis.montecarlo import montecarlo  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling  # noqa: E402
+from fxt_jax.sim.scenario import ScenarioSpec  # noqa: E402
 
 SETS = {
     "nominal-tuned (tuned-case1)": "tuned-case1",
@@ -106,7 +109,7 @@ def main() -> None:
             ]
     print(table(rows, ["set", "knob", "strength", "settled", "diverged", "worst settled [s]"]))
     write_json(args.json, {"n": args.n, "t1": options.t1, "dt": options.dt, "results": results})
-    fig = plotting.Figure(figsize=(15, 6))
+    fig = Figure(figsize=(15, 6))
     axes = fig.subplots(2, 3).ravel()
     for ax, knob in zip(axes, KNOBS):
         for label in SETS:
@@ -127,7 +130,7 @@ def main() -> None:
         f"settled fraction against knob strength, {args.n} states in [-3, 3]^2, one draw each"
     )
     fig.tight_layout()
-    plotting.save(fig, args.figure)
+    save_figure(fig, args.figure)
     print(f"wrote {args.figure}")
 
 

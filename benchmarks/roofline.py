@@ -37,12 +37,12 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.batch import run_batch  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.params import cast_params  # noqa: E402
-from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
-from fxt_jax.simulation import Plan, clock, engine  # noqa: E402
+from fxt_jax.params import presets
+from fxt_jax.analysis.batch import run_batch  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.params.paramset import cast_params  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.sim.engine import Plan, clock, engine  # noqa: E402
 
 HLO_KINDS = {
     "exponential": "exp",

@@ -19,10 +19,10 @@ from common import write_json  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.batch import run_batch  # noqa: E402
-from fxt_jax.metrics import Status  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
+from fxt_jax.params import presets
+from fxt_jax.analysis.batch import run_batch  # noqa: E402
+from fxt_jax.sim.metrics import Status  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
 
 
 def log_ball(count, r_max, seed):

@@ -23,9 +23,9 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import reference  # noqa: E402
-from fxt_jax import schema  # noqa: E402
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.simulation import simulate  # noqa: E402
+from fxt_jax.params import schema
+from fxt_jax.params import presets
+from fxt_jax.sim.engine import simulate  # noqa: E402
 
 
 def main() -> None:

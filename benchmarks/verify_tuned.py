@@ -22,11 +22,11 @@ import numpy as np  # noqa: E402
 
 import reference  # noqa: E402
 from fxt_jax import load_json  # noqa: E402
-from fxt_jax import schema  # noqa: E402
-from fxt_jax.batch import run_batch  # noqa: E402
-from fxt_jax.metrics import STATUS_NAMES  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.sampling import Sampling, sample_initial_states  # noqa: E402
+from fxt_jax.params import schema
+from fxt_jax.analysis.batch import run_batch  # noqa: E402
+from fxt_jax.sim.metrics import STATUS_NAMES  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
 
 
 def main() -> None:

@@ -37,11 +37,11 @@ import numpy as np  # noqa: E402
 from jax.flatten_util import ravel_pytree  # noqa: E402
 
 import reference  # noqa: E402
-from fxt_jax import schema  # noqa: E402
-from fxt_jax import presets  # noqa: E402
-from fxt_jax.closed_loop import initial_state, vector_field  # noqa: E402
-from fxt_jax.params import cast_params  # noqa: E402
-from fxt_jax.simulation import simulate  # noqa: E402
+from fxt_jax.params import schema
+from fxt_jax.params import presets
+from fxt_jax.sim.loop import initial_state, vector_field  # noqa: E402
+from fxt_jax.params.paramset import cast_params  # noqa: E402
+from fxt_jax.sim.engine import simulate  # noqa: E402
 
 GRID = 1e-2
 

@@ -1,24 +1,25 @@
 """fxt-jax: the adaptive fuzzy fixed-time control of the seed paper as a pure, jitted,
 differentiable JAX closed loop.
 
-Library calls (one per CLI command)::
+One library call per command (``import fxt_jax`` imports no plotting library)::
 
     import fxt_jax
     p = fxt_jax.presets.get("paper-case1-damped")
-    traj = fxt_jax.simulate(p, t1=20.0, dt=1e-3)                  # fxt simulate
-    fxt_jax.metrics.summary_to_dict(traj.summary)
-    r = fxt_jax.rollout(p, fxt_jax.SimOptions(t1=10.0))           # the one engine: metrics only
+    traj = fxt_jax.simulate(p, t1=20.0, dt=1e-3)                         # fxt simulate
+    r = fxt_jax.rollout(p, fxt_jax.SimOptions(t1=10.0))                  # the one engine
     mc = fxt_jax.montecarlo(p, fxt_jax.Sampling("box", 3.0), count=1000)  # fxt montecarlo
-    fxt_jax.bound(p)                                             # fxt bound
-    fxt_jax.reproduce("out/reproduce")                           # fxt reproduce
+    w = fxt_jax.falsify(p, fxt_jax.FalsifyConfig(budget=400))            # fxt falsify
+    c = fxt_jax.region(p, r_max=5.0)                                     # fxt region
+    t = fxt_jax.compare({"a": p, "b": fxt_jax.presets.get("tuned-case1")})  # fxt compare
+    fxt_jax.bound(p)                                                     # fxt bound
+    fxt_jax.reproduce("out/reproduce")                                   # fxt reproduce
 
-A plant of your own (``fxt_jax.Plant``, docs/user-plant.py)::
+Tuning (``fxt tune``) is the separate package ``tuning`` (``tuning.tune``), built on this one.
 
-    fxt_jax.register_plant(fxt_jax.Plant(name="my-plant", n=2, constants={}, drift=f))
-    d = {**fxt_jax.presets.as_dict("paper-case1-damped"), "plant": "my-plant"}
-    p = fxt_jax.from_dict({**d, "plant_constants": {}})  # validated, checked at x0
-
-Tuning (``fxt tune``) is the separate package ``tuning``, built on this one.
+The house, lower folders never importing higher ones: ``errors``, ``io`` (writers, host
+configuration), ``model`` (the paper's equations), ``plants``, ``params``, ``sim`` (one
+trajectory), ``analysis`` (many trajectories), ``search`` (worst cases), ``report``
+(figures and files), ``cli``.
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -28,48 +29,70 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "unknown"
 
-from fxt_jax import metrics, params, presets, schema, theory  # noqa: E402
+from fxt_jax.analysis.batch import BatchResult, run_batch  # noqa: E402
+from fxt_jax.analysis.compare import Comparison, compare  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling  # noqa: E402
+from fxt_jax.analysis.montecarlo import MonteCarlo, montecarlo  # noqa: E402
 from fxt_jax.errors import InputError  # noqa: E402
-from fxt_jax.metrics import Status  # noqa: E402
-from fxt_jax.montecarlo import montecarlo, write_montecarlo  # noqa: E402
-from fxt_jax.options import SimOptions  # noqa: E402
-from fxt_jax.paramfile import load_json, save_json  # noqa: E402
-from fxt_jax.params import ParamError, ParamSet, with_damped_observer  # noqa: E402
-from fxt_jax.plant import Plant, PlantError, load_plant_file, register_plant  # noqa: E402
-from fxt_jax.reproduce import reproduce  # noqa: E402
-from fxt_jax.sampling import Sampling  # noqa: E402
-from fxt_jax.schema import from_dict, to_dict  # noqa: E402
-from fxt_jax.simulation import Rollout, Trajectory, rollout, simulate, summarize  # noqa: E402
-from fxt_jax.theory import theorem1 as bound  # noqa: E402
+from fxt_jax.model.theory import BoundReport  # noqa: E402
+from fxt_jax.model.theory import theorem1 as bound  # noqa: E402
+from fxt_jax.params import presets  # noqa: E402
+from fxt_jax.params.files import load_json, save_json  # noqa: E402
+from fxt_jax.params.paramset import ParamError, ParamSet, with_damped_observer  # noqa: E402
+from fxt_jax.params.schema import from_dict, to_dict  # noqa: E402
+from fxt_jax.plants.plant import Plant, PlantError  # noqa: E402
+from fxt_jax.plants.registry import get_plant, load_plant_file, register_plant  # noqa: E402
+from fxt_jax.report.reproduce import reproduce  # noqa: E402
+from fxt_jax.report.writers import write_montecarlo, write_simulation  # noqa: E402
+from fxt_jax.search.falsify import Falsification, FalsifyConfig, falsify  # noqa: E402
+from fxt_jax.search.region import RegionCertificate, region  # noqa: E402
+from fxt_jax.sim.engine import rollout, simulate, summarize  # noqa: E402
+from fxt_jax.sim.metrics import Status, Summary, summary_to_dict  # noqa: E402
+from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.sim.results import Rollout, Trajectory  # noqa: E402
+from fxt_jax.sim.scenario import ScenarioSpec, load_spec  # noqa: E402
 
 __all__ = [
+    "BatchResult",
+    "BoundReport",
+    "Comparison",
+    "FalsifyConfig",
+    "Falsification",
     "InputError",
+    "MonteCarlo",
     "ParamError",
     "ParamSet",
     "Plant",
     "PlantError",
+    "RegionCertificate",
     "Rollout",
     "Sampling",
+    "ScenarioSpec",
     "SimOptions",
     "Status",
+    "Summary",
     "Trajectory",
     "bound",
+    "compare",
+    "falsify",
     "from_dict",
+    "get_plant",
     "load_json",
     "load_plant_file",
-    "metrics",
+    "load_spec",
     "montecarlo",
-    "params",
     "presets",
+    "region",
     "register_plant",
     "reproduce",
     "rollout",
+    "run_batch",
     "save_json",
-    "schema",
     "simulate",
     "summarize",
-    "theory",
+    "summary_to_dict",
     "to_dict",
     "with_damped_observer",
     "write_montecarlo",
+    "write_simulation",
 ]

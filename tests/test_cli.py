@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from fxt_jax import presets
 from fxt_jax.cli import main
+from fxt_jax.params import presets
 
 
 def run(argv, capsys):
@@ -60,8 +60,7 @@ def test_simulate_writes_npz_metrics_and_plot(tmp_path, capsys):
 
 
 def test_simulate_params_file_and_controller_override(tmp_path, capsys):
-    from fxt_jax.paramfile import save_json
-
+    from fxt_jax.params.files import save_json
     f = tmp_path / "p.json"
     save_json(presets.get("paper-case2-damped"), f, provenance={"note": "test"})
     rc, stdout, _ = run(

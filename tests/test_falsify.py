@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import reference
 
-from fxt_jax import presets, schema
+from fxt_jax.analysis.initial_states import Sampling
 from fxt_jax.cli import main
 from fxt_jax.errors import InputError
-from fxt_jax.falsify import FalsifyConfig, exact_score, falsify, project
-from fxt_jax.options import SimOptions
-from fxt_jax.region import region
-from fxt_jax.sampling import Sampling
+from fxt_jax.params import presets, schema
+from fxt_jax.search.falsify import FalsifyConfig, exact_score, falsify, project
+from fxt_jax.search.region import region
+from fxt_jax.sim.options import SimOptions
 
 TUNED = presets.get("tuned-case1")
 
@@ -169,7 +169,7 @@ def test_cli_compare_puts_sets_side_by_side_on_the_same_states(tmp_path, capsys)
 
 
 def test_adversarial_states_climb_and_stay_in_the_box():
-    from fxt_jax.options import SimOptions as Opt
+    from fxt_jax.sim.options import SimOptions as Opt
     from tuning.objective import Objective
     from tuning.tuner import TuneConfig, tune
 

@@ -1,6 +1,6 @@
 """XLA flags for the CPU host: added once, never overriding what the user set."""
 
-from fxt_jax import hostconfig
+from fxt_jax.io import hostconfig
 
 
 def test_configure_adds_device_count_and_keeps_user_flags(monkeypatch):

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 import reference
 
-from fxt_jax import presets, schema
-from fxt_jax.batch import run_batch
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.analysis.montecarlo import montecarlo
+from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.cli import main
-from fxt_jax.metrics import STATUS_NAMES, Status
-from fxt_jax.montecarlo import montecarlo
-from fxt_jax.options import SimOptions
-from fxt_jax.sampling import Sampling, sample_initial_states
-from fxt_jax.verdict import statistics, verdict
+from fxt_jax.params import presets, schema
+from fxt_jax.sim.metrics import STATUS_NAMES, Status
+from fxt_jax.sim.options import SimOptions
 
 P = presets.get("paper-case1-damped")
 
@@ -76,8 +76,7 @@ def test_results_do_not_depend_on_chunk_size():
 
 
 def test_segments_drop_diverged_samples_without_changing_any_result():
-    from fxt_jax.batch import segments
-
+    from fxt_jax.analysis.batch import segments
     assert segments(10, 4) == [(0, 4), (4, 4), (8, 2)] and segments(5, 50) == [(0, 5)]
     x0s = sample_initial_states(Sampling("box", 3.0), 2, 24, seed=8)
     one = run_batch(P, x0s, SimOptions(t1=2.0), segment=2000)  # one uninterrupted scan
@@ -114,10 +113,10 @@ def test_two_forced_host_devices_equal_one_device(tmp_path):
         import jax
         jax.config.update("jax_enable_x64", True)
         import numpy as np
-        from fxt_jax import presets
-        from fxt_jax.batch import run_batch
-        from fxt_jax.options import SimOptions
-        from fxt_jax.sampling import Sampling, sample_initial_states
+        from fxt_jax.params import presets
+        from fxt_jax.analysis.batch import run_batch
+        from fxt_jax.sim.options import SimOptions
+        from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
         assert len(jax.devices()) == 2, jax.devices()
         p = presets.get("paper-case1-damped")
         x0s = sample_initial_states(Sampling("box", 2.5), 2, 21, seed=9)
@@ -244,8 +243,7 @@ def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
 
 
 def test_balanced_chunk_limits_padding():
-    from fxt_jax.batch import balanced_chunk
-
+    from fxt_jax.analysis.batch import balanced_chunk
     assert balanced_chunk(10_000, 4096, 2) == 3334  # 3 calls of 3334, not 3 of 4096
     assert (
         balanced_chunk(37, 64, 1) == 37
@@ -255,7 +253,7 @@ def test_balanced_chunk_limits_padding():
 
 
 def test_run_batch_compiles_once_per_shape():
-    from fxt_jax import batch as mc
+    from fxt_jax.analysis import batch as mc
 
     x0s = sample_initial_states(Sampling("box", 3.0), 2, 20, seed=3)
     run_batch(P, x0s, SimOptions(t1=0.5), chunk=8, segment=100)
@@ -288,8 +286,7 @@ def test_float32_run_batch_matches_float64_statuses():
 
 
 def test_order_three_plant_through_run_batch_equals_single_rollouts():
-    from fxt_jax.simulation import rollout
-
+    from fxt_jax.sim.engine import rollout
     p3 = presets.get("chain3")
     x0s = sample_initial_states(Sampling("box", 0.3), 3, 5, seed=2)
     res = run_batch(p3, x0s, SimOptions(t1=0.5), chunk=4, segment=200)

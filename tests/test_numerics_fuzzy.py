@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from jax.test_util import check_grads
 
-from fxt_jax import fuzzy
-from fxt_jax.numerics import sig
+from fxt_jax.model import fuzzy
+from fxt_jax.model.numerics import sig
 
 
 # XLA on CPU flushes subnormal inputs to zero, so they are left out of the comparison

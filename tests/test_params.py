@@ -5,10 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from fxt_jax import paramfile, presets, schema
-from fxt_jax import params as fp
 from fxt_jax.cli.common import apply_overrides
-from fxt_jax.outputs import write_atomic
+from fxt_jax.io.files import write_atomic
+from fxt_jax.params import files as paramfile
+from fxt_jax.params import paramset as fp
+from fxt_jax.params import presets, schema
 
 
 def test_presets_are_the_paper_as_printed():

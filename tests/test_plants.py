@@ -13,10 +13,11 @@ import reference
 from test_reference import _compare
 
 import fxt_jax
-from fxt_jax import plant as plant_module
-from fxt_jax import presets, schema
 from fxt_jax.cli import main
-from fxt_jax.plant import Plant, PlantError, register_plant
+from fxt_jax.params import presets, schema
+from fxt_jax.plants import registry as plant_module
+from fxt_jax.plants.plant import Plant, PlantError
+from fxt_jax.plants.registry import register_plant
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import reference
 
-from fxt_jax import presets, schema
-from fxt_jax.simulation import simulate
+from fxt_jax.params import presets, schema
+from fxt_jax.sim.engine import simulate
 
 CASES = [
     ("paper-case1", "fixed-time"),

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fxt_jax import presets
 from fxt_jax.cli import main
+from fxt_jax.params import presets
 
 
 def strict_json(path):
@@ -147,12 +147,12 @@ def test_non_finite_control_is_divergence_at_t0_with_finite_metrics(tmp_path, ca
 
 
 def test_a_figure_that_cannot_be_drawn_loses_no_data(tmp_path, capsys, monkeypatch):
-    from fxt_jax import plotting
+    from fxt_jax.report import figures
 
     def broken(*a, **k):
         raise OverflowError("axis limits out of range")
 
-    monkeypatch.setattr(plotting, "trajectory_figure", broken)
+    monkeypatch.setattr(figures, "trajectory_figure", broken)
     out = tmp_path / "o"
     with pytest.warns(UserWarning, match="trajectory.png not drawn"):
         rc, stdout, _ = call(

@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 import reference_scenarios as ref
 
-from fxt_jax import presets, schema
-from fxt_jax.batch import run_batch
+from fxt_jax.analysis.batch import run_batch
 from fxt_jax.cli import main
-from fxt_jax.closed_loop import initial_state
-from fxt_jax.metrics import Status, summary_to_dict
-from fxt_jax.options import SimOptions
-from fxt_jax.plant import get_plant
-from fxt_jax.sampled import measured
-from fxt_jax.scenario import ScenarioSpec, draw, fixed, load_spec, worlds
-from fxt_jax.simulation import rollout
+from fxt_jax.params import presets, schema
+from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.engine import rollout
+from fxt_jax.sim.loop import initial_state
+from fxt_jax.sim.metrics import Status, summary_to_dict
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.sampled_data import measured
+from fxt_jax.sim.scenario import ScenarioSpec, draw, fixed, load_spec, worlds
 
 P = presets.get("paper-case1-damped")
 ARM = get_plant("one-link-arm")

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from fxt_jax import presets
-from fxt_jax import simulation as sim
-from fxt_jax.closed_loop import initial_state
-from fxt_jax.controller import control
-from fxt_jax.metrics import Status, summary_to_dict
-from fxt_jax.options import SimOptions, n_steps_for
+from fxt_jax.model.backstepping import control
+from fxt_jax.params import presets
+from fxt_jax.sim import engine as sim
+from fxt_jax.sim.loop import initial_state
+from fxt_jax.sim.metrics import Status, summary_to_dict
+from fxt_jax.sim.options import SimOptions, n_steps_for
 
 BASE = presets.get("paper-case1-damped")
 
@@ -107,14 +107,14 @@ def test_float32_close_to_float64_and_dtype_preserved():
 
 def test_no_retracing_for_same_shape_new_values():
     sim.summarize(BASE, 0.5, 1e-3)
-    before = sim.TRACE_COUNT["rollout"]
+    before = sim._rollout._cache_size()  # compiled programs of the one jitted rollout
     sim.summarize(
         BASE.replace(psi=np.float64(0.2), x0=np.array([0.1, 0.2])), 1.0, 2e-3
     )  # new dt, same 500 steps
     sim.summarize(presets.get("paper-case2-damped"), 0.5, 1e-3)
-    assert sim.TRACE_COUNT["rollout"] == before
+    assert sim._rollout._cache_size() == before
     sim.summarize(BASE, 0.6, 1e-3)  # another number of steps is another shape
-    assert sim.TRACE_COUNT["rollout"] == before + 1
+    assert sim._rollout._cache_size() == before + 1
 
 
 def test_integrators_converge_at_their_order():
@@ -187,9 +187,8 @@ def test_third_order_plant_runs_and_differentiates():
 
 
 def test_checkpoint_placements_give_the_same_value_and_gradient():
-    from fxt_jax.metrics import SoftSettings
-    from fxt_jax.simulation import CHECKPOINTS, rollout
-
+    from fxt_jax.sim.engine import CHECKPOINTS, rollout
+    from fxt_jax.sim.metrics import SoftSettings
     p = BASE.replace(x0=jnp.array([0.7, -1.2]))
 
     def objective(psi, checkpoint):
@@ -211,7 +210,7 @@ def test_checkpoint_placements_give_the_same_value_and_gradient():
 def test_crossing_fraction_interpolates_the_log_of_the_band():
     import jax.numpy as jnp
 
-    from fxt_jax import metrics
+    from fxt_jax.sim import metrics
 
     acc = metrics.init_accumulator(2, jnp.float64)._replace(
         last_outside=jnp.asarray(7, jnp.int32),

@@ -7,13 +7,13 @@ import pathlib
 import numpy as np
 import pytest
 
-from fxt_jax import presets
+from fxt_jax.analysis.initial_states import Sampling
 from fxt_jax.cli import build_parser
 from fxt_jax.errors import InputError
-from fxt_jax.metrics import STATUS_NAMES, Status
-from fxt_jax.options import SimOptions
-from fxt_jax.sampling import Sampling
-from fxt_jax.simulation import Plan, Rollout, rollout
+from fxt_jax.params import presets
+from fxt_jax.sim.engine import Plan, Rollout, rollout
+from fxt_jax.sim.metrics import STATUS_NAMES, Status
+from fxt_jax.sim.options import SimOptions
 from tuning.objective import Objective
 from tuning.tuner import TuneConfig
 

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from fxt_jax import presets
-from fxt_jax.theory import (
+from fxt_jax.model.theory import (
     c1_value,
     format_report,
     gamma1_constant,
@@ -12,6 +11,7 @@ from fxt_jax.theory import (
     settling_bound,
     theorem1,
 )
+from fxt_jax.params import presets
 
 
 def test_paper_gains_admit_no_bound_and_the_fix_is_named():

@@ -10,11 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fxt_jax import presets, schema
+from fxt_jax.analysis.initial_states import Sampling
 from fxt_jax.cli import main
 from fxt_jax.errors import InputError
-from fxt_jax.options import SimOptions
-from fxt_jax.sampling import Sampling
+from fxt_jax.params import presets, schema
+from fxt_jax.sim.options import SimOptions
 from tuning.gradient import gradient_mode, value_and_forward_grad
 from tuning.objective import Objective, aggregate, loss, per_sample
 from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
@@ -182,11 +182,16 @@ import json, jax
 jax.config.update("jax_enable_x64", True)
 from test_tuning import BASE, CFG
 from tuning.tuner import tune
-from fxt_jax.simulation import TRACE_COUNT
 assert len(jax.devices()) == 2
-out = tune(BASE, CFG.replace(steps=3), progress=lambda s: None)
-print(json.dumps({"loss": [h["loss"] for h in out["history"]], "psi": float(out["params"].psi),
-                  "traces": TRACE_COUNT["rollout"]}))
+compiles, marks = [], []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda name, secs, **kw: compiles.append(name) if name.endswith("backend_compile_duration") else None
+)
+progress = lambda line: marks.append(len(compiles)) if line.startswith("step") else None
+out = tune(BASE, CFG.replace(steps=3), progress=progress)
+# programs compiled after the first step's line and before the last one's: none
+print(json.dumps({"loss": [h["loss"] for h in out.history], "psi": float(out.params.psi),
+                  "later_compiles": marks[-1] - marks[0]}))
 """
 
 
@@ -202,7 +207,7 @@ def test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once(
     np.testing.assert_allclose(two["loss"], [h["loss"] for h in one["history"]], rtol=1e-10)
     assert two["psi"] == pytest.approx(float(one["params"].psi), rel=1e-10)
     # z and the optimiser state keep one placement: the gradient is traced once, not per step
-    assert two["traces"] == 1
+    assert two["later_compiles"] == 0  # steps 2 and 3 reuse step 1's programs
 
 
 def test_resume_continues_where_it_stopped(tmp_path):

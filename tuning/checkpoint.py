@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError
-from fxt_jax.outputs import is_writer
+from fxt_jax.io.files import is_writer
 
 
 def fingerprint(base, cfg) -> dict:
@@ -23,8 +23,8 @@ def fingerprint(base, cfg) -> dict:
     of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
     held-out check, which comes after the loop, nor the gradient mode, which gives the same
     gradient to rounding)."""
-    from fxt_jax.outputs import finite_or_none
-    from fxt_jax.schema import to_dict
+    from fxt_jax.io.files import finite_or_none
+    from fxt_jax.params.schema import to_dict
 
     skip = ("steps", "holdout_n", "holdout", "gradient")
     loop = {k: v for k, v in cfg.record().items() if k not in skip}
@@ -58,7 +58,8 @@ def save(path, fingerprint, step, z, opt_state, history, best, stale):
 
 
 def load(path, fingerprint, z, opt_state):
-    """The loop state of a checkpoint written for the same start and config; InputError otherwise."""
+    """The loop state of a checkpoint written for the same start and config; InputError
+    otherwise."""
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))

@@ -31,22 +31,15 @@ from tuning.tuner import TuneConfig
 D = TuneConfig()
 HELP = "gradient-based tuning of psi, ell, b, delta (the main job)"
 DESCRIPTION = (
-    "Minimise a smooth surrogate of settling time plus a weighted control effort over a batch of initial states "
-    "with Adam (optax), differentiating through the scan (forward mode for the few tuned scalars). Constraints are kept by reparameterisation "
-    "(psi, ell, delta > 0, b in (-1/n, 0), beta > 1). Writes a parameter set that fxt simulate/montecarlo --params "
-    "take as is, with provenance and exact before/after metrics on held-out initial states, plus "
-    "FILE-stem.history.json and FILE-stem.png. With no arguments: from paper-case1-damped over the box [-3, 3]^2, "
-    "writing tuned.json. The training horizon --t1 defaults to 4 s for the fixed-time controller and 10 s for the "
-    "finite-time one (--controller finite-time), whose settling times a 4 s horizon would not see. Interrupted (Ctrl-C), it keeps FILE.ckpt.npz: the same command with --resume continues "
-    "it and gives the numbers of an uninterrupted run. A tuned set that settles none of the held-out states, or fewer "
-    "than the start, is not presented as a result: it goes to FILE-stem.rejected.json and the exit status is 1 "
-    "(--force writes it to FILE anyway). Then try a smaller --box (or start from a set that already settles part of "
-    "it), more --steps, a lower --lr, --aggregate softmax, a longer --t1 for slow controllers, or --tune with more keys. When the start settles nothing the surrogate's "
-    "gradient is nearly flat: give it a start that settles part of the box. Persistent or fast disturbances need "
-    "a faster observer (--set delta=50,50 --set observer_damping=14.1,14.1, critically damped: 2 sqrt(delta)) and "
-    "a stronger near-origin gain (--set psi=5); chi_hat's runaway from "
-    "large states needs a smaller ell (--set ell=0.05); order n >= 3 needs step gains rising along the chain "
-    '(--set kappa=1,2,4, --tune psi,ell,b,delta,kappa; docs/paper-notes.md, "Order three").'
+    "Tune the controller's gains (default psi, ell, b, delta) for every initial state of a box: "
+    "Adam (optax) on a smooth surrogate of settling time plus weighted control effort, "
+    "differentiated through the simulated closed loop. With no arguments: from "
+    "paper-case1-damped over [-3, 3]^2, writing tuned.json (with provenance and exact "
+    "before/after metrics on held-out states), tuned.history.json and tuned.png into the "
+    "current folder, and tuned.json.ckpt.npz while it runs (--resume continues an interrupted "
+    "run). A set that settles none of the held-out states, or fewer than its start, is not a "
+    "result: it goes to FILE-stem.rejected.json and the exit status is 1. What to try when "
+    "that happens, and every flag explained: docs/tuning.md."
 )
 
 
@@ -54,13 +47,12 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help=HELP, description=DESCRIPTION)
     o = D.objective
     add_param_source(p, default_preset="paper-case1-damped")
-    add_sim_options(p, o.sim)
+    add_sim_options(
+        p,
+        o.sim,
+        t1_help="training horizon in seconds (default 4 for fixed-time, 10 for finite-time)",
+    )
     p.set_defaults(t1=None)  # the training horizon follows the controller (horizon_for)
-    for action in p._actions:
-        if action.dest == "t1":
-            action.help = (
-                "training horizon in seconds (default 4 for fixed-time, 10 for finite-time)"
-            )
     add_scenario_flags(p)
     add_sampling_flags(
         p,
@@ -127,22 +119,26 @@ def register(sub) -> None:
         type=int,
         default=D.adversarial,
         metavar="K",
-        help="add K states to every batch that the falsifier moves uphill each step (a min-max: the tuned "
+        help="add K states to every batch that the falsifier moves uphill each step (a min-max: "
+        "the tuned "
         "worst case holds between sampled points; default 0, off)",
     )
     p.add_argument(
         "--gradient",
         choices=GRADIENT_MODES,
         default=D.gradient,
-        help="how the gradient is taken: forward (one tangent per tuned scalar, memory independent of "
-        "the horizon), reverse (one backward pass through the checkpointed scan), or auto: forward for "
+        help="how the gradient is taken: forward (one tangent per tuned scalar, memory "
+        "independent of "
+        "the horizon), reverse (one backward pass through the checkpointed scan), or auto: "
+        "forward for "
         f"at most {FORWARD_MAX_SCALARS} tuned scalars without --adversarial, else reverse (default "
         f"{D.gradient}); both give the same gradient to rounding",
     )
     p.add_argument(
         "--free-damping",
         action="store_true",
-        help="keep observer_damping at its starting value while delta is tuned (default: it follows "
+        help="keep observer_damping at its starting value while delta is tuned (default: it "
+        "follows "
         "delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))",
     )
     p.add_argument(
@@ -235,7 +231,8 @@ def _weights(args) -> list:
 def _out_paths(args, weights) -> list:
     if not args.out.endswith(".json") or not os.path.basename(args.out)[:-5]:
         raise CLIError(
-            f"--out {args.out!r}: expected a file name ending in .json (the figure and history go beside it)"
+            f"--out {args.out!r}: expected a file name ending in .json (the figure and history go "
+            "beside it)"
         )
     if not args.sweep:
         return [args.out]
@@ -247,7 +244,7 @@ def _out_paths(args, weights) -> list:
 
 
 def run(args) -> None:
-    from fxt_jax.sampling import sample_initial_states
+    from fxt_jax.analysis.initial_states import sample_initial_states
     from tuning.outputs import side_paths, write_front, write_tuned
     from tuning.tuner import tune
 
@@ -275,8 +272,10 @@ def run(args) -> None:
     for w, cfg, path in zip(weights, configs, outs):
         ckpt = side_paths(path)["checkpoint"]
         print(
-            f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, batch {cfg.n} from "
-            f"{cfg.sampling.kind} {cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
+            f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, "
+            f"batch {cfg.n} from "
+            f"{cfg.sampling.kind} "
+            f"{cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
             f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
             f"aggregate {cfg.objective.aggregate}"
         )
@@ -285,11 +284,16 @@ def run(args) -> None:
         except KeyboardInterrupt:
             if os.path.exists(ckpt):
                 print(
-                    f"interrupted: the run so far is in {ckpt}; the same command with --resume continues it"
+                    f"interrupted: the run so far is in {ckpt}; the same command with --resume "
+                    "continues it"
                 )
             raise
-        judged = "_scenario" if spec is not None else ""
-        failure = failure_of(result["before" + judged], result["after" + judged])
+        judged = (
+            (result.before_scenario, result.after_scenario)
+            if spec is not None
+            else (result.before, result.after)
+        )
+        failure = failure_of(*judged)
         if failure and not args.force:
             path = f"{path[:-5]}.rejected.json"
             failures.append(
@@ -301,17 +305,19 @@ def run(args) -> None:
         if os.path.exists(ckpt):
             os.unlink(ckpt)
         for label in ("before", "after", "before_scenario", "after_scenario"):
-            if label not in result:
+            m = getattr(result, label)
+            if m is None:
                 continue
-            m = result[label]
             num = lambda v, unit="": "none" if v is None else f"{v:.4g}{unit}"  # noqa: E731
             print(
-                f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled {m['settled']}/{m['count']} "
-                f"(diverged {m['diverged']}), worst settling {num(m['worst_settling_time'], ' s')}, p95 "
+                f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled "
+                f"{m['settled']}/{m['count']} "
+                f"(diverged {m['diverged']}), worst settling "
+                f"{num(m['worst_settling_time'], ' s')}, p95 "
                 f"{num(m['p95_settling_time'], ' s')}, median effort {num(m['median_effort'])}"
             )
         print(f"wrote {', '.join(written)}")
-        front.append((w, result["after"], path))
+        front.append((w, result.after, path))
     if args.sweep:
         from tuning.outputs import front_csv
 

@@ -41,7 +41,8 @@ def placed(tree, mesh: Mesh, spec: PartitionSpec = PartitionSpec()):
 
 
 def gradient_mode(cfg, z) -> str:
-    """``cfg.gradient`` (a TuneConfig's) resolved for the unconstrained parameters ``z``: ``"auto"`` is forward
+    """``cfg.gradient`` (a TuneConfig's) resolved for the unconstrained parameters ``z``:
+    ``"auto"`` is forward
     mode for at most FORWARD_MAX_SCALARS scalars without adversarial states, else reverse."""
     if cfg.gradient != "auto":
         return cfg.gradient

@@ -1,16 +1,9 @@
 """The tuning objective: a smooth surrogate of settling time plus weighted control effort.
 
-Per initial state (from the scan's soft accumulators, ``fxt_jax.metrics.soft_accumulate``):
+Per initial state, :func:`fxt_jax.sim.metrics.surrogate_cost` of the scan's soft
+accumulators (the falsifier ascends the same cost):
 
     J = S + w_e * effort + w_u * peak_soft + (t1 - alive_soft)
-
-* S: the soft last exceedance of the eps band plus dt (exactly the settling time when the
-  band indicator is hard), or t1 for a diverged sample.
-* effort: integral of u^2 (0 for a diverged sample: its blow-up would swamp the batch).
-* peak_soft: log-sum-exp soft maximum of |u| (only with w_u > 0).
-* alive_soft: the soft time before the state (max |x_i|, chi_hat) grows past
-  ``alive_level``; t1 - alive_soft is about 0 for a healthy sample and is the finite,
-  differentiable penalty that tells a diverging sample to grow more slowly.
 
 Aggregated over the batch by the mean, a soft worst case (temperature * log mean exp(J /
 temperature)) or CVaR (mean of the worst ``alpha`` fraction).
@@ -24,9 +17,9 @@ import jax
 import jax.numpy as jnp
 
 from fxt_jax.errors import choice, finite_number, require
-from fxt_jax.metrics import SoftSettings, Status
-from fxt_jax.options import SimOptions
-from fxt_jax.simulation import CHECKPOINTS, rollout
+from fxt_jax.sim.engine import CHECKPOINTS, rollout
+from fxt_jax.sim.metrics import SoftSettings, surrogate_cost
+from fxt_jax.sim.options import SimOptions
 from tuning.space import from_unconstrained
 
 AGGREGATES = ("mean", "softmax", "cvar")
@@ -107,12 +100,7 @@ def per_sample(params, x0s, obj: Objective, world=None):
 
         result = jax.vmap(one)(x0s, values, worlds)
     summary, soft = result.summary, result.soft
-    diverged = summary.status == int(Status.DIVERGED)
-    settle = jnp.where(diverged, t1, soft.last_outside + dt)
-    effort = jnp.where(diverged, 0.0, summary.effort)
-    cost = settle + obj.effort_weight * effort + (t1 - soft.alive_time)
-    if obj.peak_weight:
-        cost = cost + obj.peak_weight * soft.log_peak_u / obj.soft.u_temperature
+    cost = surrogate_cost(summary, soft, t1, dt, obj.effort_weight, obj.peak_weight, obj.soft)
     return cost, summary, soft
 
 

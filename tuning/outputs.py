@@ -8,14 +8,15 @@ from __future__ import annotations
 
 import os
 
-from fxt_jax import plotting
-from fxt_jax.outputs import write_atomic, write_json
-from fxt_jax.paramfile import save_json
+from fxt_jax.io.files import save_all, write_atomic, write_json
+from fxt_jax.params.files import save_json
+from fxt_jax.report import figures
 from tuning.tuner import provenance
 
 
 def side_paths(out_path: str) -> dict:
-    """The files that go with the parameter set ``out_path`` (``x.json`` -> ``x.history.json``...)."""
+    """The files that go with the parameter set ``out_path`` (``x.json`` ->
+    ``x.history.json``...)."""
     stem = os.path.splitext(out_path)[0]
     return {
         "params": out_path,
@@ -32,21 +33,20 @@ def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None =
     """
     paths = side_paths(out_path)
     save_json(
-        result["params"],
+        result.params,
         paths["params"],
         provenance=provenance(result, origin, changes),
         force=True,
     )
-    write_json(paths["history"], result["history"])
+    write_json(paths["history"], result.history)
 
     def figure():
-        fig = plotting.settling_vs_norm_figure(
-            result["holdout"], result["holdout_results"], result["config"]["holdout"]["t1"]
-        )
+        runs = {label: res.summary for label, res in result.holdout_results.items()}
+        fig = figures.settling_vs_norm_figure(result.holdout, runs, result.config["holdout"]["t1"])
         fig.axes[0].set_title("held-out initial states: before (start) and after tuning")
         return fig
 
-    written = plotting.save_all(
+    written = save_all(
         {os.path.basename(paths["figure"]): figure}, os.path.dirname(os.path.abspath(out_path))
     )
     return [paths["params"], paths["history"]] + [paths["figure"]] * len(written)
@@ -66,9 +66,9 @@ def write_front(stem: str, front: list) -> list:
     """``stem_front.csv`` and ``stem_front.png`` of a sweep; returns the paths written."""
     write_atomic(f"{stem}_front.csv", front_csv(front))
     figure = {
-        os.path.basename(f"{stem}_front.png"): lambda: plotting.front_figure(
+        os.path.basename(f"{stem}_front.png"): lambda: figures.front_figure(
             [(w, m) for w, m, _ in front]
         )
     }
-    written = plotting.save_all(figure, os.path.dirname(os.path.abspath(stem)) or ".")
+    written = save_all(figure, os.path.dirname(os.path.abspath(stem)) or ".")
     return [f"{stem}_front.csv"] + [f"{stem}_front.png"] * len(written)

@@ -20,15 +20,16 @@ import numpy as np
 import optax
 from jax.sharding import PartitionSpec
 
-from fxt_jax.batch import run_batch
-from fxt_jax.budget import gradient_bytes, require_memory
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.analysis.statistics import settled_statistics
 from fxt_jax.errors import choice, finite_number, require, whole_number
-from fxt_jax.metrics import Status
-from fxt_jax.options import SimOptions
-from fxt_jax.plant import get_plant
-from fxt_jax.sampling import Sampling, sample_initial_states
-from fxt_jax.scenario import ScenarioSpec, batch_inputs, draw, worlds
-from fxt_jax.simulation import plan_for
+from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.engine import plan_for
+from fxt_jax.sim.metrics import Status
+from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
+from fxt_jax.sim.resources import gradient_bytes, require_memory
+from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, draw, worlds
 from tuning.checkpoint import fingerprint as _fingerprint
 from tuning.checkpoint import load as _load_checkpoint
 from tuning.checkpoint import save as _save_checkpoint
@@ -84,7 +85,7 @@ class TuneConfig:
     fresh_batch: bool = True
     patience: int = 40
     holdout_n: int = 400
-    holdout: SimOptions = SimOptions(t1=10.0, dt=1e-3)
+    holdout: SimOptions = ANALYSIS_OPTIONS
     objective: Objective = Objective()
     keep_damping_ratio: bool = True
     scenario: ScenarioSpec | None = None
@@ -147,21 +148,41 @@ def library_versions() -> dict:
     }
 
 
-def exact_metrics(res: dict) -> dict:
-    """Exact (non-smooth) metrics of run_batch results: statuses, worst/median settling, effort."""
-    st, settled = res["settling_time"], res["status"] == Status.SETTLED
-    return {
-        "count": int(st.size),
-        "settled": int(settled.sum()),
-        "diverged": int(np.sum(res["status"] == Status.DIVERGED)),
-        "not_settled": int(np.sum(res["status"] == Status.NOT_SETTLED)),
-        "worst_settling_time": float(st[settled].max()) if settled.any() else None,
-        "median_settling_time": float(np.median(st[settled])) if settled.any() else None,
-        "p95_settling_time": float(np.percentile(st[settled], 95)) if settled.any() else None,
-        "median_effort": float(np.median(res["effort"][settled])) if settled.any() else None,
-        "max_effort": float(res["effort"][settled].max()) if settled.any() else None,
-        "max_peak_u": float(res["peak_u"][settled].max()) if settled.any() else None,
-    }
+def exact_metrics(res) -> dict:
+    """Exact (non-smooth) held-out metrics of a :class:`~fxt_jax.analysis.batch.BatchResult`:
+    counts by status and settled-only statistics
+    (:class:`~fxt_jax.analysis.statistics.Statistics`)."""
+    return settled_statistics(res.summary).to_dict()
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneResult:
+    """What :func:`tune` returns.
+
+    Attributes:
+      params: the best parameter set (float64 numpy leaves).
+      history: one dict per optimiser step (loss, gradient norm, exact batch statistics).
+      before, after: exact held-out metrics (:func:`exact_metrics`) of the start and of the
+        tuned set on the nominal plant; before_scenario, after_scenario the same under fresh
+        scenario draws (None without a scenario).
+      holdout: the held-out initial states, shape (N, n).
+      holdout_results: {label: BatchResult} of the held-out runs (for the figure).
+      best_step: the step whose parameters were kept (0-based).
+      config: the TuneConfig as recorded in provenance.
+      gradient_mode: ``forward`` or ``reverse``, as used.
+    """
+
+    params: object
+    history: list
+    before: dict
+    after: dict
+    holdout: np.ndarray
+    holdout_results: dict
+    best_step: int
+    config: dict
+    gradient_mode: str
+    before_scenario: dict | None = None
+    after_scenario: dict | None = None
 
 
 def _batch(cfg: TuneConfig, n_states: int, step: int) -> np.ndarray:
@@ -176,7 +197,7 @@ ADVERSARY_STEP = 0.05  # of the region's size r1, per tuning step
 
 def _ascend_states(states, grad_x, sampling: Sampling):
     """One normalised ascent step of each adversarial state, projected onto the region."""
-    from fxt_jax.falsify import project
+    from fxt_jax.search.falsify import project
 
     norm = np.linalg.norm(grad_x, axis=1, keepdims=True)
     step = (
@@ -188,23 +209,19 @@ def _ascend_states(states, grad_x, sampling: Sampling):
 
 
 def _step_record(step, value, gnorm, summary, soft, dt, seconds) -> dict:
-    status = np.asarray(summary.status)
-    settled = status == Status.SETTLED
-    exact = np.asarray(summary.settling_time)[settled]
+    stats = settled_statistics(summary)
+    settled = np.asarray(summary.status) == Status.SETTLED
+    surrogate = np.asarray(soft.last_outside)[settled] + dt
     return {
         "step": step,
         "loss": value,
         "grad_norm": gnorm,
-        "surrogate_settling_mean": float(np.mean(np.asarray(soft.last_outside)[settled] + dt))
-        if settled.any()
-        else None,
-        "exact_settling_max": float(exact.max()) if exact.size else None,
-        "exact_settling_mean": float(exact.mean()) if exact.size else None,
-        "effort_median": float(np.median(np.asarray(summary.effort)[settled]))
-        if settled.any()
-        else None,
-        "settled": int(settled.sum()),
-        "diverged": int(np.sum(status == Status.DIVERGED)),
+        "surrogate_settling_mean": float(surrogate.mean()) if surrogate.size else None,
+        "exact_settling_max": stats.worst_settling_time,
+        "exact_settling_mean": stats.mean_settling_time,
+        "effort_median": stats.median_effort,
+        "settled": stats.settled,
+        "diverged": stats.diverged,
         "seconds": seconds,
     }
 
@@ -213,9 +230,12 @@ def _progress_line(record, steps, batch) -> str:
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
     return (
         f"step {record['step'] + 1:4d}/{steps}  loss {record['loss']:8.4f}  settle surrogate "
-        f"{fmt(record['surrogate_settling_mean'], '.3f')} exact mean {fmt(record['exact_settling_mean'], '.3f')} "
-        f"max {fmt(record['exact_settling_max'], '.3f')}  effort med {fmt(record['effort_median'], '.1f')}  "
-        f"settled {record['settled']}/{batch} div {record['diverged']}  |g| {record['grad_norm']:.3g}  "
+        f"{fmt(record['surrogate_settling_mean'], '.3f')} exact mean "
+        f"{fmt(record['exact_settling_mean'], '.3f')} "
+        f"max {fmt(record['exact_settling_max'], '.3f')}  effort med "
+        f"{fmt(record['effort_median'], '.1f')}  "
+        f"settled {record['settled']}/{batch} div {record['diverged']}  |g| "
+        f"{record['grad_norm']:.3g}  "
         f"{record['seconds']:.2f}s"
     )
 
@@ -227,7 +247,7 @@ def tune(
     checkpoint_path: str | None = None,
     resume: bool = False,
     progress=print,
-) -> dict:
+) -> TuneResult:
     """Tune ``cfg.tune`` of ``base`` with Adam; returns the best parameter set and a record.
 
     With ``checkpoint_path`` every step's complete loop state is written there; with
@@ -235,8 +255,7 @@ def tune(
     different one is refused), giving the numbers of an uninterrupted run.
 
     Returns:
-      {"params": ParamSet, "history": [per-step dicts], "before"/"after": exact held-out
-       metrics, "holdout": the held-out states, "holdout_results", "best_step", "config", "gradient_mode"}.
+      :class:`TuneResult`.
     """
     obj = cfg.objective
     dtype = jnp.dtype(obj.sim.resolved_dtype)
@@ -338,18 +357,20 @@ def tune(
             )
         if stale >= cfg.patience:
             progress(
-                f"early stop: no improvement for {cfg.patience} steps (best at step {best['step'] + 1})"
+                f"early stop: no improvement for {cfg.patience} steps (best at step "
+                f"{best['step'] + 1})"
             )
     tuned = from_unconstrained(base, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
-        f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s at dt = {cfg.holdout.dt:g}"
+        f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s at dt = "
+        f"{cfg.holdout.dt:g}"
     )
     runs = {
         label: run_batch(p, holdout, cfg.holdout)
         for label, p in (("before", base), ("after", tuned))
     }
-    scenario_metrics = {}
+    scenario_metrics = {"before_scenario": None, "after_scenario": None}
     if spec is not None:
         progress(f"held-out check under scenario {spec.name}: a fresh draw per initial state")
         kw, _ = batch_inputs(
@@ -358,43 +379,48 @@ def tune(
         for label, p in (("before", base), ("after", tuned)):
             runs[f"{label} ({spec.name})"] = run_batch(p, holdout, cfg.holdout, **kw)
             scenario_metrics[f"{label}_scenario"] = exact_metrics(runs[f"{label} ({spec.name})"])
-    return {
+    return TuneResult(
+        params=tuned,
+        history=history,
+        before=exact_metrics(runs["before"]),
+        after=exact_metrics(runs["after"]),
+        holdout=holdout,
+        holdout_results=runs,
+        best_step=best["step"],
+        config=cfg.record(),
+        gradient_mode=mode,
         **scenario_metrics,
-        "params": tuned,
-        "history": history,
-        "before": exact_metrics(runs["before"]),
-        "after": exact_metrics(runs["after"]),
-        "holdout": holdout,
-        "holdout_results": runs,
-        "best_step": best["step"],
-        "config": cfg.record(),
-        "gradient_mode": mode,
-    }
+    )
 
 
-def provenance(result: dict, origin: str, changes: dict | None = None) -> dict:
+def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> dict:
     """The provenance block written into a tuned parameter set: ``start`` is where the
     parameters came from (``preset NAME`` or ``file PATH``), ``changes`` the ``--set``
     assignments and ``--plant-file`` paths applied to it."""
-    cfg = result["config"]
+    cfg = result.config
+    scenario = {
+        f"holdout_{k}": getattr(result, k)
+        for k in ("before_scenario", "after_scenario")
+        if getattr(result, k) is not None
+    }
     return {
         "tool": "fxt tune",
         "start": origin,
         **(changes or {"overrides": [], "plant_files": []}),
         "config": cfg,
-        "gradient_mode": result["gradient_mode"],
-        "best_step": result["best_step"] + 1,
-        "steps_run": len(result["history"]),
-        "training_seconds": round(sum(h["seconds"] for h in result["history"]), 1),
+        "gradient_mode": result.gradient_mode,
+        "best_step": result.best_step + 1,
+        "steps_run": len(result.history),
+        "training_seconds": round(sum(h["seconds"] for h in result.history), 1),
         "holdout": {
-            "count": len(result["holdout"]),
+            "count": len(result.holdout),
             "t1": cfg["holdout"]["t1"],
             "dt": cfg["holdout"]["dt"],
             "seed": cfg["seed"] + 10_000,
         },
-        "holdout_before": result["before"],
-        "holdout_after": result["after"],
-        **{f"holdout_{k}": result[k] for k in ("before_scenario", "after_scenario") if k in result},
+        "holdout_before": result.before,
+        "holdout_after": result.after,
+        **scenario,
         "versions": library_versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

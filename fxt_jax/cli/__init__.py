@@ -20,7 +20,6 @@ import warnings
 from importlib.metadata import entry_points
 
 import fxt_jax
-from fxt_jax import hostconfig
 from fxt_jax.cli import bound, compare, distributed, falsify, montecarlo, reproduce, simulate
 from fxt_jax.cli.common import (
     EXIT_BAD_INPUT,
@@ -30,6 +29,7 @@ from fxt_jax.cli.common import (
     CommandFailed,
     flag_message,
 )
+from fxt_jax.io import hostconfig
 
 CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify, compare)
 BATCHED_COMMANDS = (
@@ -63,7 +63,13 @@ def plugin_commands() -> list:
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (the usage is one ``--help`` away), exit status 2."""
+    """argparse with one-line errors (the usage is one ``--help`` away), exit status 2, and no
+    guessing: a flag must be spelled out (``--set`` is never read as ``--settle``). Every
+    subcommand's parser is of this class too."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from fxt_jax.cli.common import CLIError, add_param_source, load_params
-from fxt_jax.theory import C1_FORMULAS
+from fxt_jax.model.theory import C1_FORMULAS
 
 HELP = "Theorem 1's settling-time bound for a parameter set"
 DESCRIPTION = (
-    "Evaluate Lemma 4 / Theorem 1: alpha, omega_1, omega_2_bar, rho_1,k, rho_2,k, c_1 and the bound T, "
+    "Evaluate Lemma 4 / Theorem 1: alpha, omega_1, omega_2_bar, rho_1,k, rho_2,k, c_1 and the "
+    "bound T, "
     "minimised over the free constants p, b_1, b_2. Where no admissible constants exist, say which "
     "condition fails and what gain would fix it."
 )
@@ -30,8 +31,8 @@ def register(sub) -> None:
 
 
 def run(args) -> None:
-    from fxt_jax.outputs import to_json
-    from fxt_jax.theory import format_report, theorem1
+    from fxt_jax.io.files import to_json
+    from fxt_jax.model.theory import format_report, theorem1
 
     params = load_params(args)
     if not 0 < args.eta0 < 1:

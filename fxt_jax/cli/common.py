@@ -12,12 +12,12 @@ import argparse
 import copy
 import os
 
-from fxt_jax import presets
 from fxt_jax.errors import InputError
-from fxt_jax.integrators import INTEGRATORS
-from fxt_jax.options import DTYPES, SETTLE_MODES, SimOptions
-from fxt_jax.params import ParamError
-from fxt_jax.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
+from fxt_jax.params import presets
+from fxt_jax.params.paramset import ParamError
+from fxt_jax.params.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
+from fxt_jax.sim.integrators import INTEGRATORS
+from fxt_jax.sim.options import DTYPES, SETTLE_MODES, SimOptions
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -73,7 +73,7 @@ def flag_message(exc: InputError, args=None) -> str:
     return f"{flag_for(exc.field, args)} {exc.value}: {exc.allowed}"
 
 
-# --- parameter source ------------------------------------------------------------------------------
+# --- parameter source -----------------------------------------------------------------------------
 
 
 def add_param_source(p: argparse.ArgumentParser, default_preset: str | None = None) -> None:
@@ -120,7 +120,8 @@ def add_plant_file(p: argparse.ArgumentParser) -> None:
 
 def register_plant_files(args) -> None:
     """Import and register every ``--plant-file``; CLIError (exit 2) when one is unusable."""
-    from fxt_jax.plant import PlantError, load_plant_file
+    from fxt_jax.plants.plant import PlantError
+    from fxt_jax.plants.registry import load_plant_file
 
     for path in getattr(args, "plant_file", None) or ():
         try:
@@ -170,7 +171,8 @@ def apply_overrides(d: dict, assignments) -> dict:
             out.setdefault(head, {})[tail] = value
         elif key not in SETTABLE:
             raise ParamError(
-                f"--set {key}: unknown key; settable: {', '.join(SETTABLE)}, fuzzy.*, plant_constants.*"
+                f"--set {key}: unknown key; settable: {', '.join(SETTABLE)}, fuzzy.*, "
+                "plant_constants.*"
             )
         else:
             out[key] = value
@@ -179,7 +181,7 @@ def apply_overrides(d: dict, assignments) -> dict:
 
 def load_params(args):
     """The validated ParamSet named by ``--preset``/``--params`` with ``--set`` applied."""
-    from fxt_jax.paramfile import load_json
+    from fxt_jax.params.files import load_json
 
     register_plant_files(args)
     if getattr(args, "params", None):
@@ -219,16 +221,18 @@ def source_changes(args) -> dict:
     }
 
 
-# --- simulation options ----------------------------------------------------------------------------
+# --- simulation options ---------------------------------------------------------------------------
 
 
-def add_sim_options(p: argparse.ArgumentParser, defaults: SimOptions = SimOptions()) -> None:
-    """--t1, --dt, --integrator, --eps, --dtype with the defaults of ``defaults``."""
+def add_sim_options(
+    p: argparse.ArgumentParser, defaults: SimOptions = SimOptions(), t1_help: str | None = None
+) -> None:
+    """--t1, --dt, --integrator, --eps, --dtype, --settle with the defaults of ``defaults``."""
     p.add_argument(
         "--t1",
         type=float,
         default=defaults.t1,
-        help=f"horizon in seconds (default {defaults.t1:g})",
+        help=t1_help or f"horizon in seconds (default {defaults.t1:g})",
     )
     p.add_argument(
         "--dt",
@@ -272,7 +276,7 @@ def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
     )
 
 
-# --- outputs ---------------------------------------------------------------------------------------
+# --- outputs --------------------------------------------------------------------------------------
 
 
 def add_output(p: argparse.ArgumentParser, default: str, what: str = "DIR") -> None:
@@ -291,7 +295,7 @@ def add_output(p: argparse.ArgumentParser, default: str, what: str = "DIR") -> N
 def guard_output_dir(args) -> None:
     """Refuse ``--out`` before any work: a file, an unwritable place, an empty string, or an
     existing non-empty folder without ``--force``."""
-    from fxt_jax.outputs import check_output_dir
+    from fxt_jax.io.files import check_output_dir
 
     try:
         check_output_dir(args.out, args.force)
@@ -301,7 +305,7 @@ def guard_output_dir(args) -> None:
 
 def guard_output_files(paths, force: bool, flag: str = "--out", hint: str = "") -> None:
     """Refuse to overwrite any of ``paths`` without ``force``; refuse unwritable places."""
-    from fxt_jax.outputs import check_writable_parent
+    from fxt_jax.io.files import check_writable_parent
 
     for path in paths:
         if os.path.isdir(path):
@@ -314,12 +318,12 @@ def guard_output_files(paths, force: bool, flag: str = "--out", hint: str = "") 
             raise CLIError(f"{path} exists; pass --force to overwrite{hint}")
 
 
-# --- scenarios -------------------------------------------------------------------------------------
+# --- scenarios ------------------------------------------------------------------------------------
 
 
 def add_scenario_flags(p: argparse.ArgumentParser) -> None:
     """--scenario NAME|FILE and the single-knob flags that override it (docs/scenarios.md)."""
-    from fxt_jax.scenario import BUILT_IN
+    from fxt_jax.sim.scenario import BUILT_IN
 
     g = p.add_argument_group("scenario (docs/scenarios.md)")
     g.add_argument(
@@ -351,8 +355,8 @@ def add_scenario_flags(p: argparse.ArgumentParser) -> None:
 
 def scenario_of(args, params):
     """The validated ScenarioSpec of --scenario and the knob flags, or None (the nominal world)."""
-    from fxt_jax.plant import get_plant
-    from fxt_jax.scenario import ScenarioSpec, load_spec
+    from fxt_jax.plants.registry import get_plant
+    from fxt_jax.sim.scenario import ScenarioSpec, load_spec
 
     spec = load_spec(args.scenario) if args.scenario else None
     knobs = dict(spec.knobs) if spec else {}

@@ -14,14 +14,17 @@ from fxt_jax.cli.common import (
     register_plant_files,
     sim_options,
 )
-from fxt_jax.options import SimOptions
+from fxt_jax.sim.options import ANALYSIS_OPTIONS
 
-DEFAULTS = SimOptions(t1=10.0)
+DEFAULTS = ANALYSIS_OPTIONS
 HELP = "several parameter sets on the same held-out initial states: one table, one figure"
 DESCRIPTION = (
-    "Run every SET (a preset name or a parameter-set file) from the same initial states and, with --scenario, the "
-    "same draws; print and write a table (settled, diverged, worst/median/p95 settling, median effort, peak |u|, "
-    "the radius within which every sample settled) and a figure of settling time against ||x0||. Writes "
+    "Run every SET (a preset name or a parameter-set file) from the same initial states and, with "
+    "--scenario, the "
+    "same draws; print and write a table (settled, diverged, worst/median/p95 settling, median "
+    "effort, peak |u|, "
+    "the radius within which every sample settled) and a figure of settling time against ||x0||. "
+    "Writes "
     "DIR/compare.json, DIR/compare.csv and DIR/compare.png."
 )
 
@@ -48,8 +51,8 @@ def register(sub) -> None:
 
 
 def _load(name):
-    from fxt_jax import presets
-    from fxt_jax.paramfile import load_json
+    from fxt_jax.params import presets
+    from fxt_jax.params.files import load_json
 
     if name in presets.PRESETS:
         return presets.get(name)
@@ -59,18 +62,17 @@ def _load(name):
 
 
 def run(args) -> None:
-    from fxt_jax.compare import compare
+    from fxt_jax.analysis.compare import ROW_KEYS, compare
+    from fxt_jax.analysis.initial_states import Sampling
     from fxt_jax.errors import whole_number
-    from fxt_jax.outputs import staged_output, write_atomic, write_json
-    from fxt_jax.plotting import save_all, settling_vs_norm_figure
-    from fxt_jax.sampling import Sampling
+    from fxt_jax.io.files import save_all, staged_output, write_atomic, write_json
+    from fxt_jax.report.figures import settling_vs_norm_figure
 
     register_plant_files(args)
+    repeated = sorted({name for name in args.sets if args.sets.count(name) > 1})
+    if repeated:
+        raise CLIError(f"SET {repeated[0]!r} is named twice: give each set once")
     sets = {name: _load(name) for name in args.sets}
-    if len(sets) != len(args.sets):
-        raise CLIError("a SET is named twice")
-    if len({p.n for p in sets.values()}) > 1:
-        raise CLIError("the sets are of different orders n: compare sets of one plant")
     options = sim_options(args, DEFAULTS)
     sampling = Sampling("box", args.box)
     whole_number("count", args.n, 1)
@@ -80,32 +82,21 @@ def run(args) -> None:
     out = compare(
         sets, sampling, count=args.n, seed=args.seed, options=options, scenario=spec, progress=print
     )
-    keys = [
-        "settled",
-        "diverged",
-        "worst_settling_time",
-        "median_settling_time",
-        "p95_settling_time",
-        "median_effort",
-        "max_peak_u",
-        "all_settled_radius",
+    cell = lambda v: "" if v is None else str(v)  # noqa: E731  (an empty CSV cell: no value)
+    lines = ["set," + ",".join(ROW_KEYS)] + [
+        f"{k}," + ",".join(cell(r[c]) for c in ROW_KEYS) for k, r in out.rows.items()
     ]
-    lines = ["set," + ",".join(keys)] + [
-        f"{k}," + ",".join(str(r[c]) for c in keys) for k, r in out["rows"].items()
-    ]
+    summaries = {label: res.summary for label, res in out.results.items()}
     with staged_output(args.out, force=args.force) as tmp:
-        write_json(
-            os.path.join(tmp, "compare.json"),
-            {k: v for k, v in out.items() if k not in ("x0", "results")},
-        )
+        write_json(os.path.join(tmp, "compare.json"), out.to_dict())
         write_atomic(os.path.join(tmp, "compare.csv"), "\n".join(lines) + "\n")
-        fig = lambda: settling_vs_norm_figure(out["x0"], out["results"], options.t1)  # noqa: E731
+        fig = lambda: settling_vs_norm_figure(out.x0, summaries, options.t1)  # noqa: E731
         written = ["compare.json", "compare.csv", *save_all({"compare.png": fig}, tmp)]
     fmt = lambda v: "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))  # noqa: E731
     print(
         "\n".join(
-            ["  ".join(keys)]
-            + [f"{k}: " + "  ".join(fmt(r[c]) for c in keys) for k, r in out["rows"].items()]
+            ["  ".join(ROW_KEYS)]
+            + [f"{k}: " + "  ".join(fmt(r[c]) for c in ROW_KEYS) for k, r in out.rows.items()]
         )
     )
     print(f"wrote {args.out}/{', '.join(written)}")

@@ -15,28 +15,36 @@ from fxt_jax.cli.common import (
     scenario_of,
     sim_options,
 )
-from fxt_jax.falsify import FalsifyConfig
-from fxt_jax.options import SimOptions
+from fxt_jax.search.falsify import FalsifyConfig
+from fxt_jax.sim.options import ANALYSIS_OPTIONS
 
 D = FalsifyConfig()
-DEFAULTS = SimOptions(t1=10.0)
+DEFAULTS = ANALYSIS_OPTIONS
 
 FALSIFY_HELP = "search for the initial state (and scenario draw) that settles slowest"
 FALSIFY_DESCRIPTION = (
-    "Find the initial state in a box or ball/shell (and, with --scenario, the draw within its ranges) that "
-    "maximises settling time, divergence being the worst outcome: a random phase, then multi-start projected "
-    "gradient ascent on the smooth settling surrogate from the worst random points (vmapped), every point "
-    "re-scored by the exact metric. The budget counts trajectory evaluations: a forward simulation 1, a gradient "
-    "2. Writes DIR/falsify.json (worst, evaluations, random_baseline at the same budget and seed, history) and "
+    "Find the initial state in a box or ball/shell (and, with --scenario, the draw within its "
+    "ranges) that "
+    "maximises settling time, divergence being the worst outcome: a random phase, then "
+    "multi-start projected "
+    "gradient ascent on the smooth settling surrogate from the worst random points (vmapped), "
+    "every point "
+    "re-scored by the exact metric. The budget counts trajectory evaluations: a forward "
+    "simulation 1, a gradient "
+    "2. Writes DIR/falsify.json (worst, evaluations, random_baseline at the same budget and seed, "
+    "history) and "
     "DIR/falsify.png (the worst trajectory and the search)."
 )
 REGION_HELP = (
     "the largest ball of initial states with no counterexample found (region of attraction)"
 )
 REGION_DESCRIPTION = (
-    "Bisection on the radius R with the falsifier searching each ball ||x0|| <= R for a state that does not "
-    "settle within the horizon: 'settles within T_max for every ||x0|| <= R; no counterexample in N "
-    "evaluations', the smallest failing state found just outside, and Theorem 1's bound beside it. Writes "
+    "Bisection on the radius R with the falsifier searching each ball ||x0|| <= R for a state "
+    "that does not "
+    "settle within the horizon: 'settles within T_max for every ||x0|| <= R; no counterexample in "
+    "N "
+    "evaluations', the smallest failing state found just outside, and Theorem 1's bound beside "
+    "it. Writes "
     "DIR/region.json and DIR/region.png."
 )
 
@@ -49,7 +57,7 @@ def _common(p, what: str) -> None:
         "--budget",
         type=int,
         default=D.budget if what == "falsify" else 400,
-        help=f"trajectory evaluations per search (default {D.budget if what == 'falsify' else 400})",
+        help="trajectory evaluations per search (default %(default)s)",
     )
     p.add_argument(
         "--starts",
@@ -94,19 +102,19 @@ def _config(args, region) -> FalsifyConfig:
 
 def run_falsify(args) -> None:
     from fxt_jax.cli.montecarlo import sampling_of
-    from fxt_jax.falsify import falsify
-    from fxt_jax.outputs import staged_output, write_json
-    from fxt_jax.plotting import falsify_figure, save_all
-    from fxt_jax.scenario import fixed
-    from fxt_jax.schema import from_dict, to_dict
-    from fxt_jax.simulation import rollout
+    from fxt_jax.io.files import save_all, staged_output, write_json
+    from fxt_jax.params.schema import from_dict, to_dict
+    from fxt_jax.report.figures import falsify_figure
+    from fxt_jax.search.falsify import describe, falsify
+    from fxt_jax.sim.engine import rollout
+    from fxt_jax.sim.scenario import fixed
 
     params = load_params(args)
     cfg = _config(args, sampling_of(args, default_box=3.0))
     spec = scenario_of(args, params)
     guard_output_dir(args)
     out = falsify(params, cfg, spec, progress=print)
-    worst = out["worst"]
+    worst = out.worst
     p = params.replace(x0=worst["x0"])
     if spec is not None:  # the worst draw as fixed knob values
         p, world = fixed(
@@ -118,30 +126,29 @@ def run_falsify(args) -> None:
         from_dict(to_dict(p)), cfg.options, save=True, scenario=spec, world=world
     ).trajectory
     with staged_output(args.out, force=args.force) as tmp:
-        write_json(os.path.join(tmp, "falsify.json"), out)
+        record = out.to_dict()
+        write_json(os.path.join(tmp, "falsify.json"), record)
         written = [
             "falsify.json",
-            *save_all({"falsify.png": lambda: falsify_figure(traj, out)}, tmp),
+            *save_all({"falsify.png": lambda: falsify_figure(traj, record)}, tmp),
         ]
-    base = out.get("random_baseline")
+    base = out.random_baseline
     print(
-        f"worst: {worst['status']} at {worst['settling_time']:.3f} s from x0 = {worst['x0']}"
+        f"worst: {describe(worst)} from x0 = {worst['x0']}"
         + (f" with {worst['scenario']}" if worst["scenario"] else "")
-        + f" ({out['evaluations']} evaluations)"
+        + f" ({out.evaluations} evaluations)"
     )
     if base:
-        print(
-            f"random sampling at the same budget: {base['status']} at {base['settling_time']:.3f} s"
-        )
+        print(f"random sampling at the same budget: {describe(base)}")
     print(f"wrote {args.out}/{', '.join(written)}")
 
 
 def run_region(args) -> None:
-    from fxt_jax.outputs import staged_output, write_json
-    from fxt_jax.plotting import region_search_figure, save_all
-    from fxt_jax.region import region
-    from fxt_jax.sampling import Sampling
-    from fxt_jax.theory import theorem1
+    from fxt_jax.analysis.initial_states import Sampling
+    from fxt_jax.io.files import save_all, staged_output, write_json
+    from fxt_jax.model.theory import theorem1
+    from fxt_jax.report.figures import region_search_figure
+    from fxt_jax.search.region import region
 
     params = load_params(args)
     if not (args.r_max > 0 and args.tol > 0):
@@ -151,17 +158,19 @@ def run_region(args) -> None:
     guard_output_dir(args)
     out = region(params, cfg, r_max=args.r_max, tol=args.tol, scenario=spec, progress=print)
     bound = theorem1(params)
-    out["theorem1"] = {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
+    record = out.to_dict() | {
+        "theorem1": {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
+    }
     with staged_output(args.out, force=args.force) as tmp:
-        write_json(os.path.join(tmp, "region.json"), out)
+        write_json(os.path.join(tmp, "region.json"), record)
         written = [
             "region.json",
-            *save_all({"region.png": lambda: region_search_figure(out, params.n)}, tmp),
+            *save_all({"region.png": lambda: region_search_figure(record, params.n)}, tmp),
         ]
-    print(out["statement"])
+    print(out.statement)
     print(
         f"Theorem 1 bound: {bound.T:.4g} s"
         if bound.T
-        else f"Theorem 1 bound: none (fails: {'; '.join(out['theorem1']['failing'])})"
+        else f"Theorem 1 bound: none (fails: {'; '.join(record['theorem1']['failing'])})"
     )
     print(f"wrote {args.out}/{', '.join(written)}")

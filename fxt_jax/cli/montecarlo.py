@@ -1,4 +1,5 @@
-"""``fxt montecarlo``: many initial states, vmapped and sharded -> samples.npz, summary.json, figures."""
+"""``fxt montecarlo``: many initial states, vmapped and sharded -> samples.npz, summary.json,
+figures."""
 
 from __future__ import annotations
 
@@ -13,17 +14,20 @@ from fxt_jax.cli.common import (
     scenario_of,
     sim_options,
 )
-from fxt_jax.options import SimOptions
+from fxt_jax.sim.options import ANALYSIS_OPTIONS
 
 HELP = "vmapped Monte-Carlo over initial states: check the fixed-time claim"
 DESCRIPTION = (
     "Run the closed loop from many initial states (vmapped, sharded over all JAX devices, metrics "
-    "accumulated in the scan, processed in chunks) and report the status of every sample, statistics "
-    "over the settled ones, and a verdict on settling time against ||x0||: bounded and flat, growing, "
-    "or not stable beyond a radius. Writes DIR/samples.npz, DIR/summary.json, DIR/settling_vs_norm.png "
+    "accumulated in the scan, processed in chunks) and report the status of every sample, "
+    "statistics "
+    "over the settled ones, and a verdict on settling time against ||x0||: bounded and flat, "
+    "growing, "
+    "or not stable beyond a radius. Writes DIR/samples.npz, DIR/summary.json, "
+    "DIR/settling_vs_norm.png "
     "and DIR/region.png (for n > 2 the projection on x_1, x_2)."
 )
-DEFAULTS = SimOptions(t1=10.0)
+DEFAULTS = ANALYSIS_OPTIONS
 
 
 def register(sub) -> None:
@@ -44,7 +48,8 @@ def register(sub) -> None:
     p.add_argument(
         "--perturb",
         metavar="NAME=S,...",
-        help="shorthand for scenario scale knobs (added to --scenario): multiply plant constants by "
+        help="shorthand for scenario scale knobs (added to --scenario): multiply plant constants "
+        "by "
         "per-sample factors uniform in [1-S, 1+S], "
         "e.g. --perturb m=0.2,L=0.1",
     )
@@ -93,7 +98,7 @@ def _numbers(flag, text, counts):
 
 def sampling_of(args, default_box: float):
     """The validated Sampling named by the flags of :func:`add_sampling_flags`."""
-    from fxt_jax.sampling import Sampling
+    from fxt_jax.analysis.initial_states import Sampling
 
     if getattr(args, "x0_file", None) is not None:
         args.sampling_flag = "--x0-file"
@@ -134,8 +139,9 @@ def parse_spreads(text: str | None) -> dict | None:
 
 
 def run(args) -> None:
+    from fxt_jax.analysis.montecarlo import check_request, montecarlo, with_perturbation
     from fxt_jax.errors import whole_number
-    from fxt_jax.montecarlo import check_request, montecarlo, with_perturbation, write_montecarlo
+    from fxt_jax.report.writers import write_montecarlo
 
     params = load_params(args)
     options = sim_options(args, DEFAULTS)
@@ -158,8 +164,8 @@ def run(args) -> None:
         progress=print,
     )
     written = write_montecarlo(args.out, out, force=args.force)
-    for label in out["controllers"]:
-        s = out[label]["summary"]
+    for label, run in out.runs.items():
+        s = run.summary
         st = s["settling_time"]
         print(
             f"{label}: {s['counts']}; settling time over settled samples: "
@@ -173,12 +179,13 @@ def run(args) -> None:
         if s["runaway"]:
             print(f"  runaway component of diverged samples: {s['runaway']}")
         print(
-            f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on {len(s['devices'])} device(s)"
+            f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on {len(s['devices'])} "
+            "device(s)"
         )
-    t_bound = out["theory"]["T"]
+    t_bound = out.theory["T"]
     print(
         f"Theorem 1 bound: {t_bound:.4g} s"
         if t_bound
-        else f"Theorem 1 bound: none (fails: {'; '.join(out['theory']['failing'])})"
+        else f"Theorem 1 bound: none (fails: {'; '.join(out.theory['failing'])})"
     )
     print(f"wrote {args.out}/{', '.join(written)}")

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from fxt_jax.cli.common import add_output, guard_output_dir
-from fxt_jax.options import SimOptions
+from fxt_jax.sim.options import SimOptions
 
 HELP = "reproduce the paper's Section 4 (both cases, Figures 2-11)"
 DESCRIPTION = (
-    "Run both cases of Section 4 with the observer as printed and damped (k_i = 2 sqrt(delta_i)) and the "
-    "finite-time comparison; write figures in the layout of Figures 2-11, metrics.json and REPORT.md "
+    "Run both cases of Section 4 with the observer as printed and damped (k_i = 2 sqrt(delta_i)) "
+    "and the "
+    "finite-time comparison; write figures in the layout of Figures 2-11, metrics.json and "
+    "REPORT.md "
     "(measured vs claimed)."
 )
 
@@ -25,8 +27,8 @@ def register(sub) -> None:
 
 
 def run(args) -> None:
-    from fxt_jax.outputs import staged_output
-    from fxt_jax.reproduce import reproduce
+    from fxt_jax.io.files import staged_output
+    from fxt_jax.report.reproduce import reproduce
 
     SimOptions(t1=args.t1, dt=args.dt)
     guard_output_dir(args)

@@ -18,7 +18,8 @@ from fxt_jax.cli.common import (
 HELP = "simulate one closed-loop trajectory"
 DESCRIPTION = (
     "Simulate the closed loop (plant, fuzzy systems, observers, adaptive laws) with a fixed-step "
-    "integrator under lax.scan. Writes DIR/trajectory.npz (t, x, u, chi_hat, psi_hat, phi, vartheta, "
+    "integrator under lax.scan. Writes DIR/trajectory.npz (t, x, u, chi_hat, psi_hat, phi, "
+    "vartheta, "
     "theta_norm, effort, alive), DIR/metrics.json and DIR/trajectory.png."
 )
 
@@ -39,13 +40,13 @@ def register(sub) -> None:
 
 
 def run(args) -> None:
-    from fxt_jax.budget import check_trajectory
     from fxt_jax.errors import whole_number
-    from fxt_jax.metrics import summary_to_dict
-    from fxt_jax.outputs import write_simulation
-    from fxt_jax.scenario import fixed
-    from fxt_jax.schema import to_dict
-    from fxt_jax.simulation import rollout
+    from fxt_jax.params.schema import to_dict
+    from fxt_jax.report.writers import write_simulation
+    from fxt_jax.sim.engine import rollout
+    from fxt_jax.sim.metrics import summary_to_dict
+    from fxt_jax.sim.resources import check_trajectory
+    from fxt_jax.sim.scenario import fixed
 
     params = load_params(args)
     options = sim_options(args)

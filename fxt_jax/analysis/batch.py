@@ -1,0 +1,362 @@
+"""The sharded batch driver: many initial states through the rollout engine, in chunks.
+
+The sample axis is vmapped and sharded over ``jax.devices()`` with a ``NamedSharding``; the
+horizon runs in time segments, and between segments diverged samples are dropped and the
+survivors repacked into full chunks of one shape (one compilation per shape).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from fxt_jax.errors import InputError, require, whole_number
+from fxt_jax.params.paramset import cast_params, for_sample
+from fxt_jax.sim.engine import Clock, Plan, clock, engine, plan_for
+from fxt_jax.sim.metrics import Summary
+from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
+from fxt_jax.sim.resources import check_batch
+from fxt_jax.sim.scenario import nominal_world
+
+
+class BatchResult(NamedTuple):
+    """What :func:`run_batch` returns.
+
+    Attributes:
+      summary: per-sample metrics, a :class:`fxt_jax.sim.metrics.Summary` of numpy arrays
+        with a leading axis of N samples (status, settling_time, effort, peak_u, final_abs,
+        tail_max, t_fail, runaway, saturation_fraction, chattering).
+      n_steps: steps of dt in the horizon.
+      steps_simulated: sample-steps actually run (padding and diverged samples excluded).
+      seconds: wall time of the run.
+      devices: the devices the sample axis was sharded over.
+    """
+
+    summary: Summary
+    n_steps: int
+    steps_simulated: int
+    seconds: float
+    devices: tuple
+
+    def to_dict(self) -> dict:
+        """JSON-ready run information and per-sample arrays (as lists)."""
+        return {
+            **{k: np.asarray(v).tolist() for k, v in self.summary._asdict().items()},
+            "n_steps": self.n_steps,
+            "steps_simulated": self.steps_simulated,
+            "seconds": self.seconds,
+            "devices": list(self.devices),
+        }
+
+
+def _sample_params(params, x0, values, value_keys, dtype):
+    """The parameter set of one sample: its x0 and its own plant-constant values."""
+    constants = {key: values[j] for j, key in enumerate(value_keys)}
+    return cast_params(for_sample(params, x0, constants), dtype)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "value_keys"))
+def _batch_start(params, x0s, values, worlds, *, plan: Plan, value_keys):
+    eng, dtype = engine(plan), jnp.dtype(plan.dtype)
+    return jax.vmap(lambda x0, v: eng.start(_sample_params(params, x0, v, value_keys, dtype)))(
+        x0s, values
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "value_keys"))
+def _batch_advance(
+    params, x0s, values, worlds, carry, k0, clk: Clock, *, plan: Plan, n_steps, value_keys
+):
+    """One time segment of the scan for a chunk of samples (vmapped); metrics only."""
+    eng, dtype = engine(plan), jnp.dtype(plan.dtype)
+
+    def one(x0, v, w, c):
+        p = _sample_params(params, x0, v, value_keys, dtype)
+        return eng.advance(p, c, k0, clk, n_steps=n_steps, world=w)[0]
+
+    return jax.vmap(one)(x0s, values, worlds, carry)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps", "value_keys"))
+def _batch_finish(
+    params, x0s, values, worlds, carry, clk: Clock, *, plan: Plan, n_steps, value_keys
+):
+    eng, dtype = engine(plan), jnp.dtype(plan.dtype)
+
+    def one(x0, v, w, c):
+        p = _sample_params(params, x0, v, value_keys, dtype)
+        return eng.finish(p, c, clk, n_steps=n_steps, world=w).summary
+
+    return jax.vmap(one)(x0s, values, worlds, carry)
+
+
+def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
+    """The chunk size actually used: as even as possible across ceil(count / chunk) calls
+    (so the last chunk is not mostly padding), rounded up to a multiple of the devices."""
+    calls = -(-count // max(1, chunk))
+    per_call = -(-count // calls)
+    return -(-per_call // n_devices) * n_devices
+
+
+def segments(n_steps: int, segment: int) -> list:
+    """(first step, length) of consecutive time segments of at most ``segment`` steps."""
+    segment = max(1, min(segment, n_steps))
+    return [(k0, min(segment, n_steps - k0)) for k0 in range(0, n_steps, segment)]
+
+
+def _scatter(dst, part, src) -> None:
+    """Write the first ``part.size`` rows of each leaf of ``src`` into rows ``part`` of ``dst``."""
+    jax.tree_util.tree_map(lambda d, s_: d.__setitem__(part, np.asarray(s_)[: part.size]), dst, src)
+
+
+def _padded(index, size):
+    """``index`` padded to ``size`` entries by repeating its first entry (results discarded)."""
+    return np.concatenate([index, np.full(size - index.size, index[0], index.dtype)])
+
+
+def _value_table(params, plant_values, count):
+    """(keys, (N, K) table) of per-sample plant-constant values."""
+    keys = tuple(sorted(plant_values or {}))
+    table = np.ones((count, len(keys)))
+    for j, key in enumerate(keys):
+        if key not in params.plant_constants:
+            raise InputError(
+                "plant_values",
+                key,
+                f"unknown constant; the plant has {', '.join(sorted(params.plant_constants))}",
+            )
+        column = np.asarray(plant_values[key], np.float64).reshape(-1)
+        require(
+            column.size == count,
+            f"plant_values.{key}",
+            f"{column.size} values",
+            f"one per sample ({count})",
+        )
+        require(
+            bool(np.all(np.isfinite(column))),
+            f"plant_values.{key}",
+            "non-finite",
+            "values must be finite",
+        )
+        table[:, j] = column
+    return keys, table
+
+
+def run_batch(
+    params,
+    x0s,
+    options: SimOptions = ANALYSIS_OPTIONS,
+    *,
+    chunk: int = 4096,
+    segment: int = 250,
+    devices=None,
+    plant_values: dict | None = None,
+    scenario=None,
+    worlds=None,
+    progress=None,
+) -> BatchResult:
+    """Per-sample metrics for every initial state in ``x0s`` (N, n), as numpy arrays.
+
+    The horizon is run in time segments of ``segment`` steps. Between segments, samples that
+    have diverged are dropped and the survivors are packed into full chunks, so a diverged
+    sample stops costing work at the end of the segment in which it failed. Each sample's
+    statuses, settling and divergence times are those of one uninterrupted scan (the carry
+    passes through unchanged), whatever the chunk, segment or device count; other floats agree
+    to rounding (~1e-13: a repacked sample may sit in another SIMD lane).
+
+    Args:
+      params: the ParamSet (its x0 is replaced by each sample).
+      x0s: initial states, shape (N, n).
+      options: :class:`SimOptions` (horizon, step, band, integrator, dtype, blow-up bound).
+      chunk: at most this many samples per compiled call (balanced across calls and rounded
+        up to a multiple of the device count, see :func:`balanced_chunk`); the last chunk
+        is padded, so every call has one shape and compiles once (twice when ``segment``
+        does not divide the number of steps: the last segment is shorter).
+      segment: steps per time segment (compaction interval).
+      devices: the devices to shard the sample axis over (default ``jax.devices()``).
+      plant_values: optional {constant name: (N,) values}, each sample's own plant and
+        disturbance constants (a scenario draw, ``fxt_jax.scenario.draw``).
+      scenario: the structure of the world (limit, anti-windup, control period) and
+        ``worlds`` its per-sample traced values (``fxt_jax.scenario.worlds``, leading axis N).
+      progress: callable receiving a line every few time segments (about ten in all).
+
+    Returns:
+      :class:`BatchResult`.
+    """
+    x0s = np.asarray(x0s, np.float64)
+    require(
+        x0s.ndim == 2 and x0s.shape[0] >= 1,
+        "x0s",
+        f"shape {x0s.shape}",
+        "expected (N, n) with N >= 1",
+    )
+    count, n = x0s.shape
+    require(n == params.n, "x0s", f"{n} components", f"the plant has n = {params.n}")
+    require(bool(np.all(np.isfinite(x0s))), "x0s", "non-finite", "initial states must be finite")
+    whole_number("chunk", chunk, 1)
+    whole_number("segment", segment, 1)
+    check_batch(count, n, options.n_steps, announce=progress)
+    if devices is None and jax.process_count() > 1:
+        return _across_processes(
+            params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress
+        )
+    devices = list(devices or jax.devices())
+    dtype = jnp.dtype(options.resolved_dtype)
+    plan = plan_for(options, scenario)
+    if plan.substeps:  # segments of whole control periods
+        segment = max(plan.substeps, segment // plan.substeps * plan.substeps)
+    n_steps = options.n_steps
+    clk = clock(options)
+    chunk = balanced_chunk(count, chunk, len(devices))
+    keys, values = _value_table(params, plant_values, count)
+    if worlds is None:
+        one = nominal_world(n, dtype)
+        worlds = jax.tree_util.tree_map(
+            lambda a: np.broadcast_to(np.asarray(a), (count,) + a.shape), one
+        )
+    worlds = jax.tree_util.tree_map(np.asarray, worlds)
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    sample_sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    params_dev = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
+    x0s_d, values_d = x0s.astype(dtype), values.astype(dtype)
+    put = functools.partial(jax.device_put, device=sample_sharding)
+    static = dict(plan=plan, value_keys=keys)
+
+    def chunks(index):
+        for lo in range(0, index.size, chunk):
+            part = index[lo : lo + chunk]
+            yield part, _padded(part, chunk)
+
+    def gathered(tree, idx):
+        return jax.tree_util.tree_map(lambda a: put(a[idx]), tree)
+
+    start_time = time.perf_counter()
+    everyone = np.arange(count)
+    carry = None
+    for part, idx in chunks(everyone):
+        out = _batch_start(
+            params_dev, put(x0s_d[idx]), put(values_d[idx]), gathered(worlds, idx), **static
+        )
+        if carry is None:
+            carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
+        _scatter(carry, part, out)
+    simulated = 0
+    plan_segments = segments(n_steps, segment)
+    report_every = -(-len(plan_segments) // 10)  # at most about ten progress lines
+    for j, (k0, length) in enumerate(plan_segments):
+        alive = np.flatnonzero(carry.acc.alive)
+        if alive.size == 0:
+            break
+        for part, idx in chunks(alive):
+            out = _batch_advance(
+                params_dev,
+                put(x0s_d[idx]),
+                put(values_d[idx]),
+                gathered(worlds, idx),
+                gathered(carry, idx),
+                k0,
+                clk,
+                n_steps=length,
+                **static,
+            )
+            _scatter(carry, part, out)
+        simulated += alive.size * length
+        if progress and ((j + 1) % report_every == 0 or j + 1 == len(plan_segments)):
+            elapsed = time.perf_counter() - start_time
+            progress(
+                f"  t = {(k0 + length) * options.dt:g}/{options.t1:g} s: "
+                f"{int(carry.acc.alive.sum())} of "
+                f"{count} samples alive, {elapsed:.1f} s, {simulated / elapsed:.3g} "
+                "trajectory-steps/s simulated"
+            )
+    parts = []
+    for part, idx in chunks(everyone):
+        out = _batch_finish(
+            params_dev,
+            put(x0s_d[idx]),
+            put(values_d[idx]),
+            gathered(worlds, idx),
+            gathered(carry, idx),
+            clk,
+            n_steps=n_steps,
+            **static,
+        )
+        parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
+    joined = Summary(*(np.concatenate([getattr(p, f) for p in parts]) for f in Summary._fields))
+    return BatchResult(
+        summary=joined,
+        n_steps=n_steps,
+        steps_simulated=simulated,
+        seconds=time.perf_counter() - start_time,
+        devices=tuple(str(d) for d in devices),
+    )
+
+
+def _across_processes(
+    params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress
+):
+    """run_batch under ``jax.distributed``: process p runs the p-th contiguous share of the
+    samples on its own devices; the shares are gathered with ``process_allgather``, so every
+    process returns the whole result (identical to one process's run: a sample's result does
+    not depend on its chunk or device, see :func:`run_batch`)."""
+    from jax.experimental import multihost_utils
+
+    count, processes, me = x0s.shape[0], jax.process_count(), jax.process_index()
+    _value_table(params, plant_values, count)  # validate before slicing
+    for leaf in jax.tree_util.tree_leaves(worlds):
+        require(
+            np.shape(leaf)[:1] == (count,), "worlds", f"{np.shape(leaf)}", f"leading axis {count}"
+        )
+    share = -(-count // processes)
+    mine = np.arange(me * share, min(count, (me + 1) * share))
+    valid = mine.size
+    index = mine if valid else np.zeros(1, np.int64)  # an empty share still joins the gather
+    local = run_batch(
+        params,
+        x0s[index],
+        options,
+        chunk=chunk,
+        segment=segment,
+        devices=jax.local_devices(),
+        plant_values={k: np.asarray(v)[index] for k, v in (plant_values or {}).items()},
+        scenario=scenario,
+        worlds=None
+        if worlds is None
+        else jax.tree_util.tree_map(lambda a: np.asarray(a)[index], worlds),
+        progress=(lambda line: progress(f"{line} [process 0 of {processes}: its share]"))
+        if progress and me == 0
+        else None,
+    )
+    padded = {k: _padded_rows(v[:valid], share) for k, v in local.summary._asdict().items()}
+    every = multihost_utils.process_allgather(padded)  # leaves (processes, share, ...)
+    joined = Summary(
+        **{
+            k: np.asarray(v).reshape((processes * share,) + v.shape[2:])[:count]
+            for k, v in every.items()
+        }
+    )
+    steps = int(local.steps_simulated) if valid else 0
+    totals = multihost_utils.process_allgather(  # int32 halves: x64 may be off (float32 runs)
+        {
+            "seconds": np.float32(local.seconds),
+            "steps": np.array(divmod(steps, 2**30), np.int32),
+        }
+    )
+    return BatchResult(
+        summary=joined,
+        n_steps=local.n_steps,
+        steps_simulated=sum(int(hi) * 2**30 + int(lo) for hi, lo in np.asarray(totals["steps"])),
+        seconds=float(np.max(totals["seconds"])),
+        devices=tuple(str(d) for d in jax.devices()),
+    )
+
+
+def _padded_rows(a, size):
+    """``a`` with zero rows appended up to ``size`` rows (every process gathers one shape)."""
+    return np.concatenate([a, np.zeros((size - a.shape[0],) + a.shape[1:], a.dtype)])

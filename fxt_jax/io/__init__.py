@@ -1,0 +1,1 @@
+"""Writing results (atomic, strict JSON, folders that appear whole) and host configuration."""

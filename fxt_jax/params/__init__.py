@@ -1,0 +1,1 @@
+"""Parameter sets: the ParamSet pytree, its JSON schema and files, the presets."""

@@ -1,0 +1,1 @@
+"""Searching for the worst case: the falsifier and the region-of-attraction search."""

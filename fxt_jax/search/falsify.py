@@ -1,0 +1,319 @@
+"""The falsifier: search for the initial state (and scenario draw) that settles slowest.
+
+"Settling time does not depend on the initial state" is a claim about every initial state;
+sampling only tests some. The closed loop is differentiable, so the worst case is searched
+for: a random phase over the set, then multi-start projected gradient ascent (Adam) on the
+smooth settling surrogate from the worst random points, vmapped over starts, with every
+point re-scored by the exact metric of the same forward pass.
+
+Exact score (higher is worse): the settling time of a settled trajectory; t1 for one that
+has not settled; 2 t1 - t_fail for a diverged one (divergence ranks above any settling
+time, an earlier one above a later one). Budget: trajectory evaluations, a forward
+simulation counting 1 and a gradient (forward plus backward) counting 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.errors import choice, finite_number, require, whole_number
+from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.engine import rollout
+from fxt_jax.sim.metrics import SoftSettings, Status, surrogate_cost
+from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
+from fxt_jax.sim.scenario import (
+    STRUCTURAL,
+    ScenarioSpec,
+    batch_inputs,
+    constants_with_knobs,
+    nominal_world,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class FalsifyConfig:
+    """A falsification run (validated on construction).
+
+    Attributes:
+      region: where x0 may lie: ``box`` or ``ball`` (a shell with r0 > 0).
+      budget: trajectory evaluations in all (a gradient counts 2).
+      starts: ascent starts (the worst points of the random phase).
+      random_fraction: share of the budget spent on the random phase.
+      lr: Adam step, as a fraction of the region's size r1.
+      seed: seed of the random phase and of the noise keys.
+      options: horizon, step and band of every trajectory.
+      soft: softness of the surrogate.
+    """
+
+    region: Sampling = Sampling("box", 3.0)
+    budget: int = 2000
+    starts: int = 16
+    random_fraction: float = 0.25
+    lr: float = 0.02
+    seed: int = 0
+    options: SimOptions = ANALYSIS_OPTIONS
+    soft: SoftSettings = SoftSettings()
+
+    def __post_init__(self):
+        choice("Falsify.region", self.region.kind, ("box", "ball"))
+        whole_number("Falsify.budget", self.budget, 1, 10_000_000)
+        whole_number("Falsify.starts", self.starts, 1, 4096)
+        whole_number("Falsify.seed", self.seed, 0)
+        frac = finite_number("Falsify.random_fraction", self.random_fraction)
+        require(0 < frac < 1, "Falsify.random_fraction", frac, "must be in (0, 1)")
+        lr = finite_number("Falsify.lr", self.lr)
+        require(lr > 0, "Falsify.lr", lr, "must be > 0")
+        require(
+            self.random_budget >= self.starts,
+            "Falsify.budget",
+            self.budget,
+            f"too small for {self.starts} starts: the random phase needs at least one point per "
+            "start "
+            f"(budget >= {int(np.ceil(self.starts / frac))})",
+        )
+
+    @property
+    def random_budget(self) -> int:
+        return int(self.budget * self.random_fraction)
+
+    @property
+    def ascent_steps(self) -> int:
+        """Ascent steps the rest of the budget pays for (2 evaluations per start and step)."""
+        return max(0, (self.budget - self.random_budget) // (2 * self.starts))
+
+
+@dataclasses.dataclass(frozen=True)
+class Falsification:
+    """What :func:`falsify` returns; each case is a dict {x0, scenario (the searched knobs'
+    values), status, settling_time, score}.
+
+    Attributes:
+      worst: the worst case found (highest exact score).
+      evaluations: trajectory evaluations spent (a gradient counts 2).
+      random_phase: the worst case of the random phase.
+      random_baseline: the worst of plain random sampling at the same budget and seed (with
+        its ``evaluations``), or None when not asked for.
+      history: per ascent step: best score so far, the batch's worst, the mean surrogate.
+      seconds: wall time.
+      config: the search's settings.
+    """
+
+    worst: dict
+    evaluations: int
+    random_phase: dict
+    random_baseline: dict | None
+    history: list
+    seconds: float
+    config: dict
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def exact_score(status, settling_time, t_fail, t1):
+    """Higher is worse: settling time, t1 if not settled, 2 t1 - t_fail if diverged."""
+    status = np.asarray(status)
+    return np.where(
+        status == Status.DIVERGED,
+        2 * t1 - np.asarray(t_fail),
+        np.where(status == Status.SETTLED, np.asarray(settling_time), t1),
+    )
+
+
+def project(x, region: Sampling):
+    """The nearest point of the region (box: clip; ball or shell: radial)."""
+    if region.kind == "box":
+        return jnp.clip(x, -region.r1, region.r1)
+    norm = jnp.linalg.norm(x, axis=-1, keepdims=True)
+    safe = jnp.where(norm > 0, norm, 1.0)
+    radius = jnp.clip(norm, region.r0, region.r1)
+    direction = jnp.where(norm > 0, x / safe, jnp.eye(x.shape[-1])[0])
+    return direction * radius
+
+
+def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
+    """(names, lo, hi, to_world) for the scenario knobs drawn from ranges: the falsifier
+    searches their values inside the ranges; ``to_world(values)`` gives (constants, u_max)."""
+    ranged = {
+        k: v
+        for k, v in (spec.knobs if spec else {}).items()
+        if isinstance(v, dict) and k not in STRUCTURAL
+    }
+    names = sorted(ranged)
+    lo, hi = [], []
+    for k in names:
+        kind, (a, b) = next(iter(ranged[k].items()))
+        scale = float(nominal[k]) if kind == "scale" else 1.0
+        lo.append(a * scale)
+        hi.append(b * scale)
+    fixed = {
+        k: jnp.asarray(float(v))
+        for k, v in (spec.knobs if spec else {}).items()
+        if k not in STRUCTURAL and not isinstance(v, dict)
+    }
+
+    def to_world(values):
+        knobs = {**fixed, **{k: values[j] for j, k in enumerate(names)}}
+        nominal_j = {k: jnp.asarray(v) for k, v in nominal.items()}
+        return constants_with_knobs(plant, nominal_j, knobs), knobs.get("u_max", jnp.inf)
+
+    return names, np.asarray(lo, np.float64), np.asarray(hi, np.float64), to_world
+
+
+def _exact_batch(params, x0s, cfg, spec, names, seed):
+    """Exact scores of a batch (a draw of the ranged knobs per state); (scores, knob values,
+    per-sample summary)."""
+    kw, drawn = batch_inputs(spec, params, len(x0s), seed, cfg.options.resolved_dtype)
+    knob_values = np.zeros((len(x0s), len(names)))
+    for j, k in enumerate(names):
+        knob_values[:, j] = np.asarray(kw["worlds"].u_max) if k == "u_max" else drawn[k]
+    res = run_batch(params, x0s, cfg.options, **kw).summary
+    return (
+        exact_score(res.status, res.settling_time, res.t_fail, cfg.options.t1),
+        knob_values,
+        res,
+    )
+
+
+def _record(x0, knobs, names, summary, j, score) -> dict:
+    """One case: sample ``j`` of a batch ``summary``; ``diverged_at`` is the time of its first
+    bad state (None unless it diverged), ``settling_time`` the horizon unless it settled."""
+    status = Status(int(summary.status[j]))
+    t_fail = float(summary.t_fail[j])
+    return {
+        "x0": [float(v) for v in x0],
+        "scenario": {k: float(v) for k, v in zip(names, knobs)},
+        "status": status.label,
+        "settling_time": float(summary.settling_time[j]),
+        "diverged_at": t_fail if status == Status.DIVERGED else None,
+        "score": float(score),
+    }
+
+
+def describe(case: dict) -> str:
+    """``settled at 2.089 s`` / ``not_settled within the horizon`` / ``diverged at 0.010 s``."""
+    if case["status"] == Status.DIVERGED.label:
+        return f"diverged at {case['diverged_at']:.3f} s"
+    if case["status"] == Status.SETTLED.label:
+        return f"settled at {case['settling_time']:.3f} s"
+    return f"not settled within {case['settling_time']:.3f} s"
+
+
+def falsify(
+    params,
+    cfg: FalsifyConfig = FalsifyConfig(),
+    scenario: ScenarioSpec | None = None,
+    progress=None,
+    baseline: bool = True,
+) -> Falsification:
+    """Search ``cfg.region`` (and the ranges of ``scenario``) for the slowest-settling case.
+
+    Returns:
+      :class:`Falsification`.
+    """
+    plant = get_plant(params.plant)
+    if scenario is not None:
+        scenario.check(plant, cfg.options.dt)
+    opts, n, t1 = cfg.options, params.n, cfg.options.t1
+    names, lo, hi, to_world = knob_space(scenario, plant, params.plant_constants)
+    dtype = jnp.dtype(opts.resolved_dtype)
+    started = time.perf_counter()
+    say = progress or (lambda s: None)
+
+    x_rand = sample_initial_states(cfg.region, n, cfg.random_budget, cfg.seed)
+    score, knob_values, res = _exact_batch(params, x_rand, cfg, scenario, names, cfg.seed)
+    order = np.argsort(-score, kind="stable")
+    best = _record(x_rand[order[0]], knob_values[order[0]], names, res, order[0], score[order[0]])
+    random_phase = dict(best)
+    say(f"random phase: {cfg.random_budget} states, worst {describe(best)}")
+    evaluations = cfg.random_budget
+
+    span = np.where(hi > lo, hi - lo, 1.0)
+    sigma = np.broadcast_to(np.asarray(scenario.knobs.get("noise", 0.0) if scenario else 0.0), (n,))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), i))(
+        jnp.arange(cfg.starts, dtype=jnp.uint32)
+    )
+
+    def surrogate(u, key):
+        x0 = u["x"] * cfg.region.r1
+        knobs = jnp.asarray(lo, dtype) + u["k"] * jnp.asarray(span, dtype)
+        constants, u_max = to_world(knobs)
+        world = nominal_world(n, dtype)._replace(
+            u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key
+        )
+        p = params.replace(x0=x0, plant_constants=constants)
+        r = rollout(p, opts, soft=cfg.soft, checkpoint="step", scenario=scenario, world=world)
+        return surrogate_cost(r.summary, r.soft, t1, opts.dt, soft=cfg.soft), r.summary
+
+    grad = jax.jit(jax.vmap(jax.value_and_grad(surrogate, has_aux=True)))
+    optimiser = optax.adam(cfg.lr)
+    u = {
+        "x": jnp.asarray(x_rand[order[: cfg.starts]] / cfg.region.r1, dtype),
+        "k": jnp.asarray((knob_values[order[: cfg.starts]] - lo) / span, dtype),
+    }
+    state = optimiser.init(u)
+    history = []
+
+    @jax.jit
+    def ascend(u, state, g):
+        updates, state = optimiser.update(jax.tree_util.tree_map(jnp.negative, g), state, u)
+        u = optax.apply_updates(u, updates)
+        unit = Sampling(cfg.region.kind, 1.0, cfg.region.r0 / cfg.region.r1)
+        return {"x": project(u["x"], unit), "k": jnp.clip(u["k"], 0.0, 1.0)}, state
+
+    for step in range(cfg.ascent_steps):
+        (sur, summary), g = grad(u, keys)
+        evaluations += 2 * cfg.starts
+        s = exact_score(summary.status, summary.settling_time, summary.t_fail, t1)
+        j = int(np.argmax(s))
+        if s[j] > best["score"]:
+            x0 = np.asarray(u["x"][j]) * cfg.region.r1
+            knobs = lo + np.asarray(u["k"][j]) * span
+            best = _record(x0, knobs, names, summary, j, s[j])
+        history.append(
+            {
+                "step": step,
+                "best_score": best["score"],
+                "batch_worst": float(s[j]),
+                "mean_surrogate": float(np.mean(np.asarray(sur))),
+            }
+        )
+        u, state = ascend(u, state, g)
+    say(
+        f"ascent: {cfg.ascent_steps} steps x {cfg.starts} starts, worst {describe(best)} "
+        f"({evaluations} evaluations, {time.perf_counter() - started:.1f} s)"
+    )
+    config = {
+        **{k: getattr(cfg, k) for k in ("budget", "starts", "random_fraction", "lr", "seed")},
+        "region": dataclasses.asdict(cfg.region),
+        "options": opts.as_dict(),
+        "scenario": None if scenario is None else scenario.as_dict(),
+        "counting": "a forward simulation counts 1, a gradient (forward + backward) 2",
+    }
+    random_baseline = None
+    if baseline:
+        x_base = sample_initial_states(cfg.region, n, cfg.budget, cfg.seed)
+        s_base, k_base, r_base = _exact_batch(params, x_base, cfg, scenario, names, cfg.seed)
+        j = int(np.argmax(s_base))
+        random_baseline = {
+            **_record(x_base[j], k_base[j], names, r_base, j, s_base[j]),
+            "evaluations": cfg.budget,
+        }
+        say(f"random baseline: {cfg.budget} states, worst {describe(random_baseline)}")
+    return Falsification(
+        worst=best,
+        evaluations=evaluations,
+        random_phase=random_phase,
+        random_baseline=random_baseline,
+        history=history,
+        seconds=time.perf_counter() - started,
+        config=config,
+    )

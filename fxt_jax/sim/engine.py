@@ -1,0 +1,339 @@
+"""The rollout engine: the closed loop stepped under ``lax.scan``, one place for every caller.
+
+``engine(plan)`` is a factory in the optax style: it returns ``Engine(start, advance,
+finish)``, three pure functions of one trajectory that the Monte-Carlo driver vmaps over
+samples and runs in time segments, and that :func:`rollout` chains into one scan. Structure
+(integrator, dtype, whether to store the trajectory, checkpointing) is the static
+:class:`Plan`; every number (gains, x0, dt, t0, eps, blow-up bound) is traced, in a
+:class:`Clock`, so changing them does not recompile. The result is always a
+:class:`Rollout`: the exact metrics, plus the smooth surrogates when asked for (tuning) and
+the stored trajectory when asked for (``simulate``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from fxt_jax.errors import choice, require
+from fxt_jax.model.numerics import is_exploded
+from fxt_jax.params.paramset import cast_params
+from fxt_jax.sim import metrics
+from fxt_jax.sim import sampled_data as sampled
+from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
+from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
+from fxt_jax.sim.loop import dynamics, initial_state
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.resources import check_trajectory
+from fxt_jax.sim.results import Rollout, Trajectory
+from fxt_jax.sim.results import record as _record
+from fxt_jax.sim.scenario import ScenarioSpec, World, nominal_world
+
+CHECKPOINTS = ("none", "step", "nested")
+TAIL_FRACTION = 0.9  # metrics.tail_max covers t >= t0 + 0.9 (t1 - t0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """The static structure of a scan (a hashable jit argument; numbers live in :class:`Clock`).
+
+    Attributes:
+      integrator: key of ``fxt_jax.integrators.INTEGRATORS``.
+      dtype: ``"float64"`` or ``"float32"``.
+      save: store every sample (``Trajectory``) or only the in-scan metrics.
+      checkpoint: rematerialisation for reverse mode: ``"none"`` stores every step's
+        intermediates, ``"step"`` one carry per step, ``"nested"`` about 2 sqrt(N) carries.
+      limited: the actuator saturates at ``World.u_max`` (docs/scenarios.md).
+      anti_windup: with a limit, scale the adaptive laws' driving terms while saturated.
+      substeps: plant steps of dt per control period (sampled-data control, ``fxt_jax.sampled``);
+        0 is continuous control, the paper's loop.
+    """
+
+    integrator: str = "rk4"
+    dtype: str = "float64"
+    save: bool = False
+    checkpoint: str = "none"
+    limited: bool = False
+    anti_windup: bool = True
+    substeps: int = 0
+
+    def __post_init__(self):
+        choice("Plan.integrator", self.integrator, INTEGRATORS)
+        choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
+        require(self.substeps >= 0, "Plan.substeps", self.substeps, "must be >= 0")
+
+
+class Clock(NamedTuple):
+    """The traced numbers of a scan, in its dtype: t_k = t0 + k dt; the metrics' band eps; the
+    blow-up bound; the start of the tail over which ``tail_max`` is taken; 1 where the settling
+    time is located at the band crossing (``SimOptions.settle``), else 0."""
+
+    dt: jnp.ndarray
+    t0: jnp.ndarray
+    eps: jnp.ndarray
+    blowup: jnp.ndarray
+    tail_start: jnp.ndarray
+    crossing: jnp.ndarray
+
+
+def clock(options: SimOptions, dtype=None) -> Clock:
+    """The :class:`Clock` of ``options`` in ``dtype`` (default: the options' own)."""
+    dtype = jnp.dtype(dtype or options.resolved_dtype)
+    dt, t0, eps, blowup = (
+        jnp.asarray(v, dtype) for v in (options.dt, options.t0, options.eps, options.blowup)
+    )
+    crossing = jnp.asarray(options.settle == "crossing")
+    return Clock(dt, t0, eps, blowup, t0 + (TAIL_FRACTION * options.n_steps) * dt, crossing)
+
+
+class Carry(NamedTuple):
+    """What the scan carries: the flat state z = ravel(loop state, effort) and the metrics."""
+
+    z: jnp.ndarray
+    acc: metrics.Accumulator
+    sacc: metrics.SoftAccumulator | None
+
+
+class Engine(NamedTuple):
+    """Pure functions of one trajectory (see :func:`engine`)."""
+
+    start: Callable  # (p, soft=None) -> Carry
+    # (p, carry, k0, clock, soft=None, *, n_steps) -> (Carry, per-step records or None)
+    advance: Callable
+    finish: Callable  # (p, carry, clock, soft=None, *, n_steps, records=None) -> Rollout
+
+
+def _augmented(p, blowup, unravel, u_max=None, anti_windup=True):
+    """f(t, z) -> (z', signals) on the flat state z = (loop state, effort): the loop plus the
+    effort quadrature u^2, as one vector so that every integrator stage is one array op.
+
+    The state entering each evaluation is clipped to [-blowup, blowup]. That changes nothing
+    for a trajectory that stays below the bound; inside a step in which a trajectory blows
+    up, it keeps the Runge-Kutta stages finite, so the discarded step has finite partials
+    and contributes 0, not 0 * inf = NaN, to a gradient. (f does not depend on the effort
+    entry, so clipping it there changes nothing.)
+    """
+
+    def f(t, z):
+        y = unravel(jnp.clip(z, -blowup, blowup))[0]
+        dy, signals = dynamics(t, y, p, u_max, anti_windup)
+        return ravel_pytree((dy, jnp.square(signals.u)))[0], signals
+
+    return f
+
+
+def engine(plan: Plan) -> Engine:
+    """The rollout engine for ``plan``: ``Engine(start, advance, finish)``.
+
+    * ``start(p, soft=None)``: the carry at t0 (initial loop state, zero effort, empty metrics).
+    * ``advance(p, carry, k0, clock, soft=None, *, n_steps)``: steps k0 .. k0 + n_steps - 1;
+      running a horizon in one call or in consecutive segments gives the same numbers.
+    * ``finish(p, carry, clock, soft=None, *, n_steps, records=None)``: fold in the final
+      sample t_N (N = ``n_steps``, the whole horizon) and return a :class:`Rollout`
+      (with the trajectory when ``records`` from a saving ``advance`` are passed).
+
+    ``p`` and ``clock`` must already be in the plan's dtype (``cast_params``, :func:`clock`).
+    ``soft`` is a :class:`metrics.SoftSettings` or None, and the same in all three calls.
+    """
+    dtype = jnp.dtype(plan.dtype)
+    step = INTEGRATORS[plan.integrator]
+
+    def flat_initial(p):
+        """(z0, unravel): the flat initial state (loop state, effort = 0) and its inverse."""
+        y0 = initial_state(p, dtype)
+        return ravel_pytree((y0, jnp.zeros((), dtype))), y0
+
+    def start(p, soft=None) -> Carry:
+        (z0, _), _ = flat_initial(p)
+        return Carry(
+            z0,
+            metrics.init_accumulator(p.n, dtype),
+            metrics.init_soft(dtype) if soft is not None else None,
+        )
+
+    def advance(
+        p, carry: Carry, k0, clk: Clock, soft=None, *, n_steps: int, world: World | None = None
+    ):
+        (_, unravel), _ = flat_initial(p)
+        world = world if world is not None else nominal_world(p.n, dtype)
+        if plan.substeps:
+            record = _record if plan.save else None
+            return sampled.advance(
+                plan, p, carry, k0, clk, soft, world, unravel, n_steps=n_steps, record=record
+            )
+        u_max = world.u_max if plan.limited else None
+        f = _augmented(p, clk.blowup, unravel, u_max, plan.anti_windup)
+
+        def body(carry, k):
+            z, acc, sacc = carry
+            y, effort = unravel(z)
+            t = clk.t0 + k.astype(dtype) * clk.dt
+            # double where: a diverged trajectory steps from the resting state 0 (finite
+            # everywhere), so its discarded step has finite partials and adds 0, not NaN, to
+            # any gradient
+            z_next, signals = step(f, t, jnp.where(acc.alive, z, 0.0), clk.dt)
+            # a control that is not finite at t_k (e.g. 2^(3 beta - 2) overflowing) is a failure
+            # at t_k itself: nothing non-finite reaches the metrics
+            acc = metrics.record_failure(acc, ~jnp.isfinite(signals.u), t)
+            if soft is not None:
+                sacc = metrics.soft_accumulate(
+                    sacc, acc.alive, t, clk.dt, y.x, runaway_magnitude(y), signals.u, clk.eps, soft
+                )
+            saturated = jnp.abs(signals.u_command) > u_max if plan.limited else False
+            acc = metrics.accumulate(
+                acc, k, y.x, signals.u, t >= clk.tail_start, clk.eps, saturated
+            )
+            # the effort entry (last) is a running integral, not a state: only a non-finite
+            # value counts there
+            failed = is_exploded(z_next[:-1], clk.blowup) | ~jnp.isfinite(z_next[-1])
+            out = _record(y, signals, effort, acc.alive) if plan.save else None
+            acc = metrics.record_failure(acc, failed, t + clk.dt)
+            return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
+
+        ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
+        if plan.checkpoint == "nested":
+            return checkpointed_scan(body, carry, ks)
+        return jax.lax.scan(jax.checkpoint(body) if plan.checkpoint == "step" else body, carry, ks)
+
+    def finish(
+        p,
+        carry: Carry,
+        clk: Clock,
+        soft=None,
+        *,
+        n_steps: int,
+        records=None,
+        world: World | None = None,
+    ) -> Rollout:
+        (_, unravel), y0 = flat_initial(p)
+        world = world if world is not None else nominal_world(p.n, dtype)
+        y_n, effort_n = unravel(carry.z)
+        t_n = clk.t0 + n_steps * clk.dt
+        if plan.substeps:
+            signals_n, saturated = sampled.final_signals(plan, p, y_n, world, n_steps)
+        else:
+            signals_n = dynamics(
+                t_n, y_n, p, world.u_max if plan.limited else None, plan.anti_windup
+            )[1]
+            saturated = jnp.abs(signals_n.u_command) > world.u_max if plan.limited else False
+        acc = metrics.record_failure(carry.acc, ~jnp.isfinite(signals_n.u), t_n)
+        sacc = carry.sacc
+        if soft is not None:
+            sacc = metrics.soft_accumulate(
+                sacc,
+                acc.alive,
+                t_n,
+                clk.dt,
+                y_n.x,
+                runaway_magnitude(y_n),
+                signals_n.u,
+                clk.eps,
+                soft,
+            )
+        acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, clk.eps, saturated)
+        # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
+        growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
+        summary = metrics.finalize(
+            acc, effort_n, n_steps, clk.t0, clk.dt, growth, clk.eps, clk.crossing
+        )
+        trajectory = None
+        if records is not None:
+            last = _record(y_n, signals_n, effort_n, acc.alive)
+            stacked = jax.tree_util.tree_map(
+                lambda a, b: jnp.concatenate([a, b[None]]), records, last
+            )
+            t = clk.t0 + jnp.arange(n_steps + 1, dtype=dtype) * clk.dt
+            trajectory = Trajectory(t=t, summary=summary, **stacked)
+        return Rollout(summary, sacc, trajectory)
+
+    return Engine(start, advance, finish)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "n_steps"))
+def _rollout(p, clk: Clock, soft, world, *, plan: Plan, n_steps: int) -> Rollout:
+    eng = engine(plan)
+    p = cast_params(p, jnp.dtype(plan.dtype))
+    carry, records = eng.advance(p, eng.start(p, soft), 0, clk, soft, n_steps=n_steps, world=world)
+    return eng.finish(p, carry, clk, soft, n_steps=n_steps, records=records, world=world)
+
+
+def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) -> Plan:
+    """The Plan of ``options`` under ``scenario``'s structure (limit, anti-windup, period)."""
+    if scenario is None:
+        return Plan(options.integrator, options.resolved_dtype, **kw)
+    substeps = scenario.substeps(options.dt)
+    require(
+        not substeps or options.n_steps % substeps == 0,
+        "SimOptions.t1",
+        options.t1,
+        f"must be a whole number of control periods ({substeps} steps of dt each)",
+    )
+    return Plan(
+        options.integrator,
+        options.resolved_dtype,
+        limited=scenario.limited,
+        anti_windup=scenario.anti_windup,
+        substeps=substeps,
+        **kw,
+    )
+
+
+def rollout(
+    params,
+    options: SimOptions = SimOptions(),
+    *,
+    save: bool = False,
+    soft=None,
+    checkpoint: str = "none",
+    scenario: ScenarioSpec | None = None,
+    world: World | None = None,
+) -> Rollout:
+    """One trajectory of ``params`` under ``options``: jitted once per shape, traced numbers.
+
+    Args:
+      params: a :class:`fxt_jax.params.ParamSet` (its x0 is the initial state).
+      options: :class:`fxt_jax.options.SimOptions`.
+      save: store the trajectory (``Rollout.trajectory``); otherwise metrics only, memory
+        O(1) in the horizon. A stored trajectory that cannot fit in memory is refused
+        (InputError on ``SimOptions.t1``) before anything is allocated.
+      soft: a :class:`metrics.SoftSettings` to also accumulate the smooth surrogates.
+      checkpoint: rematerialisation for reverse mode (:class:`Plan`).
+      scenario: the structure of the world (actuator limit, anti-windup, control period;
+        docs/scenarios.md); ``world`` its traced values for this trajectory (limit, noise
+        sigma, noise key; default: no limit, no noise). Plant and disturbance constants are
+        the parameter set's (``fxt_jax.scenario.fixed`` draws a whole world).
+
+    Returns:
+      :class:`Rollout`. Differentiable in every float leaf of ``params``; vmappable.
+    """
+    if save:
+        check_trajectory(options, params.n)
+    plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
+    if world is None:
+        world = nominal_world(params.n, options.resolved_dtype)
+    return _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)
+
+
+def simulate(params, t1: float = 20.0, dt: float = 1e-3, **options) -> Trajectory:
+    """Simulate the closed loop of ``params`` from t0 to t1 and store the trajectory.
+
+    Differentiable in every float leaf of ``params`` (``jax.grad`` of any scalar function of
+    the result works); callable under ``jit``/``vmap`` with ``t1``, ``dt`` as Python floats.
+    Keyword arguments are the other fields of :class:`fxt_jax.options.SimOptions` (t0,
+    integrator, eps, dtype, blowup), validated there.
+
+    Returns:
+      :class:`Trajectory` with ``summary`` metrics.
+    """
+    return rollout(params, SimOptions(t1=t1, dt=dt, **options), save=True).trajectory
+
+
+def summarize(params, t1: float = 20.0, dt: float = 1e-3, **options) -> metrics.Summary:
+    """Like :func:`simulate` but keeps only the in-scan metrics (memory O(1) in the horizon)."""
+    return rollout(params, SimOptions(t1=t1, dt=dt, **options)).summary

@@ -1,0 +1,124 @@
+"""Simulation options: horizon, step, settling band, integrator, dtype, blow-up bound.
+
+One frozen dataclass that validates itself on construction (diffrax's ``__check_init__``
+habit), so a bad value is refused before any work starts, by field name. The command line
+reads its defaults and choices from here, so they cannot drift.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+
+from fxt_jax.errors import choice, finite_number, require
+from fxt_jax.sim.integrators import INTEGRATORS
+
+DTYPES = ("float64", "float32")
+MAX_STEPS = 50_000_000  # one scan of more steps than this is refused (a typo, not a request)
+
+
+def default_dtype() -> str:
+    """``"float64"`` when ``jax_enable_x64`` is on, else ``"float32"``."""
+    return "float64" if jax.config.jax_enable_x64 else "float32"
+
+
+def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
+    """Number of steps N with t0 + N dt = t1; InputError unless dt divides the horizon."""
+    require(dt > 0 and math.isfinite(dt), "SimOptions.dt", dt, "must be a positive number")
+    require(t1 > t0, "SimOptions.t1", t1, f"must be greater than t0 = {t0!r}")
+    ratio = (t1 - t0) / dt
+    require(
+        ratio <= MAX_STEPS,
+        "SimOptions.dt",
+        dt,
+        f"gives {ratio:.3g} steps over {t1 - t0:g} s; at most {MAX_STEPS:.0e} allowed (a larger "
+        "dt or a shorter t1)",
+    )
+    n = round(ratio)
+    require(
+        n >= 1 and abs(n * dt - (t1 - t0)) <= 1e-9 * max(1.0, abs(t1 - t0)),
+        "SimOptions.dt",
+        dt,
+        f"does not divide the horizon t1 - t0 = {t1 - t0!r} into whole steps",
+    )
+    return n
+
+
+SETTLE_MODES = ("sample", "crossing")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """How one closed-loop trajectory is simulated and judged.
+
+    Attributes:
+      t1: end of the horizon [s]; t0 + N dt = t1 for a whole number N of steps.
+      dt: fixed integration step [s].
+      t0: start time [s].
+      eps: settling band: settled once max_i |x_i| <= eps for the rest of the horizon.
+      integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.integrators``).
+      dtype: ``"float64"``, ``"float32"`` or None (float64 when x64 is enabled).
+      blowup: a state component beyond this magnitude counts as divergence.
+      settle: how the settling time is read off the samples: ``"sample"`` (the first sample
+        after the last one outside the band) or ``"crossing"`` (the band crossing located
+        between those two samples by log-linear interpolation of max_i |x_i|, so that a
+        larger dt does not quantise it; :func:`fxt_jax.metrics.finalize`).
+    """
+
+    t1: float = 20.0
+    dt: float = 1e-3
+    t0: float = 0.0
+    eps: float = 0.02
+    integrator: str = "rk4"
+    dtype: str | None = None
+    blowup: float = 1e6
+    settle: str = "sample"
+
+    def __post_init__(self):
+        for name in ("t1", "dt", "t0", "eps", "blowup"):
+            object.__setattr__(self, name, finite_number(f"SimOptions.{name}", getattr(self, name)))
+        require(self.eps > 0, "SimOptions.eps", self.eps, "must be > 0")
+        require(self.blowup > 0, "SimOptions.blowup", self.blowup, "must be > 0")
+        choice("SimOptions.integrator", self.integrator, INTEGRATORS)
+        choice("SimOptions.settle", self.settle, SETTLE_MODES)
+        if self.dtype is not None:
+            object.__setattr__(
+                self, "dtype", choice("SimOptions.dtype", str(_dtype_name(self.dtype)), DTYPES)
+            )
+        n_steps_for(self.t1, self.dt, self.t0)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps N = (t1 - t0) / dt."""
+        return n_steps_for(self.t1, self.dt, self.t0)
+
+    @property
+    def resolved_dtype(self) -> str:
+        """The dtype name actually used (``dtype`` or the x64 default)."""
+        return self.dtype or default_dtype()
+
+    def replace(self, **changes) -> SimOptions:
+        """A validated copy with ``changes`` applied."""
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        """JSON-ready fields (dtype resolved)."""
+        return dataclasses.asdict(self) | {"dtype": self.resolved_dtype}
+
+
+# the horizon of every command that judges many trajectories (montecarlo, falsify, region,
+# compare, the tuner's held-out check): 10 s, twice the slowest settling time of the sets
+# shipped here; a single ``simulate`` keeps the paper's 20 s (``SimOptions()``)
+ANALYSIS_OPTIONS = SimOptions(t1=10.0)
+
+
+def _dtype_name(dtype) -> str:
+    """``"float64"`` for jnp.float64, np.dtype('float64') or the string."""
+    import numpy as np
+
+    try:
+        return np.dtype(dtype).name
+    except TypeError:
+        return str(dtype)

@@ -1,0 +1,117 @@
+"""Sampled-data control: the controller as it would run on a microcontroller (docs/scenarios.md).
+
+Every control period Tc = m dt the controller samples the state (plus measurement noise),
+computes u, which is held (zero-order hold, clipped at the actuator limit) while the plant
+is integrated by m fixed steps of dt; the controller's own states (theta_hat, Psi_hat, phi,
+chi_hat) then advance by one explicit Euler step from the sample and the applied input.
+Metrics are judged on the true plant state at every dt. The continuous loop of
+``simulation.engine`` is a separate, static branch, so the nominal numbers never move.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from fxt_jax.model.backstepping import control
+from fxt_jax.model.numerics import is_exploded
+from fxt_jax.plants.plant import plant_rhs
+from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim import metrics
+from fxt_jax.sim.integrators import INTEGRATORS
+from fxt_jax.sim.loop import LoopState, controller_rates, saturate
+
+
+def measured(y: LoopState, world, period):
+    """The controller's view of ``y`` in control period ``period``: x plus Gaussian noise of
+    sigma ``world.noise`` drawn from ``fold_in(world.key, period)``."""
+    draw = jax.random.normal(jax.random.fold_in(world.key, period), y.x.shape, y.x.dtype)
+    return y._replace(x=y.x + world.noise * draw)
+
+
+def command(plan, p, seen: LoopState, world):
+    """(signals with u applied, u applied, anti-windup weight, saturated?) at the measurement."""
+    signals = control(seen, p)
+    if not plan.limited:
+        return signals, signals.u, None, False
+    u_applied, weight = saturate(signals.u, world.u_max, plan.anti_windup)
+    saturated = jnp.abs(signals.u) > world.u_max
+    return signals._replace(u=u_applied, u_command=signals.u), u_applied, weight, saturated
+
+
+def final_signals(plan, p, y_n: LoopState, world, n_steps: int):
+    """The signals and saturation at the last sample t_N (what the controller would command)."""
+    signals, _, _, saturated = command(
+        plan, p, measured(y_n, world, n_steps // plan.substeps), world
+    )
+    return signals, saturated
+
+
+def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, record=None):
+    """Steps k0 .. k0 + n_steps - 1 (whole control periods) of the sampled-data loop.
+
+    With ``record`` (``(y, signals, effort, alive) -> dict``, when the plan saves) it also
+    returns one record per dt step, as the continuous loop does; the controller's quantities
+    in it are those of the period's sample.
+    """
+    m = plan.substeps
+    carry_type = type(carry)
+    if n_steps % m:
+        raise ValueError(f"a segment of {n_steps} steps is not whole control periods of {m} steps")
+    dtype = jnp.dtype(plan.dtype)
+    plant = get_plant(p.plant)
+    step = INTEGRATORS[plan.integrator]
+
+    def period(carry, j):
+        z, acc, sacc = carry
+        t = clk.t0 + (j * m).astype(dtype) * clk.dt
+        # double where: a diverged trajectory computes from rest, so its discarded work has
+        # finite partials (as in the continuous loop)
+        y, effort = unravel(jnp.where(acc.alive, z, 0.0))
+        seen = measured(y, world, j)
+        signals, u_applied, weight, saturated = command(plan, p, seen, world)
+        acc = metrics.record_failure(acc, ~jnp.isfinite(signals.u), t)
+        rates = controller_rates(seen, signals, u_applied, weight, p)
+
+        def plant_f(tk, xe):
+            x = jnp.clip(xe[:-1], -clk.blowup, clk.blowup)
+            dx = plant_rhs(plant, tk, x, u_applied, p.plant_constants)
+            return jnp.concatenate([dx, jnp.square(u_applied)[None]]), None
+
+        def substep(c, i):
+            xe, acc, sacc = c
+            k = j * m + i
+            tk = clk.t0 + k.astype(dtype) * clk.dt
+            x = xe[:-1]
+            if soft is not None:
+                magnitude = jnp.maximum(jnp.max(jnp.abs(x)), jnp.abs(y.chi_hat))
+                sacc = metrics.soft_accumulate(
+                    sacc, acc.alive, tk, clk.dt, x, magnitude, u_applied, clk.eps, soft
+                )
+            acc = metrics.accumulate(acc, k, x, u_applied, tk >= clk.tail_start, clk.eps, saturated)
+            xe_next, _ = step(plant_f, tk, jnp.where(acc.alive, xe, 0.0), clk.dt)
+            failed = is_exploded(xe_next[:-1], clk.blowup) | ~jnp.isfinite(xe_next[-1])
+            out = record(y._replace(x=x), signals, xe[-1], acc.alive) if record else None
+            acc = metrics.record_failure(acc, failed, tk + clk.dt)
+            return (jnp.where(acc.alive, xe_next, xe), acc, sacc), out
+
+        xe0 = jnp.concatenate([y.x, effort[None]])
+        (xe, acc, sacc), outs = jax.lax.scan(
+            substep, (xe0, acc, sacc), jnp.arange(m, dtype=jnp.int32)
+        )
+        tc = m * clk.dt
+        theta, psi_hat, phi, chi = jax.tree_util.tree_map(
+            lambda c, r: c + tc * r, (y.theta_hat, y.psi_hat, y.phi, y.chi_hat), rates
+        )
+        z_next = ravel_pytree((LoopState(xe[:-1], theta, psi_hat, phi, chi), xe[-1]))[0]
+        acc = metrics.record_failure(acc, is_exploded(z_next[:-1], clk.blowup), t + tc)
+        return carry_type(jnp.where(acc.alive, z_next, z), acc, sacc), outs
+
+    j0 = jnp.asarray(k0, jnp.int32) // m
+    periods = j0 + jnp.arange(n_steps // m, dtype=jnp.int32)
+    body = jax.checkpoint(period) if plan.checkpoint != "none" else period
+    carry, outs = jax.lax.scan(body, carry, periods)
+    if outs is not None:  # (periods, m, ...) -> (steps, ...)
+        outs = jax.tree_util.tree_map(lambda a: a.reshape((n_steps,) + a.shape[2:]), outs)
+    return carry, outs

@@ -1,0 +1,270 @@
+"""Scenarios: the world a gain set meets (docs/scenarios.md).
+
+A :class:`ScenarioSpec` says, for each knob, a fixed value or a distribution; ``draw`` turns
+it into per-sample values on the host (``numpy.random.default_rng([seed, 2])``), before any
+chunking, so results do not depend on chunks or devices. The structural knobs (control
+period, anti-windup) are fixed per run; the rest (plant and disturbance constants, the
+actuator limit, noise) may differ per sample.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fxt_jax.errors import InputError, finite_number, require
+from fxt_jax.plants.plant import SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
+from fxt_jax.plants.registry import get_plant
+
+STRUCTURAL = SCENARIO_STRUCTURAL  # fixed values only
+WORLD_KNOBS = SCENARIO_WORLD_KNOBS
+DISTRIBUTIONS = ("uniform", "log_uniform", "scale")
+
+BUILT_IN = {
+    "nominal": {"name": "nominal"},
+    "robust-arm": {
+        "name": "robust-arm",
+        "m": {"scale": [0.7, 1.3]},
+        "L": {"scale": [0.7, 1.3]},
+        "M": {"scale": [0.7, 1.3]},
+        "disturbance_scale": {"uniform": [0.0, 3.0]},
+        "d2_omega": {"log_uniform": [0.01, 2.0]},
+        "u_max": 20.0,
+        "control_period": 0.01,
+        "noise": 1e-3,
+    },
+}
+
+
+class World(NamedTuple):
+    """The traced scenario values of one trajectory (docs/scenarios.md); the plant and
+    disturbance constants travel in the parameter set."""
+
+    u_max: jnp.ndarray  # actuator limit U (used when Plan.limited)
+    noise: jnp.ndarray  # (n,) sigma of the measurement noise (sampled-data control)
+    key: jnp.ndarray  # (2,) uint32 PRNG key of this trajectory's noise
+
+
+def nominal_world(n: int, dtype) -> World:
+    """No limit, no noise."""
+    return World(jnp.asarray(jnp.inf, dtype), jnp.zeros((n,), dtype), jnp.zeros((2,), jnp.uint32))
+
+
+def noise_keys(seed: int, indices) -> jnp.ndarray:
+    """The noise key of each sample: ``fold_in(PRNGKey(seed), sample index)``, shape (N, 2)."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(indices, jnp.uint32))
+
+
+def _range(field, spec, kind):
+    require(
+        isinstance(spec, (list, tuple)) and len(spec) == 2,
+        field,
+        spec,
+        f"{kind}: expected [lo, hi]",
+    )
+    lo, hi = (finite_number(field, v) for v in spec)
+    require(lo <= hi, field, spec, f"{kind} range needs lo <= hi")
+    if kind == "log_uniform":
+        require(lo > 0, field, spec, "log_uniform needs lo > 0")
+    return lo, hi
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioSpec:
+    """A validated scenario: ``knobs`` maps a knob to a number or {distribution: [lo, hi]}.
+
+    Attributes:
+      name: a label (recorded in outputs and provenance).
+      knobs: plant constants (by the plant's names), ``disturbance_scale``, ``u_max``,
+        ``control_period``, ``anti_windup``, ``noise`` (docs/scenarios.md).
+    """
+
+    name: str = "nominal"
+    knobs: dict = dataclasses.field(default_factory=dict)
+
+    def check(self, plant, dt: float) -> None:
+        """Refuse knobs this plant does not have, bad ranges, or a period that is not a
+        whole multiple of ``dt`` (InputError naming the knob)."""
+        allowed = set(plant.constants) | set(WORLD_KNOBS) | set(STRUCTURAL)
+        for knob, spec in self.knobs.items():
+            field = f"scenario.{knob}"
+            require(
+                knob in allowed,
+                field,
+                spec,
+                f"unknown knob; this plant has {', '.join(sorted(allowed))}",
+            )
+            if knob == "anti_windup":
+                require(isinstance(spec, bool), field, spec, "expected true or false")
+                continue
+            if knob == "noise":
+                sig = spec if isinstance(spec, list) else [spec]
+                require(
+                    len(sig) in (1, plant.n), field, spec, f"one sigma or one per state ({plant.n})"
+                )
+                for s in sig:
+                    require(finite_number(field, s) >= 0, field, spec, "sigma must be >= 0")
+                continue
+            if isinstance(spec, dict):
+                require(knob != "control_period", field, spec, "fixed values only")
+                require(
+                    len(spec) == 1 and next(iter(spec)) in DISTRIBUTIONS,
+                    field,
+                    spec,
+                    f"expected a number or one of {{{', '.join(DISTRIBUTIONS)}: [lo, hi]}}",
+                )
+                kind, rng = next(iter(spec.items()))
+                require(
+                    kind != "scale" or knob in plant.constants,
+                    field,
+                    spec,
+                    "scale applies to plant constants",
+                )
+                lo, _ = _range(field, rng, kind)
+                require(knob != "u_max" or lo > 0, field, spec, "u_max must be > 0")
+                continue
+            value = finite_number(field, spec)
+            if knob == "control_period":
+                m = round(value / dt)
+                require(
+                    m >= 1 and abs(m * dt - value) <= 1e-9 * max(1.0, value),
+                    field,
+                    value,
+                    f"must be a whole multiple of dt = {dt:g}",
+                )
+            if knob in ("u_max", "control_period"):
+                require(value > 0, field, value, "must be > 0")
+
+    def substeps(self, dt: float) -> int:
+        """Plant steps per control period: 0 for continuous control; noise alone implies Tc = dt."""
+        tc = self.knobs.get("control_period")
+        if tc is None:
+            return 1 if np.any(np.asarray(self.knobs.get("noise", 0.0)) > 0) else 0
+        return round(tc / dt)
+
+    @property
+    def anti_windup(self) -> bool:
+        return bool(self.knobs.get("anti_windup", True))
+
+    @property
+    def limited(self) -> bool:
+        return "u_max" in self.knobs
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, **copy.deepcopy(self.knobs)}
+
+
+def spec_from_dict(d: dict) -> ScenarioSpec:
+    """A ScenarioSpec from its JSON form (``{"name": ..., knob: value or {dist: [lo, hi]}}``)."""
+    require(isinstance(d, dict), "scenario", type(d).__name__, "expected a JSON object")
+    name = d.get("name", "scenario")
+    require(isinstance(name, str), "scenario.name", name, "expected a string")
+    return ScenarioSpec(name, {k: v for k, v in d.items() if k != "name"})
+
+
+def load_spec(name_or_path: str) -> ScenarioSpec:
+    """A built-in scenario by name, or a scenario JSON file."""
+    if name_or_path in BUILT_IN:
+        return spec_from_dict(copy.deepcopy(BUILT_IN[name_or_path]))
+    try:
+        with open(name_or_path, "rb") as fh:
+            raw = json.loads(fh.read(2**20).decode("utf-8"))
+    except OSError as exc:
+        raise InputError(
+            "scenario",
+            name_or_path,
+            f"neither a built-in ({', '.join(BUILT_IN)}) nor a readable file ({exc.strerror})",
+        ) from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise InputError(
+            "scenario", name_or_path, f"not a scenario JSON file ({type(exc).__name__})"
+        ) from None
+    return spec_from_dict(raw)
+
+
+def _draw(rng, spec, nominal, count):
+    if not isinstance(spec, dict):
+        return np.full(count, float(spec))
+    kind, (lo, hi) = next(iter(spec.items()))
+    if kind == "uniform":
+        return rng.uniform(lo, hi, count)
+    if kind == "log_uniform":
+        return np.exp(rng.uniform(math.log(lo), math.log(hi), count))
+    return nominal * rng.uniform(lo, hi, count)
+
+
+def constants_with_knobs(plant, nominal: dict, knobs: dict) -> dict:
+    """The plant constants of one world: ``nominal`` with each plant-constant knob's value in
+    ``knobs``, then every disturbance amplitude times ``knobs["disturbance_scale"]`` (1 when
+    absent). Plain arithmetic, so it serves host draws (numpy columns) and traced values
+    (the falsifier's search over the ranges) alike."""
+    constants = {k: knobs.get(k, v) for k, v in nominal.items()}
+    scale = knobs.get("disturbance_scale", 1.0)
+    for name in plant.disturbance_amplitudes:
+        constants[name] = constants[name] * scale
+    return constants
+
+
+def draw(spec: ScenarioSpec, plant, nominal_constants: dict, count: int, seed: int) -> dict:
+    """Per-sample values: {"constants": {name: (N,)}, "u_max": (N,), "noise": (N, n),
+    "factors": {knob: (N,)}}, the last holding each random knob's draws (for reports)."""
+    rng = np.random.default_rng([seed, 2])
+    columns, drawn = {}, {}
+    for knob in sorted(spec.knobs):  # a fixed order: the draw does not depend on the file's
+        value = spec.knobs[knob]
+        if knob in STRUCTURAL:
+            continue
+        columns[knob] = _draw(rng, value, float(nominal_constants.get(knob, 1.0)), count)
+        if isinstance(value, dict):
+            drawn[knob] = columns[knob]
+    nominal = {k: np.full(count, float(v)) for k, v in nominal_constants.items()}
+    constants = constants_with_knobs(plant, nominal, columns)
+    sigma = np.broadcast_to(np.asarray(spec.knobs.get("noise", 0.0), np.float64), (plant.n,))
+    return {
+        "constants": constants,
+        "u_max": columns.get("u_max", np.full(count, np.inf)),
+        "noise": np.tile(sigma, (count, 1)),
+        "factors": drawn,
+    }
+
+
+def worlds(values: dict, seed: int, dtype) -> World:
+    """Per-sample :class:`World` arrays (N leading axis) of a :func:`draw` result."""
+    count = values["u_max"].shape[0]
+    return World(
+        jnp.asarray(values["u_max"], dtype),
+        jnp.asarray(values["noise"], dtype),
+        noise_keys(seed, np.arange(count)),
+    )
+
+
+def fixed(spec: ScenarioSpec, params, seed: int = 0, dtype="float64"):
+    """(params with the scenario's constants, World) for one trajectory: one draw (sample 0)."""
+    values = draw(spec, get_plant(params.plant), params.plant_constants, 1, seed)
+    constants = {k: np.float64(v[0]) for k, v in values["constants"].items()}
+    world = jax.tree_util.tree_map(lambda a: a[0], worlds(values, seed, dtype))
+    return params.replace(plant_constants=constants), world
+
+
+def batch_inputs(
+    spec: ScenarioSpec | None, params, count: int, seed: int, dtype
+) -> tuple[dict, dict]:
+    """(``run_batch`` keyword arguments, each random knob's draws) for ``count`` samples of
+    ``spec`` (nothing for the nominal world)."""
+    if spec is None:
+        return {}, {}
+    values = draw(spec, get_plant(params.plant), params.plant_constants, count, seed)
+    kw = {
+        "plant_values": values["constants"],
+        "scenario": spec,
+        "worlds": worlds(values, seed, dtype),
+    }
+    return kw, values["factors"]
