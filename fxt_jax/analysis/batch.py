@@ -18,9 +18,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from fxt_jax.errors import InputError, require, whole_number
 from fxt_jax.params.paramset import cast_params, for_sample
-from fxt_jax.sim.engine import Clock, Plan, clock, engine, plan_for
+from fxt_jax.sim.engine import Plan, engine, plan_for
 from fxt_jax.sim.metrics import Summary
-from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
+from fxt_jax.sim.options import ANALYSIS_OPTIONS, Clock, SimOptions, clock
 from fxt_jax.sim.resources import check_batch
 from fxt_jax.sim.scenario import nominal_world
 
@@ -181,9 +181,9 @@ def run_batch(
       segment: steps per time segment (compaction interval).
       devices: the devices to shard the sample axis over (default ``jax.devices()``).
       plant_values: optional {constant name: (N,) values}, each sample's own plant and
-        disturbance constants (a scenario draw, ``fxt_jax.scenario.draw``).
+        disturbance constants (a scenario draw, ``fxt_jax.sim.scenario.draw``).
       scenario: the structure of the world (limit, anti-windup, control period) and
-        ``worlds`` its per-sample traced values (``fxt_jax.scenario.worlds``, leading axis N).
+        ``worlds`` its per-sample traced values (``fxt_jax.sim.scenario.worlds``, leading axis N).
       progress: callable receiving a line every few time segments (about ten in all).
 
     Returns:

@@ -1,7 +1,7 @@
 """Monte-Carlo over initial states: is the settling time bounded independently of x0?
 
-:func:`montecarlo` samples initial states (:mod:`fxt_jax.sampling`), runs them through the
-sharded batch driver (:mod:`fxt_jax.batch`) and summarises them (:mod:`fxt_jax.verdict`);
+:func:`montecarlo` samples initial states (:mod:`fxt_jax.analysis.initial_states`), runs them through the
+sharded batch driver (:mod:`fxt_jax.analysis.batch`) and summarises them (:mod:`fxt_jax.analysis.verdict`);
 :func:`write_montecarlo` writes the files ``fxt montecarlo`` writes, so a library user gets
 the same ones.
 """

@@ -150,7 +150,7 @@ def apply_overrides(d: dict, assignments) -> dict:
 
     List values are comma-separated (``observer_damping=2,2``); ``fuzzy.width=1.5`` and
     ``plant_constants.m=1.2`` reach nested keys. The result still has to pass
-    :func:`fxt_jax.schema.from_dict`. A key set twice is refused (which one was meant?).
+    :func:`fxt_jax.params.schema.from_dict`. A key set twice is refused (which one was meant?).
     """
     out = copy.deepcopy(d)
     seen = set()

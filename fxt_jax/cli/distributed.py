@@ -3,8 +3,8 @@ over P processes (on one host or several) with JAX's distributed runtime.
 
 Every process runs the same command, checks included (so a refused output folder stops
 every process, not only process 0); the batched drivers split the samples by process and
-gather the results (:func:`fxt_jax.batch.run_batch`), so every process holds the whole
-result; only process 0 prints and writes (:func:`fxt_jax.outputs.is_writer`). The processes
+gather the results (:func:`fxt_jax.analysis.batch.run_batch`), so every process holds the whole
+result; only process 0 prints and writes (:func:`fxt_jax.io.files.is_writer`). The processes
 must see the same files (one host, or a shared file system: ``fxt tune --resume`` reads the
 checkpoint process 0 wrote). On CPU the processes talk through gloo collectives.
 """

@@ -25,7 +25,7 @@ class ControlSignals(NamedTuple):
       basis: fuzzy bases varphi_i(x_bar_i), a tuple of n arrays of shapes (l_i,).
       theta_phi: theta_hat_i^T varphi_i, shape (n,).
       u_command: the commanded control when an actuator limit applies (then ``u`` is the
-        applied one, ``closed_loop.dynamics``); None otherwise.
+        applied one, ``fxt_jax.sim.loop.dynamics``); None otherwise.
     """
 
     u: jnp.ndarray

@@ -1,7 +1,7 @@
 """The parameter set: one pytree of every gain of one closed loop.
 
-Its JSON form, keys and allowed ranges are in :mod:`fxt_jax.schema`; reading and writing
-files in :mod:`fxt_jax.paramfile`.
+Its JSON form, keys and allowed ranges are in :mod:`fxt_jax.params.schema`; reading and writing
+files in :mod:`fxt_jax.params.files`.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ paper's gains but step gains kappa = [1, 2, 4] and ell = 0.05 (without them the 
 is unstable: docs/paper-notes.md, "Order three"); it settles [-1, 1]^3.
 
 ``motor-arm``, ``duffing`` and ``van-der-pol`` are tuned sets for the plants of the same
-names (:mod:`fxt_jax.plant_library`), with their provenance; README, "Plants".
+names (:mod:`fxt_jax.plants.library`), with their provenance; README, "Plants".
 
 ``tuned-case1`` is the README's headline tuned set: what ``fxt tune`` (defaults) wrote,
 shipped in ``fxt_jax/data/tuned-case1.json`` with its provenance (:func:`provenance`), so

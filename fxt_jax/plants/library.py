@@ -3,7 +3,7 @@ literature (a DC-motor-driven arm, Duffing's and van der Pol's oscillators).
 
 Every disturbance acting on an unactuated channel (i < n) vanishes at the origin: otherwise
 x_{i+1} would have to cancel it and max_i |x_i| could not settle into the band whatever
-the controller does (:func:`fxt_jax.plant.origin_offsets`). Disturbances on the actuated
+the controller does (:func:`fxt_jax.plants.plant.origin_offsets`). Disturbances on the actuated
 channel n may persist (the paper's d_2 = sin(0.01 t)); u cancels them.
 """
 

@@ -20,7 +20,7 @@ A user's plant::
 
 ``fxt_jax.register_plant(PENDULUM)`` (or ``--plant-file FILE.py`` on any command, which
 registers every Plant the file defines) makes it usable by name in a parameter set.
-The built-in plants are in :mod:`fxt_jax.plant_library`.
+The built-in plants are in :mod:`fxt_jax.plants.library`.
 """
 
 from __future__ import annotations

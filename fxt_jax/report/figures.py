@@ -224,7 +224,7 @@ def front_figure(front: list):
 
 def knob_figure(failure_by_knob: dict, label: str = ""):
     """Failure rate (not settled) in each quarter of each scenario knob's draws: which
-    factor predicts failure (``montecarlo.knob_breakdown``)."""
+    factor predicts failure (``fxt_jax.analysis.montecarlo.knob_breakdown``)."""
     knobs = list(failure_by_knob)
     fig = Figure(figsize=(3.2 * max(1, len(knobs)), 3.4))
     axes = fig.subplots(1, max(1, len(knobs)), squeeze=False)[0]

@@ -145,7 +145,7 @@ def report_markdown(results, t1, dt) -> str:
         "(Section 4, after Figure 11); its figures' claim is that the fixed-time controller is "
         "faster "
         "and more precise, which is what the damped observer shows.",
-        "- Parameters the paper does not give are ours (documented in `fxt_jax.schema` and "
+        "- Parameters the paper does not give are ours (documented in `fxt_jax.params.schema` and "
         "docs/paper-notes.md): gamma_1 = 1, "
         "theta_hat(0) = 0, phi(0) = x(0), five Gaussian memberships with centres -2..2 and width "
         "1 and "

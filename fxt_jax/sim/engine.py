@@ -22,21 +22,19 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
-from fxt_jax.model.numerics import is_exploded
 from fxt_jax.params.paramset import cast_params
 from fxt_jax.sim import metrics
 from fxt_jax.sim import sampled_data as sampled
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
 from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
 from fxt_jax.sim.loop import dynamics, initial_state
-from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.options import Clock, SimOptions, clock
 from fxt_jax.sim.resources import check_trajectory
 from fxt_jax.sim.results import Rollout, Trajectory
 from fxt_jax.sim.results import record as _record
 from fxt_jax.sim.scenario import ScenarioSpec, World, nominal_world
 
 CHECKPOINTS = ("none", "step", "nested")
-TAIL_FRACTION = 0.9  # metrics.tail_max covers t >= t0 + 0.9 (t1 - t0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,14 +42,14 @@ class Plan:
     """The static structure of a scan (a hashable jit argument; numbers live in :class:`Clock`).
 
     Attributes:
-      integrator: key of ``fxt_jax.integrators.INTEGRATORS``.
+      integrator: key of ``fxt_jax.sim.integrators.INTEGRATORS``.
       dtype: ``"float64"`` or ``"float32"``.
       save: store every sample (``Trajectory``) or only the in-scan metrics.
       checkpoint: rematerialisation for reverse mode: ``"none"`` stores every step's
         intermediates, ``"step"`` one carry per step, ``"nested"`` about 2 sqrt(N) carries.
       limited: the actuator saturates at ``World.u_max`` (docs/scenarios.md).
       anti_windup: with a limit, scale the adaptive laws' driving terms while saturated.
-      substeps: plant steps of dt per control period (sampled-data control, ``fxt_jax.sampled``);
+      substeps: plant steps of dt per control period (sampled-data control, ``fxt_jax.sim.sampled_data``);
         0 is continuous control, the paper's loop.
     """
 
@@ -67,29 +65,6 @@ class Plan:
         choice("Plan.integrator", self.integrator, INTEGRATORS)
         choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
         require(self.substeps >= 0, "Plan.substeps", self.substeps, "must be >= 0")
-
-
-class Clock(NamedTuple):
-    """The traced numbers of a scan, in its dtype: t_k = t0 + k dt; the metrics' band eps; the
-    blow-up bound; the start of the tail over which ``tail_max`` is taken; 1 where the settling
-    time is located at the band crossing (``SimOptions.settle``), else 0."""
-
-    dt: jnp.ndarray
-    t0: jnp.ndarray
-    eps: jnp.ndarray
-    blowup: jnp.ndarray
-    tail_start: jnp.ndarray
-    crossing: jnp.ndarray
-
-
-def clock(options: SimOptions, dtype=None) -> Clock:
-    """The :class:`Clock` of ``options`` in ``dtype`` (default: the options' own)."""
-    dtype = jnp.dtype(dtype or options.resolved_dtype)
-    dt, t0, eps, blowup = (
-        jnp.asarray(v, dtype) for v in (options.dt, options.t0, options.eps, options.blowup)
-    )
-    crossing = jnp.asarray(options.settle == "crossing")
-    return Clock(dt, t0, eps, blowup, t0 + (TAIL_FRACTION * options.n_steps) * dt, crossing)
 
 
 class Carry(NamedTuple):
@@ -181,20 +156,13 @@ def engine(plan: Plan) -> Engine:
             # a control that is not finite at t_k (e.g. 2^(3 beta - 2) overflowing) is a failure
             # at t_k itself: nothing non-finite reaches the metrics
             acc = metrics.record_failure(acc, ~jnp.isfinite(signals.u), t)
-            if soft is not None:
-                sacc = metrics.soft_accumulate(
-                    sacc, acc.alive, t, clk.dt, y.x, runaway_magnitude(y), signals.u, clk.eps, soft
-                )
             saturated = jnp.abs(signals.u_command) > u_max if plan.limited else False
-            acc = metrics.accumulate(
-                acc, k, y.x, signals.u, t >= clk.tail_start, clk.eps, saturated
+            acc, sacc = metrics.observe(
+                acc, sacc, k, t, y.x, runaway_magnitude(y), signals.u, saturated, clk, soft
             )
-            # the effort entry (last) is a running integral, not a state: only a non-finite
-            # value counts there
-            failed = is_exploded(z_next[:-1], clk.blowup) | ~jnp.isfinite(z_next[-1])
             out = _record(y, signals, effort, acc.alive) if plan.save else None
-            acc = metrics.record_failure(acc, failed, t + clk.dt)
-            return Carry(jnp.where(acc.alive, z_next, z), acc, sacc), out
+            z, acc = metrics.commit_step(acc, z, z_next, t + clk.dt, clk)
+            return Carry(z, acc, sacc), out
 
         ks = jnp.asarray(k0, jnp.int32) + jnp.arange(n_steps, dtype=jnp.int32)
         if plan.checkpoint == "nested":
@@ -223,25 +191,22 @@ def engine(plan: Plan) -> Engine:
             )[1]
             saturated = jnp.abs(signals_n.u_command) > world.u_max if plan.limited else False
         acc = metrics.record_failure(carry.acc, ~jnp.isfinite(signals_n.u), t_n)
-        sacc = carry.sacc
-        if soft is not None:
-            sacc = metrics.soft_accumulate(
-                sacc,
-                acc.alive,
-                t_n,
-                clk.dt,
-                y_n.x,
-                runaway_magnitude(y_n),
-                signals_n.u,
-                clk.eps,
-                soft,
-            )
-        acc = metrics.accumulate(acc, n_steps, y_n.x, signals_n.u, True, clk.eps, saturated)
+        # the last sample is always in the tail (t_N >= tail_start)
+        acc, sacc = metrics.observe(
+            acc,
+            carry.sacc,
+            n_steps,
+            t_n,
+            y_n.x,
+            runaway_magnitude(y_n),
+            signals_n.u,
+            saturated,
+            clk,
+            soft,
+        )
         # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
         growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
-        summary = metrics.finalize(
-            acc, effort_n, n_steps, clk.t0, clk.dt, growth, clk.eps, clk.crossing
-        )
+        summary = metrics.finalize(acc, effort_n, n_steps, growth, clk)
         trajectory = None
         if records is not None:
             last = _record(y_n, signals_n, effort_n, acc.alive)
@@ -298,7 +263,7 @@ def rollout(
 
     Args:
       params: a :class:`fxt_jax.params.ParamSet` (its x0 is the initial state).
-      options: :class:`fxt_jax.options.SimOptions`.
+      options: :class:`fxt_jax.sim.options.SimOptions`.
       save: store the trajectory (``Rollout.trajectory``); otherwise metrics only, memory
         O(1) in the horizon. A stored trajectory that cannot fit in memory is refused
         (InputError on ``SimOptions.t1``) before anything is allocated.
@@ -307,7 +272,7 @@ def rollout(
       scenario: the structure of the world (actuator limit, anti-windup, control period;
         docs/scenarios.md); ``world`` its traced values for this trajectory (limit, noise
         sigma, noise key; default: no limit, no noise). Plant and disturbance constants are
-        the parameter set's (``fxt_jax.scenario.fixed`` draws a whole world).
+        the parameter set's (``fxt_jax.sim.scenario.fixed`` draws a whole world).
 
     Returns:
       :class:`Rollout`. Differentiable in every float leaf of ``params``; vmappable.
@@ -325,7 +290,7 @@ def simulate(params, t1: float = 20.0, dt: float = 1e-3, **options) -> Trajector
 
     Differentiable in every float leaf of ``params`` (``jax.grad`` of any scalar function of
     the result works); callable under ``jit``/``vmap`` with ``t1``, ``dt`` as Python floats.
-    Keyword arguments are the other fields of :class:`fxt_jax.options.SimOptions` (t0,
+    Keyword arguments are the other fields of :class:`fxt_jax.sim.options.SimOptions` (t0,
     integrator, eps, dtype, blowup), validated there.
 
     Returns:

@@ -19,7 +19,7 @@ Definitions (eps = 0.02 by default; samples at t_k = t0 + k dt, k = 0..N):
   applied control per second of horizon (docs/scenarios.md).
 * runaway: for a diverged trajectory, the state component that grew most, relative to its
   start, by the last good state: argmax |v(t_fail-)| / (1 + |v(0)|) over x_i, chi_hat,
-  ||theta_hat_i||, Psi_hat_i, phi_i (``closed_loop.component_names``); -1 otherwise.
+  ||theta_hat_i||, Psi_hat_i, phi_i (``fxt_jax.sim.diagnostics.component_names``); -1 otherwise.
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from fxt_jax.model.numerics import is_exploded
 from fxt_jax.sim.diagnostics import component_names
+from fxt_jax.sim.options import Clock
 
 
 class Status(enum.IntEnum):
@@ -128,13 +130,14 @@ def record_failure(acc: Accumulator, failed_now, t_next) -> Accumulator:
     return acc._replace(alive=acc.alive & ~failed_now, t_fail=jnp.where(newly, t_next, acc.t_fail))
 
 
-def finalize(acc: Accumulator, effort, n_steps: int, t0, dt, growth, eps, crossing) -> Summary:
+def finalize(acc: Accumulator, effort, n_steps: int, growth, clk: Clock) -> Summary:
     """Turn the running accumulator into a :class:`Summary` (statuses as ints).
 
     ``growth`` is |v| / (1 + |v(0)|) for the components of the final state, which for a
-    diverged trajectory is its last good state (it is frozen there). With ``crossing`` (a
-    traced bool) the settling time is the interpolated band crossing (module docstring).
+    diverged trajectory is its last good state (it is frozen there). With ``clk.crossing``
+    the settling time is the interpolated band crossing (module docstring).
     """
+    t0, dt, eps, crossing = clk.t0, clk.dt, clk.eps, clk.crossing
     settled = acc.last_outside < n_steps
     status = jnp.where(
         ~acc.alive,
@@ -190,6 +193,28 @@ def summary_to_dict(s: Summary) -> dict:
     }
 
 
+def observe(acc, sacc, k, t_k, x_k, magnitude, u_k, saturated, clk: Clock, soft=None):
+    """Fold sample k (time ``t_k``, state ``x_k``, applied control ``u_k``) into the exact
+    metrics and, with ``soft``, the smooth surrogates (``magnitude``: what the soft "alive"
+    watches, :func:`fxt_jax.sim.diagnostics.runaway_magnitude`); what every loop does at every
+    sample. Returns (acc, sacc)."""
+    if soft is not None:
+        sacc = soft_accumulate(sacc, acc.alive, t_k, x_k, magnitude, u_k, clk, soft)
+    acc = accumulate(acc, k, x_k, u_k, t_k >= clk.tail_start, clk.eps, saturated)
+    return acc, sacc
+
+
+def commit_step(acc, z, z_next, t_next, clk: Clock):
+    """Accept the step z -> ``z_next`` (flat state whose last entry is the effort integral)
+    unless it fails: a non-finite entry or a state beyond the blow-up bound marks the
+    trajectory diverged at ``t_next`` and freezes it at ``z`` (double ``where``, so the
+    discarded step adds 0, not NaN, to a gradient). Returns (state, acc)."""
+    # the effort entry is a running integral, not a state: only a non-finite value counts
+    failed = is_exploded(z_next[:-1], clk.blowup) | ~jnp.isfinite(z_next[-1])
+    acc = record_failure(acc, failed, t_next)
+    return jnp.where(acc.alive, z_next, z), acc
+
+
 # --- smooth surrogates (for gradient-based tuning) ------------------------------------------
 
 
@@ -221,7 +246,7 @@ def init_soft(dtype) -> SoftAccumulator:
 
 
 def soft_accumulate(
-    sacc: SoftAccumulator, alive, t_k, dt, x_k, magnitude, u_k, eps, soft: SoftSettings
+    sacc: SoftAccumulator, alive, t_k, x_k, magnitude, u_k, clk: Clock, soft: SoftSettings
 ):
     """Fold sample k into the smooth surrogates (frozen once the trajectory has diverged).
 
@@ -229,6 +254,7 @@ def soft_accumulate(
     o_k = sigmoid(log(max_i |x_i| / eps) / band): with a hard o it is exactly the time of the
     last sample outside the band, so L + dt is the settling time; soft, it is differentiable.
     """
+    dt, eps = clk.dt, clk.eps
     r = jnp.max(jnp.abs(x_k))
     o = jax.nn.sigmoid((jnp.log(r + 1e-9 * eps) - jnp.log(eps)) / soft.band)
     a = jax.nn.sigmoid((jnp.log(soft.alive_level) - jnp.log1p(magnitude)) / soft.alive_width)

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 
 from fxt_jax.errors import choice, finite_number, require
 from fxt_jax.sim.integrators import INTEGRATORS
@@ -58,13 +60,13 @@ class SimOptions:
       dt: fixed integration step [s].
       t0: start time [s].
       eps: settling band: settled once max_i |x_i| <= eps for the rest of the horizon.
-      integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.integrators``).
+      integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.sim.integrators``).
       dtype: ``"float64"``, ``"float32"`` or None (float64 when x64 is enabled).
       blowup: a state component beyond this magnitude counts as divergence.
       settle: how the settling time is read off the samples: ``"sample"`` (the first sample
         after the last one outside the band) or ``"crossing"`` (the band crossing located
         between those two samples by log-linear interpolation of max_i |x_i|, so that a
-        larger dt does not quantise it; :func:`fxt_jax.metrics.finalize`).
+        larger dt does not quantise it; :func:`fxt_jax.sim.metrics.finalize`).
     """
 
     t1: float = 20.0
@@ -122,3 +124,29 @@ def _dtype_name(dtype) -> str:
         return np.dtype(dtype).name
     except TypeError:
         return str(dtype)
+
+
+TAIL_FRACTION = 0.9  # Summary.tail_max covers t >= t0 + 0.9 (t1 - t0)
+
+
+class Clock(NamedTuple):
+    """The traced numbers of a scan, in its dtype: t_k = t0 + k dt; the metrics' band eps; the
+    blow-up bound; the start of the tail over which ``tail_max`` is taken; 1 where the settling
+    time is located at the band crossing (``SimOptions.settle``), else 0."""
+
+    dt: jnp.ndarray
+    t0: jnp.ndarray
+    eps: jnp.ndarray
+    blowup: jnp.ndarray
+    tail_start: jnp.ndarray
+    crossing: jnp.ndarray
+
+
+def clock(options: SimOptions, dtype=None) -> Clock:
+    """The :class:`Clock` of ``options`` in ``dtype`` (default: the options' own)."""
+    dtype = jnp.dtype(dtype or options.resolved_dtype)
+    dt, t0, eps, blowup = (
+        jnp.asarray(v, dtype) for v in (options.dt, options.t0, options.eps, options.blowup)
+    )
+    crossing = jnp.asarray(options.settle == "crossing")
+    return Clock(dt, t0, eps, blowup, t0 + (TAIL_FRACTION * options.n_steps) * dt, crossing)

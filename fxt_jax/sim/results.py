@@ -1,4 +1,4 @@
-"""What a rollout returns: the result type and the stored trajectory (``fxt_jax.simulation``)."""
+"""What a rollout returns: the result type and the stored trajectory (``fxt_jax.sim.engine``)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ computes u, which is held (zero-order hold, clipped at the actuator limit) while
 is integrated by m fixed steps of dt; the controller's own states (theta_hat, Psi_hat, phi,
 chi_hat) then advance by one explicit Euler step from the sample and the applied input.
 Metrics are judged on the true plant state at every dt. The continuous loop of
-``simulation.engine`` is a separate, static branch, so the nominal numbers never move.
+``fxt_jax.sim.engine.engine`` is a separate, static branch, so the nominal numbers never move.
 """
 
 from __future__ import annotations
@@ -84,17 +84,14 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
             k = j * m + i
             tk = clk.t0 + k.astype(dtype) * clk.dt
             x = xe[:-1]
-            if soft is not None:
-                magnitude = jnp.maximum(jnp.max(jnp.abs(x)), jnp.abs(y.chi_hat))
-                sacc = metrics.soft_accumulate(
-                    sacc, acc.alive, tk, clk.dt, x, magnitude, u_applied, clk.eps, soft
-                )
-            acc = metrics.accumulate(acc, k, x, u_applied, tk >= clk.tail_start, clk.eps, saturated)
+            magnitude = jnp.maximum(jnp.max(jnp.abs(x)), jnp.abs(y.chi_hat))
+            acc, sacc = metrics.observe(
+                acc, sacc, k, tk, x, magnitude, u_applied, saturated, clk, soft
+            )
             xe_next, _ = step(plant_f, tk, jnp.where(acc.alive, xe, 0.0), clk.dt)
-            failed = is_exploded(xe_next[:-1], clk.blowup) | ~jnp.isfinite(xe_next[-1])
             out = record(y._replace(x=x), signals, xe[-1], acc.alive) if record else None
-            acc = metrics.record_failure(acc, failed, tk + clk.dt)
-            return (jnp.where(acc.alive, xe_next, xe), acc, sacc), out
+            xe, acc = metrics.commit_step(acc, xe, xe_next, tk + clk.dt, clk)
+            return (xe, acc, sacc), out
 
         xe0 = jnp.concatenate([y.x, effort[None]])
         (xe, acc, sacc), outs = jax.lax.scan(
