@@ -59,12 +59,8 @@ def main() -> None:
     fal, t_fal = timed(
         lambda: falsify(tuned, FalsifyConfig(region=Sampling("box", 3.0), budget=2000))
     )
-    rows.append(
-        ["1 falsify", fal.evaluations, f"{fal.worst['settling_time']:.3f}", f"{t_fal:.0f}"]
-    )
-    rows.append(
-        ["1 random, same budget", 2000, f"{fal.random_baseline['settling_time']:.3f}", "-"]
-    )
+    rows.append(["1 falsify", fal.evaluations, f"{fal.worst['settling_time']:.3f}", f"{t_fal:.0f}"])
+    rows.append(["1 random, same budget", 2000, f"{fal.random_baseline['settling_time']:.3f}", "-"])
     record["grid_vs_falsifier"] = {
         "grid_worst": g["settling_time"]["max"],
         "grid_runs": 10201,

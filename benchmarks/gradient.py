@@ -8,7 +8,7 @@ blurred by the second core), at the default starting point (paper-case1-damped):
 1. the tuner's objective (``tuning.objective.loss``, psi, ell, b, delta tuned: 5 scalars,
    batch 48, 4 s at dt = 2e-3, the tuner's default): the gradient's time over the forward
    loss's, in reverse mode for each checkpoint placement (``none``, ``step``, ``nested``;
-   ``fxt_jax.simulation.CHECKPOINTS``) and in forward mode (``tuning.gradient
+   ``fxt_jax.sim.engine.CHECKPOINTS``) and in forward mode (``tuning.gradient
    .value_and_forward_grad``, what ``fxt tune`` uses for few scalars); median of repeats
    after compilation, and compile times;
 2. one trajectory, the user's call: ``jax.grad`` of sum(x^2) of ``fxt_jax.simulate`` over
@@ -116,7 +116,8 @@ def main() -> None:
             }
         )
         print(
-            f"  {mode:26s} forward {tf:.3f} s  gradient {tg:.3f} s  ratio {tg / tf:.2f}  compile {cf:.1f} / {cg:.1f} s",
+            f"  {mode:26s} forward {tf:.3f} s  gradient {tg:.3f} s  ratio {tg / tf:.2f}  "
+            f"compile {cf:.1f} / {cg:.1f} s",
             flush=True,
         )
 

@@ -7,7 +7,7 @@ Task: the statuses and settling times (to within 2 ms) of N initial states unifo
 [-3, 3]^2 for paper-case1-damped over 10 s (part of them diverge). Each configuration runs in
 its own process (the host device count is fixed when JAX starts).
 
-* fxt: ``fxt_jax.batch.run_batch`` (RK4, dt = 1e-3, in-scan metrics, time segments with
+* fxt: ``fxt_jax.analysis.batch.run_batch`` (RK4, dt = 1e-3, in-scan metrics, time segments with
   diverged samples dropped), float64 and float32, 1 and 2 host devices, all N samples.
 * plain: the simplest vmapped fixed-step RK4 ``lax.scan`` of the same vector field at
   dt = 1e-3 with the last exceedance of the band tracked in the scan (no divergence handling:
@@ -50,6 +50,7 @@ from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from fxt_jax.params.paramset import cast_params
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+
 mode, count, dtype_name = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 T1, DT, EPS = 10.0, 1e-3, 0.02
 p = presets.get("paper-case1-damped")
@@ -68,11 +69,12 @@ def settle_from_grid(xs, ts, ok):
 
 if mode == "fxt":
     dt = jnp.float64 if dtype_name == "float64" else jnp.float32
-    run_batch(p, x0s[:256], SimOptions(t1=0.5, dt=DT, dtype=dt))  # compile the chunk shapes apart? shapes differ; warm caches
+    # compile the chunk shapes apart? shapes differ; warm caches
+    run_batch(p, x0s[:256], SimOptions(t1=0.5, dt=DT, dtype=dt))
     t = time.perf_counter()
     res = run_batch(p, x0s, SimOptions(t1=T1, dt=DT, dtype=dt))
     seconds = time.perf_counter() - t
-    status, settle = res["status"].tolist(), res["settling_time"].tolist()
+    status, settle = res.summary.status.tolist(), res.summary.settling_time.tolist()
 elif mode == "plain":
     n_steps = round(T1 / DT)
     def one(x0):
@@ -83,7 +85,8 @@ elif mode == "plain":
             z, last = c
             t = k * DT
             last = jnp.where(jnp.max(jnp.abs(z[:2])) > EPS, k, last)
-            k1 = f(t, z); k2 = f(t + DT / 2, z + DT / 2 * k1); k3 = f(t + DT / 2, z + DT / 2 * k2); k4 = f(t + DT, z + DT * k3)
+            k1 = f(t, z); k2 = f(t + DT / 2, z + DT / 2 * k1)
+            k3 = f(t + DT / 2, z + DT / 2 * k2); k4 = f(t + DT, z + DT * k3)
             return (z + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4), last), None
         (z, last), _ = jax.lax.scan(body, (z0, -1.0), jnp.arange(n_steps, dtype=jnp.float64))
         last = jnp.where(jnp.max(jnp.abs(z[:2])) > EPS, n_steps, last)
@@ -103,7 +106,8 @@ elif mode == "diffrax":
     def one(x0):
         q = cast_params(p.replace(x0=x0), jnp.float64)
         sol = diffrax.diffeqsolve(diffrax.ODETerm(vector_field), diffrax.Tsit5(), 0.0, T1, None,
-                                  initial_state(q, jnp.float64), args=q, saveat=diffrax.SaveAt(ts=ts),
+                                  initial_state(q, jnp.float64), args=q,
+                                  saveat=diffrax.SaveAt(ts=ts),
                                   stepsize_controller=diffrax.PIDController(rtol=1e-6, atol=1e-8),
                                   max_steps=20000, throw=False)
         return sol.ys.x, sol.result == diffrax.RESULTS.successful
@@ -112,8 +116,8 @@ elif mode == "diffrax":
     t = time.perf_counter()
     xs, ok = (np.asarray(a) for a in jax.block_until_ready(run(jnp.asarray(x0s))))
     seconds = time.perf_counter() - t
-    pairs = [settle_from_grid(xs[i], np.asarray(ts), bool(ok[i]) and np.all(np.isfinite(xs[i])) and np.max(np.abs(xs[i])) <= 1e6)
-             for i in range(count)]
+    finite = lambda i: bool(ok[i]) and np.all(np.isfinite(xs[i])) and np.max(np.abs(xs[i])) <= 1e6
+    pairs = [settle_from_grid(xs[i], np.asarray(ts), finite(i)) for i in range(count)]
     status, settle = [a for a, _ in pairs], [b for _, b in pairs]
 elif mode == "scipy":
     import reference
@@ -122,12 +126,14 @@ elif mode == "scipy":
     status, settle = [], []
     for x0 in x0s:
         d["x0"] = list(x0)
-        ref = reference.simulate(d, d["plant_constants"], T1, DT, rtol=1e-8, atol=1e-10, method="LSODA")
+        ref = reference.simulate(d, d["plant_constants"], T1, DT, rtol=1e-8, atol=1e-10,
+                                 method="LSODA")
         s, st = reference.settling(ref, T1, EPS)
         status.append(STATUS[s]); settle.append(st)
     seconds = time.perf_counter() - t
-print(json.dumps({"mode": mode, "count": count, "dtype": dtype_name, "devices": len(jax.devices()),
-                  "seconds": seconds, "status": status, "settling_time": settle}))
+print(json.dumps({"mode": mode, "count": count, "dtype": dtype_name,
+                  "devices": len(jax.devices()), "seconds": seconds, "status": status,
+                  "settling_time": settle}))
 """
 
 

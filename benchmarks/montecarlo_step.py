@@ -7,9 +7,10 @@ reference step dt = 1e-3 (the sample rule, what ``fxt montecarlo`` does by defau
 refinement dt = 5e-4 (how much the reference itself moves), and larger steps with the
 settling time read at the sample or at the interpolated band crossing (``--settle
 crossing``): statuses identical or not (and how many differ from the refinement's, so a
-sample that the reference itself has not resolved is seen as such), how many settled samples move by more than 2 ms,
-p99 and max of the move, and wall time. Then, unless ``--full 0``, the end-to-end library
-call for 10^5 states at the largest step whose statuses were identical, beside the default.
+sample that the reference itself has not resolved is seen as such), how many settled samples
+move by more than 2 ms, p99 and max of the move, and wall time. Then, unless ``--full 0``,
+the end-to-end library call for 10^5 states at the largest step whose statuses were
+identical, beside the default.
 """
 
 from __future__ import annotations
@@ -48,27 +49,29 @@ def main(argv=None) -> int:
     p = presets.get("paper-case1-damped")
     x0s = sample_initial_states(Sampling("box", 3.0), 2, args.subset, seed=0)
     ref = run_batch(p, x0s, SimOptions(t1=10.0, dt=1e-3))
-    settled = ref["status"] == 0
-    rows = [["1e-3 (reference)", "sample", "-", "-", "-", "-", "-", f"{ref['seconds']:.1f}"]]
-    records = [{"dt": 1e-3, "settle": "sample", "seconds": ref["seconds"]}]
+    ref_s = ref.summary
+    settled = ref_s.status == 0
+    rows = [["1e-3 (reference)", "sample", "-", "-", "-", "-", "-", f"{ref.seconds:.1f}"]]
+    records = [{"dt": 1e-3, "settle": "sample", "seconds": ref.seconds}]
     refined = None  # the statuses at dt = 5e-4, the first candidate
     for dt, settle in CANDIDATES:
-        r = run_batch(p, x0s, SimOptions(t1=10.0, dt=dt, settle=settle))
-        refined = r["status"] if refined is None else refined
-        same = bool(np.array_equal(r["status"], ref["status"]))
-        move = np.abs(r["settling_time"] - ref["settling_time"])[settled & (r["status"] == 0)]
+        run = run_batch(p, x0s, SimOptions(t1=10.0, dt=dt, settle=settle))
+        r = run.summary
+        refined = r.status if refined is None else refined
+        same = bool(np.array_equal(r.status, ref_s.status))
+        move = np.abs(r.settling_time - ref_s.settling_time)[settled & (r.status == 0)]
         rec = {
             "dt": dt,
             "settle": settle,
             "statuses_identical": same,
-            "status_changes": int(np.sum(r["status"] != ref["status"])),
-            "changed_samples": np.flatnonzero(r["status"] != ref["status"]).tolist(),
-            "status_changes_vs_5e-4": int(np.sum(r["status"] != refined)),
+            "status_changes": int(np.sum(r.status != ref_s.status)),
+            "changed_samples": np.flatnonzero(r.status != ref_s.status).tolist(),
+            "status_changes_vs_5e-4": int(np.sum(r.status != refined)),
             "settled": int(settled.sum()),
             "moved_over_2ms": int(np.sum(move > 2e-3)),
             "p99_move_ms": float(np.quantile(move, 0.99) * 1e3),
             "max_move_ms": float(move.max() * 1e3),
-            "seconds": r["seconds"],
+            "seconds": run.seconds,
         }
         records.append(rec)
         rows.append(
@@ -80,7 +83,7 @@ def main(argv=None) -> int:
                 f"{rec['moved_over_2ms']}/{rec['settled']}",
                 f"{rec['p99_move_ms']:.2f}",
                 f"{rec['max_move_ms']:.1f}",
-                f"{r['seconds']:.1f}",
+                f"{run.seconds:.1f}",
             ]
         )
     rows[0][3] = records[1]["status_changes"]  # the reference against the refinement
@@ -112,7 +115,7 @@ def main(argv=None) -> int:
             t = time.perf_counter()
             out = montecarlo(p, Sampling("box", 3.0), count=args.full, options=options)
             seconds = time.perf_counter() - t
-            full[label] = {"seconds": seconds, **out["fixed-time"]["summary"]["counts"]}
+            full[label] = {"seconds": seconds, **out.runs["fixed-time"].summary["counts"]}
             print(f"{args.full} states, {label}: {seconds:.1f} s end to end, {full[label]}")
     write_json(args.json, {"subset": args.subset, "rows": records, "full": full})
     return 0

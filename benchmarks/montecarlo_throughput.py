@@ -1,6 +1,7 @@
 """Monte-Carlo throughput (trajectory-steps per second) on this machine.
 
-    python benchmarks/montecarlo_throughput.py [--sizes 1000,10000] [--t1 1] [--json out/bench_mc.json]
+    python benchmarks/montecarlo_throughput.py [--sizes 1000,10000] [--t1 1]
+        [--json out/bench_montecarlo.json]
 
 Runs paper-case1-damped over the box [-3, 3]^2 (so part of the samples diverge), RK4 at
 dt = 1e-3, for each sample count, in float64 and float32, on one device and on two forced
@@ -36,12 +37,18 @@ count, t1, dtype, chunk = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3], int
 p = presets.get("paper-case1-damped")
 x0s = sample_initial_states(Sampling("box", 3.0), 2, count, 0)
 dt = jnp.float64 if dtype == "float64" else jnp.float32
-t = time.perf_counter(); run_batch(p, x0s, SimOptions(t1=t1, dtype=dt), chunk=chunk); warm = time.perf_counter() - t
-t = time.perf_counter(); res = run_batch(p, x0s, SimOptions(t1=t1, dtype=dt), chunk=chunk); run = time.perf_counter() - t
-steps = count * res["n_steps"]
-print(json.dumps({"count": count, "t1": t1, "dtype": dtype, "devices": len(jax.devices()), "chunk": chunk,
-                  "compile_and_first_run_s": warm, "run_s": run, "trajectory_steps_per_s": steps / run,
-                  "simulated_steps_per_s": res["steps_simulated"] / run, "diverged": int((res["status"] == 2).sum())}))
+t = time.perf_counter()
+run_batch(p, x0s, SimOptions(t1=t1, dtype=dt), chunk=chunk)
+warm = time.perf_counter() - t
+t = time.perf_counter()
+res = run_batch(p, x0s, SimOptions(t1=t1, dtype=dt), chunk=chunk)
+run = time.perf_counter() - t
+steps = count * res.n_steps
+print(json.dumps({"count": count, "t1": t1, "dtype": dtype, "devices": len(jax.devices()),
+                  "chunk": chunk, "compile_and_first_run_s": warm, "run_s": run,
+                  "trajectory_steps_per_s": steps / run,
+                  "simulated_steps_per_s": res.steps_simulated / run,
+                  "diverged": int((res.summary.status == 2).sum())}))
 """
 
 

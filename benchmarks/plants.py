@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     for name, box in ROWS:
         p = presets.get(name)
         out = montecarlo(p, Sampling("box", box), count=args.n, options=SimOptions(t1=10.0))
-        s = out["fixed-time"]["summary"]
+        s = out.runs["fixed-time"].summary
         st = s["settling_time"] or {}
         prov = presets.provenance(name) or {}
         record = {

@@ -130,7 +130,8 @@ def main() -> None:
             ]
         )
     print(
-        f"budget: {budget:g} trajectory-seconds = {k} random candidates x {batch} states x {t1:g} s ({seconds:.1f} s)"
+        f"budget: {budget:g} trajectory-seconds = {k} random candidates x {batch} states x "
+        f"{t1:g} s ({seconds:.1f} s)"
     )
     print(
         table(

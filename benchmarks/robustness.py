@@ -5,7 +5,7 @@
 For each knob of robust-arm (docs/scenarios.md) alone, and for all of them together, the
 knob's range is scaled by a strength s in (0, 1] (s = 1 is robust-arm's range, s = 0 the
 nominal plant) and each set is run from the same initial states in [-3, 3]^2 with one draw
-per state (``fxt_jax.montecarlo``, 10 s at dt = 1e-3). Prints a table of settled fraction
+per state (``fxt_jax.analysis.montecarlo``, 10 s at dt = 1e-3). Prints a table of settled fraction
 and worst settling time, writes JSON and docs/robustness.png.
 """
 
@@ -64,7 +64,7 @@ KNOBS = (
 
 
 def settled(out) -> tuple:
-    s = out[out["controllers"][0]]["summary"]
+    s = out.runs[out.controllers[0]].summary
     worst = s["settling_time"]["max"] if s["settling_time"] else None
     return s["fraction_settled"], s["counts"]["diverged"], worst
 

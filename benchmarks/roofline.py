@@ -6,7 +6,7 @@ measured throughput for them, and the fraction of it the Monte-Carlo loop achiev
 The process is pinned to one core (so "per core" means one core, XLA's threads included).
 
 1. Operations per RK4 step of one trajectory, counted in XLA's optimised HLO of one step of
-   the scan (``fxt_jax.simulation.engine``'s advance, metrics included; after fusion and CSE):
+   the scan (``fxt_jax.sim.engine.engine``'s advance, metrics included; after fusion and CSE):
    transcendental (exp, log, sin, cos; pow as one exp and one log) and arithmetic / compare /
    select / reduce, each weighted by its number of output elements.
 2. Throughput of each kind on that core: long element-wise chains on 4096-element vectors
@@ -130,8 +130,8 @@ def achieved(dtype) -> float:
     t = time.perf_counter()
     res = run_batch(p, x0s, SimOptions(t1=1.0, dtype=dtype))
     seconds = time.perf_counter() - t
-    assert res["steps_simulated"] == x0s.shape[0] * 1000, "every sample should stay alive"
-    return res["steps_simulated"] / seconds
+    assert res.steps_simulated == x0s.shape[0] * 1000, "every sample should stay alive"
+    return res.steps_simulated / seconds
 
 
 def main() -> None:
@@ -166,8 +166,8 @@ def main() -> None:
             )
         )
         print(
-            f"{rec['dtype']}: bound {rec['bound_steps_per_s']:.3g} trajectory-steps/s per core, achieved "
-            f"{got:.3g} ({100 * rec['fraction']:.0f}% of the bound)\n",
+            f"{rec['dtype']}: bound {rec['bound_steps_per_s']:.3g} trajectory-steps/s per core, "
+            f"achieved {got:.3g} ({100 * rec['fraction']:.0f}% of the bound)\n",
             flush=True,
         )
     write_json(args.json, {"benchmark": "roofline", "records": records})

@@ -43,12 +43,12 @@ def main() -> None:
     record = {}
     for k, (name, r_max) in enumerate((("paper-case1-damped", 2.0), ("tuned-box10", 100.0))):
         x0s = log_ball(args.n, r_max, k)
-        res = run_batch(presets.get(name), x0s, SimOptions(t1=10.0))
+        res = run_batch(presets.get(name), x0s, SimOptions(t1=10.0)).summary
         norms = np.linalg.norm(x0s, axis=1)
-        ok = res["status"] == Status.SETTLED
+        ok = res.status == Status.SETTLED
         ax.scatter(
             norms[ok],
-            res["settling_time"][ok],
+            res.settling_time[ok],
             s=4,
             alpha=0.5,
             color=f"C{k}",
@@ -67,7 +67,7 @@ def main() -> None:
             "count": args.n,
             "r_max": r_max,
             "settled": int(ok.sum()),
-            "worst": float(res["settling_time"][ok].max()),
+            "worst": float(res.settling_time[ok].max()),
             "smallest_failing_norm": float(norms[~ok].min()) if (~ok).any() else None,
         }
         print(name, record[name])

@@ -4,7 +4,7 @@
         [--json out/bench_verify_tuned.json]
 
 Recreates the tuner's held-out initial states (seed and count from the file's provenance),
-runs them with ``fxt_jax.batch.run_batch`` (RK4, the provenance's dt), and re-simulates
+runs them with ``fxt_jax.analysis.batch.run_batch`` (RK4, the provenance's dt), and re-simulates
 the ``--worst`` slowest-settling ones plus ``--random`` others with tests/reference.py
 (solve_ivp DOP853, rtol 1e-10, sampled every dt), comparing status and settling time.
 """
@@ -48,8 +48,8 @@ def main() -> None:
     x0s = sample_initial_states(
         Sampling(**prov["config"]["sampling"]), tuned.n, hold["count"], hold["seed"]
     )
-    res = run_batch(tuned, x0s, SimOptions(t1=hold["t1"], dt=hold["dt"]))
-    order = np.argsort(-res["settling_time"])
+    res = run_batch(tuned, x0s, SimOptions(t1=hold["t1"], dt=hold["dt"])).summary
+    order = np.argsort(-res.settling_time)
     rng = np.random.default_rng(0)
     picked = list(order[: args.worst]) + list(
         rng.choice(order[args.worst :], args.random, replace=False)
@@ -64,8 +64,8 @@ def main() -> None:
         status, settle = reference.settling(ref, hold["t1"])
         rec = {
             "x0": d["x0"],
-            "jax_status": STATUS_NAMES[int(res["status"][i])],
-            "jax_settling": float(res["settling_time"][i]),
+            "jax_status": STATUS_NAMES[int(res.status[i])],
+            "jax_settling": float(res.settling_time[i]),
             "reference_status": status,
             "reference_settling": settle,
         }
@@ -96,8 +96,9 @@ def main() -> None:
     agree = sum(r["jax_status"] == r["reference_status"] for r in records)
     worst_diff = max(abs(r["jax_settling"] - r["reference_settling"]) for r in records)
     print(
-        f"statuses agree on {agree}/{len(records)}; max settling-time difference {worst_diff:.4f} s; "
-        f"worst held-out settling time: jax {res['settling_time'].max():.3f} s, "
+        f"statuses agree on {agree}/{len(records)}; "
+        f"max settling-time difference {worst_diff:.4f} s; "
+        f"worst held-out settling time: jax {res.settling_time.max():.3f} s, "
         f"reference {max(r['reference_settling'] for r in records[: args.worst]):.3f} s"
     )
     write_json(

@@ -8,14 +8,14 @@ independent numpy implementation (tests/reference.py). Time is the median of rep
 the jitted function (compile apart), float64, one trajectory, on this machine's CPU.
 
 * fxt simulate: ``fxt_jax.simulate`` (RK4 at fixed dt, metrics and stored trajectory).
-* plain RK4 scan: the same vector field (``fxt_jax.closed_loop.vector_field``) in the
+* plain RK4 scan: the same vector field (``fxt_jax.sim.loop.vector_field``) in the
   simplest ``lax.scan`` a user would write: flat state, no metrics, no divergence handling.
 * diffrax Tsit5 + PID, flat: the anchor a user would pick instead (issue 14, target 3):
   ``diffrax.diffeqsolve`` on the same equations written by hand on one flat state vector
   (:func:`flat_vector_field`, the two-state fixed-time loop of the one-link arm), saved on
   the grid, rtol from 1e-3 to 1e-10 (atol = rtol / 100).
 * diffrax Tsit5 + PID, pytree: the same solver on the package's own vector field
-  (``fxt_jax.closed_loop.vector_field``, a LoopState pytree): what the pytree costs.
+  (``fxt_jax.sim.loop.vector_field``, a LoopState pytree): what the pytree costs.
 
 diffrax is optional (``pip install -e ".[bench]"``); without it those curves are skipped and
 the script says so and exits 1.
@@ -187,7 +187,8 @@ def main() -> int:
         )
         r = records[-1]
         print(
-            f"  {method:22s} {setting:12s} error {r['error']:.2e}  {r['ms']:8.2f} ms  {r['steps']} steps",
+            f"  {method:22s} {setting:12s} error {r['error']:.2e}  {r['ms']:8.2f} ms  "
+            f"{r['steps']} steps",
             flush=True,
         )
 
@@ -221,7 +222,8 @@ def main() -> int:
         anchors.insert(0, (True, "diffrax Tsit5 PID, flat"))
     elif have_diffrax:
         print(
-            f"  the flat anchor covers the one-link arm's fixed-time loop only: skipped for {args.preset}"
+            "  the flat anchor covers the one-link arm's fixed-time loop only: "
+            f"skipped for {args.preset}"
         )
     if have_diffrax:
         for flat, method in anchors:

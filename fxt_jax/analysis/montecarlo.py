@@ -1,9 +1,9 @@
 """Monte-Carlo over initial states: is the settling time bounded independently of x0?
 
-:func:`montecarlo` samples initial states (:mod:`fxt_jax.analysis.initial_states`), runs them through the
-sharded batch driver (:mod:`fxt_jax.analysis.batch`) and summarises them (:mod:`fxt_jax.analysis.verdict`);
-:func:`write_montecarlo` writes the files ``fxt montecarlo`` writes, so a library user gets
-the same ones.
+:func:`montecarlo` samples initial states (:mod:`fxt_jax.analysis.initial_states`), runs
+them through the sharded batch driver (:mod:`fxt_jax.analysis.batch`) and summarises them
+(:mod:`fxt_jax.analysis.verdict`); :func:`fxt_jax.report.writers.write_montecarlo` writes the
+files ``fxt montecarlo`` writes, so a library user gets the same ones.
 """
 
 from __future__ import annotations

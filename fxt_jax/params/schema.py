@@ -6,7 +6,7 @@ Keys use the paper's symbols (Section 3, Case 1/2 of Section 4):
 key                    meaning                                                 allowed
 =====================  ======================================================  ===============
 schema                 file format version                                     1
-plant                  plant name (``fxt_jax.plants.registry.PLANTS``); its drift and    registered name
+plant                  plant name (``plants.registry.PLANTS``); its drift and  registered name
                        disturbance must be finite, shape (n,), at x0
 plant_constants        physical constants of the plant (optional)              finite; arm: N, m,
                                                                                g, L > 0, M >= 0

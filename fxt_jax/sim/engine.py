@@ -49,8 +49,8 @@ class Plan:
         intermediates, ``"step"`` one carry per step, ``"nested"`` about 2 sqrt(N) carries.
       limited: the actuator saturates at ``World.u_max`` (docs/scenarios.md).
       anti_windup: with a limit, scale the adaptive laws' driving terms while saturated.
-      substeps: plant steps of dt per control period (sampled-data control, ``fxt_jax.sim.sampled_data``);
-        0 is continuous control, the paper's loop.
+      substeps: plant steps of dt per control period (sampled-data control,
+        ``fxt_jax.sim.sampled_data``); 0 is continuous control, the paper's loop.
     """
 
     integrator: str = "rk4"
