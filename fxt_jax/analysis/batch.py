@@ -236,13 +236,15 @@ def run_batch(
     def gathered(tree, idx):
         return jax.tree_util.tree_map(lambda a: put(a[idx]), tree)
 
+    def inputs(idx):
+        """The per-sample inputs of the chunk ``idx``, placed on the devices."""
+        return params_dev, put(x0s_d[idx]), put(values_d[idx]), gathered(worlds, idx)
+
     start_time = time.perf_counter()
     everyone = np.arange(count)
     carry = None
     for part, idx in chunks(everyone):
-        out = _batch_start(
-            params_dev, put(x0s_d[idx]), put(values_d[idx]), gathered(worlds, idx), **static
-        )
+        out = _batch_start(*inputs(idx), **static)
         if carry is None:
             carry = jax.tree_util.tree_map(lambda a: np.zeros((count,) + a.shape[1:], a.dtype), out)
         _scatter(carry, part, out)
@@ -255,15 +257,7 @@ def run_batch(
             break
         for part, idx in chunks(alive):
             out = _batch_advance(
-                params_dev,
-                put(x0s_d[idx]),
-                put(values_d[idx]),
-                gathered(worlds, idx),
-                gathered(carry, idx),
-                k0,
-                clk,
-                n_steps=length,
-                **static,
+                *inputs(idx), gathered(carry, idx), k0, clk, n_steps=length, **static
             )
             _scatter(carry, part, out)
         simulated += alive.size * length
@@ -277,16 +271,7 @@ def run_batch(
             )
     parts = []
     for part, idx in chunks(everyone):
-        out = _batch_finish(
-            params_dev,
-            put(x0s_d[idx]),
-            put(values_d[idx]),
-            gathered(worlds, idx),
-            gathered(carry, idx),
-            clk,
-            n_steps=n_steps,
-            **static,
-        )
+        out = _batch_finish(*inputs(idx), gathered(carry, idx), clk, n_steps=n_steps, **static)
         parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
     joined = Summary(*(np.concatenate([getattr(p, f) for p in parts]) for f in Summary._fields))
     return BatchResult(
