@@ -76,7 +76,8 @@ def main() -> None:
     kind, origin = prov["start"].split(maxsplit=1)
     start = presets.get(origin) if kind == "preset" else load_json(origin)[0]
     obj = cfg["objective"]
-    t1, dt, w, batch = obj["t1"], obj["dt"], obj["effort_weight"], cfg["n"]
+    sim = obj.get("sim", obj)  # the training horizon and step (top-level in older files)
+    t1, dt, w, batch = sim["t1"], sim["dt"], obj["effort_weight"], cfg["n"]
     keep = bool(cfg.get("keep_damping_ratio", False))
     budget = prov["steps_run"] * batch * t1  # trajectory-seconds the tuner simulated forward
     k = max(1, int(budget // (batch * t1)))

@@ -39,10 +39,10 @@ import numpy as np  # noqa: E402
 
 from fxt_jax.params import presets
 from fxt_jax.analysis.batch import run_batch  # noqa: E402
-from fxt_jax.sim.options import SimOptions  # noqa: E402
+from fxt_jax.sim.options import SimOptions, clock  # noqa: E402
 from fxt_jax.params.paramset import cast_params  # noqa: E402
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
-from fxt_jax.sim.engine import Plan, clock, engine  # noqa: E402
+from fxt_jax.sim.engine import Plan, engine  # noqa: E402
 
 HLO_KINDS = {
     "exponential": "exp",

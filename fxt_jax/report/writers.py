@@ -32,8 +32,8 @@ def write_simulation(
         }
         np.savez_compressed(os.path.join(tmp, "trajectory.npz"), **arrays)
         write_json(os.path.join(tmp, "metrics.json"), record)
-        figures = {"trajectory.png": lambda: figures.trajectory_figure(trajectory, title, eps)}
-        return ["trajectory.npz", "metrics.json", *save_all(figures, tmp)]
+        drawings = {"trajectory.png": lambda: figures.trajectory_figure(trajectory, title, eps)}
+        return ["trajectory.npz", "metrics.json", *save_all(drawings, tmp)]
 
 
 def sample_arrays(out, n: int) -> dict:

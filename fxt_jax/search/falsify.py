@@ -93,7 +93,8 @@ class FalsifyConfig:
 @dataclasses.dataclass(frozen=True)
 class Falsification:
     """What :func:`falsify` returns; each case is a dict {x0, scenario (the searched knobs'
-    values), status, settling_time, score}.
+    values), status, settling_time (the horizon unless settled), diverged_at (the time of the
+    first bad state, None unless diverged), score}.
 
     Attributes:
       worst: the worst case found (highest exact score).

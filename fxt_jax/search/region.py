@@ -1,7 +1,7 @@
 """The region of attraction as a certificate-style statement, found by search.
 
 "Settles within T_max for every ||x0|| <= R; no counterexample in N evaluations": the
-falsifier (``fxt_jax.falsify``) searches balls for a state that does not settle within the
+falsifier (:func:`fxt_jax.search.falsify.falsify`) searches balls for a state that does not settle within the
 horizon, and a bisection on the radius shrinks the ball until no counterexample is found.
 Each step searches only the shell between the radius already certified and the new one
 (the inside has been searched), so the budget goes where the boundary is. Every failure
