@@ -10,6 +10,8 @@ import shutil
 import sys
 import tempfile
 
+import pytest
+
 # the command line keeps compiled programs (fxt_jax.hostconfig.enable_compilation_cache): the
 # suite, and every process it starts, shares one fresh folder instead of the user's cache
 _CACHE = tempfile.mkdtemp(prefix="fxt-test-xla-cache-")
@@ -22,3 +24,100 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 sys.path.insert(0, os.path.dirname(__file__))
+
+
+# The slow tier (``-m slow``): long-horizon reference solves, tuner runs, commands in a new
+# Python, several processes, and anything that took 3 s or more on 2 cores; property-based
+# (hypothesis) sweeps join it wherever they are. ``-m "not slow"`` is the fast tier, which keeps
+# a short comparison against the independent reference (test_reference.py's fuzzy-settings
+# test). Every test is in exactly one tier; CI runs both.
+SLOW = {
+    "test_cli.py": (
+        "test_reproduce_writes_report_and_figures",
+        "test_simulate_float32_in_a_subprocess",
+        "test_simulate_writes_npz_metrics_and_plot",
+    ),
+    "test_distributed.py": (
+        "test_a_refused_output_folder_stops_both_processes",
+        "test_two_processes_give_one_processs_result",
+    ),
+    "test_falsify.py": (
+        "test_adversarial_states_climb_and_stay_in_the_box",
+        "test_cli_falsify_writes_json_and_figure",
+        "test_falsifier_beats_its_random_phase_and_its_worst_case_is_real",
+        "test_region_brackets_the_failure_radius_and_its_counterexample_fails",
+    ),
+    "test_montecarlo.py": (
+        "test_cli_montecarlo_ball_file_and_perturb_succeed",
+        "test_library_call_with_finite_time_comparison",
+        "test_order_three_plant_through_run_batch_equals_single_rollouts",
+        "test_results_do_not_depend_on_chunk_size",
+        "test_segments_drop_diverged_samples_without_changing_any_result",
+        "test_statuses_and_settling_times_agree_with_independent_reference",
+        "test_two_forced_host_devices_equal_one_device",
+    ),
+    "test_plants.py": (
+        "test_a_user_plant_file_runs_through_simulate_montecarlo_and_tune",
+        "test_builtin_plant_presets_match_reference",
+        "test_montecarlo_and_falsifier_for_order_three",
+        "test_step_gains_and_unseen_constants_match_reference",
+    ),
+    "test_reference.py": (
+        "test_default_step_is_within_2p5e5_of_reference",
+        "test_paper_cases_match_reference_over_20s",
+        "test_random_unseen_parameters_match_reference",
+        "test_third_order_plant_matches_reference",
+    ),
+    "test_reliability.py": (
+        "test_ctrl_c_exits_130_with_one_line_and_leaves_nothing",
+        "test_existing_output_is_refused_and_force_replaces_it_whole",
+        "test_parameter_files_keep_the_contract",
+        "test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard",
+    ),
+    "test_scenarios.py": (
+        "test_cli_montecarlo_under_a_scenario_breaks_failures_down_by_knob",
+        "test_gradients_through_a_saturated_sampled_loop_are_finite",
+        "test_noise_is_reproducible_and_independent_of_chunking",
+        "test_scenario_semantics_agree_with_the_independent_reference",
+    ),
+    "test_simulate.py": (
+        "test_check_grads_fwd_rev_finite_differences_on_short_horizon",
+        "test_checkpoint_placements_give_the_same_value_and_gradient",
+        "test_crossing_settling_time_does_not_move_with_the_step",
+        "test_divergence_is_detected_reported_and_kept_out_of_gradients",
+        "test_grad_of_whole_param_set_is_finite_and_nonzero",
+        "test_gradients_finite_at_state_exactly_zero",
+        "test_integrators_converge_at_their_order",
+        "test_jit_equals_no_jit",
+        "test_no_retracing_for_same_shape_new_values",
+        "test_not_settled_reports_horizon",
+        "test_third_order_plant_runs_and_differentiates",
+        "test_vmap_over_parameters_equals_loop",
+        "test_vmap_over_x0_equals_loop",
+    ),
+    "test_structure.py": (
+        "test_one_result_type_with_optional_parts",
+    ),
+    "test_tuning.py": (
+        "test_cli_resume_continues_an_interrupted_run",
+        "test_cli_sweep_writes_one_set_per_weight_and_the_front",
+        "test_cli_tune_never_presents_a_failure_as_a_result",
+        "test_forward_mode_gradient_equals_reverse_mode",
+        "test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges",
+        "test_loss_and_gradient_finite_with_diverging_samples",
+        "test_resume_continues_where_it_stopped",
+        "test_resume_with_patience_equals_an_uninterrupted_run",
+        "test_soft_settling_tracks_exact_settling_at_the_shipped_band",
+        "test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once",
+        "test_tune_runs_with_worst_case_aggregates",
+        "test_tune_takes_the_same_steps_in_forward_and_reverse_mode",
+    ),
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = getattr(item, "originalname", None) or item.name
+        in_list = name in SLOW.get(item.path.name, ())
+        if in_list or getattr(item.obj, "is_hypothesis_test", False):
+            item.add_marker(pytest.mark.slow)

@@ -7,11 +7,17 @@ Library calls, so that ``tuning.tuner.tune`` used from Python can leave the same
 from __future__ import annotations
 
 import os
+import platform
+import time
+
+import jax
+import numpy as np
+import optax
 
 from fxt_jax.io.files import save_all, write_atomic, write_json
 from fxt_jax.params.files import save_json
 from fxt_jax.report import figures
-from tuning.tuner import provenance
+from tuning.tuner import TuneResult
 
 
 def side_paths(out_path: str) -> dict:
@@ -72,3 +78,51 @@ def write_front(stem: str, front: list) -> list:
     }
     written = save_all(figure, os.path.dirname(os.path.abspath(stem)) or ".")
     return [f"{stem}_front.csv"] + [f"{stem}_front.png"] * len(written)
+
+
+def library_versions() -> dict:
+    import matplotlib
+
+    import fxt_jax
+
+    return {
+        "fxt_jax": fxt_jax.__version__,
+        "jax": jax.__version__,
+        "optax": optax.__version__,
+        "numpy": np.__version__,
+        "matplotlib": matplotlib.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> dict:
+    """The provenance block written into a tuned parameter set: ``start`` is where the
+    parameters came from (``preset NAME`` or ``file PATH``), ``changes`` the ``--set``
+    assignments and ``--plant-file`` paths applied to it."""
+    cfg = result.config
+    scenario = {
+        f"holdout_{k}": getattr(result, k)
+        for k in ("before_scenario", "after_scenario")
+        if getattr(result, k) is not None
+    }
+    return {
+        "tool": "fxt tune",
+        "start": origin,
+        **(changes or {"overrides": [], "plant_files": []}),
+        "config": cfg,
+        "gradient_mode": result.gradient_mode,
+        "best_step": result.best_step + 1,
+        "steps_run": len(result.history),
+        "training_seconds": round(sum(h["seconds"] for h in result.history), 1),
+        "holdout": {
+            "count": len(result.holdout),
+            "t1": cfg["holdout"]["t1"],
+            "dt": cfg["holdout"]["dt"],
+            "seed": cfg["seed"] + 10_000,
+        },
+        "holdout_before": result.before,
+        "holdout_after": result.after,
+        **scenario,
+        "versions": library_versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import platform
 import time
 
 import jax
@@ -131,21 +130,6 @@ class TuneConfig:
             "objective": self.objective.describe(),
             "scenario": None if self.scenario is None else self.scenario.as_dict(),
         }
-
-
-def library_versions() -> dict:
-    import matplotlib
-
-    import fxt_jax
-
-    return {
-        "fxt_jax": fxt_jax.__version__,
-        "jax": jax.__version__,
-        "optax": optax.__version__,
-        "numpy": np.__version__,
-        "matplotlib": matplotlib.__version__,
-        "python": platform.python_version(),
-    }
 
 
 def exact_metrics(res) -> dict:
@@ -391,36 +375,3 @@ def tune(
         gradient_mode=mode,
         **scenario_metrics,
     )
-
-
-def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> dict:
-    """The provenance block written into a tuned parameter set: ``start`` is where the
-    parameters came from (``preset NAME`` or ``file PATH``), ``changes`` the ``--set``
-    assignments and ``--plant-file`` paths applied to it."""
-    cfg = result.config
-    scenario = {
-        f"holdout_{k}": getattr(result, k)
-        for k in ("before_scenario", "after_scenario")
-        if getattr(result, k) is not None
-    }
-    return {
-        "tool": "fxt tune",
-        "start": origin,
-        **(changes or {"overrides": [], "plant_files": []}),
-        "config": cfg,
-        "gradient_mode": result.gradient_mode,
-        "best_step": result.best_step + 1,
-        "steps_run": len(result.history),
-        "training_seconds": round(sum(h["seconds"] for h in result.history), 1),
-        "holdout": {
-            "count": len(result.holdout),
-            "t1": cfg["holdout"]["t1"],
-            "dt": cfg["holdout"]["dt"],
-            "seed": cfg["seed"] + 10_000,
-        },
-        "holdout_before": result.before,
-        "holdout_after": result.after,
-        **scenario,
-        "versions": library_versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
