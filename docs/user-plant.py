@@ -3,9 +3,12 @@
 Every ``fxt_jax.Plant`` defined at module level is registered under its ``name``; then any
 command can use it through ``--set plant=NAME``:
 
-    fxt simulate   --plant-file docs/user-plant.py --preset paper-case1-damped --set plant=damped-pendulum
-    fxt montecarlo --plant-file docs/user-plant.py --preset paper-case1-damped --set plant=damped-pendulum --box 2
-    fxt tune       --plant-file docs/user-plant.py --preset paper-case1-damped --set plant=damped-pendulum --box 2
+    fxt simulate   --plant-file docs/user-plant.py --preset paper-case1-damped \
+                   --set plant=damped-pendulum
+    fxt montecarlo --plant-file docs/user-plant.py --preset paper-case1-damped \
+                   --set plant=damped-pendulum --box 2
+    fxt tune       --plant-file docs/user-plant.py --preset paper-case1-damped \
+                   --set plant=damped-pendulum --box 2
 
 The plant must be in the strict-feedback form of eq. (1) of the paper:
 
@@ -31,7 +34,8 @@ from fxt_jax import Plant
 
 
 def drift(x, c):
-    """m l^2 q'' + b q' + m g l sin q = u, x = (q, q'): f_1 = 0, f_2 = -(b x_2 + m g l sin x_1) / (m l^2)."""
+    """m l^2 q'' + b q' + m g l sin q = u, x = (q, q'):
+    f_1 = 0, f_2 = -(b x_2 + m g l sin x_1) / (m l^2)."""
     inertia = c["m"] * c["l"] ** 2
     return jnp.stack(
         [

@@ -30,11 +30,16 @@ sys.path.insert(0, os.path.dirname(__file__))
 # Python, several processes, and anything that took 3 s or more on 2 cores; property-based
 # (hypothesis) sweeps join it wherever they are. ``-m "not slow"`` is the fast tier, which keeps
 # a short comparison against the independent reference (test_reference.py's fuzzy-settings
-# test). Every test is in exactly one tier; CI runs both.
+# test). Every test is in exactly one tier; CI runs both. Four fast-tier tests take 3 s or more
+# because each is the first to compile what its module's contract needs, and the only one in
+# the fast tier to check it: that fuzzy-settings test, the engine's gradient
+# (test_gradients_finite_when_an_error_variable_is_exactly_zero), fxt montecarlo's files and
+# fxt compare.
 SLOW = {
     "test_cli.py": (
         "test_reproduce_writes_report_and_figures",
         "test_simulate_float32_in_a_subprocess",
+        "test_simulate_params_file_and_controller_override",
         "test_simulate_writes_npz_metrics_and_plot",
     ),
     "test_distributed.py": (
@@ -47,8 +52,10 @@ SLOW = {
         "test_falsifier_beats_its_random_phase_and_its_worst_case_is_real",
         "test_region_brackets_the_failure_radius_and_its_counterexample_fails",
     ),
+    "test_imports.py": ("test_importing_the_library_imports_no_plotting_library",),
     "test_montecarlo.py": (
         "test_cli_montecarlo_ball_file_and_perturb_succeed",
+        "test_float32_run_batch_matches_float64_statuses",
         "test_library_call_with_finite_time_comparison",
         "test_order_three_plant_through_run_batch_equals_single_rollouts",
         "test_results_do_not_depend_on_chunk_size",
@@ -60,6 +67,7 @@ SLOW = {
         "test_a_user_plant_file_runs_through_simulate_montecarlo_and_tune",
         "test_builtin_plant_presets_match_reference",
         "test_montecarlo_and_falsifier_for_order_three",
+        "test_set_kappa_from_the_command_line",
         "test_step_gains_and_unseen_constants_match_reference",
     ),
     "test_reference.py": (
@@ -75,6 +83,7 @@ SLOW = {
         "test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard",
     ),
     "test_scenarios.py": (
+        "test_an_actuator_limit_that_never_binds_changes_nothing_beyond_rounding",
         "test_cli_montecarlo_under_a_scenario_breaks_failures_down_by_knob",
         "test_gradients_through_a_saturated_sampled_loop_are_finite",
         "test_noise_is_reproducible_and_independent_of_chunking",
@@ -95,19 +104,19 @@ SLOW = {
         "test_vmap_over_parameters_equals_loop",
         "test_vmap_over_x0_equals_loop",
     ),
-    "test_structure.py": (
-        "test_one_result_type_with_optional_parts",
-    ),
+    "test_structure.py": ("test_one_result_type_with_optional_parts",),
     "test_tuning.py": (
         "test_cli_resume_continues_an_interrupted_run",
         "test_cli_sweep_writes_one_set_per_weight_and_the_front",
         "test_cli_tune_never_presents_a_failure_as_a_result",
+        "test_cli_tune_writes_a_parameter_set_simulate_accepts",
         "test_forward_mode_gradient_equals_reverse_mode",
         "test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges",
         "test_loss_and_gradient_finite_with_diverging_samples",
         "test_resume_continues_where_it_stopped",
         "test_resume_with_patience_equals_an_uninterrupted_run",
         "test_soft_settling_tracks_exact_settling_at_the_shipped_band",
+        "test_truncated_checkpoint_is_refused",
         "test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once",
         "test_tune_runs_with_worst_case_aggregates",
         "test_tune_takes_the_same_steps_in_forward_and_reverse_mode",
@@ -116,8 +125,17 @@ SLOW = {
 
 
 def pytest_collection_modifyitems(config, items):
+    collected = {}
     for item in items:
         name = getattr(item, "originalname", None) or item.name
+        collected.setdefault(item.path.name, set()).add(name)
         in_list = name in SLOW.get(item.path.name, ())
         if in_list or getattr(item.obj, "is_hypothesis_test", False):
             item.add_marker(pytest.mark.slow)
+    # a renamed test would leave the list and quietly join the fast tier: refuse stale names
+    # (unless single tests were asked for by node id, when the rest of a file is not collected)
+    if not any("::" in str(arg) for arg in config.args):
+        stale = {f: sorted(set(SLOW[f]) - got) for f, got in collected.items() if f in SLOW}
+        stale = {f: names for f, names in stale.items() if names}
+        if stale:
+            raise pytest.UsageError(f"tests/conftest.py SLOW names no such test: {stale}")

@@ -101,7 +101,8 @@ def plant_rhs(name, c, t, x, u_a):
 
 
 def saturate(u_c, u_max):
-    """The applied control u_a = clip(u_c, -U, U) (docs/scenarios.md, "Saturation"); U = None: u_c."""
+    """The applied control u_a = clip(u_c, -U, U) (docs/scenarios.md, "Saturation");
+    U = None: u_c."""
     if u_max is None:
         return u_c
     return float(np.clip(u_c, -u_max, u_max))
@@ -122,7 +123,8 @@ def anti_windup_weight(u_c, u_max, anti_windup=True):
 
 
 def initial_controller_state(loop):
-    """c(0): theta_hat = 0, Psi_hat = psi_hat0, phi = x0, chi_hat = chi_hat0 (paper-notes, open choices)."""
+    """c(0): theta_hat = 0, Psi_hat = psi_hat0, phi = x0, chi_hat = chi_hat0 (paper-notes,
+    open choices)."""
     return loop.initial()[loop.n : -1].copy()
 
 
@@ -187,7 +189,8 @@ def applied(loop, y, c, scenario):
 
 
 def out_of_bounds(*arrays, blowup=BLOWUP):
-    """True where any value is non-finite or exceeds ``blowup`` in magnitude (paper-notes, divergence)."""
+    """True where any value is non-finite or exceeds ``blowup`` in magnitude (paper-notes,
+    divergence)."""
     for a in arrays:
         a = np.asarray(a, float)
         if not np.all(np.isfinite(a)) or np.any(np.abs(a) > blowup):
@@ -484,7 +487,8 @@ def simulate_scenario(p, constants, scenario, t1, dt, noise=None):
 
 
 def settling(ref, t1, eps=0.02):
-    """(status, settling time) with the definitions of reference.settling (paper-notes, settling band).
+    """(status, settling time) with the definitions of reference.settling (paper-notes,
+    settling band).
 
     "diverged" (time t1) when ``ref["diverged_at"]`` is set; otherwise the first grid time
     after the last sample with max_i |x_i| > eps ("settled"), 0 if there is none, and

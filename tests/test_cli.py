@@ -8,7 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from fxt_jax.cli import main
+import fxt_jax
+from fxt_jax import Status
+from fxt_jax.cli import build_parser, main
 from fxt_jax.params import presets
 
 
@@ -19,12 +21,20 @@ def run(argv, capsys):
 
 
 def test_help_texts_explain_themselves(capsys):
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
     for argv in (["--help"], ["simulate", "--help"], ["reproduce", "--help"], ["bound", "--help"]):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 0
         out = capsys.readouterr().out
-        assert "usage: fxt" in out and len(out) > 300
+        assert out.startswith(f"usage: fxt {argv[0] if len(argv) == 2 else ''}".rstrip())
+        if len(argv) == 1:  # every command is listed with its one-line summary
+            for command in sub._choices_actions:
+                assert command.dest in out and command.help, command.dest
+        else:  # every option of the command is listed, and each one says what it does
+            for action in sub.choices[argv[0]]._actions:
+                assert action.help, (argv[0], action.option_strings)
+                assert all(opt in out for opt in action.option_strings), action.option_strings
 
 
 def test_simulate_writes_npz_metrics_and_plot(tmp_path, capsys):
@@ -61,6 +71,7 @@ def test_simulate_writes_npz_metrics_and_plot(tmp_path, capsys):
 
 def test_simulate_params_file_and_controller_override(tmp_path, capsys):
     from fxt_jax.params.files import save_json
+
     f = tmp_path / "p.json"
     save_json(presets.get("paper-case2-damped"), f, provenance={"note": "test"})
     rc, stdout, _ = run(
@@ -79,7 +90,14 @@ def test_simulate_params_file_and_controller_override(tmp_path, capsys):
     )
     assert rc == 0
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert m["params"]["controller"] == "finite-time"
+    # the run is case 2's parameter set under the finite-time controller, as the library gives
+    expected = fxt_jax.summarize(
+        presets.get("paper-case2-damped").replace(controller="finite-time"), t1=2.0
+    )
+    assert m["metrics"]["status"] == Status(int(expected.status)).label
+    assert m["metrics"]["effort"] == pytest.approx(float(expected.effort), rel=1e-12)
+    assert m["metrics"]["peak_u"] == pytest.approx(float(expected.peak_u), rel=1e-12)
+    np.testing.assert_array_equal(np.load(tmp_path / "o" / "trajectory.npz")["x"][0], [-0.5, 1.5])
 
 
 def test_simulate_float32_in_a_subprocess(tmp_path):

@@ -8,12 +8,15 @@ import numpy as np
 import pytest
 import reference
 
-from fxt_jax.analysis.initial_states import Sampling
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.cli import main
 from fxt_jax.errors import InputError
 from fxt_jax.params import presets, schema
-from fxt_jax.search.falsify import FalsifyConfig, exact_score, falsify, project
+from fxt_jax.search.falsify import FalsifyConfig, describe, exact_score, falsify, project
 from fxt_jax.search.region import region
+from fxt_jax.sim.engine import rollout
+from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 
 TUNED = presets.get("tuned-case1")
@@ -30,8 +33,9 @@ def test_projections_land_in_the_region():
 
 
 def test_exact_score_ranks_divergence_above_any_settling_time():
+    S, N, D = Status.SETTLED, Status.NOT_SETTLED, Status.DIVERGED
     s = exact_score(
-        np.array([0, 1, 2, 2]),
+        np.array([S, N, D, D]),
         np.array([3.0, 10.0, 10.0, 10.0]),
         np.array([np.inf, np.inf, 0.5, 2.0]),
         10.0,
@@ -40,40 +44,52 @@ def test_exact_score_ranks_divergence_above_any_settling_time():
 
 
 def test_falsifier_beats_its_random_phase_and_its_worst_case_is_real():
+    t1 = 3.0
     cfg = FalsifyConfig(
-        region=Sampling("box", 3.0), budget=160, starts=4, options=SimOptions(t1=3.0)
+        region=Sampling("box", 3.0), budget=160, starts=4, options=SimOptions(t1=t1)
     )
     out = falsify(TUNED, cfg)
-    assert out["evaluations"] <= cfg.budget and len(out["history"]) == cfg.ascent_steps
-    w = out["worst"]
-    assert w["score"] >= out["random_phase"]["score"] and np.all(np.abs(w["x0"]) <= 3.0 + 1e-12)
-    assert out["random_baseline"]["evaluations"] == cfg.budget
+    assert out.evaluations <= cfg.budget and len(out.history) == cfg.ascent_steps
+    w, random_phase, baseline = out.worst, out.random_phase, out.random_baseline
+    assert np.all(np.abs(w["x0"]) <= 3.0 + 1e-12) and baseline["evaluations"] == cfg.budget
+    # the worst settling time over a 31 x 31 grid of the box: the random phase alone (40
+    # states) does not reach it, so the ascent has something to find
+    grid = sample_initial_states(Sampling("grid", 3.0, per_axis=31), 2, 0, 0)
+    g = run_batch(TUNED, grid, SimOptions(t1=t1)).summary
+    grid_worst = float(np.max(exact_score(g.status, g.settling_time, g.t_fail, t1)))
+    assert random_phase["score"] < grid_worst - 0.05
+    # the ascent climbs above its random phase to the grid's worst (within a step), and
+    # beats plain random sampling at the same budget
+    assert w["score"] > random_phase["score"] + 0.05
+    assert w["score"] >= grid_worst - 2e-3
+    assert w["score"] > baseline["score"]
+    best = [h["best_score"] for h in out.history]
+    assert best == sorted(best) and best[-1] == w["score"]
     # the reported worst x0, re-simulated independently, settles when and as reported
     d = schema.to_dict(TUNED)
     ref = reference.simulate(
-        {**d, "x0": w["x0"]}, d["plant_constants"], 3.0, 1e-3, rtol=1e-9, atol=1e-10
+        {**d, "x0": w["x0"]}, d["plant_constants"], t1, 1e-3, rtol=1e-9, atol=1e-10
     )
-    status, t_settle = reference.settling(ref, 3.0)
-    assert status == w["status"]
-    if status == "settled":
-        assert abs(t_settle - w["settling_time"]) <= 2e-3
+    status, t_settle = reference.settling(ref, t1)
+    assert status == w["status"] == Status.SETTLED.label
+    assert abs(t_settle - w["settling_time"]) <= 2e-3
+    assert describe(w) == f"settled at {w['settling_time']:.3f} s"
 
 
 def test_region_brackets_the_failure_radius_and_its_counterexample_fails():
     paper = presets.get("paper-case1-damped")
     cfg = FalsifyConfig(budget=64, starts=4, options=SimOptions(t1=5.0))
     out = region(paper, cfg, r_max=3.0, tol=0.1)
-    assert out["counterexample"] is not None and out["radius"] < out["counterexample_norm"] <= 3.0
-    assert out["counterexample_norm"] - out["radius"] <= 0.1 + 1e-9
-    assert out["evaluations"] == sum(
-        cfg.budget - (cfg.budget - cfg.random_budget) % (2 * cfg.starts) for _ in out["searches"]
+    assert out.counterexample is not None and out.radius < out.counterexample_norm <= 3.0
+    assert out.counterexample_norm - out.radius <= 0.1 + 1e-9
+    assert out.counterexample_norm == pytest.approx(np.linalg.norm(out.counterexample["x0"]))
+    assert out.evaluations == sum(
+        cfg.budget - (cfg.budget - cfg.random_budget) % (2 * cfg.starts) for _ in out.searches
     )
     d = schema.to_dict(paper)
-    ref = reference.simulate(
-        {**d, "x0": out["counterexample"]["x0"]}, d["plant_constants"], 5.0, 1e-3
-    )
-    assert reference.settling(ref, 5.0)[0] != "settled"
-    assert "no counterexample in" in out["statement"]
+    ref = reference.simulate({**d, "x0": out.counterexample["x0"]}, d["plant_constants"], 5.0, 1e-3)
+    assert reference.settling(ref, 5.0)[0] != Status.SETTLED.label
+    assert "no counterexample in" in out.statement
 
 
 @pytest.mark.parametrize(
@@ -109,33 +125,18 @@ def test_cli_bad_input(tmp_path, capsys, argv, needle):
 
 def test_cli_falsify_writes_json_and_figure(tmp_path, capsys):
     out = tmp_path / "f"
-    assert (
-        main(
-            [
-                "falsify",
-                "--preset",
-                "tuned-case1",
-                "--box",
-                "2",
-                "--t1",
-                "2",
-                "--budget",
-                "48",
-                "--starts",
-                "4",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
-    assert "worst:" in capsys.readouterr().out
+    argv = ["falsify", "--preset", "tuned-case1", "--box", "2", "--t1", "2"]
+    assert main([*argv, "--budget", "48", "--starts", "4", "--out", str(out)]) == 0
+    stdout = capsys.readouterr().out
     d = json.loads((out / "falsify.json").read_text())
-    assert {"worst", "evaluations", "random_baseline", "history", "config"} <= set(d)
-    assert (
-        set(d["worst"]) >= {"x0", "scenario", "status", "settling_time"}
-        and (out / "falsify.png").exists()
-    )
+    w = d["worst"]
+    assert f"worst: {describe(w)}" in stdout and (out / "falsify.png").exists()
+    assert d["evaluations"] <= 48 and np.all(np.abs(w["x0"]) <= 2.0 + 1e-12)
+    assert d["random_baseline"]["evaluations"] == 48
+    # the worst case written is what a fresh rollout of its x0 gives
+    r = rollout(TUNED.replace(x0=np.asarray(w["x0"])), SimOptions(t1=2.0)).summary
+    assert Status(int(r.status)).label == w["status"]
+    assert float(r.settling_time) == pytest.approx(w["settling_time"], abs=1e-12)
 
 
 def test_cli_compare_puts_sets_side_by_side_on_the_same_states(tmp_path, capsys):
@@ -162,29 +163,77 @@ def test_cli_compare_puts_sets_side_by_side_on_the_same_states(tmp_path, capsys)
     d = json.loads((out / "compare.json").read_text())
     assert d["rows"]["tuned-case1"]["settled"] >= d["rows"]["paper-case1-damped"]["settled"]
     assert d["rows"]["tuned-case1"]["count"] == d["rows"]["paper-case1-damped"]["count"] == 12
+    # every sample is counted once, and the table holds the numbers of the JSON
+    for label, row in d["rows"].items():
+        assert row["settled"] + row["not_settled"] + row["diverged"] == row["count"], label
+    for line in rows[1:]:
+        label, settled, diverged = line.split(",")[:3]
+        assert (int(settled), int(diverged)) == (
+            d["rows"][label]["settled"],
+            d["rows"][label]["diverged"],
+        )
     assert main(["compare", "tuned-case1", "nope", "--out", str(tmp_path / "x")]) == 2
     assert (
         main(["compare", "tuned-case1", "chain3", "--out", str(tmp_path / "y")]) == 2
     )  # orders differ
 
 
-def test_adversarial_states_climb_and_stay_in_the_box():
+def test_adversarial_states_climb_and_stay_in_the_box(monkeypatch):
+    import jax
+
+    import tuning.tuner as tuner
     from fxt_jax.sim.options import SimOptions as Opt
-    from tuning.objective import Objective
+    from tuning.objective import Objective, per_sample
+    from tuning.space import from_unconstrained
     from tuning.tuner import TuneConfig, tune
 
+    base, r1, k = presets.get("paper-case1-damped"), 1.5, 3
     cfg = TuneConfig(
-        sampling=Sampling("box", 1.5),
+        sampling=Sampling("box", r1),
         n=4,
         steps=3,
         holdout_n=4,
         holdout=Opt(t1=2.0),
         objective=Objective(sim=Opt(t1=1.0, dt=2e-3)),
-        adversarial=3,
+        adversarial=k,
         patience=10,
     )
-    out = tune(presets.get("paper-case1-damped"), cfg, progress=lambda s: None)
-    assert out["config"]["adversarial"] == 3 and len(out["history"]) == 3
+    # record each step's parameters and batch, and each ascent of the adversarial states
+    steps, ascents = [], []
+    real_gradient, real_ascend = tuner.value_and_gradient, tuner._ascend_states
+
+    def recording_gradient(*a, **kw):
+        f = real_gradient(*a, **kw)
+
+        def g(z, x0s, world):
+            steps.append((jax.tree_util.tree_map(np.asarray, z), np.asarray(x0s)))
+            return f(z, x0s, world)
+
+        return g
+
+    def recording_ascend(states, grad_x, sampling):
+        moved = real_ascend(states, grad_x, sampling)
+        ascents.append((np.array(states), np.array(moved)))
+        return moved
+
+    monkeypatch.setattr(tuner, "value_and_gradient", recording_gradient)
+    monkeypatch.setattr(tuner, "_ascend_states", recording_ascend)
+    out = tune(base, cfg, progress=lambda s: None)
+    assert len(out.history) == 3 and len(steps) == len(ascents) == 3
+    cost = jax.jit(lambda p, x0s: per_sample(p, x0s, cfg.objective)[0])
+    for j, ((z, batch), (before, after)) in enumerate(zip(steps, ascents)):
+        # the batch trains on the adversarial states, and their ascent stays in the box
+        np.testing.assert_array_equal(batch[-k:], before)
+        assert np.all(np.abs(after) <= r1 + 1e-12) and not np.array_equal(after, before)
+        if j + 1 < len(ascents):
+            np.testing.assert_array_equal(ascents[j + 1][0], after)
+        # each ascent raises every adversarial state's cost under that step's parameters
+        p = from_unconstrained(base, {name: jnp.asarray(v) for name, v in z.items()})
+        assert np.all(np.asarray(cost(p, after)) > np.asarray(cost(p, before))), j
+    # and over the steps, at the starting parameters, the states climb
+    chain = [ascents[0][0], *(after for _, after in ascents)]
+    climb = [float(np.sum(cost(base, x))) for x in chain]
+    assert climb == sorted(climb) and climb[-1] > climb[0], climb
     with pytest.raises(InputError, match="adversarial"):
         TuneConfig(sampling=Sampling("file", path="x.csv"), adversarial=2)
 

@@ -116,7 +116,9 @@ def test_tuning_never_imports_the_cli_but_in_its_command():
 
 
 def test_importing_the_library_imports_no_plotting_library():
-    code = "import sys, fxt_jax; print(sorted(m for m in sys.modules if m.startswith('matplotlib')))"
+    code = (
+        "import sys, fxt_jax; print(sorted(m for m in sys.modules if m.startswith('matplotlib')))"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"

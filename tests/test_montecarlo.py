@@ -16,7 +16,7 @@ from fxt_jax.analysis.montecarlo import montecarlo
 from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.cli import main
 from fxt_jax.params import presets, schema
-from fxt_jax.sim.metrics import STATUS_NAMES, Status
+from fxt_jax.sim.metrics import STATUS_NAMES, Status, Summary
 from fxt_jax.sim.options import SimOptions
 
 P = presets.get("paper-case1-damped")
@@ -58,11 +58,11 @@ def test_statuses_and_settling_times_agree_with_independent_reference():
         )
         status, t_settle = reference.settling(ref, 10.0)
         statuses.append(status)
-        assert STATUS_NAMES[res["status"][i]] == status, f"x0 = {x0}"
+        assert STATUS_NAMES[res.summary.status[i]] == status, f"x0 = {x0}"
         if status == "settled":
-            assert abs(res["settling_time"][i] - t_settle) <= 2e-3 + 1e-12
+            assert abs(res.summary.settling_time[i] - t_settle) <= 2e-3 + 1e-12
         if status == "diverged":
-            assert abs(res["t_fail"][i] - ref["diverged_at"]) < 2e-3
+            assert abs(res.summary.t_fail[i] - ref["diverged_at"]) < 2e-3
     assert {"settled", "diverged"} <= set(statuses)  # the draw exercises both outcomes
 
 
@@ -70,41 +70,41 @@ def test_results_do_not_depend_on_chunk_size():
     x0s = sample_initial_states(Sampling("box", 2.5), 2, 37, seed=5)
     a = run_batch(P, x0s, SimOptions(t1=3.0), chunk=64)
     b = run_batch(P, x0s, SimOptions(t1=3.0), chunk=8)
-    np.testing.assert_array_equal(a["status"], b["status"])
+    np.testing.assert_array_equal(a.summary.status, b.summary.status)
     for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs"):
-        np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(
+            getattr(a.summary, key), getattr(b.summary, key), rtol=1e-12, atol=0
+        )
 
 
 def test_segments_drop_diverged_samples_without_changing_any_result():
     from fxt_jax.analysis.batch import segments
+
     assert segments(10, 4) == [(0, 4), (4, 4), (8, 2)] and segments(5, 50) == [(0, 5)]
     x0s = sample_initial_states(Sampling("box", 3.0), 2, 24, seed=8)
     one = run_batch(P, x0s, SimOptions(t1=2.0), segment=2000)  # one uninterrupted scan
     many = run_batch(
         P, x0s, SimOptions(t1=2.0), segment=170, chunk=8
     )  # 12 segments, the last shorter
-    diverged = one["status"] == Status.DIVERGED
+    diverged = one.summary.status == Status.DIVERGED
     assert diverged.any() and not diverged.all()
     for key in ("status", "settling_time", "t_fail", "runaway"):  # decisions: exactly the same
-        np.testing.assert_array_equal(one[key], many[key])
+        np.testing.assert_array_equal(getattr(one.summary, key), getattr(many.summary, key))
     for key in (
         "effort",
         "peak_u",
         "final_abs",
         "tail_max",
     ):  # a sample's vector lane may move: rounding
-        np.testing.assert_allclose(one[key], many[key], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(
+            getattr(one.summary, key), getattr(many.summary, key), rtol=1e-12, atol=0
+        )
     # a diverged sample costs at most the segment it failed in
     failed_step = np.where(
-        diverged, np.rint(np.where(diverged, one["t_fail"], 0) / 1e-3), 0
+        diverged, np.rint(np.where(diverged, one.summary.t_fail, 0) / 1e-3), 0
     )  # t_fail = (k + 1) dt
     cost = np.where(diverged, np.ceil(failed_step / 170) * 170, 2000).astype(int)
-    assert (
-        many["steps_simulated"]
-        == np.minimum(cost, 2000).sum()
-        < one["steps_simulated"]
-        == 24 * 2000
-    )
+    assert many.steps_simulated == np.minimum(cost, 2000).sum() < one.steps_simulated == 24 * 2000
 
 
 def test_two_forced_host_devices_equal_one_device(tmp_path):
@@ -123,7 +123,8 @@ def test_two_forced_host_devices_equal_one_device(tmp_path):
         two = run_batch(p, x0s, SimOptions(t1=3.0), chunk=8)
         one = run_batch(p, x0s, SimOptions(t1=3.0), chunk=8, devices=jax.devices()[:1])
         keys = ("status", "settling_time", "effort", "peak_u", "t_fail", "final_abs")
-        json.dump({"devices": two["devices"], **{k: [np.asarray(two[k]).tolist(), np.asarray(one[k]).tolist()] for k in keys}}, sys.stdout)
+        pair = lambda k: [np.asarray(getattr(r.summary, k)).tolist() for r in (two, one)]
+        json.dump({"devices": list(two.devices), **{k: pair(k) for k in keys}}, sys.stdout)
     """)
     env = {
         **os.environ,
@@ -142,15 +143,19 @@ def test_two_forced_host_devices_equal_one_device(tmp_path):
 
 
 def test_statistics_and_verdict_use_only_settled_samples():
-    res = {
-        "status": np.array([0, 0, 2, 1, 0]),
-        "settling_time": np.array([1.0, 2.0, 10.0, 10.0, 3.0]),
-        "effort": np.array([1.0, 2.0, 1e9, 5.0, 3.0]),
-        "peak_u": np.ones(5),
-        "t_fail": np.array([np.inf, np.inf, 0.1, np.inf, np.inf]),
-        "final_abs": np.zeros((5, 2)),
-        "runaway": np.array([-1, -1, 2, -1, -1]),
-    }
+    S, N, D = Status.SETTLED, Status.NOT_SETTLED, Status.DIVERGED
+    res = Summary(
+        status=np.array([S, S, D, N, S]),
+        settling_time=np.array([1.0, 2.0, 10.0, 10.0, 3.0]),
+        effort=np.array([1.0, 2.0, 1e9, 5.0, 3.0]),
+        peak_u=np.ones(5),
+        final_abs=np.zeros((5, 2)),
+        tail_max=np.zeros((5, 2)),
+        t_fail=np.array([np.inf, np.inf, 0.1, np.inf, np.inf]),
+        runaway=np.array([-1, -1, 2, -1, -1]),
+        saturation_fraction=np.zeros(5),
+        chattering=np.zeros(5),
+    )
     s = statistics(res)
     assert s["counts"] == {"settled": 3, "not_settled": 1, "diverged": 1}
     assert (
@@ -161,20 +166,19 @@ def test_statistics_and_verdict_use_only_settled_samples():
     x0s = np.array([[0.1, 0], [0.5, 0], [3.0, 0], [2.0, 0], [1.0, 0]])
     v = verdict(x0s, res, n_bins=3)
     assert v["kind"] == "not stable beyond a radius" and v["failure_radius"] == 2.0
-    flat = {
-        **res,
-        "status": np.zeros(5, int),
-        "settling_time": np.array([3.0, 3.1, 3.05, 2.9, 3.0]),
-    }
+    flat = res._replace(
+        status=np.full(5, Status.SETTLED),
+        settling_time=np.array([3.0, 3.1, 3.05, 2.9, 3.0]),
+    )
     assert verdict(x0s, flat, n_bins=3)["kind"] == "bounded and flat"
-    grow = {**flat, "settling_time": np.array([1.0, 1.2, 6.0, 4.0, 2.0])}
+    grow = flat._replace(settling_time=np.array([1.0, 1.2, 6.0, 4.0, 2.0]))
     assert verdict(x0s, grow, n_bins=3)["kind"] == "growing"
 
 
 def test_plant_factors_change_results_and_are_validated():
     x0s = np.array([[0.5, -1.5]] * 3)
     res = run_batch(P, x0s, SimOptions(t1=2.0), plant_values={"m": np.array([0.8, 1.0, 1.2])})
-    assert len(set(np.round(res["effort"], 9))) == 3
+    assert len(set(np.round(res.summary.effort, 9))) == 3
     with pytest.raises(ValueError, match="plant_values"):
         run_batch(P, x0s, SimOptions(t1=2.0), plant_values={"q": np.ones(3)})
 
@@ -183,9 +187,19 @@ def test_library_call_with_finite_time_comparison():
     out = montecarlo(
         P, Sampling("box", 0.5), count=8, options=SimOptions(t1=5.0), compare_finite_time=True
     )
-    assert set(out) >= {"x0", "fixed-time", "finite-time", "theory", "sampling"}
-    assert out["fixed-time"]["summary"]["counts"]["settled"] == 8
-    assert out["theory"]["T"] is None and out["theory"]["failing"]
+    assert out.controllers == ["fixed-time", "finite-time"]
+    assert out.x0.shape == (8, 2) and np.all(np.abs(out.x0) <= 0.5)
+    fixed, finite = (out.runs[c].result.summary for c in out.controllers)
+    assert np.all(fixed.status == Status.SETTLED)
+    # the summary counts what the per-sample results say
+    for c in out.controllers:
+        status = out.runs[c].result.summary.status
+        counts = {s.label: int(np.sum(status == s)) for s in Status}
+        assert out.runs[c].summary["counts"] == counts
+    assert out.runs["fixed-time"].summary["counts"]["settled"] == 8
+    # the second run is the other controller on the same states, not a copy of the first
+    assert not np.allclose(finite.effort, fixed.effort, rtol=1e-6)
+    assert out.theory["T"] is None and out.theory["failing"]
 
 
 def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
@@ -212,12 +226,10 @@ def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
     assert data["x0"].shape == (16, 2) and set(data["status"]) <= set(STATUS_NAMES)
     assert {"settling_time", "effort", "finite_time_status"} <= set(data.files)
     summary = json.loads((out / "summary.json").read_text())
-    assert (
-        summary["fixed-time"]["counts"]["settled"]
-        + summary["fixed-time"]["counts"]["diverged"]
-        + summary["fixed-time"]["counts"]["not_settled"]
-        == 16
-    )
+    # summary.json counts what samples.npz holds, sample by sample, for both controllers
+    for label, key in (("fixed-time", "status"), ("finite-time", "finite_time_status")):
+        statuses = list(data[key])
+        assert summary[label]["counts"] == {s: statuses.count(s) for s in STATUS_NAMES}
     assert "verdict" in summary["fixed-time"] and summary["fixed-time"]["devices"]
     assert (out / "region.png").exists() and (out / "settling_vs_norm.png").exists()
 
@@ -244,6 +256,7 @@ def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
 
 def test_balanced_chunk_limits_padding():
     from fxt_jax.analysis.batch import balanced_chunk
+
     assert balanced_chunk(10_000, 4096, 2) == 3334  # 3 calls of 3334, not 3 of 4096
     assert (
         balanced_chunk(37, 64, 1) == 37
@@ -276,25 +289,25 @@ def test_float32_run_batch_matches_float64_statuses():
     x0s = sample_initial_states(Sampling("box", 2.0), 2, 12, seed=21)
     r64 = run_batch(P, x0s, SimOptions(t1=4.0))
     r32 = run_batch(P, x0s, SimOptions(t1=4.0, dtype="float32"))
-    assert r32["settling_time"].dtype == np.float32 and r64["settling_time"].dtype == np.float64
-    np.testing.assert_array_equal(r32["status"], r64["status"])
-    settled = r64["status"] == Status.SETTLED
+    s32, s64 = r32.summary, r64.summary
+    assert s32.settling_time.dtype == np.float32 and s64.settling_time.dtype == np.float64
+    np.testing.assert_array_equal(s32.status, s64.status)
+    settled = s64.status == Status.SETTLED
     assert settled.sum() >= 6
-    np.testing.assert_allclose(
-        r32["settling_time"][settled], r64["settling_time"][settled], atol=0.02
-    )
+    np.testing.assert_allclose(s32.settling_time[settled], s64.settling_time[settled], atol=0.02)
 
 
 def test_order_three_plant_through_run_batch_equals_single_rollouts():
     from fxt_jax.sim.engine import rollout
+
     p3 = presets.get("chain3")
     x0s = sample_initial_states(Sampling("box", 0.3), 3, 5, seed=2)
     res = run_batch(p3, x0s, SimOptions(t1=0.5), chunk=4, segment=200)
-    assert res["final_abs"].shape == (5, 3)
+    assert res.summary.final_abs.shape == (5, 3)
     for i, x0 in enumerate(x0s):
         one = rollout(p3.replace(x0=x0), SimOptions(t1=0.5)).summary
-        assert int(one.status) == res["status"][i]
-        np.testing.assert_allclose(np.asarray(one.final_abs), res["final_abs"][i], rtol=1e-12)
+        assert int(one.status) == res.summary.status[i]
+        np.testing.assert_allclose(np.asarray(one.final_abs), res.summary.final_abs[i], rtol=1e-12)
 
 
 def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
@@ -323,6 +336,7 @@ def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
     norms = np.linalg.norm(data["x0"], axis=1)
     assert norms.min() >= 0.5 - 1e-12 and norms.max() <= 1.0 + 1e-12
     assert np.all(np.abs(data["knob_m"] - 1) <= 0.2) and np.all(np.abs(data["knob_L"] - 1) <= 0.1)
+    assert np.ptp(data["knob_m"]) > 0 and np.ptp(data["knob_L"]) > 0  # drawn per sample
     summary = json.loads((out / "summary.json").read_text())
     assert (
         summary["scenario"]["m"] == {"scale": [0.8, 1.2]} and summary["sampling"]["kind"] == "ball"

@@ -15,6 +15,7 @@ from test_reference import _compare
 import fxt_jax
 from fxt_jax.cli import main
 from fxt_jax.params import presets, schema
+from fxt_jax.plants import library as plant_library
 from fxt_jax.plants import registry as plant_module
 from fxt_jax.plants.plant import Plant, PlantError
 from fxt_jax.plants.registry import register_plant
@@ -72,7 +73,7 @@ def test_reference_plants_agree_with_the_library_right_hand_sides():
     """f + d and g of every built-in plant at random (t, x), against reference.plant_terms."""
     rng = np.random.default_rng(3)
     for name, plant in plant_module.PLANTS.items():
-        if name not in {p.name for p in fxt_jax.plant_library.BUILT_IN}:
+        if name not in {p.name for p in plant_library.BUILT_IN}:
             continue
         # the reference's arm has the paper's disturbance numbers written in (reference.py)
         fixed = ("d1_amp", "d2_amp", "d2_omega") if name == "one-link-arm" else ()
@@ -92,7 +93,7 @@ def test_reference_plants_agree_with_the_library_right_hand_sides():
 
 
 def test_builtin_plants_have_the_origin_as_equilibrium():
-    for plant in fxt_jax.plant_library.BUILT_IN:
+    for plant in plant_library.BUILT_IN:
         assert np.all(plant_module.origin_offsets(plant) == 0.0), plant.name
 
 
@@ -101,7 +102,9 @@ def test_builtin_plants_have_the_origin_as_equilibrium():
 
 def test_register_plant_makes_it_usable_by_name(registry):
     register_plant(_pendulum())
-    register_plant(registry["test-pendulum"])  # the same object again: a no-op
+    first = registry["test-pendulum"]
+    register_plant(first)  # the same object again: a no-op
+    assert registry["test-pendulum"] is first
     d = {**presets.as_dict("paper-case1-damped"), "plant": "test-pendulum", "plant_constants": {}}
     p = schema.from_dict(d)
     traj = fxt_jax.simulate(p, t1=1.0)
@@ -217,8 +220,12 @@ def test_step_gains_are_validated():
 def test_set_kappa_from_the_command_line(tmp_path, capsys):
     argv = ["simulate", "--preset", "chain3", "--set", "kappa=1,3,5", "--t1", "1"]
     assert main([*argv, "--out", str(tmp_path / "k")]) == 0
-    params = json.loads((tmp_path / "k" / "metrics.json").read_text())["params"]
-    assert params["kappa"] == [1.0, 3.0, 5.0]
+    record = json.loads((tmp_path / "k" / "metrics.json").read_text())
+    assert record["params"]["kappa"] == [1.0, 3.0, 5.0]
+    # the gains reached the controller: the run is the library's with those gains
+    gains = presets.get("chain3").replace(kappa=np.array([1.0, 3.0, 5.0]))
+    expected = fxt_jax.summarize(gains, 1.0)
+    assert record["metrics"]["effort"] == pytest.approx(float(expected.effort), rel=1e-12)
     assert main([*argv[:4], "kappa=1,-1,5", "--t1", "1", "--out", str(tmp_path / "b")]) == 2
     assert "kappa[1]" in capsys.readouterr().err and not (tmp_path / "b").exists()
 
@@ -302,5 +309,9 @@ def test_montecarlo_and_falsifier_for_order_three(tmp_path, capsys):
     assert (tmp_path / "mc" / "region.png").exists()
     argv = ["falsify", "--preset", "motor-arm", "--box", "0.5", "--budget", "32", "--t1", "3"]
     argv += ["--starts", "4"]
-    assert main([*argv, "--out", str(tmp_path / "f")]) in (0, 1)
-    assert "worst" in capsys.readouterr().out
+    assert main([*argv, "--out", str(tmp_path / "f")]) == 0
+    assert "worst:" in capsys.readouterr().out
+    found = json.loads((tmp_path / "f" / "falsify.json").read_text())
+    assert found["evaluations"] <= 32
+    worst = np.asarray(found["worst"]["x0"])
+    assert worst.shape == (3,) and np.all(np.abs(worst) <= 0.5 + 1e-12)

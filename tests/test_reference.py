@@ -13,6 +13,7 @@ import reference
 
 from fxt_jax.params import presets, schema
 from fxt_jax.sim.engine import simulate
+from fxt_jax.sim.metrics import Status
 
 CASES = [
     ("paper-case1", "fixed-time"),
@@ -28,7 +29,7 @@ def _compare(p, t1, dt=5e-4, tol_x=1e-5, grid=1e-3):
     d = schema.to_dict(p)
     ref = reference.simulate(d, d["plant_constants"], t1, grid)
     traj = simulate(p, t1=t1, dt=dt)
-    assert int(traj.summary.status) != 2, (
+    assert int(traj.summary.status) != Status.DIVERGED, (
         "reference comparison needs a trajectory that does not diverge"
     )
     every = int(round(grid / dt))

@@ -154,7 +154,7 @@ def test_a_figure_that_cannot_be_drawn_loses_no_data(tmp_path, capsys, monkeypat
 
     monkeypatch.setattr(figures, "trajectory_figure", broken)
     out = tmp_path / "o"
-    with pytest.warns(UserWarning, match="trajectory.png not drawn"):
+    with pytest.warns(UserWarning, match="trajectory.png not drawn.*axis limits out of range"):
         rc, stdout, _ = call(
             ["simulate", "--preset", "paper-case1", "--t1", "0.5", "--out", str(out)], capsys
         )
@@ -179,12 +179,8 @@ def test_existing_output_is_refused_and_force_replaces_it_whole(tmp_path, capsys
     rc, _, err = call([*command, "--out", str(out)], capsys)
     assert rc == 2 and "--force" in err and (out / "stale.txt").read_text() == "old"
     rc, _, _ = call([*command, "--out", str(out), "--force"], capsys)
-    assert (
-        rc == 0
-        and not (out / "stale.txt").exists()
-        and (out / "metrics.json").exists()
-        or (out / "summary.json").exists()
-    )
+    written = {"simulate": "metrics.json", "montecarlo": "summary.json"}[command[0]]
+    assert rc == 0 and not (out / "stale.txt").exists() and (out / written).exists()
     mode = stat.S_IMODE(os.stat(next(out.iterdir())).st_mode)
     umask = os.umask(0)
     os.umask(umask)

@@ -115,8 +115,8 @@ def test_noise_is_reproducible_and_independent_of_chunking():
     a = run_batch(P, x0s, SimOptions(t1=2.0), chunk=16, **kw)
     b = run_batch(P, x0s, SimOptions(t1=2.0), chunk=4, segment=100, **kw)
     for key in ("status", "settling_time", "t_fail"):
-        np.testing.assert_array_equal(a[key], b[key])
-    np.testing.assert_allclose(a["effort"], b["effort"], rtol=1e-12)
+        np.testing.assert_array_equal(getattr(a.summary, key), getattr(b.summary, key))
+    np.testing.assert_allclose(a.summary.effort, b.summary.effort, rtol=1e-12)
     other = draw(spec, ARM, P.plant_constants, 9, seed=5)
     c = run_batch(
         P,
@@ -127,7 +127,7 @@ def test_noise_is_reproducible_and_independent_of_chunking():
         scenario=spec,
         worlds=worlds(other, 5, "float64"),
     )
-    assert not np.allclose(a["effort"], c["effort"])
+    assert not np.allclose(a.summary.effort, c.summary.effort)
 
 
 def test_robust_arm_draws_respect_their_ranges():
@@ -235,3 +235,12 @@ def test_cli_montecarlo_under_a_scenario_breaks_failures_down_by_knob(tmp_path, 
     data = np.load(out / "samples.npz")
     assert data["knob_d2_omega"].shape == (24,) and (out / "failure_by_knob.png").exists()
     assert set(np.unique(data["status"])) <= {s.label for s in Status}
+    # every knob's quarters split the same failures that samples.npz records, and each
+    # quarter holds the samples whose drawn value lies in it
+    n_failed = int(np.sum(data["status"] != Status.SETTLED.label))
+    assert summary["fixed-time"]["counts"]["settled"] == 24 - n_failed
+    for knob, v in knobs.items():
+        assert sum(q["failed"] for q in v["quarters"]) == n_failed, knob
+        values = data[f"knob_{knob}"]
+        lo, hi = v["quarters"][0]["lo"], v["quarters"][-1]["hi"]
+        assert lo == pytest.approx(values.min()) and hi == pytest.approx(values.max()), knob

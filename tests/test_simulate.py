@@ -189,6 +189,7 @@ def test_third_order_plant_runs_and_differentiates():
 def test_checkpoint_placements_give_the_same_value_and_gradient():
     from fxt_jax.sim.engine import CHECKPOINTS, rollout
     from fxt_jax.sim.metrics import SoftSettings
+
     p = BASE.replace(x0=jnp.array([0.7, -1.2]))
 
     def objective(psi, checkpoint):

@@ -90,6 +90,11 @@ def test_cli_bound_with_printed_c1(capsys):
     assert main(argv + ["--c1", "printed"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["c1_formula"] == "printed" and derived["c1_formula"] == "derived"
+    # the flag reaches the arithmetic: each report's c_1 is its formula at its own b_1
+    for report, formula in ((printed, "printed"), (derived, "derived")):
+        c = report["constants"]
+        assert c["c1"] == pytest.approx(c1_value(16, c["b1"], formula), rel=1e-12)
+    assert printed["constants"]["c1"] != pytest.approx(derived["constants"]["c1"], rel=1e-3)
     # c_1 = 2^(mu (b1 - 1/2) / b1) is far larger than 2 mu (b1 - 1/2) / b1, so omega_1 is not
     # limited by the chi term and the bound cannot be larger
     assert printed["T"] <= derived["T"] + 1e-9

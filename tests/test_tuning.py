@@ -1,7 +1,9 @@
 """The tuner: reparameterisation, surrogate vs exact, finite gradients, resume, CLI."""
 
+import csv
 import json
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -10,15 +12,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fxt_jax.analysis.initial_states import Sampling
+from fxt_jax.analysis.batch import run_batch
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.cli import main
 from fxt_jax.errors import InputError
 from fxt_jax.params import presets, schema
+from fxt_jax.params.files import load_json
+from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from tuning.gradient import gradient_mode, value_and_forward_grad
 from tuning.objective import Objective, aggregate, loss, per_sample
 from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
-from tuning.tuner import TuneConfig, tune
+from tuning.tuner import TuneConfig, _batch, exact_metrics, tune
 
 BASE = presets.get("paper-case1-damped")
 SMALL = Objective(sim=SimOptions(t1=1.0, dt=2e-3))
@@ -74,7 +79,7 @@ def test_soft_settling_tracks_exact_settling_at_the_shipped_band():
     x0s = jnp.array([[0.5, -1.5], [-0.4, 0.9], [1.0, 0.0], [-1.2, 2.0]])
     obj = Objective(sim=SimOptions(t1=6.0, dt=1e-3))
     costs, summary, soft = per_sample(BASE, x0s, obj)
-    assert np.all(np.asarray(summary.status) == 0)
+    assert np.all(np.asarray(summary.status) == Status.SETTLED)
     np.testing.assert_allclose(
         np.asarray(soft.last_outside) + obj.sim.dt, np.asarray(summary.settling_time), atol=0.1
     )
@@ -106,7 +111,7 @@ def test_loss_and_gradient_finite_with_diverging_samples():
     (value, (summary, _)), g = jax.value_and_grad(
         lambda zz: loss(zz, BASE, x0s, SMALL), has_aux=True
     )(z)
-    assert int(summary.status[0]) == 2 and np.isfinite(float(value))
+    assert int(summary.status[0]) == Status.DIVERGED and np.isfinite(float(value))
     assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
     assert any(float(jnp.abs(v).sum()) > 0 for v in g.values())
 
@@ -172,9 +177,10 @@ def test_tune_takes_the_same_steps_in_forward_and_reverse_mode():
         for g in ("forward", "reverse")
     ]
     for key in ("loss", "grad_norm"):
-        np.testing.assert_allclose(*[[h[key] for h in r["history"]] for r in runs], rtol=1e-8)
+        np.testing.assert_allclose(*[[h[key] for h in r.history] for r in runs], rtol=1e-8)
     for k in ("psi", "ell", "b", "delta"):
-        np.testing.assert_allclose(*[np.asarray(getattr(r["params"], k)) for r in runs], rtol=1e-8)
+        np.testing.assert_allclose(*[np.asarray(getattr(r.params, k)) for r in runs], rtol=1e-8)
+    assert [r.gradient_mode for r in runs] == ["forward", "reverse"]
 
 
 TWO_DEVICES = """
@@ -184,9 +190,10 @@ from test_tuning import BASE, CFG
 from tuning.tuner import tune
 assert len(jax.devices()) == 2
 compiles, marks = [], []
-jax.monitoring.register_event_duration_secs_listener(
-    lambda name, secs, **kw: compiles.append(name) if name.endswith("backend_compile_duration") else None
-)
+def on_event(name, secs, **kw):
+    if name.endswith("backend_compile_duration"):
+        compiles.append(name)
+jax.monitoring.register_event_duration_secs_listener(on_event)
 progress = lambda line: marks.append(len(compiles)) if line.startswith("step") else None
 out = tune(BASE, CFG.replace(steps=3), progress=progress)
 # programs compiled after the first step's line and before the last one's: none
@@ -204,8 +211,8 @@ def test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once(
     assert done.returncode == 0, done.stderr
     two = json.loads(done.stdout.strip().splitlines()[-1])
     one = tune(BASE, CFG.replace(steps=3), progress=lambda s: None)
-    np.testing.assert_allclose(two["loss"], [h["loss"] for h in one["history"]], rtol=1e-10)
-    assert two["psi"] == pytest.approx(float(one["params"].psi), rel=1e-10)
+    np.testing.assert_allclose(two["loss"], [h["loss"] for h in one.history], rtol=1e-10)
+    assert two["psi"] == pytest.approx(float(one.params.psi), rel=1e-10)
     # z and the optimiser state keep one placement: the gradient is traced once, not per step
     assert two["later_compiles"] == 0  # steps 2 and 3 reuse step 1's programs
 
@@ -215,19 +222,22 @@ def test_resume_continues_where_it_stopped(tmp_path):
     ckpt = str(tmp_path / "run.ckpt.npz")
     tune(BASE, CFG.replace(steps=2), checkpoint_path=ckpt, progress=lambda s: None)
     resumed = tune(BASE, CFG, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
-    assert [h["step"] for h in resumed["history"]] == [0, 1, 2, 3]
+    assert [h["step"] for h in resumed.history] == [0, 1, 2, 3]
     np.testing.assert_allclose(
-        [h["loss"] for h in resumed["history"]],
-        [h["loss"] for h in straight["history"]],
+        [h["loss"] for h in resumed.history],
+        [h["loss"] for h in straight.history],
         rtol=1e-10,
     )
     for k in ("psi", "ell", "b", "delta"):
         np.testing.assert_allclose(
-            np.asarray(getattr(resumed["params"], k)),
-            np.asarray(getattr(straight["params"], k)),
+            np.asarray(getattr(resumed.params, k)),
+            np.asarray(getattr(straight.params, k)),
             rtol=1e-10,
         )
-    assert straight["after"]["count"] == 6 and "worst_settling_time" in straight["before"]
+    # the held-out metrics are those of the kept parameters on the held-out states
+    after = exact_metrics(run_batch(straight.params, straight.holdout, CFG.holdout))
+    assert straight.after == after and straight.after["count"] == 6
+    assert straight.before == exact_metrics(run_batch(BASE, straight.holdout, CFG.holdout))
 
 
 def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
@@ -261,6 +271,18 @@ def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
     assert {"jax", "optax", "numpy"} <= set(prov["versions"]) and prov["holdout_after"][
         "count"
     ] == 4
+    # only the tuned keys may differ from the start
+    start = presets.as_dict("paper-case1-damped")
+    assert all(d[k] == start[k] for k in ("mu", "beta", "gamma", "x0", "chi_hat0"))
+    # the held-out numbers in the provenance are those of the set written, on the held-out
+    # states it names
+    tuned, _ = load_json(out)
+    held = prov["holdout"]
+    x0s = sample_initial_states(Sampling("box", 1.5), 2, held["count"], held["seed"])
+    res = run_batch(tuned, x0s, SimOptions(t1=held["t1"], dt=held["dt"]))
+    assert exact_metrics(res) == prov["holdout_after"]
+    history = json.loads((tmp_path / "t.history.json").read_text())
+    assert [h["step"] for h in history] == [0, 1] and prov["steps_run"] == 2
     assert (tmp_path / "t.history.json").exists() and (tmp_path / "t.png").exists()
     assert not (tmp_path / "t.json.ckpt.npz").exists()
     assert (
@@ -305,7 +327,7 @@ def test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges():
     (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0, obj), has_aux=True)(
         z
     )
-    assert int(summary.status[0]) == 2 and np.isfinite(float(value))
+    assert int(summary.status[0]) == Status.DIVERGED and np.isfinite(float(value))
     assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
 
 
@@ -313,25 +335,28 @@ def test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges():
 def test_tune_runs_with_worst_case_aggregates(aggregate_name):
     cfg = CFG.replace(steps=2, objective=SMALL.replace(aggregate=aggregate_name))
     out = tune(BASE, cfg, progress=lambda s: None)
-    losses = [h["loss"] for h in out["history"]]
+    losses = [h["loss"] for h in out.history]
     assert len(losses) == 2 and all(np.isfinite(losses))
-    # the aggregate is at least the mean of the per-sample costs (softmax, CVaR >= mean)
+    # the aggregate is above the mean of the per-sample costs (softmax, CVaR > mean) on the
+    # same first batch, and it is the aggregate of that batch's costs
     mean_cfg = cfg.replace(objective=SMALL)
-    mean_loss = tune(BASE, mean_cfg.replace(steps=1), progress=lambda s: None)["history"][0]["loss"]
-    assert losses[0] >= mean_loss - 1e-12
-    assert out["config"]["objective"]["aggregate"] == aggregate_name
+    mean_loss = tune(BASE, mean_cfg.replace(steps=1), progress=lambda s: None).history[0]["loss"]
+    assert losses[0] > mean_loss + 1e-9
+    costs = per_sample(BASE, jnp.asarray(_batch(cfg, BASE.n, 0)), cfg.objective)[0]
+    assert float(np.mean(costs)) == pytest.approx(mean_loss, rel=1e-10)
+    assert float(aggregate(costs, cfg.objective)) == pytest.approx(losses[0], rel=1e-10)
 
 
 def test_resume_with_patience_equals_an_uninterrupted_run(tmp_path):
     cfg = CFG.replace(steps=10, patience=2)
     straight = tune(BASE, cfg, progress=lambda s: None)
-    assert len(straight["history"]) < 10  # early stop happened
+    assert len(straight.history) < 10  # early stop happened
     ckpt = str(tmp_path / "p.ckpt.npz")
     # stopped one step before the early stop, with the no-improvement counter at 1: a resume
     # that forgot the counter would run longer than the uninterrupted run
     tune(
         BASE,
-        cfg.replace(steps=len(straight["history"]) - 1),
+        cfg.replace(steps=len(straight.history) - 1),
         checkpoint_path=ckpt,
         progress=lambda s: None,
     )
@@ -339,10 +364,10 @@ def test_resume_with_patience_equals_an_uninterrupted_run(tmp_path):
     with pytest.raises(ValueError, match="another start or configuration"):
         tune(BASE, cfg.replace(lr=0.01), checkpoint_path=ckpt, resume=True, progress=lambda s: None)
     resumed = tune(BASE, cfg, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
-    assert [h["loss"] for h in resumed["history"]] == pytest.approx(
-        [h["loss"] for h in straight["history"]], rel=1e-10
+    assert [h["loss"] for h in resumed.history] == pytest.approx(
+        [h["loss"] for h in straight.history], rel=1e-10
     )
-    assert len(resumed["history"]) == len(straight["history"])
+    assert len(resumed.history) == len(straight.history)
 
 
 def test_truncated_checkpoint_is_refused(tmp_path):
@@ -372,6 +397,13 @@ def test_cli_sweep_writes_one_set_per_weight_and_the_front(tmp_path, capsys):
         for f in ("s_w0.001.json", "s_w0.01.json")
     ]
     assert w == [1e-3, 1e-2]
+    # each row of the front is the held-out result of the set it names, trained at its weight
+    for row in csv.DictReader(rows):
+        prov = json.loads(pathlib.Path(row["file"]).read_text())["provenance"]
+        assert float(row["effort_weight"]) == prov["config"]["objective"]["effort_weight"]
+        after = prov["holdout_after"]
+        assert (int(row["settled"]), int(row["count"])) == (after["settled"], after["count"])
+        assert float(row["median_effort"]) == pytest.approx(after["median_effort"], rel=1e-12)
 
 
 def test_cli_resume_continues_an_interrupted_run(tmp_path, capsys, monkeypatch):

@@ -42,7 +42,7 @@ def sample_arrays(out, n: int) -> dict:
     controller's prefixed ``finite_time_``)."""
     names = component_names(n)
     arrays = {"x0": out.x0}
-    for i, (label, run) in enumerate(out.runs.items()):
+    for i, run in enumerate(out.runs.values()):
         s, prefix = run.result.summary, "" if i == 0 else "finite_time_"
         arrays[prefix + "status"] = np.array([Status(int(k)).label for k in s.status])
         for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs", "tail_max"):

@@ -1,8 +1,9 @@
 """The region of attraction as a certificate-style statement, found by search.
 
 "Settles within T_max for every ||x0|| <= R; no counterexample in N evaluations": the
-falsifier (:func:`fxt_jax.search.falsify.falsify`) searches balls for a state that does not settle within the
-horizon, and a bisection on the radius shrinks the ball until no counterexample is found.
+falsifier (:func:`fxt_jax.search.falsify.falsify`) searches balls for a state that does not
+settle within the horizon, and a bisection on the radius shrinks the ball until no
+counterexample is found.
 Each step searches only the shell between the radius already certified and the new one
 (the inside has been searched), so the budget goes where the boundary is. Every failure
 found sets the upper bound to its own norm, so the reported counterexample is the
