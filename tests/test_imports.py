@@ -24,6 +24,7 @@ LAYERS = (
     "analysis",
     "search",
     "report",
+    "export",
     "cli",
 )
 

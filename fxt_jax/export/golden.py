@@ -1,0 +1,204 @@
+"""Golden vectors: what the JAX sampled-data loop measured, commanded and held per period.
+
+Each run is ``fxt_jax.sim.engine.rollout`` under a scenario with the export's control period
+and actuator limit, noise 0, so the stored trajectory at a period start t_j = j Tc is the
+controller's measurement y_j = x(t_j), the applied control u_j, and the controller's state
+c_j before that period's Euler step (docs/scenarios.md, "Sampled-data control"). The rows
+are what a re-implementation must reproduce when it is driven by the same measurements.
+
+Runs: the parameter set's own x0 and, when that run never reaches the limit, a second one
+from x0 scaled up until the actuator saturates (and the loop still does not diverge), so
+the vectors hold saturation episodes and the anti-windup weight w < 1 is exercised.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from fxt_jax.errors import InputError
+from fxt_jax.sim.engine import rollout
+from fxt_jax.sim.metrics import Status, summary_to_dict
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.scenario import ScenarioSpec, nominal_world
+
+#: the factors x0 is scaled by, in order, to find a run that saturates
+SATURATION_SCALES = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
+
+
+class GoldenRun(NamedTuple):
+    """One JAX sampled-data run, one row per control period j = 0..J (t_J = t1 included).
+
+    Attributes:
+      label: ``"x0"`` or ``"x0 * S"`` (the saturating run).
+      x0: its initial state (n,).
+      t: period start times (J+1,).
+      y: measurements (J+1, n); u: applied controls (J+1,); saturated: |u| at the limit.
+      psi_hat, phi: (J+1, n); chi_hat: (J+1,); theta_norm: (J+1, n) (||theta_hat_i||): the
+        controller's state at the sample, before the period's update.
+      summary: the run's metrics (``summary_to_dict``: status, settling_time, ...).
+    """
+
+    label: str
+    x0: np.ndarray
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    saturated: np.ndarray
+    psi_hat: np.ndarray
+    phi: np.ndarray
+    chi_hat: np.ndarray
+    theta_norm: np.ndarray
+    summary: dict
+
+
+def scenario(control_period: float, u_max=None, anti_windup: bool = True) -> ScenarioSpec:
+    """The scenario of an export: the control period, the limit (if any), no noise."""
+    knobs = {"control_period": float(control_period)}
+    if u_max is not None:
+        knobs["u_max"] = float(u_max)
+        if not anti_windup:
+            knobs["anti_windup"] = False
+    return ScenarioSpec("export", knobs)
+
+
+def sampled_run(params, control_period, u_max=None, anti_windup=True, options=None):
+    """(trajectory, substeps m) of the JAX sampled-data loop of ``params`` (float64, noise 0)."""
+    from fxt_jax.plants.registry import get_plant
+
+    options = options or SimOptions(t1=10.0, dtype="float64")
+    spec = scenario(control_period, u_max, anti_windup)
+    spec.check(get_plant(params.plant), options.dt)
+    world = nominal_world(params.n, options.resolved_dtype)
+    if u_max is not None:
+        world = world._replace(u_max=np.asarray(u_max, options.resolved_dtype))
+    traj = rollout(params, options, save=True, scenario=spec, world=world).trajectory
+    return traj, spec.substeps(options.dt)
+
+
+def _run(params, label, control_period, u_max, anti_windup, options) -> GoldenRun:
+    traj, m = sampled_run(params, control_period, u_max, anti_windup, options)
+    pick = lambda name: np.asarray(getattr(traj, name), np.float64)[::m]  # noqa: E731
+    u = pick("u")
+    return GoldenRun(
+        label=label,
+        x0=np.asarray(params.x0, np.float64),
+        t=pick("t"),
+        y=pick("x"),
+        u=u,
+        saturated=(np.abs(u) >= u_max) if u_max is not None else np.zeros(u.shape, bool),
+        psi_hat=pick("psi_hat"),
+        phi=pick("phi"),
+        chi_hat=pick("chi_hat"),
+        theta_norm=pick("theta_norm"),
+        summary=summary_to_dict(traj.summary),
+    )
+
+
+def golden_runs(
+    params, control_period, u_max=None, anti_windup=True, options=None
+) -> list[GoldenRun]:
+    """The golden runs of an export (module docstring): from x0, and a saturating one.
+
+    Args:
+      params: the :class:`~fxt_jax.params.ParamSet` exported (its plant closes the loop).
+      control_period: Tc [s], a whole multiple of ``options.dt``.
+      u_max: the actuator limit, or None.
+      anti_windup: with a limit, the anti-windup weight (docs/scenarios.md).
+      options: :class:`~fxt_jax.sim.options.SimOptions` of the runs (default 10 s, dt 1e-3).
+    """
+    options = (options or SimOptions(t1=10.0)).replace(dtype="float64")
+    first = _run(params, "x0", control_period, u_max, anti_windup, options)
+    if first.summary["status"] == Status.DIVERGED.label:
+        raise InputError(
+            "x0",
+            first.x0.tolist(),
+            f"the JAX sampled-data run diverges at {first.summary['diverged_at']} s: nothing "
+            "to export (choose another x0 with --set x0=..., or another control period)",
+        )
+    runs = [first]
+    if u_max is None or first.saturated.any() or not np.any(first.x0):
+        return runs
+    for scale in SATURATION_SCALES:
+        x0 = first.x0 * scale
+        if not all(math.isfinite(v) for v in x0):
+            break
+        label = f"x0 * {scale:g}"
+        run = _run(params.replace(x0=x0), label, control_period, u_max, anti_windup, options)
+        if run.saturated.any() and run.summary["status"] != Status.DIVERGED.label:
+            runs.append(run)
+            break
+    return runs
+
+
+def columns(n: int) -> list[str]:
+    """The column names of a golden file for order n."""
+    per = lambda name: [f"{name}_{i + 1}" for i in range(n)]  # noqa: E731
+    return [
+        "run",
+        "t",
+        *per("y"),
+        "u",
+        "saturated",
+        *per("psi_hat"),
+        *per("phi"),
+        "chi_hat",
+        *per("theta_norm"),
+    ]
+
+
+def to_text(runs: list[GoldenRun], header_lines=()) -> str:
+    """The golden file: ``#`` comment lines, then one row per period of every run, numbers in
+    ``%.17g`` (each float64 reads back exactly)."""
+    n = runs[0].y.shape[1]
+    lines = [f"# {line}" for line in header_lines]
+    for k, run in enumerate(runs):
+        s = run.summary
+        lines.append(
+            f"# run {k}: {run.label}, x0 = {run.x0.tolist()}, {len(run.t)} periods, "
+            f"{int(run.saturated.sum())} saturated; JAX: {s['status']}, settling time "
+            f"{s['settling_time']:.6g} s, peak |u| {s['peak_u']:.6g}"
+        )
+    lines.append("# columns: " + " ".join(columns(n)))
+    for k, run in enumerate(runs):
+        for j in range(len(run.t)):
+            values = [
+                run.t[j],
+                *run.y[j],
+                run.u[j],
+                float(run.saturated[j]),
+                *run.psi_hat[j],
+                *run.phi[j],
+                run.chi_hat[j],
+                *run.theta_norm[j],
+            ]
+            lines.append(f"{k} " + " ".join(f"{float(v):.17g}" for v in values))
+    return "\n".join(lines) + "\n"
+
+
+def read_text(path) -> dict:
+    """A golden file as arrays: {"run": (R,), "t": (R,), "y": (R, n), "u": (R,), ...}."""
+    names, rows = None, []
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            if line.startswith("# columns:"):
+                names = line.split(":", 1)[1].split()
+            elif line.strip() and not line.startswith("#"):
+                rows.append([float(v) for v in line.split()])
+    if names is None or not rows or (len(names) - 5) % 4:
+        raise ValueError(f"{path}: not a golden file (no '# columns:' line or no rows)")
+    table = np.asarray(rows, np.float64)
+    n = (len(names) - 5) // 4
+    return {
+        "run": table[:, 0].astype(int),
+        "t": table[:, 1],
+        "y": table[:, 2 : 2 + n],
+        "u": table[:, 2 + n],
+        "saturated": table[:, 3 + n] > 0,
+        "psi_hat": table[:, 4 + n : 4 + 2 * n],
+        "phi": table[:, 4 + 2 * n : 4 + 3 * n],
+        "chi_hat": table[:, 4 + 3 * n],
+        "theta_norm": table[:, 5 + 3 * n : 5 + 4 * n],
+    }
