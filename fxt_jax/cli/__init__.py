@@ -2,8 +2,9 @@
 
 Each command is a module with ``register(subparsers)`` that maps flags to library configs and
 calls the library; nothing here computes. ``fxt_jax``'s own commands are
-:mod:`~fxt_jax.cli.simulate`, :mod:`~fxt_jax.cli.reproduce`, :mod:`~fxt_jax.cli.bound` and
-:mod:`~fxt_jax.cli.montecarlo`. Packages built on the library add commands through the
+:mod:`~fxt_jax.cli.simulate`, :mod:`~fxt_jax.cli.reproduce`, :mod:`~fxt_jax.cli.bound`,
+:mod:`~fxt_jax.cli.montecarlo`, :mod:`~fxt_jax.cli.falsify`, :mod:`~fxt_jax.cli.compare` and
+:mod:`~fxt_jax.cli.export`. Packages built on the library add commands through the
 ``fxt_jax.commands`` entry-point group: ``fxt tune`` is ``tuning.command``, registered there
 by this project's pyproject.toml, so the core library never imports ``tuning`` (which imports
 the core).
@@ -20,7 +21,16 @@ import warnings
 from importlib.metadata import entry_points
 
 import fxt_jax
-from fxt_jax.cli import bound, compare, distributed, falsify, montecarlo, reproduce, simulate
+from fxt_jax.cli import (
+    bound,
+    compare,
+    distributed,
+    export,
+    falsify,
+    montecarlo,
+    reproduce,
+    simulate,
+)
 from fxt_jax.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -31,7 +41,7 @@ from fxt_jax.cli.common import (
 )
 from fxt_jax.io import hostconfig
 
-CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify, compare)
+CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify, compare, export)
 BATCHED_COMMANDS = (
     "montecarlo",
     "tune",
@@ -52,6 +62,8 @@ as a differentiable JAX closed loop. Equation numbers refer to the seed paper.
   fxt falsify --preset tuned-case1 --box 3     search for the slowest initial state
   fxt region --preset paper-case1-damped       largest ball with no counterexample found
   fxt compare tuned-case1 tuned-robust-arm --scenario robust-arm   sets side by side
+  fxt export --preset tuned-case1 --control-period 0.01 --u-max 20 --out DIR
+                                               the controller as C99 code; --check DIR tests it
 """
 
 

@@ -76,9 +76,15 @@ def flag_message(exc: InputError, args=None) -> str:
 # --- parameter source -----------------------------------------------------------------------------
 
 
-def add_param_source(p: argparse.ArgumentParser, default_preset: str | None = None) -> None:
-    """--preset NAME | --params FILE, repeatable --set KEY=VALUE, --controller, --plant-file."""
-    src = p.add_mutually_exclusive_group(required=default_preset is None)
+def add_param_source(
+    p: argparse.ArgumentParser, default_preset: str | None = None, required: bool | None = None
+) -> None:
+    """--preset NAME | --params FILE, repeatable --set KEY=VALUE, --controller, --plant-file.
+
+    The source is required when there is no default preset, unless ``required`` says
+    otherwise (``fxt export --check`` takes none)."""
+    required = default_preset is None if required is None else required
+    src = p.add_mutually_exclusive_group(required=required)
     src.add_argument(
         "--preset",
         metavar="NAME",

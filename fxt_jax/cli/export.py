@@ -1,0 +1,193 @@
+"""``fxt export``: the controller as a header-only C99 file with golden vectors, a test and a
+timing program; ``fxt export --check DIR`` compiles and runs them."""
+
+from __future__ import annotations
+
+import os
+
+from fxt_jax.cli.common import (
+    CLIError,
+    CommandFailed,
+    add_param_source,
+    guard_output_dir,
+    load_params,
+    source_label,
+)
+
+HELP = "the controller as header-only C99 code, checked against the simulation"
+DESCRIPTION = (
+    "Write DIR/<prefix>_controller.h (header-only C99: the sampled-data law that "
+    "--control-period simulates, gains and Tc baked in), golden vectors of the JAX sampled-data "
+    "loop (golden.txt), a test program that checks them, a timing program, README.md and "
+    "export.json. --check DIR compiles both programs with cc -std=c99 -O2 -Wall -Wextra -Werror "
+    "-pedantic, runs them and prints the largest relative difference and ns per step."
+)
+DEFAULT_OUT = "out/export"
+_EXPORT_ONLY = (
+    ("preset", "--preset"),
+    ("params", "--params"),
+    ("overrides", "--set"),
+    ("controller", "--controller"),
+    ("plant_file", "--plant-file"),
+    ("control_period", "--control-period"),
+    ("u_max", "--u-max"),
+    ("no_anti_windup", "--no-anti-windup"),
+    ("prefix", "--prefix"),
+    ("t1", "--t1"),
+    ("dt", "--dt"),
+    ("out", "--out"),
+    ("force", "--force"),
+)
+
+
+def register(sub) -> None:
+    from fxt_jax.export.c_code import PREFIX_RULE, REALS
+
+    p = sub.add_parser("export", help=HELP, description=DESCRIPTION)
+    add_param_source(p, required=False)
+    g = p.add_argument_group("the export")
+    g.add_argument(
+        "--control-period",
+        type=float,
+        metavar="TC",
+        help="the period [s] fxt_step is called at (required; a whole multiple of --dt)",
+    )
+    g.add_argument("--u-max", type=float, metavar="U", help="actuator limit: u is clipped to +-U")
+    g.add_argument(
+        "--no-anti-windup",
+        action="store_true",
+        help="with --u-max, do not scale the adaptive laws' driving terms while saturated",
+    )
+    g.add_argument(
+        "--real",
+        choices=REALS,
+        help="FXT_REAL of the header (default double); with --check, the arithmetic to check "
+        "(default: the export's)",
+    )
+    g.add_argument("--prefix", metavar="NAME", help=f"C symbol prefix (default fxt): {PREFIX_RULE}")
+    g.add_argument(
+        "--t1", type=float, metavar="T", help="horizon [s] of the golden runs (default 10)"
+    )
+    g.add_argument(
+        "--dt", type=float, metavar="DT", help="plant step [s] of the golden runs (default 1e-3)"
+    )
+    g.add_argument("--out", metavar="DIR", help=f"output folder (default {DEFAULT_OUT})")
+    g.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing output folder (without it a non-empty one is refused)",
+    )
+    c = p.add_argument_group("checking an export")
+    c.add_argument(
+        "--check",
+        metavar="DIR",
+        help="compile DIR's test and timing programs, run them, print the largest relative "
+        "difference and ns per step (exit 1 if the test fails, 2 if no C compiler is found)",
+    )
+    c.add_argument(
+        "--cc", metavar="COMPILER", help="C compiler for --check (default $CC, else cc, gcc, clang)"
+    )
+    c.add_argument(
+        "--steps", type=int, default=100_000, help="timed steps for --check (default 100000)"
+    )
+    p.set_defaults(func=run)
+
+
+def run(args) -> None:
+    if args.check is not None:
+        given = [flag for name, flag in _EXPORT_ONLY if getattr(args, name, None)]
+        if given:
+            raise CLIError(f"--check DIR checks an existing export: it takes no {given[0]}")
+        check(args)
+    else:
+        if args.cc is not None:
+            raise CLIError("--cc: only with --check DIR")
+        export(args)
+
+
+def export(args) -> None:
+    import fxt_jax
+    from fxt_jax.export.writer import validate, write_export
+    from fxt_jax.sim.options import SimOptions
+
+    if not (args.preset or args.params):
+        raise CLIError("one of --preset NAME or --params FILE is required (or --check DIR)")
+    if args.control_period is None:
+        raise CLIError("--control-period TC is required: the period [s] fxt_step is called at")
+    if args.no_anti_windup and args.u_max is None:
+        raise CLIError("--no-anti-windup: needs --u-max (without a limit nothing winds up)")
+    params = load_params(args)
+    args.out = args.out or DEFAULT_OUT
+    options = SimOptions(
+        t1=10.0 if args.t1 is None else args.t1, dt=1e-3 if args.dt is None else args.dt
+    )
+    real, prefix, anti_windup = args.real or "double", args.prefix or "fxt", not args.no_anti_windup
+    validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
+    guard_output_dir(args)
+    done = write_export(
+        args.out,
+        params,
+        args.control_period,
+        u_max=args.u_max,
+        anti_windup=anti_windup,
+        real=real,
+        prefix=prefix,
+        options=options,
+        source=source_label(args) + "".join(f" --set {s}" for s in args.overrides),
+        version=fxt_jax.__version__,
+        force=args.force,
+    )
+    for k, r in enumerate(done.runs):
+        s = r.summary
+        print(
+            f"golden run {k} ({r.label} = {r.x0.tolist()}): {len(r.t)} periods, "
+            f"{int(r.saturated.sum())} saturated; JAX: {s['status']}, settling time "
+            f"{s['settling_time']:.3f} s, peak |u| {s['peak_u']:.4g}"
+        )
+    print(f"wrote {args.out}/{', '.join(done.files)}")
+    print(f"check it: fxt export --check {args.out}")
+
+
+def check(args) -> None:
+    from fxt_jax.export.check import CFLAGS, CheckFailed, NoCompiler, check_export
+
+    if args.steps < 1:
+        raise CLIError(f"--steps {args.steps}: must be >= 1")
+    if not os.path.isdir(args.check):
+        raise CLIError(f"--check {args.check!r}: no such folder")
+    try:
+        result = check_export(args.check, args.real, args.cc, steps=args.steps)
+    except NoCompiler as exc:
+        raise CLIError(str(exc)) from None
+    except ValueError as exc:
+        raise CLIError(f"--check {args.check!r}: {exc}") from None
+    except CheckFailed as exc:
+        raise CommandFailed(str(exc)) from None
+    t, timing = result.test, result.timing
+    print(
+        f"compiled with {os.path.basename(result.compiler)} {' '.join(CFLAGS)} ({t.real}): "
+        "no warnings"
+    )
+    verdict = "pass" if t.passed else "FAIL"
+    print(
+        f"golden test: {t.periods} periods in {t.runs} runs ({t.saturated} saturated): max "
+        f"relative difference {t.max_rel_u:.3g} (u), {t.max_rel_state:.3g} (state); tolerance "
+        f"{t.tolerance:g}: {verdict}"
+    )
+    if not t.passed:
+        raise CommandFailed(
+            f"the golden test failed ({t.real}): max relative difference {t.max_rel_u:.3g} (u), "
+            f"{t.max_rel_state:.3g} (state) > tolerance {t.tolerance:g}"
+        )
+    note = (
+        " (the max includes the host's preemptions: this is not a real-time OS)"
+        if timing.max_ns > 100 * timing.median_ns
+        else ""
+    )
+    print(
+        f"timing: ns per step min {timing.min_ns} / median {timing.median_ns} / max "
+        f"{timing.max_ns} over {timing.steps} steps (99th percentile {timing.p99_ns}; each "
+        f"includes one clock read, about {timing.clock_ns} ns); fraction of the period Tc = "
+        f"{timing.period_ns * 1e-9:g} s: {timing.fraction_median:.2e} (median), "
+        f"{timing.fraction_max:.2e} (max){note}"
+    )

@@ -1,0 +1,325 @@
+"""Compile and run an export: the golden test, the timing, and the C controller from Python.
+
+* :func:`check_export` (``fxt export --check DIR``): compiles the test and timing programs
+  with ``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic`` (in a temporary folder: DIR is
+  only read), runs both, and returns their numbers.
+* :class:`CController`: the exported header compiled into a shared library and called
+  through ctypes, with the numpy :class:`~fxt_jax.export.controller.Controller`'s
+  interface (``reset(y0)``, ``step(y) -> u``), so the C code itself can be closed with the
+  plant (:func:`fxt_jax.export.closed_loop.close_loop`).
+
+The compiler is ``compiler`` if given, else ``$CC``, else the first of cc, gcc, clang on
+the PATH; :class:`NoCompiler` when there is none.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from typing import NamedTuple
+
+import numpy as np
+
+from fxt_jax.export.controller import ControllerState
+
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
+MANIFEST = "export.json"
+COMPILERS = ("cc", "gcc", "clang")
+
+
+class NoCompiler(RuntimeError):
+    """No C compiler was found (exit 2 on the command line)."""
+
+
+class CheckFailed(RuntimeError):
+    """A program did not compile, did not run, or the golden test failed (exit 1)."""
+
+
+class TestResult(NamedTuple):
+    """What the golden test program printed (``RESULT`` line)."""
+
+    real: str
+    periods: int
+    runs: int
+    saturated: int
+    flags_differ: int
+    max_rel_u: float
+    max_rel_state: float
+    tolerance: float
+    state_tolerance: float
+    passed: bool
+    line: str
+
+
+class TimingResult(NamedTuple):
+    """ns per ``fxt_step`` (each includes one clock read, about ``clock_ns``)."""
+
+    real: str
+    steps: int
+    min_ns: int
+    median_ns: int
+    max_ns: int
+    p99_ns: int
+    clock_ns: int
+    period_ns: float
+    line: str
+
+    @property
+    def fraction_median(self) -> float:
+        return self.median_ns / self.period_ns
+
+    @property
+    def fraction_max(self) -> float:
+        return self.max_ns / self.period_ns
+
+
+class CheckResult(NamedTuple):
+    directory: str
+    compiler: str
+    test: TestResult
+    timing: TimingResult | None
+
+
+def find_compiler(compiler: str | None = None) -> str:
+    """The C compiler to use (module docstring); NoCompiler if none is found."""
+    candidates = [compiler] if compiler else ([os.environ["CC"]] if os.environ.get("CC") else [])
+    candidates = candidates or list(COMPILERS)
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    tried = ", ".join(candidates)
+    raise NoCompiler(
+        f"no C compiler found (tried {tried}); install one (gcc or clang) or name it with --cc "
+        "or $CC"
+    )
+
+
+def read_manifest(directory) -> dict:
+    """The ``export.json`` of an export folder (ValueError when it is not one)."""
+    path = os.path.join(os.fspath(directory), MANIFEST)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            manifest = json.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"{directory}: not an fxt export folder (no {MANIFEST})") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: unreadable ({type(exc).__name__})") from None
+    keys = ("prefix", "real", "files", "n", "rules")
+    if not isinstance(manifest, dict) or any(k not in manifest for k in keys):
+        raise ValueError(f"{path}: not an fxt export manifest (needs {', '.join(keys)})")
+    return manifest
+
+
+def macro_defines(manifest: dict, real: str) -> list[str]:
+    return [f"-D{manifest['prefix'].upper()}_USE_FLOAT={1 if real == 'float' else 0}"]
+
+
+def compile_c(compiler, sources, output, include_dir, defines=(), extra=()) -> None:
+    """Compile ``sources`` into ``output`` with :data:`CFLAGS`; CheckFailed with the first
+    diagnostic line when the compiler refuses."""
+    cmd = [compiler, *CFLAGS, *defines, *extra, "-I", os.fspath(include_dir), *sources]
+    cmd += ["-o", os.fspath(output), "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if done.returncode != 0:
+        lines = [ln for ln in (done.stderr + done.stdout).splitlines() if ln.strip()]
+        first = next((ln for ln in lines if "error" in ln or "warning" in ln), None)
+        raise CheckFailed(
+            f"{os.path.basename(compiler)} refused {os.path.basename(sources[0])}: "
+            f"{first or (lines[0] if lines else 'exit status ' + str(done.returncode))}"
+        )
+
+
+def _result_fields(stdout: str) -> dict:
+    line = next((ln for ln in stdout.splitlines() if ln.startswith("RESULT ")), None)
+    if line is None:
+        raise CheckFailed(f"no RESULT line in the program's output: {stdout.strip()[:200]!r}")
+    return dict(item.split("=", 1) for item in line.split()[1:])
+
+
+def _run(args, timeout) -> subprocess.CompletedProcess:
+    try:
+        return subprocess.run(args, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise CheckFailed(f"{os.path.basename(args[0])} ran past {timeout} s") from None
+
+
+def check_export(
+    directory,
+    real: str | None = None,
+    compiler: str | None = None,
+    *,
+    steps: int = 100_000,
+    timeout: float = 300.0,
+    timing: bool = True,
+) -> CheckResult:
+    """Compile and run the golden test (and the timing) of the export in ``directory``.
+
+    Args:
+      directory: a folder written by ``fxt export``.
+      real: ``"double"`` or ``"float"`` (default: the export's own).
+      compiler: the C compiler (module docstring).
+      steps: timed steps (10^5).
+      timing: also compile and run the timing program.
+
+    Raises:
+      ValueError: ``directory`` is not an export. NoCompiler: no compiler.
+      CheckFailed: a program did not compile or run. (A failed comparison is returned, with
+        ``test.passed`` False.)
+    """
+    directory = os.path.abspath(os.fspath(directory))
+    manifest = read_manifest(directory)
+    real = real or manifest["real"]
+    cc = find_compiler(compiler)
+    files = manifest["files"]
+    golden = os.path.join(directory, files["golden"])
+    defines = macro_defines(manifest, real)
+    with tempfile.TemporaryDirectory(prefix="fxt-check-") as build:
+        test_exe = os.path.join(build, "test")
+        compile_c(cc, [os.path.join(directory, files["test"])], test_exe, directory, defines)
+        done = _run([test_exe, golden], timeout)
+        if done.returncode not in (0, 1):
+            raise CheckFailed(
+                f"the test program exited {done.returncode}: {done.stderr.strip()[:200]}"
+            )
+        f = _result_fields(done.stdout)
+        test = TestResult(
+            real=f["real"],
+            periods=int(f["periods"]),
+            runs=int(f["runs"]),
+            saturated=int(f["saturated"]),
+            flags_differ=int(f["flags_differ"]),
+            max_rel_u=float(f["max_rel_u"]),
+            max_rel_state=float(f["max_rel_state"]),
+            tolerance=float(f["tolerance"]),
+            state_tolerance=float(f["state_tolerance"]),
+            passed=f["pass"] == "1" and done.returncode == 0,
+            line=done.stdout.splitlines()[0],
+        )
+        timed = None
+        if timing:
+            time_exe = os.path.join(build, "time")
+            compile_c(cc, [os.path.join(directory, files["timing"])], time_exe, directory, defines)
+            done = _run([time_exe, golden, str(int(steps))], timeout)
+            if done.returncode != 0:
+                raise CheckFailed(
+                    f"the timing program exited {done.returncode}: {done.stderr.strip()[:200]}"
+                )
+            f = _result_fields(done.stdout)
+            timed = TimingResult(
+                real=f["real"],
+                steps=int(f["steps"]),
+                min_ns=int(f["min_ns"]),
+                median_ns=int(f["median_ns"]),
+                max_ns=int(f["max_ns"]),
+                p99_ns=int(f["p99_ns"]),
+                clock_ns=int(f["clock_ns"]),
+                period_ns=float(f["period_ns"]),
+                line=done.stdout.splitlines()[0],
+            )
+    return CheckResult(directory, cc, test, timed)
+
+
+_ABI = r"""#include "fxt_controller.h"
+int fxt_abi_size(void) { return (int)sizeof(fxt_controller); }
+void fxt_abi_init(void *c, const FXT_REAL *y0) { fxt_init((fxt_controller *)c, y0); }
+FXT_REAL fxt_abi_step(void *c, const FXT_REAL *y) { return fxt_step((fxt_controller *)c, y); }
+int fxt_abi_saturated(const void *c) { return ((const fxt_controller *)c)->saturated; }
+FXT_REAL fxt_abi_u_command(const void *c) { return ((const fxt_controller *)c)->u_command; }
+void fxt_abi_state(const void *c, FXT_REAL *out) {
+    const fxt_controller *s = (const fxt_controller *)c;
+    int i, k = 0;
+    for (i = 0; i < FXT_RULES_TOTAL; ++i) out[k++] = s->theta_hat[i];
+    for (i = 0; i < FXT_N; ++i) out[k++] = s->psi_hat[i];
+    for (i = 0; i < FXT_N; ++i) out[k++] = s->phi[i];
+    out[k] = s->chi_hat;
+}
+"""
+
+
+class CController:
+    """The exported C controller in this process (ctypes), with ``reset(y0)``/``step(y)``.
+
+    Args:
+      directory: an export folder (its header and ``export.json``).
+      real: ``"double"`` or ``"float"`` (default: the export's own).
+      compiler: the C compiler (module docstring); the library is built with :data:`CFLAGS`
+        plus ``-shared -fPIC``.
+    """
+
+    def __init__(self, directory, real: str | None = None, compiler: str | None = None):
+        from fxt_jax.export.c_code import renamed
+
+        directory = os.path.abspath(os.fspath(directory))
+        manifest = read_manifest(directory)
+        self.real = real or manifest["real"]
+        self.n, self.rules = int(manifest["n"]), [int(r) for r in manifest["rules"]]
+        self._ctype = ctypes.c_float if self.real == "float" else ctypes.c_double
+        self._dtype = np.float32 if self.real == "float" else np.float64
+        prefix = manifest["prefix"]
+        with tempfile.TemporaryDirectory(prefix="fxt-abi-") as build:
+            source = os.path.join(build, "abi.c")
+            with open(source, "w", encoding="utf-8") as fh:
+                fh.write(renamed(_ABI, prefix))
+            library = os.path.join(build, "libfxt_abi.so")
+            compile_c(
+                find_compiler(compiler),
+                [source],
+                library,
+                directory,
+                macro_defines(manifest, self.real),
+                ("-shared", "-fPIC"),
+            )
+            self._lib = ctypes.CDLL(library)  # loaded: the file may go
+        fn = lambda name: getattr(self._lib, f"{prefix}_abi_{name}")  # noqa: E731
+        self._size, self._init, self._step = fn("size"), fn("init"), fn("step")
+        self._saturated, self._u_command, self._state = (
+            fn("saturated"),
+            fn("u_command"),
+            fn("state"),
+        )
+        self._step.restype = self._u_command.restype = self._ctype
+        self._buffer = ctypes.create_string_buffer(int(self._size()))
+        self._ready = False
+
+    def _array(self, y):
+        y = np.ascontiguousarray(np.asarray(y, np.float64).reshape(-1), self._dtype)
+        if y.shape != (self.n,):
+            raise ValueError(f"expected {self.n} values, one per state, got shape {y.shape}")
+        return y, y.ctypes.data_as(ctypes.POINTER(self._ctype))
+
+    def reset(self, y0) -> None:
+        y, ptr = self._array(y0)
+        self._init(self._buffer, ptr)
+        self._ready = True
+
+    def step(self, y) -> float:
+        if not self._ready:
+            raise RuntimeError("CController.step before reset(y0)")
+        y, ptr = self._array(y)
+        return float(self._step(self._buffer, ptr))
+
+    @property
+    def saturated(self) -> bool:
+        return bool(self._saturated(self._buffer))
+
+    @property
+    def u_command(self) -> float:
+        return float(self._u_command(self._buffer))
+
+    @property
+    def state(self) -> ControllerState:
+        total = sum(self.rules)
+        out = np.zeros(total + 2 * self.n + 1, self._dtype)
+        self._state(self._buffer, out.ctypes.data_as(ctypes.POINTER(self._ctype)))
+        splits = np.cumsum(self.rules)[:-1]
+        return ControllerState(
+            theta_hat=tuple(np.split(out[:total], splits)),
+            psi_hat=out[total : total + self.n],
+            phi=out[total + self.n : total + 2 * self.n],
+            chi_hat=out[-1],
+        )

@@ -1,0 +1,245 @@
+"""The files of ``fxt export``, written into a folder that appears whole or not at all.
+
+``DIR/<prefix>_controller.h`` (:mod:`fxt_jax.export.c_code`), ``DIR/golden.txt``
+(:mod:`fxt_jax.export.golden`), ``DIR/test_<prefix>_controller.c`` and
+``DIR/time_<prefix>_controller.c`` (:mod:`fxt_jax.export.c_programs`), ``DIR/README.md``
+(the API, the units, what is and is not included) and ``DIR/export.json`` (what was
+exported, how, and the JAX runs' metrics; ``fxt export --check`` reads it).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+from fxt_jax.errors import InputError
+from fxt_jax.export import c_code, golden
+from fxt_jax.export.controller import gains
+from fxt_jax.io.files import staged_output, write_atomic, write_json
+from fxt_jax.params.schema import to_dict
+from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.options import SimOptions
+
+#: the state and input of the built-in plants, for the README's units
+UNITS = {
+    "one-link-arm": "y = (q [rad], q' [rad/s]), the joint angle and rate; u = F [N m], the "
+    "joint torque",
+}
+TOLERANCES = {"double": 1e-9, "float": 1e-4}
+
+
+class Export(NamedTuple):
+    """What :func:`write_export` wrote: the folder, its file names, the golden runs and the
+    manifest (``export.json``)."""
+
+    directory: str
+    files: list
+    runs: list
+    manifest: dict
+
+
+def file_names(prefix: str) -> dict:
+    return {
+        "header": f"{prefix}_controller.h",
+        "golden": "golden.txt",
+        "test": f"test_{prefix}_controller.c",
+        "timing": f"time_{prefix}_controller.c",
+        "readme": "README.md",
+        "manifest": "export.json",
+    }
+
+
+def validate(params, control_period, u_max, anti_windup, real, prefix, options=None):
+    """The golden runs' SimOptions (float64) when every export argument is usable; InputError
+    naming the field otherwise (nothing computed, nothing written)."""
+    options = (options or SimOptions(t1=10.0)).replace(dtype="float64")
+    c_code.check_prefix(prefix)
+    if real not in c_code.REALS:
+        raise InputError("real", real, f"must be one of {', '.join(c_code.REALS)}")
+    spec = golden.scenario(control_period, u_max, anti_windup)
+    spec.check(get_plant(params.plant), options.dt)
+    m = spec.substeps(options.dt)
+    if options.n_steps % m:
+        raise InputError(
+            "SimOptions.t1", options.t1, f"must be a whole number of control periods ({m} dt each)"
+        )
+    return options
+
+
+def write_export(
+    out_dir,
+    params,
+    control_period,
+    *,
+    u_max=None,
+    anti_windup: bool = True,
+    real: str = "double",
+    prefix: str = "fxt",
+    options: SimOptions | None = None,
+    source: str = "a parameter set",
+    version: str = "unknown",
+    force: bool = False,
+) -> Export:
+    """Export the controller of ``params`` at control period Tc into ``out_dir``.
+
+    Args:
+      out_dir: the folder (refused when it exists non-empty unless ``force``).
+      params: the :class:`~fxt_jax.params.ParamSet`; its plant and x0 make the golden runs.
+      control_period: Tc [s], a whole multiple of ``options.dt``.
+      u_max, anti_windup: the actuator limit (None: none) and its anti-windup weight.
+      real: the header's default ``FXT_REAL`` (``double`` or ``float``).
+      prefix: the C symbol prefix (:func:`fxt_jax.export.c_code.check_prefix`).
+      options: the golden runs' horizon and plant step (default 10 s, dt 1e-3, RK4).
+      source, version: recorded in the header and the manifest.
+
+    Raises:
+      InputError: a bad value, named by field, before anything is written.
+    """
+    options = validate(params, control_period, u_max, anti_windup, real, prefix, options)
+    names = file_names(prefix)
+    header = c_code.header(
+        params,
+        control_period,
+        u_max=u_max,
+        anti_windup=anti_windup,
+        real=real,
+        prefix=prefix,
+        source=source,
+        version=version,
+    )
+    runs = golden.golden_runs(params, control_period, u_max, anti_windup, options)
+    g = gains(params)
+    manifest = {
+        "tool": "fxt export",
+        "version": version,
+        "source": source,
+        "prefix": prefix,
+        "real": real,
+        "n": g.n,
+        "rules": list(g.rules),
+        "controller": params.controller,
+        "fuzzy_rules": params.rules,
+        "control_period": float(control_period),
+        "u_max": None if u_max is None else float(u_max),
+        "anti_windup": bool(anti_windup and u_max is not None),
+        "golden_options": options.as_dict(),
+        "tolerances": TOLERANCES,
+        "files": names,
+        "runs": [
+            {
+                "label": r.label,
+                "x0": r.x0.tolist(),
+                "periods": len(r.t),
+                "saturated_periods": int(r.saturated.sum()),
+                "jax": r.summary,
+            }
+            for r in runs
+        ],
+        "params": to_dict(params),
+    }
+    text = {
+        names["header"]: header,
+        names["golden"]: golden.to_text(runs, [f"fxt export golden vectors: {source}"]),
+        names["test"]: c_code.golden_test_source(prefix),
+        names["timing"]: c_code.time_source(prefix),
+        names["readme"]: readme(manifest, params),
+    }
+    with staged_output(out_dir, force=force) as tmp:
+        for name, body in text.items():
+            write_atomic(os.path.join(tmp, name), body)
+        write_json(os.path.join(tmp, names["manifest"]), manifest)
+    return Export(os.fspath(out_dir), [*text, names["manifest"]], runs, manifest)
+
+
+def readme(manifest: dict, params) -> str:
+    """``DIR/README.md`` of an export."""
+    p, f, n = manifest["prefix"], manifest["files"], manifest["n"]
+    up = p.upper()
+    kind = "fixed-time (52)" if manifest["controller"] == "fixed-time" else "finite-time (Sec. 4)"
+    limit = (
+        f"|u| <= {manifest['u_max']:g} (anti-windup {'on' if manifest['anti_windup'] else 'off'})"
+        if manifest["u_max"] is not None
+        else "no actuator limit"
+    )
+    plant = get_plant(params.plant)
+    units = UNITS.get(params.plant, "y and u in the units of the plant model")
+    flags = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
+    rows = "\n".join(
+        f"| {k} | {r['label']} = {r['x0']} | {r['periods']} | {r['saturated_periods']} | "
+        f"{r['jax']['status']} | {r['jax']['settling_time']:.4g} | {r['jax']['peak_u']:.4g} |"
+        for k, r in enumerate(manifest["runs"])
+    )
+    clip = f"clipped at +-{up}_U_MAX" if manifest["u_max"] is not None else "no limit"
+    stack = (2 * n + sum(manifest["rules"]) + n * len(params.centers)) * 8
+    dt = manifest["golden_options"]["dt"]
+    rules = f"{manifest['fuzzy_rules']} ({' + '.join(map(str, manifest['rules']))} weights)"
+    return f"""# Exported controller: {manifest["source"]}
+
+`fxt export` (fxt-jax {manifest["version"]}) wrote the seed paper's controller with this
+parameter set as a header-only C99 file:
+
+* {kind} law, order n = {n}, fuzzy rules {rules};
+* control period Tc = {manifest["control_period"]:g} s, {limit};
+* `{up}_REAL` is {manifest["real"]} by default.
+
+| file | what |
+|---|---|
+| `{f["header"]}` | the controller: no allocation, no I/O, no globals, only `<math.h>` |
+| `{f["golden"]}` | golden vectors of the JAX sampled-data loop: per period y, u, the state |
+| `{f["test"]}` | drives the header with the golden measurements and compares |
+| `{f["timing"]}` | ns per step (min / median / max over 10^5 steps), fraction of Tc |
+| `export.json` | what was exported, how, and the JAX runs' metrics |
+
+## API
+
+```c
+#include "{f["header"]}"
+{p}_controller c;                                  /* the controller's state */
+void {p}_init({p}_controller *c, const {up}_REAL y0[{up}_N]);  /* from the first measurement */
+{up}_REAL {p}_step({p}_controller *c, const {up}_REAL y[{up}_N]);  /* once per period */
+```
+
+Call `{p}_init` with the first measurement y0, then every Tc: `u = {p}_step(&c, y)` with
+the measurement y taken at the start of the period (the first call takes y0 again), and
+hold u until the next call. `{p}_step` returns the control for the period starting now
+({clip}) and advances the state by one explicit Euler step of Tc
+from y and the applied u: the sampled-data law of docs/scenarios.md, the one
+`fxt simulate --control-period` simulates.
+`c.u_command` is the commanded control before the limit, `c.saturated` whether it exceeded
+it. A non-finite return value means the controller diverged: stop the actuator.
+Constants: `{up}_N`, `{up}_TC` [s], `{up}_LIMITED`, `{up}_U_MAX`, `{up}_ANTI_WINDUP`,
+`{up}_FIXED_TIME`. `-D{up}_USE_FLOAT=1` (or `=0`) before the include picks float (double)
+arithmetic (expf, logf, fabsf). Stack use of one step: about {stack} bytes in double.
+
+## Units
+
+Tc in seconds; the measurement y is the plant's full state x = (x_1..x_{n}) of
+`{plant.name}` ({plant.description}); {units}.
+
+## What is and is not included
+
+Included: the fuzzy basis (12) as a log-space softmax, the backstepping recursion
+(15)/(20)/(30)/(44)/(52) with the step gains kappa, the disturbance observers (22)-(51)
+with their damping, the adaptive laws (21)/(54), the saturation and anti-windup weight, the
+Euler update per period. Not included: the plant and its integration (the golden runs
+integrate it with RK4 at dt = {dt:g} s); measurement filtering and noise (the golden runs
+are noise-free and y is used as given); the timer that calls `{p}_step` every Tc (Tc is
+baked in: another period is another controller); what to do when u is not finite.
+
+## Check
+
+```bash
+cc {flags} -I. {f["test"]} -o test_{p} -lm && ./test_{p} {f["golden"]}
+cc {flags} -D{up}_USE_FLOAT=1 -I. {f["test"]} -o test_{p}_f -lm && ./test_{p}_f {f["golden"]}
+cc {flags} -I. {f["timing"]} -o time_{p} -lm && ./time_{p} {f["golden"]}
+fxt export --check DIR    # the same, from the fxt command line (--real float for float)
+```
+
+The test passes when the largest difference, relative to the run's largest |value| of each
+quantity, is within {TOLERANCES["double"]:g} in double and {TOLERANCES["float"]:g} in float.
+Golden runs (JAX, float64, noise 0):
+
+| run | x0 | periods | saturated | status | settling time [s] | peak \\|u\\| |
+|---|---|---|---|---|---|---|
+{rows}
+"""
