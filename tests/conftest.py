@@ -30,11 +30,12 @@ sys.path.insert(0, os.path.dirname(__file__))
 # Python, several processes, and anything that took 3 s or more on 2 cores; property-based
 # (hypothesis) sweeps join it wherever they are. ``-m "not slow"`` is the fast tier, which keeps
 # a short comparison against the independent reference (test_reference.py's fuzzy-settings
-# test). Every test is in exactly one tier; CI runs both. Four fast-tier tests take 3 s or more
+# test). Every test is in exactly one tier; CI runs both. Five fast-tier tests take 3 s or more
 # because each is the first to compile what its module's contract needs, and the only one in
 # the fast tier to check it: that fuzzy-settings test, the engine's gradient
-# (test_gradients_finite_when_an_error_variable_is_exactly_zero), fxt montecarlo's files and
-# fxt compare.
+# (test_gradients_finite_when_an_error_variable_is_exactly_zero), fxt montecarlo's files,
+# fxt compare, and the export's numpy Controller against the JAX sampled-data loop (its
+# module fixture compiles one saturated sampled rollout). Compiling C is always slow tier.
 SLOW = {
     "test_cli.py": (
         "test_reproduce_writes_report_and_figures",
@@ -45,6 +46,12 @@ SLOW = {
     "test_distributed.py": (
         "test_a_refused_output_folder_stops_both_processes",
         "test_two_processes_give_one_processs_result",
+    ),
+    "test_export.py": (
+        "test_c_controller_closed_with_the_plant_reproduces_the_jax_run",
+        "test_cli_export_and_check_tuned_case1_double_and_float",
+        "test_driving_the_header_with_fxt_simulate_states_reproduces_its_controls",
+        "test_header_compiles_warning_free_and_two_prefixes_share_a_program",
     ),
     "test_falsify.py": (
         "test_adversarial_states_climb_and_stay_in_the_box",

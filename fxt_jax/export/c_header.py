@@ -110,14 +110,15 @@ static inline int fxt_priv_offset(int i) {
     return v[i];
 }
 
-/* sig^a(x) = sign(x) |x|^a, exactly 0 at x = 0 */
+/* sig^a(x) = sign(x) |x|^a, exactly +0 at x = +-0 (x - x), NaN for NaN */
 static inline FXT_REAL fxt_priv_sig(FXT_REAL x, FXT_REAL a) {
-    FXT_REAL m;
-    if (x == FXT_K(0.0)) {
-        return FXT_K(0.0);
+    if (x > FXT_K(0.0)) {
+        return FXT_EXP(a * FXT_LOG(x));
     }
-    m = FXT_EXP(a * FXT_LOG(FXT_FABS(x)));
-    return x > FXT_K(0.0) ? m : -m;
+    if (x < FXT_K(0.0)) {
+        return -FXT_EXP(a * FXT_LOG(-x));
+    }
+    return x - x;
 }
 
 /* the normalised fuzzy basis (12) of the inputs y_1..y_(i+1): a softmax of the summed
