@@ -57,6 +57,7 @@ nav:
       - Searching for the worst case: search.md
       - Plants: plants.md
       - Presets and parameter sets: parameters.md
+      - Exporting the controller: export.md
       - Command line: cli.md
   - Results:
       - Findings: findings.md
@@ -76,6 +77,7 @@ nav:
       - analysis: api/analysis.md
       - search: api/search.md
       - report: api/report.md
+      - export: api/export.md
       - io: api/io.md
       - tuning: api/tuning.md
   - Changelog: changelog.md
