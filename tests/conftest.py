@@ -48,6 +48,7 @@ SLOW = {
         "test_two_processes_give_one_processs_result",
     ),
     "test_export.py": (
+        "test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written",
         "test_c_controller_closed_with_the_plant_reproduces_the_jax_run",
         "test_cli_export_and_check_tuned_case1_double_and_float",
         "test_driving_the_header_with_fxt_simulate_states_reproduces_its_controls",

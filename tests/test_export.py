@@ -306,3 +306,11 @@ def test_driving_the_header_with_fxt_simulate_states_reproduces_its_controls(tmp
     for real, tolerance in (("double", 1e-9), ("float", 1e-4)):
         got, _, _ = replay(CController(tmp_path / "exp", real), y)
         assert max_norm_rel(got, u) <= tolerance, real
+
+
+def test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written(tmp_path, capsys):
+    out = tmp_path / "exp"
+    argv = ["export", "--preset", "chain3", "--set", "x0=0.6,0,0", "--control-period", "0.01"]
+    rc, stdout, err = run_cli([*argv, "--u-max", "20", "--out", str(out)], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "diverges at" in err, err
+    assert not out.exists()

@@ -113,10 +113,11 @@ def golden_runs(
     first = _run(params, "x0", control_period, u_max, anti_windup, options)
     if first.summary["status"] == Status.DIVERGED.label:
         raise InputError(
-            "x0",
-            first.x0.tolist(),
-            f"the JAX sampled-data run diverges at {first.summary['diverged_at']} s: nothing "
-            "to export (choose another x0 with --set x0=..., or another control period)",
+            "",
+            None,
+            f"the JAX sampled-data run from x0 = {first.x0.tolist()} diverges at "
+            f"{first.summary['diverged_at']:g} s with Tc = {float(control_period):g} s: nothing "
+            "to check an export against (another x0, --set x0=..., or another control period)",
         )
     runs = [first]
     if u_max is None or first.saturated.any() or not np.any(first.x0):
