@@ -19,7 +19,8 @@ Tuning (``fxt tune``) is the separate package ``tuning`` (``tuning.tune``), buil
 The house, lower folders never importing higher ones: ``errors``, ``io`` (writers, host
 configuration), ``model`` (the paper's equations), ``plants``, ``params``, ``sim`` (one
 trajectory), ``analysis`` (many trajectories), ``search`` (worst cases), ``report``
-(figures and files), ``cli``.
+(figures and files), ``export`` (the controller as C99 and numpy code, ``fxt export``;
+``import fxt_jax.export``), ``cli``.
 """
 
 from importlib.metadata import PackageNotFoundError, version

@@ -209,6 +209,21 @@ def test_cli_export_and_check_tuned_case1_double_and_float(tmp_path, capsys):
         assert found and max(float(found[1]), float(found[2])) <= tolerance, stdout
         assert re.search(r"ns per step min \d+ / median \d+ / max \d+ over 100000", stdout)
         assert "fraction of the period" in stdout and "no warnings" in stdout
+    # a golden control off by 1e-6 of the peak fails the test: exit 1, one line
+    path = os.path.join(out, "golden.txt")
+    lines = open(path).read().splitlines()
+    row = next(i for i, line in enumerate(lines) if line.startswith("1 ") and " 20 1 " in line)
+    cells = lines[row].split()
+    cells[4] = repr(float(cells[4]) * (1 + 1e-6))  # u of order n = 2: run t y1 y2 u
+    lines[row] = " ".join(cells)
+    open(path, "w").write("\n".join(lines) + "\n")
+    rc, stdout, err = run_cli(["export", "--check", out], capsys)
+    assert rc == 1 and "golden test failed" in err and len(err.strip().splitlines()) == 1, err
+    # a header that does not compile: exit 1 naming the compiler's first complaint
+    header = os.path.join(out, "fxt_controller.h")
+    open(header, "a").write("static void unused_function(void) {}\n")  # -Wunused-function
+    rc, stdout, err = run_cli(["export", "--check", out], capsys)
+    assert rc == 1 and "refused test_fxt_controller.c" in err, err
 
 
 KINDS = {
