@@ -43,6 +43,7 @@ SLOW = {
         "test_simulate_writes_npz_metrics_and_plot",
     ),
     "test_distributed.py": (
+        "test_a_process_that_writes_late_does_not_refuse_process_0s_folder",
         "test_a_refused_output_folder_stops_both_processes",
         "test_two_processes_give_one_processs_result",
     ),

@@ -27,11 +27,11 @@ def _env(tmp_path):
     return {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": "", "TMPDIR": str(scratch)}
 
 
-def _two_processes(command, out, env):
+def _two_processes(command, out, env, launch=LAUNCH):
     port = _free_port()
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", LAUNCH, "--coordinator", f"127.0.0.1:{port}"]
+            [sys.executable, "-c", launch, "--coordinator", f"127.0.0.1:{port}"]
             + ["--num-processes", "2", "--process-id", str(i), *command, "--out", str(out)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -75,6 +75,34 @@ def test_two_processes_give_one_processs_result(tmp_path, extra):
     sb = json.loads((single / "summary.json").read_text())["fixed-time"]
     assert sa["counts"] == sb["counts"] and len(sa["devices"]) == 2 * len(sb["devices"])
     assert not list((tmp_path / "tmp").iterdir())  # the other process's scratch is gone
+
+
+# process 1 reaches its writing step only once process 0 has written the whole folder
+LATE_PROCESS_1 = """
+import os, sys, time
+import fxt_jax.io.files as files
+check, calls = files.check_output_dir, []
+def late(out_dir, *args, **kwargs):
+    calls.append(out_dir)
+    if len(calls) == 2:  # the first is the up-front check, the second the one when writing
+        deadline = time.time() + 120
+        while not os.path.exists(os.path.join(out_dir, "summary.json")):
+            assert time.time() < deadline, "process 0 never wrote"
+            time.sleep(0.1)
+    return check(out_dir, *args, **kwargs)
+if sys.argv[sys.argv.index("--process-id") + 1] == "1":
+    files.check_output_dir = late
+from fxt_jax.cli import console; console()
+"""
+
+
+def test_a_process_that_writes_late_does_not_refuse_process_0s_folder(tmp_path):
+    """Regression: every process checked the output folder again when writing, so a process
+    1 that got there after process 0 had written found it not empty and exited 2."""
+    out = tmp_path / "multi"
+    outs = _two_processes([*BASE, "--n", "5"], out, _env(tmp_path), launch=LATE_PROCESS_1)
+    assert "wrote" in outs[0][0] and outs[1][0] == ""
+    assert json.loads((out / "summary.json").read_text())["fixed-time"]["count"] == 5
 
 
 def test_a_refused_output_folder_stops_both_processes(tmp_path):

@@ -96,7 +96,7 @@ def staged_output(out_dir, force: bool = False):
     On any exception (or Ctrl-C) the temporary folder is removed and ``out_dir`` is untouched.
     """
     out_dir = os.path.abspath(os.fspath(out_dir))
-    check_output_dir(out_dir, force)
+    check_output_dir(out_dir, force or not is_writer())  # process 0 may have written it already
     if not is_writer():  # fill a scratch folder that is thrown away
         scratch = tempfile.mkdtemp(prefix=".fxt-scratch-")
         try:
