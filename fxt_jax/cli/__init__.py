@@ -88,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     multi.add_argument("--num-processes", type=int, metavar="P", help="number of processes")
     multi.add_argument("--process-id", type=int, metavar="I", help="this process, 0..P-1")
+    multi.add_argument(
+        "--join-timeout",
+        type=float,
+        metavar="S",
+        help="give up, with one line and exit status 2, when not every process has joined "
+        f"within S seconds (default {distributed.DEFAULT_JOIN_TIMEOUT:g})",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for command in (*CORE_COMMANDS, *plugin_commands()):
@@ -107,6 +114,11 @@ def main(argv=None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        distributed.check(args)  # before any JAX initialisation
+    except CLIError as exc:
+        print(f"fxt {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     warnings.formatwarning = _one_line_warning
     if hasattr(sys.stdout, "reconfigure"):
         sys.stdout.reconfigure(
