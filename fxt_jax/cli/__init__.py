@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import warnings
 from importlib.metadata import entry_points
@@ -153,11 +154,26 @@ def console() -> None:
 
     After Ctrl-C (status 130) the process ends with ``os._exit`` once output is flushed:
     staged outputs are already cleaned up by then, and skipping interpreter teardown avoids
-    tearing down XLA's threads mid-computation (which can crash at exit).
+    tearing down XLA's threads mid-computation (which can crash at exit). A Ctrl-C after the
+    command has finished (during teardown) ends it at once with the command's status.
     """
-    status = main()
+    try:
+        status = main()
+    except KeyboardInterrupt:  # before the command started (parsing, importing JAX)
+        print("fxt: interrupted", file=sys.stderr)
+        status = EXIT_INTERRUPTED
     if status == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(status)
+    # the command is over and its outputs are whole: a Ctrl-C during interpreter teardown
+    # (atexit handlers, XLA's threads) ends the process with the command's own status, not
+    # with a KeyboardInterrupt traceback from an atexit callback and status 1
+    signal.signal(signal.SIGINT, lambda signum, frame: _leave_now(status))
     sys.exit(status)
+
+
+def _leave_now(status: int) -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
