@@ -1,6 +1,7 @@
 """The house in layers: configs own their defaults and validation, one rollout engine, no
 import back up, no module too long."""
 
+import argparse
 import ast
 import pathlib
 
@@ -14,6 +15,7 @@ from fxt_jax.params import presets
 from fxt_jax.sim.engine import Plan, Rollout, rollout
 from fxt_jax.sim.metrics import STATUS_NAMES, Status
 from fxt_jax.sim.options import SimOptions
+from tuning.command import _weights
 from tuning.objective import Objective
 from tuning.tuner import TuneConfig
 
@@ -130,12 +132,15 @@ def test_cli_defaults_are_the_configs_defaults():
         o.sim.eps,
         o.sim.integrator,
     )
-    assert (tune["temperature"], tune["cvar_alpha"], tune["effort_weight"], tune["aggregate"]) == (
+    assert (tune["temperature"], tune["cvar_alpha"], tune["aggregate"]) == (
         o.temperature,
         o.cvar_alpha,
-        o.effort_weight,
         o.aggregate,
     )
+    # --effort-weight defaults to "not given" (so that --sweep can refuse it) and then
+    # means the config's default
+    assert tune["effort_weight"] is None
+    assert _weights(argparse.Namespace(sweep=None, effort_weight=None)) == [o.effort_weight]
     assert (
         tune["n"],
         tune["steps"],

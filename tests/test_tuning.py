@@ -467,5 +467,10 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
         and "--help" in captured.err
     )
     assert not out.exists() and (tmp_path / "c.rejected.json").exists()
-    assert main(argv + ["--force"]) == 0  # --force writes it anyway, with a warning
-    assert "warning: the tuned set settles none" in capsys.readouterr().out and out.exists()
+    # --force only replaces files: the rejected set still is not the result
+    assert main(argv + ["--force"]) == 1 and not out.exists()
+    capsys.readouterr()
+    # --accept-rejected writes it as the result, with a warning
+    with pytest.warns(UserWarning, match="settles none.*--accept-rejected"):
+        assert main(argv + ["--accept-rejected"]) == 0
+    assert out.exists()

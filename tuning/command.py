@@ -7,7 +7,9 @@ offers the command without importing this package. Defaults and choices come fro
 
 from __future__ import annotations
 
+import math
 import os
+import warnings
 
 from fxt_jax.cli.common import (
     CLIError,
@@ -73,8 +75,7 @@ def register(sub) -> None:
     p.add_argument(
         "--effort-weight",
         type=float,
-        default=o.effort_weight,
-        help=f"weight of the effort integral (default {o.effort_weight:g})",
+        help=f"weight of the effort integral (default {o.effort_weight:g}; --sweep runs several)",
     )
     p.add_argument(
         "--peak-weight",
@@ -164,7 +165,17 @@ def register(sub) -> None:
         default="tuned.json",
         help="output parameter set (default tuned.json)",
     )
-    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace existing output files (a rejected set still goes to FILE-stem.rejected.json)",
+    )
+    p.add_argument(
+        "--accept-rejected",
+        action="store_true",
+        help="write a set that fails the held-out check (settles none, or fewer than the start) "
+        "to --out as the result, with a warning, instead of FILE-stem.rejected.json and exit 1",
+    )
     p.add_argument(
         "--resume",
         action="store_true",
@@ -218,11 +229,19 @@ def config_of(
 
 def _weights(args) -> list:
     if not args.sweep:
-        return [args.effort_weight]
+        return [D.objective.effort_weight if args.effort_weight is None else args.effort_weight]
+    if args.effort_weight is not None:
+        raise CLIError(
+            f"--effort-weight {args.effort_weight:g} with --sweep {args.sweep}: give one "
+            "(--sweep sets the effort weight of each run)"
+        )
     try:
         weights = [float(w) for w in args.sweep.split(",")]
     except ValueError:
         raise CLIError(f"--sweep {args.sweep}: expected comma-separated effort weights") from None
+    for w in weights:
+        if not (math.isfinite(w) and w >= 0):
+            raise CLIError(f"--sweep {args.sweep}: weight {w:g} must be a finite number >= 0")
     if len(set(weights)) != len(weights):
         raise CLIError(f"--sweep {args.sweep}: a weight is repeated")
     return weights
@@ -294,13 +313,15 @@ def run(args) -> None:
             else (result.before, result.after)
         )
         failure = failure_of(*judged)
-        if failure and not args.force:
+        if failure and not args.accept_rejected:
             path = f"{path[:-5]}.rejected.json"
             failures.append(
                 f"{failure}; the set is in {path}, not presented as a result (see fxt tune --help)"
             )
         elif failure:
-            print(f"warning: {failure}; written anyway because of --force")
+            warnings.warn(
+                f"{failure}; written to {path} anyway because of --accept-rejected", stacklevel=1
+            )
         written = write_tuned(result, path, source_label(args), source_changes(args))
         if os.path.exists(ckpt):
             os.unlink(ckpt)
