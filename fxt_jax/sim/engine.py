@@ -153,9 +153,10 @@ def engine(plan: Plan) -> Engine:
             # everywhere), so its discarded step has finite partials and adds 0, not NaN, to
             # any gradient
             z_next, signals = step(f, t, jnp.where(acc.alive, z, 0.0), clk.dt)
-            # a control that is not finite at t_k (e.g. 2^(3 beta - 2) overflowing) is a failure
-            # at t_k itself: nothing non-finite reaches the metrics
-            acc = metrics.record_failure(acc, ~jnp.isfinite(signals.u), t)
+            # a control that is not finite at t_k (e.g. 2^(3 beta - 2) overflowing), or a state
+            # already beyond the blow-up bound (an x0 of 1e300), is a failure at t_k itself:
+            # nothing non-finite reaches the metrics (after t0 the state was checked on commit)
+            acc = metrics.record_failure(acc, metrics.failed_at(z, signals.u, clk), t)
             saturated = jnp.abs(signals.u_command) > u_max if plan.limited else False
             acc, sacc = metrics.observe(
                 acc, sacc, k, t, y.x, runaway_magnitude(y), signals.u, saturated, clk, soft

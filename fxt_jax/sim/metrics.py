@@ -204,6 +204,13 @@ def observe(acc, sacc, k, t_k, x_k, magnitude, u_k, saturated, clk: Clock, soft=
     return acc, sacc
 
 
+def failed_at(z, u, clk: Clock):
+    """Whether sample t_k fails before any step is taken from it: the control ``u`` is not
+    finite, or the flat state ``z`` (last entry the effort) is already beyond the blow-up
+    bound (only possible at t0: later states are checked by :func:`commit_step`)."""
+    return ~jnp.isfinite(u) | is_exploded(z[:-1], clk.blowup)
+
+
 def commit_step(acc, z, z_next, t_next, clk: Clock):
     """Accept the step z -> ``z_next`` (flat state whose last entry is the effort integral)
     unless it fails: a non-finite entry or a state beyond the blow-up bound marks the

@@ -71,7 +71,7 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
         y, effort = unravel(jnp.where(acc.alive, z, 0.0))
         seen = measured(y, world, j)
         signals, u_applied, weight, saturated = command(plan, p, seen, world)
-        acc = metrics.record_failure(acc, ~jnp.isfinite(signals.u), t)
+        acc = metrics.record_failure(acc, metrics.failed_at(z, signals.u, clk), t)
         rates = controller_rates(seen, signals, u_applied, weight, p)
 
         def plant_f(tk, xe):
