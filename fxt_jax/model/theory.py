@@ -82,37 +82,51 @@ def c1_value(mu, b1, formula="derived"):
 
 
 def gamma1_constant(b, ell):
-    """Gamma_1 = (1 + b)/2 (2 ell / (1 - b))^(-(1 - b)/(1 + b)), eq. (27)."""
-    return (1 + b) / 2 * (2 * ell / (1 - b)) ** (-(1 - b) / (1 + b))
+    """Gamma_1 = (1 + b)/2 (2 ell / (1 - b))^(-(1 - b)/(1 + b)), eq. (27), computed in logs
+    (inf, never an OverflowError, where it exceeds the float range: ell = 1e-300)."""
+    b, ell = np.float64(b), np.float64(ell)
+    with np.errstate(all="ignore"):
+        return float((1 + b) / 2 * np.exp(-(1 - b) / (1 + b) * np.log(2 * ell / (1 - b))))
 
 
 def omegas(n, beta, psi, c1, rho1, rho2):
-    """(omega_1, omega_2, omega_2_bar) of Theorem 1 / (66)-(67) for arrays rho1, rho2."""
-    omega1 = np.minimum.reduce(
-        [
-            np.full_like(c1, psi / 2),
-            c1 * psi / (2 * n ** (1 - beta)),
-            np.min(rho1, axis=-1),
-            np.min(rho2, axis=-1),
-        ]
-    )
-    with np.errstate(invalid="ignore"):
-        omega2 = np.minimum.reduce(
+    """(omega_1, omega_2, omega_2_bar) of Theorem 1 / (66)-(67) for arrays rho1, rho2.
+
+    The powers are taken in logs, so huge or tiny gains (beta = 1e300, psi = 1e-300) give
+    0 or inf where the true value leaves the float range, never an OverflowError or NaN;
+    omega_2_bar = n^(1-beta) omega_2 is formed in logs too, so it stays finite where
+    omega_2 alone would overflow.
+    """
+    n, beta, psi = np.float64(n), np.float64(beta), np.float64(psi)
+    c1 = np.asarray(c1, np.float64)
+    ln_n, zero = np.log(n), np.zeros_like(c1)
+    with np.errstate(all="ignore"):
+        ln_c1_psi = np.log(c1) + np.log(psi / 2)  # log(c1 psi / 2), never 0 * inf
+        r1 = np.min(rho1, axis=-1) + zero
+        r2 = np.min(rho2, axis=-1) + zero
+        omega1 = np.minimum.reduce([zero + psi / 2, np.exp(ln_c1_psi + (beta - 1) * ln_n), r1, r2])
+        log_omega2 = np.minimum.reduce(
             [
-                np.full_like(c1, 2 ** (beta - 1)),
-                c1**beta * psi**beta / (2**beta * n ** (1 - beta)),
-                np.min(np.maximum(rho1, 0) ** beta, axis=-1) / n ** (beta - 1),
-                np.min(np.maximum(rho2, 0) ** beta, axis=-1) * n ** (beta - 1),
+                zero + (beta - 1) * np.log(2.0),
+                beta * ln_c1_psi + (beta - 1) * ln_n,
+                beta * np.log(np.maximum(r1, 0)) - (beta - 1) * ln_n,
+                beta * np.log(np.maximum(r2, 0)) + (beta - 1) * ln_n,
             ]
         )
-    return omega1, omega2, n ** (1 - beta) * omega2
+        log_omega2 = np.where(np.isnan(log_omega2), -np.inf, log_omega2)
+        return omega1, np.exp(log_omega2), np.exp((1 - beta) * ln_n + log_omega2)
 
 
 def settling_bound(omega1, omega2_bar, alpha, beta, eta0):
-    """T = 1 / (omega_1 eta_0 (1 - alpha)) + 1 / (omega_2_bar eta_0 (beta - 1)), Theorem 1."""
-    return 1.0 / (omega1 * eta0 * (1 - alpha)) + 1.0 / (omega2_bar * eta0 * (beta - 1))
+    """T = 1 / (omega_1 eta_0 (1 - alpha)) + 1 / (omega_2_bar eta_0 (beta - 1)), Theorem 1
+    (inf where a term leaves the float range)."""
+    with np.errstate(all="ignore"):
+        return 1.0 / (np.float64(omega1) * eta0 * (1 - alpha)) + 1.0 / (
+            np.float64(omega2_bar) * eta0 * (np.float64(beta) - 1)
+        )
 
 
+@np.errstate(all="ignore")  # huge or tiny gains give inf or 0, then a condition says why
 def theorem1(
     params, eta0: float = 0.5, c1_formula: str = "derived", b_max: float = 1e3, grid: int = 60
 ) -> BoundReport:
@@ -205,9 +219,14 @@ def theorem1(
     with np.errstate(divide="ignore", invalid="ignore"):
         T = np.where((om1 > 0) & (om2b > 0), settling_bound(om1, om2b, alpha, beta, eta0), np.inf)
     i = np.unravel_index(np.argmin(T), T.shape)
-    if not np.isfinite(T[i]):
+    if not np.isfinite(T[i]):  # every rho > 0, so T is finite, but not as a float
         conds.append(
-            Condition("omega_1 > 0 and omega_2_bar > 0", False, "no admissible constants found")
+            Condition(
+                "T within the float range",
+                False,
+                f"T exceeds {np.finfo(np.float64).max:.3g} s for these gains (beta = {beta:.6g}, "
+                f"psi = {psi:.6g}): no usable bound",
+            )
         )
         return report
     report.T = float(T[i])
