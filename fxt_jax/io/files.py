@@ -1,4 +1,5 @@
-"""Writing results: atomically, as strict JSON, into folders that appear whole or not at all.
+"""Writing results: atomically, as strict JSON, into folders that appear whole or not at all;
+and reading JSON as strictly (:func:`read_json_text`: no duplicate keys, no NaN literals).
 
 * :func:`write_atomic`: a file through a temporary file and a rename (never half-written).
 * :func:`staged_output`: a folder filled in a hidden temporary sibling and moved into place
@@ -20,6 +21,34 @@ import tempfile
 import warnings
 
 import numpy as np
+
+
+class DuplicateKeyError(ValueError):
+    """A JSON object that names a key twice (which value was meant?)."""
+
+    def __init__(self, key: str):
+        self.key = key
+        super().__init__(f"key {json.dumps(key)} appears twice in one object (which was meant?)")
+
+
+def _unique_keys(pairs) -> dict:
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise DuplicateKeyError(key)
+        out[key] = value
+    return out
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not JSON (use a finite number)")
+
+
+def read_json_text(text: str):
+    """JSON as every file the tool reads is parsed: a key given twice in one object
+    (:class:`DuplicateKeyError`) and NaN / Infinity literals (ValueError) are refused, where
+    ``json.loads`` would silently keep the last value or read a non-number."""
+    return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
 
 
 def finite_or_none(value):

@@ -4,15 +4,11 @@ from __future__ import annotations
 
 import json
 
-from fxt_jax.io.files import to_json, write_atomic
+from fxt_jax.io.files import DuplicateKeyError, read_json_text, to_json, write_atomic
 from fxt_jax.params.paramset import ParamError, ParamSet
 from fxt_jax.params.schema import from_dict, to_dict
 
 MAX_FILE_BYTES = 16 * 2**20  # a parameter set is a few kB; a larger file is not one
-
-
-def _reject_constant(name):
-    raise ValueError(f"{name} is not JSON (use a finite number)")
 
 
 def load_json(path) -> tuple[ParamSet, dict]:
@@ -29,7 +25,9 @@ def load_json(path) -> tuple[ParamSet, dict]:
     if len(data) > MAX_FILE_BYTES:
         raise ParamError(f"{path}: larger than {MAX_FILE_BYTES // 2**20} MiB, not a parameter set")
     try:
-        raw = json.loads(data.decode("utf-8"), parse_constant=_reject_constant)
+        raw = read_json_text(data.decode("utf-8"))
+    except DuplicateKeyError as exc:
+        raise ParamError(f"{path}: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ParamError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except json.JSONDecodeError as exc:

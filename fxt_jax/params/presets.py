@@ -18,10 +18,10 @@ every number the README reports about it can be re-derived on a fresh clone.
 from __future__ import annotations
 
 import copy
-import json
 import math
 from importlib import resources
 
+from fxt_jax.io.files import read_json_text
 from fxt_jax.params.paramset import ParamSet
 from fxt_jax.params.schema import from_dict
 
@@ -82,7 +82,7 @@ _TUNED_FILES = {
 
 def _load_tuned(file_name: str) -> dict:
     text = resources.files("fxt_jax.params").joinpath("data", file_name).read_text(encoding="utf-8")
-    return json.loads(text)
+    return read_json_text(text)  # our own files, read as strictly as a user's
 
 
 _TUNED = {name: _load_tuned(f) for name, f in _TUNED_FILES.items()}

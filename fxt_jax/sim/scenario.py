@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError, finite_number, require
+from fxt_jax.io.files import read_json_text
 from fxt_jax.plants.plant import SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
 from fxt_jax.plants.registry import get_plant
 
@@ -176,7 +177,7 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
         return spec_from_dict(copy.deepcopy(BUILT_IN[name_or_path]))
     try:
         with open(name_or_path, "rb") as fh:
-            raw = json.loads(fh.read(2**20).decode("utf-8"))
+            raw = read_json_text(fh.read(2**20).decode("utf-8"))
     except OSError as exc:
         raise InputError(
             "scenario",
@@ -184,9 +185,15 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
             f"neither a built-in ({', '.join(BUILT_IN)}) nor a readable file ({exc.strerror})",
         ) from None
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise InputError(
-            "scenario", name_or_path, f"not a scenario JSON file ({type(exc).__name__})"
-        ) from None
+        if isinstance(exc, json.JSONDecodeError):
+            why = f"{exc.msg} at line {exc.lineno} column {exc.colno}"
+        elif isinstance(exc, UnicodeDecodeError):
+            why = f"not UTF-8 text (byte {exc.start})"
+        elif isinstance(exc, RecursionError):
+            why = "nested too deeply"
+        else:  # a duplicate key, a NaN literal, an integer with too many digits
+            why = str(exc).splitlines()[0][:120]
+        raise InputError("scenario", name_or_path, f"not a scenario JSON file: {why}") from None
     return spec_from_dict(raw)
 
 
