@@ -361,7 +361,7 @@ def test_resume_with_patience_equals_an_uninterrupted_run(tmp_path):
         progress=lambda s: None,
     )
     # a checkpoint of another configuration is refused, not silently loaded
-    with pytest.raises(ValueError, match="another start or configuration"):
+    with pytest.raises(ValueError, match=r"another run \(config.lr 0.05 -> 0.01\)"):
         tune(BASE, cfg.replace(lr=0.01), checkpoint_path=ckpt, resume=True, progress=lambda s: None)
     resumed = tune(BASE, cfg, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
     assert [h["loss"] for h in resumed.history] == pytest.approx(

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError
-from fxt_jax.io.files import is_writer
+from fxt_jax.io.files import is_writer, read_json_text
 
 
 def fingerprint(base, cfg) -> dict:
@@ -29,6 +29,29 @@ def fingerprint(base, cfg) -> dict:
     skip = ("steps", "holdout_n", "holdout", "gradient")
     loop = {k: v for k, v in cfg.record().items() if k not in skip}
     return json.loads(json.dumps(finite_or_none({"start": to_dict(base), "config": loop})))
+
+
+def _flat(value, prefix=""):
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: value}
+
+
+def changes(old, new, limit: int = 3) -> str:
+    """What differs between a checkpoint's fingerprint and this run's, in words:
+    ``config.lr 0.05 -> 0.1, start.psi 0.0625 -> 0.1`` (``start.*`` is the starting set,
+    ``config.*`` the loop's settings)."""
+    a, b = _flat(old if isinstance(old, dict) else {}), _flat(new)
+    keys = [k for k in sorted(set(a) | set(b)) if a.get(k, "absent") != b.get(k, "absent")]
+    short = lambda v: "absent" if v == "absent" else json.dumps(v)[:40]  # noqa: E731
+    text = ", ".join(
+        f"{k} {short(a.get(k, 'absent'))} -> {short(b.get(k, 'absent'))}" for k in keys[:limit]
+    )
+    more = len(keys) - limit
+    return (text + (f" and {more} more" if more > 0 else "")) or "another format"
 
 
 def save(path, fingerprint, step, z, opt_state, history, best, stale):
@@ -62,26 +85,26 @@ def load(path, fingerprint, z, opt_state):
     otherwise."""
     try:
         with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
+            meta = read_json_text(str(data["meta"]))
             treedef = jax.tree_util.tree_structure((z, opt_state, z))
             template = jax.tree_util.tree_leaves((z, opt_state, z))
             leaves = [np.asarray(data[f"leaf_{i}"]) for i in range(treedef.num_leaves)]
     except Exception as exc:  # noqa: BLE001 -- truncated, corrupt or foreign: one clear refusal
         raise InputError(
-            "checkpoint",
+            "resume",
             path,
             f"cannot be read as a tuner checkpoint ({type(exc).__name__}); "
             "delete it to start afresh",
         ) from None
     if meta.get("fingerprint") != fingerprint:
         raise InputError(
-            "checkpoint",
+            "resume",
             path,
-            "was written for another start or configuration (tuned keys, seed, "
-            "lr, batch, objective...); delete it or rerun with the original options",
+            f"was written for another run ({changes(meta.get('fingerprint'), fingerprint)}); "
+            "rerun with the original options, or delete it to start afresh",
         )
     if any(a.shape != np.shape(b) for a, b in zip(leaves, template)):
-        raise InputError("checkpoint", path, "holds arrays of other shapes than this run's")
+        raise InputError("resume", path, "holds arrays of other shapes than this run's")
     z, opt_state, best_z = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(v) for v in leaves])
     best = {"loss": meta["best_loss"], "step": meta["best_step"], "z": best_z}
     return meta["step"], z, opt_state, meta["history"], best, meta["stale"]
