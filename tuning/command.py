@@ -267,25 +267,30 @@ def run(args) -> None:
     from tuning.outputs import side_paths, write_front, write_tuned
     from tuning.tuner import tune
 
-    params = load_params(args)
     weights = _weights(args)
-    spec = scenario_of(args, params)
-    configs = [config_of(args, w, spec, params.controller) for w in weights]
-    if configs[0].sampling.kind == "file":
-        sample_initial_states(
-            configs[0].sampling, params.n, 1, 0
-        )  # read and checked once, before any work
     outs = _out_paths(args, weights)
     resumable = [side_paths(p)["checkpoint"] for p in outs]
     protected = [q for p in outs for k, q in side_paths(p).items() if k != "checkpoint"]
     if args.sweep:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
     resuming = args.resume and any(os.path.exists(c) for c in resumable)
-    guard_output_files(
+    guard_output_files(  # the cheap checks come before a plant file is imported
         protected,
         force=args.force or resuming,
         hint=" (or --resume to continue an interrupted run)",
     )
+    params = load_params(args)
+    spec = scenario_of(args, params)
+    configs = [config_of(args, w, spec, params.controller) for w in weights]
+    if configs[0].sampling.kind == "file":
+        sample_initial_states(
+            configs[0].sampling, params.n, 1, 0
+        )  # read and checked once, before any work
+    if args.resume and not resuming:
+        warnings.warn(
+            f"--resume: no checkpoint {resumable[0]} to continue; starting from step 1",
+            stacklevel=1,
+        )
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     front, failures = [], []
     for w, cfg, path in zip(weights, configs, outs):

@@ -34,8 +34,8 @@ def run(args) -> None:
     from fxt_jax.io.files import to_json
     from fxt_jax.model.theory import format_report, theorem1
 
-    params = load_params(args)
     if not 0 < args.eta0 < 1:
         raise CLIError(f"--eta0 {args.eta0!r}: must be in (0, 1)")
+    params = load_params(args)
     report = theorem1(params, eta0=args.eta0, c1_formula=args.c1)
     print(to_json(report.as_dict()).rstrip() if args.json else format_report(report))

@@ -68,17 +68,17 @@ def run(args) -> None:
     from fxt_jax.io.files import save_all, staged_output, write_atomic, write_json
     from fxt_jax.report.figures import settling_vs_norm_figure
 
-    register_plant_files(args)
     repeated = sorted({name for name in args.sets if args.sets.count(name) > 1})
     if repeated:
         raise CLIError(f"SET {repeated[0]!r} is named twice: give each set once")
-    sets = {name: _load(name) for name in args.sets}
     options = sim_options(args, DEFAULTS)
     sampling = Sampling("box", args.box)
     whole_number("count", args.n, 1)
     whole_number("seed", args.seed, 0)
+    guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    register_plant_files(args)
+    sets = {name: _load(name) for name in args.sets}
     spec = scenario_of_first(args, sets)
-    guard_output_dir(args)
     out = compare(
         sets, sampling, count=args.n, seed=args.seed, options=options, scenario=spec, progress=print
     )

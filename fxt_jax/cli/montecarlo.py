@@ -143,14 +143,14 @@ def run(args) -> None:
     from fxt_jax.errors import whole_number
     from fxt_jax.report.writers import write_montecarlo
 
-    params = load_params(args)
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
     spreads = parse_spreads(args.perturb)
+    whole_number("chunk", args.chunk, 1)
+    guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    params = load_params(args)
     spec = with_perturbation(scenario_of(args, params), spreads, params)
     check_request(params, sampling, args.n, args.seed, args.bins, spec, options)
-    whole_number("chunk", args.chunk, 1)
-    guard_output_dir(args)
     out = montecarlo(
         params,
         sampling,

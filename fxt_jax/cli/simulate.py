@@ -48,15 +48,15 @@ def run(args) -> None:
     from fxt_jax.sim.resources import check_trajectory
     from fxt_jax.sim.scenario import fixed
 
-    params = load_params(args)
     options = sim_options(args)
-    spec = scenario_of(args, params)
     whole_number("seed", args.seed, 0)
+    guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    params = load_params(args)
+    spec = scenario_of(args, params)
     check_trajectory(options, params.n, announce=print)
     world = None
     if spec is not None:
         params, world = fixed(spec, params, args.seed, options.resolved_dtype)
-    guard_output_dir(args)
     traj = rollout(params, options, save=True, scenario=spec, world=world).trajectory
     m = summary_to_dict(traj.summary)
     record = {

@@ -84,9 +84,15 @@ def load_plant_file(path: str) -> list[Plant]:
             spec.loader.exec_module(module)
         except PlantError:
             raise
-        except Exception as exc:
+        except SystemExit as exc:  # sys.exit() at import: say so, never end the command
             raise PlantError(
-                f"--plant-file {path}: importing it failed: {type(exc).__name__}: {exc}"
+                f"--plant-file {path}: called sys.exit({exc.code!r}) while being imported "
+                "(a plant file defines plants; see docs/user-plant.py)"
+            ) from None
+        except Exception as exc:  # noqa: BLE001 -- a user's file can raise anything
+            first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
+            raise PlantError(
+                f"--plant-file {path}: importing it failed: {type(exc).__name__}: {first}"
             ) from None
         sys.modules[module_name] = module
     found = [v for v in vars(module).values() if isinstance(v, Plant)]
