@@ -7,6 +7,7 @@ so the same seed gives the same samples whatever the chunk size or device count.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -65,6 +66,22 @@ class Sampling:
         return requested
 
 
+def norms(x) -> np.ndarray:
+    """||x|| of each row (last axis) of ``x``, without overflow or underflow: rows of 1e200
+    have norms of about 1e200, not inf, and rows of 1e-300 not 0 (such rows are scaled by
+    their largest entry; other rows are ``np.linalg.norm``'s, to the last bit)."""
+    x = np.asarray(x, np.float64)
+    with np.errstate(all="ignore"):
+        plain = np.linalg.norm(x, axis=-1)
+        scale = np.max(np.abs(x), axis=-1) if x.shape[-1] else np.zeros(x.shape[:-1])
+        redo = np.isfinite(scale) & (~np.isfinite(plain) | ((plain < 1e-150) & (scale > 0)))
+        if np.any(redo):
+            safe = np.where(redo, scale, 1.0)[..., None]
+            scaled = safe[..., 0] * np.sqrt(np.sum(np.square(x / safe), axis=-1))
+            plain = np.where(redo, scaled, plain)
+    return plain
+
+
 def check_request(sampling: Sampling, n: int, count: int, seed: int) -> None:
     """Refuse a bad sample count or seed before anything is drawn (a file is read later)."""
     if sampling.kind in ("box", "ball"):
@@ -87,17 +104,29 @@ def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> 
     """
     check_request(sampling, n, count, seed)
     rng = np.random.default_rng(seed)
+    # 2 r1 and r1^n leave the float range for a huge or tiny region (--ball 1e200, 1e-300):
+    # such regions are drawn on the unit scale and multiplied by r1 (the same distribution;
+    # ordinary regions keep the formulas, and so their exact numbers)
+    huge = sampling.kind != "file" and abs(n * math.log(sampling.r1)) > 600
     if sampling.kind == "box":
+        if huge:
+            return sampling.r1 * rng.uniform(-1.0, 1.0, size=(count, n))
         return rng.uniform(-sampling.r1, sampling.r1, size=(count, n))
     if sampling.kind == "ball":
         direction = rng.standard_normal((count, n))
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
         # radius with density proportional to r^(n-1) between r0 and r1 (uniform in volume)
         u = rng.uniform(size=(count, 1))
+        if huge:
+            inner = (sampling.r0 / sampling.r1) ** n
+            return direction * (sampling.r1 * (inner + u * (1.0 - inner)) ** (1.0 / n))
         radius = (sampling.r0**n + u * (sampling.r1**n - sampling.r0**n)) ** (1.0 / n)
         return direction * radius
     if sampling.kind == "grid":
-        axis = np.linspace(-sampling.r1, sampling.r1, sampling.per_axis)
+        if huge:
+            axis = sampling.r1 * np.linspace(-1.0, 1.0, sampling.per_axis)
+        else:
+            axis = np.linspace(-sampling.r1, sampling.r1, sampling.per_axis)
         mesh = np.meshgrid(*([axis] * n), indexing="ij")
         return np.stack([m.reshape(-1) for m in mesh], axis=1)
     return load_x0_file(sampling.path, n)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fxt_jax.analysis.initial_states import norms as row_norms
 from fxt_jax.analysis.statistics import distribution, settled_statistics
 from fxt_jax.errors import whole_number
 from fxt_jax.sim.diagnostics import component_names
@@ -39,7 +40,7 @@ def statistics(results) -> dict:
 
 def norm_bins(x0s, results, n_bins: int = 8) -> list:
     """Settling time against ||x0||: equal-width bins from the smallest to the largest norm."""
-    norms = np.linalg.norm(np.asarray(x0s), axis=1)
+    norms = row_norms(x0s)
     edges = (
         np.linspace(norms.min(), norms.max(), n_bins + 1) if norms.size else np.zeros(n_bins + 1)
     )
@@ -82,7 +83,7 @@ def verdict(x0s, results, n_bins: int = 8, flat_tolerance: float = 1.25) -> dict
         if len(with_settled) >= 2
         else None
     )
-    norms = np.linalg.norm(np.asarray(x0s), axis=1)
+    norms = row_norms(x0s)
     failed = np.asarray(results.status) != Status.SETTLED
     radius = float(norms[failed].min()) if failed.any() else None
     # every sample with a smaller norm settled: the failure radius, or the largest norm tried;

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
+from fxt_jax.analysis.initial_states import norms as row_norms
 from fxt_jax.sim.metrics import Status
 
 
@@ -112,7 +113,7 @@ def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
     """
     fig = Figure(figsize=(7.5, 4.2))
     ax = fig.subplots()
-    norms = np.linalg.norm(np.asarray(x0s), axis=1)
+    norms = row_norms(x0s)
     for k, (label, res) in enumerate(runs.items()):
         status = np.asarray(res.status)
         ok = status == Status.SETTLED
