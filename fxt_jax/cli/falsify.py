@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 
 from fxt_jax.cli.common import (
-    CLIError,
     add_output,
     add_param_source,
     add_scenario_flags,
@@ -109,10 +108,10 @@ def run_falsify(args) -> None:
     from fxt_jax.sim.engine import rollout
     from fxt_jax.sim.scenario import fixed
 
-    params = load_params(args)
     cfg = _config(args, sampling_of(args, default_box=3.0))
+    guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    params = load_params(args)
     spec = scenario_of(args, params)
-    guard_output_dir(args)
     out = falsify(params, cfg, spec, progress=print)
     worst = out.worst
     p = params.replace(x0=worst["x0"])
@@ -148,14 +147,13 @@ def run_region(args) -> None:
     from fxt_jax.io.files import save_all, staged_output, write_json
     from fxt_jax.model.theory import theorem1
     from fxt_jax.report.figures import region_search_figure
-    from fxt_jax.search.region import region
+    from fxt_jax.search.region import check_bracket, region
 
-    params = load_params(args)
-    if not (args.r_max > 0 and args.tol > 0):
-        raise CLIError(f"--r-max {args.r_max} / --tol {args.tol}: both must be > 0")
+    check_bracket(args.r_max, args.tol)
     cfg = _config(args, Sampling("ball", args.r_max))
+    guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    params = load_params(args)
     spec = scenario_of(args, params)
-    guard_output_dir(args)
     out = region(params, cfg, r_max=args.r_max, tol=args.tol, scenario=spec, progress=print)
     bound = theorem1(params)
     record = out.to_dict() | {

@@ -37,6 +37,17 @@ from fxt_jax.sim.scenario import (
     nominal_world,
 )
 
+MAX_BUDGET = 10_000_000
+
+
+def min_budget(starts: int, random_fraction: float) -> int:
+    """The smallest budget whose random phase, ``int(budget * random_fraction)``, holds
+    ``starts`` points."""
+    budget = max(1, int(np.ceil(starts / random_fraction)) - 1)
+    while int(budget * random_fraction) < starts:
+        budget += 1
+    return budget
+
 
 @dataclasses.dataclass(frozen=True)
 class FalsifyConfig:
@@ -64,20 +75,23 @@ class FalsifyConfig:
 
     def __post_init__(self):
         choice("Falsify.region", self.region.kind, ("box", "ball"))
-        whole_number("Falsify.budget", self.budget, 1, 10_000_000)
         whole_number("Falsify.starts", self.starts, 1, 4096)
         whole_number("Falsify.seed", self.seed, 0)
         frac = finite_number("Falsify.random_fraction", self.random_fraction)
         require(0 < frac < 1, "Falsify.random_fraction", frac, "must be in (0, 1)")
         lr = finite_number("Falsify.lr", self.lr)
         require(lr > 0, "Falsify.lr", lr, "must be > 0")
+        # the random phase (a fraction of the budget) needs at least one point per start: the
+        # one range that applies is stated at once, not [1, 1e7] and then another rule
+        least = min_budget(self.starts, frac)
+        whole = isinstance(self.budget, int) and not isinstance(self.budget, bool)
+        require(whole, "Falsify.budget", self.budget, "expected a whole number")
         require(
-            self.random_budget >= self.starts,
+            least <= self.budget <= MAX_BUDGET,
             "Falsify.budget",
             self.budget,
-            f"too small for {self.starts} starts: the random phase needs at least one point per "
-            "start "
-            f"(budget >= {int(np.ceil(self.starts / frac))})",
+            f"must be in [{least}, {MAX_BUDGET}] for {self.starts} starts (the random phase, "
+            f"{frac:g} of the budget, needs one point per start)",
         )
 
     @property

@@ -15,10 +15,9 @@ is part of the statement.
 from __future__ import annotations
 
 import dataclasses
+import math
 
-import numpy as np
-
-from fxt_jax.analysis.initial_states import Sampling
+from fxt_jax.analysis.initial_states import Sampling, norms
 from fxt_jax.errors import finite_number, require
 from fxt_jax.search.falsify import FalsifyConfig, describe, falsify
 
@@ -53,6 +52,27 @@ class RegionCertificate:
         return dataclasses.asdict(self)
 
 
+MAX_BISECTIONS = 40  # a bracket of 1e12 tolerances: more would run for hours
+
+
+def check_bracket(r_max, tol) -> tuple[float, float]:
+    """(r_max, tol) if both are finite and > 0 and the bisection from r_max down to tol
+    takes at most ``MAX_BISECTIONS`` searches; InputError naming the field otherwise."""
+    r_max = finite_number("Region.r_max", r_max)
+    require(r_max > 0, "Region.r_max", r_max, "must be > 0")
+    tol = finite_number("Region.tol", tol)
+    require(tol > 0, "Region.tol", tol, "must be > 0")
+    steps = math.ceil(max(0.0, math.log2(r_max) - math.log2(tol)))
+    require(
+        steps <= MAX_BISECTIONS,
+        "Region.tol",
+        tol,
+        f"must be >= r_max / 2^{MAX_BISECTIONS} = {r_max / 2**MAX_BISECTIONS:.3g} (at most "
+        f"{MAX_BISECTIONS} bisection steps, each a search; this would take {steps})",
+    )
+    return r_max, tol
+
+
 def _failed(record, t1) -> bool:
     return record["score"] >= t1
 
@@ -78,11 +98,13 @@ def region(
     Returns:
       :class:`RegionCertificate`.
     """
-    r_max = finite_number("Region.r_max", r_max)
-    require(r_max > 0, "Region.r_max", r_max, "must be > 0")
-    tol = finite_number("Region.tol", tol)
-    require(tol > 0, "Region.tol", tol, "must be > 0")
+    r_max, tol = check_bracket(r_max, tol)
     say = progress or (lambda s: None)
+    most = 1 + math.ceil(max(0.0, math.log2(r_max) - math.log2(tol)))
+    say(
+        f"bisection of [0, {r_max:g}] to {tol:g}: at most {most} searches of {cfg.budget} "
+        "evaluations each"
+    )
     t1 = cfg.options.t1
     evaluations, searches = 0, []
 
@@ -103,13 +125,13 @@ def region(
     if counterexample is None:
         lo, inside = r_max, worst
     else:
-        hi = float(np.linalg.norm(counterexample["x0"]))
+        hi = float(norms(counterexample["x0"]))
         while hi - lo > tol:
             mid = 0.5 * (lo + hi)
             found = search(mid, lo)
             if _failed(found, t1):
                 counterexample = found
-                hi = min(mid, float(np.linalg.norm(found["x0"])))
+                hi = min(mid, float(norms(found["x0"])))
             else:
                 lo = mid
                 if inside is None or found["score"] > inside["score"]:
