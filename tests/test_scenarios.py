@@ -178,7 +178,7 @@ def test_bad_scenario_input_is_one_line_and_writes_nothing(tmp_path, capsys, arg
     "content,needle",
     [
         ({"m": {"uniform": [2, 1]}}, "lo <= hi"),
-        ({"zeta": 1}, "unknown knob"),
+        ({"zeta": 1}, "not a knob of plant"),
         ({"d2_omega": {"log_uniform": [0, 1]}}, "lo > 0"),
         ({"m": {"normal": [0, 1]}}, "expected a number"),
     ],

@@ -2,8 +2,8 @@
 
 The command modules map flags to library configs and nothing else. Defaults and choices
 come from the configs (``SimOptions``, ``Sampling``, ``TuneConfig``), so they cannot drift;
-a library :class:`~fxt_jax.errors.InputError` names a field, and :func:`flag_message`
-translates it to the flag the user typed.
+a library :class:`~fxt_jax.errors.InputError` names a field, and
+:func:`~fxt_jax.cli.flags.flag_message` translates it to the flag the user typed.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import argparse
 import copy
 import os
 
-from fxt_jax.errors import InputError
+from fxt_jax.cli.flags import KNOB_FLAGS, flag_for, flag_message  # noqa: F401 (re-exported)
 from fxt_jax.params import presets
 from fxt_jax.params.paramset import ParamError
 from fxt_jax.params.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
@@ -33,44 +33,6 @@ class CLIError(Exception):
 class CommandFailed(Exception):
     """The command ran but did not achieve what it is for (say, a tuner that made things
     worse): printed as one line, exit status 1, never presented as a result."""
-
-
-# --- field names -> flags ------------------------------------------------------------------------
-
-_FLAG_OF_FIELD = {
-    "scenario.u_max": "--u-max",
-    "scenario.control_period": "--control-period",
-    "scenario.noise": "--noise",
-    "count": "--n",
-    "n_bins": "--bins",
-    "Sampling.path": "--x0-file",
-    "Sampling.per_axis": "--grid",
-    "Sampling.r0": "--ball",
-    "TuneConfig.tune": "--tune",
-    "TuneConfig.n": "--n",
-}
-
-
-def flag_for(field: str, args=None) -> str:
-    """The flag that sets library field ``field`` (``SimOptions.dt`` -> ``--dt``)."""
-    if field in _FLAG_OF_FIELD:
-        return _FLAG_OF_FIELD[field]
-    if field == "Sampling.r1":
-        return getattr(args, "sampling_flag", "--box")
-    head = field.split(".")[0]
-    if head == "perturb":
-        return "--perturb"
-    if head == "scenario":
-        return "--scenario"
-    name = field.split(".")[-1] if "." in field else field
-    return "--" + name.replace("_", "-")
-
-
-def flag_message(exc: InputError, args=None) -> str:
-    """One line for ``exc`` in the terms of the command line."""
-    if not exc.field:
-        return str(exc)
-    return f"{flag_for(exc.field, args)} {exc.value}: {exc.allowed}"
 
 
 # --- parameter source -----------------------------------------------------------------------------
@@ -360,13 +322,15 @@ def scenario_of(args, params):
 
     spec = load_spec(args.scenario) if args.scenario else None
     knobs = dict(spec.knobs) if spec else {}
-    if args.u_max is not None:
-        knobs["u_max"] = args.u_max
-    if args.no_anti_windup:
-        knobs["anti_windup"] = False
-    if args.control_period is not None:
-        knobs["control_period"] = args.control_period
+    given = {
+        "u_max": args.u_max,
+        "anti_windup": False if args.no_anti_windup else None,
+        "control_period": args.control_period,
+    }
+    args.knob_flags = {k for k, v in given.items() if v is not None}  # errors name the flag
+    knobs.update({k: v for k, v in given.items() if v is not None})
     if args.noise is not None:
+        args.knob_flags.add("noise")
         try:
             sigma = [float(v) for v in args.noise.split(",")]
         except ValueError:

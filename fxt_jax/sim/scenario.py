@@ -78,6 +78,16 @@ def _range(field, spec, kind):
     return lo, hi
 
 
+def _check_sign(plant, knob, field, spec, least, what) -> None:
+    """A knob's value (or a range's lower end) that its quantity cannot take: u_max <= 0, a
+    negative disturbance scale, a plant constant outside the plant's ``positive`` /
+    ``nonnegative`` rule (a scale range multiplies a nominal of that sign)."""
+    if knob == "u_max" or knob in plant.positive:
+        require(least > 0, field, spec, f"{what} > 0 ({knob} is positive)")
+    elif knob == "disturbance_scale" or knob in plant.nonnegative:
+        require(least >= 0, field, spec, f"{what} >= 0 ({knob} cannot be negative)")
+
+
 @dataclasses.dataclass(frozen=True)
 class ScenarioSpec:
     """A validated scenario: ``knobs`` maps a knob to a number or {distribution: [lo, hi]}.
@@ -92,8 +102,10 @@ class ScenarioSpec:
     knobs: dict = dataclasses.field(default_factory=dict)
 
     def check(self, plant, dt: float) -> None:
-        """Refuse knobs this plant does not have, bad ranges, or a period that is not a
-        whole multiple of ``dt`` (InputError naming the knob)."""
+        """Refuse, before any work, knobs this plant does not have, bad ranges, values a
+        constant cannot take (a mass <= 0: the plant's ``positive`` and ``nonnegative``
+        names), a period that is not > 0 or not a whole multiple of ``dt``, and
+        ``anti_windup`` without ``u_max`` (it would do nothing): InputError naming the knob."""
         allowed = set(plant.constants) | set(WORLD_KNOBS) | set(STRUCTURAL)
         for knob, spec in self.knobs.items():
             field = f"scenario.{knob}"
@@ -101,10 +113,16 @@ class ScenarioSpec:
                 knob in allowed,
                 field,
                 spec,
-                f"unknown knob; this plant has {', '.join(sorted(allowed))}",
+                f"not a knob of plant {plant.name!r}; its knobs: {', '.join(sorted(allowed))}",
             )
             if knob == "anti_windup":
                 require(isinstance(spec, bool), field, spec, "expected true or false")
+                require(
+                    "u_max" in self.knobs,
+                    field,
+                    spec,
+                    "has no effect without an actuator limit (u_max, --u-max U)",
+                )
                 continue
             if knob == "noise":
                 sig = spec if isinstance(spec, list) else [spec]
@@ -130,10 +148,11 @@ class ScenarioSpec:
                     "scale applies to plant constants",
                 )
                 lo, _ = _range(field, rng, kind)
-                require(knob != "u_max" or lo > 0, field, spec, "u_max must be > 0")
+                _check_sign(plant, knob, field, spec, lo, f"{kind} needs lo")
                 continue
             value = finite_number(field, spec)
             if knob == "control_period":
+                require(value > 0, field, value, "must be > 0")
                 m = round(value / dt)
                 require(
                     m >= 1 and abs(m * dt - value) <= 1e-9 * max(1.0, value),
@@ -141,8 +160,7 @@ class ScenarioSpec:
                     value,
                     f"must be a whole multiple of dt = {dt:g}",
                 )
-            if knob in ("u_max", "control_period"):
-                require(value > 0, field, value, "must be > 0")
+            _check_sign(plant, knob, field, spec, value, "must be")
 
     def substeps(self, dt: float) -> int:
         """Plant steps per control period: 0 for continuous control; noise alone implies Tc = dt."""

@@ -1,0 +1,75 @@
+"""Library field names -> the flags the user typed, and one-line error messages.
+
+A library :class:`~fxt_jax.errors.InputError` names a field (``SimOptions.dt``,
+``Sampling.r1``, ``scenario.m``); :func:`flag_message` says it in the terms of the command
+line: the flag (or, for a scenario file's knob, the file and the key), the value and the
+rule that applies.
+"""
+
+from __future__ import annotations
+
+import json
+
+from fxt_jax.errors import InputError
+
+_FLAG_OF_FIELD = {
+    "count": "--n",
+    "n_bins": "--bins",
+    "Sampling.path": "--x0-file",
+    "Sampling.per_axis": "--grid",
+    "Sampling.r0": "--ball",
+    "TuneConfig.tune": "--tune",
+    "TuneConfig.n": "--n",
+}
+
+
+# the scenario knobs a flag of its own sets (add_scenario_flags)
+KNOB_FLAGS = {
+    "u_max": "--u-max",
+    "anti_windup": "--no-anti-windup",
+    "control_period": "--control-period",
+    "noise": "--noise",
+}
+
+
+def flag_for(field: str, args=None) -> str:
+    """The flag that sets library field ``field`` (``SimOptions.dt`` -> ``--dt``); a
+    scenario knob's flag where the user set it with one (``--u-max``), else ``--scenario``."""
+    if field in _FLAG_OF_FIELD:
+        return _FLAG_OF_FIELD[field]
+    if field == "Sampling.r1":
+        return getattr(args, "sampling_flag", "--box")
+    head, _, knob = field.partition(".")
+    if head == "perturb":
+        return "--perturb"
+    if head == "scenario":
+        return KNOB_FLAGS[knob] if knob in getattr(args, "knob_flags", ()) else "--scenario"
+    name = field.split(".")[-1] if "." in field else field
+    return "--" + name.replace("_", "-")
+
+
+def flag_message(exc: InputError, args=None) -> str:
+    """One line for ``exc`` in the terms of the command line: the flag, the value and the
+    rule; for a knob of a scenario file (or a built-in scenario), the file and the key
+    (``--scenario s.json: key "m" = -1: must be > 0 (m is positive)``)."""
+    if not exc.field:
+        return str(exc)
+    if exc.field.isupper():  # a positional argument (fxt compare's SET)
+        return f"{exc.field} {exc.value}: {exc.allowed}"
+    flag = flag_for(exc.field, args)
+    if flag == "--no-anti-windup":  # a switch: it has no value to show
+        return f"{flag}: {exc.allowed}"
+    head, _, knob = exc.field.partition(".")
+    if head == "scenario" and knob and flag == "--scenario":
+        source = getattr(args, "scenario", None) or "(the scenario)"
+        return f"--scenario {source}: key {json.dumps(knob)} = {_short(exc.value)}: {exc.allowed}"
+    return f"{flag} {exc.value}: {exc.allowed}"
+
+
+def _short(value) -> str:
+    """``value`` as JSON-like text, cut at 60 characters."""
+    try:
+        text = json.dumps(value)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
