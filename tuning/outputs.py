@@ -59,10 +59,13 @@ def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None =
 
 
 def front_csv(front: list) -> str:
-    """CSV text of a sweep: one row per (effort weight, held-out metrics, file)."""
+    """CSV text of a sweep: one row per (effort weight, held-out metrics, file); a statistic
+    with no value (nothing settled) is an empty cell."""
+    cell = lambda v: "" if v is None else str(v)  # noqa: E731 (an empty cell: no value)
     rows = ["effort_weight,worst_settling_time,median_effort,settled,count,file"]
     rows += [
-        f"{w:g},{m['worst_settling_time']},{m['median_effort']},{m['settled']},{m['count']},{p}"
+        f"{w:g},{cell(m['worst_settling_time'])},{cell(m['median_effort'])},{m['settled']},"
+        f"{m['count']},{p}"
         for w, m, p in front
     ]
     return "\n".join(rows) + "\n"
