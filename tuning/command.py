@@ -303,6 +303,11 @@ def run(args) -> None:
             f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
             f"aggregate {cfg.objective.aggregate}"
         )
+        if not front:  # later weights reuse the compiled step
+            print(
+                "compiling the closed loop and its gradient (first step; about 30 s on 2 cores, "
+                "less with a warm compilation cache)..."
+            )
         try:
             result = tune(params, cfg, checkpoint_path=ckpt, resume=args.resume)
         except KeyboardInterrupt:
