@@ -77,9 +77,15 @@ SLOW = {
         "test_third_order_plant_matches_reference",
     ),
     "test_reliability.py": (
+        "test_a_peer_that_never_comes_is_one_line_after_the_join_timeout",
+        "test_ctrl_c_during_teardown_keeps_the_commands_status",
         "test_ctrl_c_exits_130_with_one_line_and_leaves_nothing",
+        "test_ctrl_c_while_joining_exits_130_with_one_line",
         "test_existing_output_is_refused_and_force_replaces_it_whole",
+        "test_montecarlo_of_a_huge_ball_reports_the_right_numbers",
         "test_parameter_files_keep_the_contract",
+        "test_sampled_data_state_beyond_the_bound_at_t0_diverges_at_t0",
+        "test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one",
         "test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard",
     ),
     "test_scenarios.py": (

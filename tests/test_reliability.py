@@ -1,6 +1,7 @@
 """The contract with a user who types something wrong: exit 0 or 2, one line, no traceback,
 no NaN or Infinity in any JSON written, nothing written on exit 2, nothing lost."""
 
+import argparse
 import json
 import os
 import signal
@@ -11,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from fxt_jax.cli import main
@@ -62,6 +63,9 @@ HOSTILE_FILES = {
     "binary": bytes(range(256)) * 4,
     "array": b"[1, 2, 3]",
     "schema_true": json.dumps({**presets.as_dict("paper-case1"), "schema": True}).encode(),
+    "duplicate_key": json.dumps(presets.as_dict("paper-case1"))
+    .replace('"psi": 0.0625', '"psi": 0.0625, "psi": 5.0')
+    .encode(),
 }
 
 
@@ -108,6 +112,27 @@ BAD_FLAGS = [
     (["tune", "--out", "t.png"], ".json"),
     (["tune", "--sweep", "1e-3,0.001"], "repeated"),
     (["bound", "--preset", "paper-case1", "--eta0", "nan"], "--eta0"),
+    # the second pass: the flag that was typed, the rule that applies
+    (["region", "--preset", "paper-case1", "--r-max", "inf"], "--r-max inf: must be finite"),
+    (["region", "--preset", "paper-case1", "--tol", "0"], "--tol 0.0: must be > 0"),
+    (["region", "--preset", "paper-case1", "--r-max", "1e300", "--tol", "1"], "bisection"),
+    (["tune", "--sweep", "1e-3,nan"], "--sweep 1e-3,nan: weight nan"),
+    (["tune", "--sweep", "1e-3,-1"], "--sweep 1e-3,-1: weight -1"),
+    (["tune", "--sweep", "1e-3,1e-2", "--effort-weight", "1"], "give one"),
+    (["simulate", "--preset", "paper-case1", "--control-period", "0"], "0.0: must be > 0"),
+    (["simulate", "--preset", "paper-case1", "--no-anti-windup"], "--no-anti-windup: has no"),
+    (["simulate", "--preset", "paper-case1", "--u-max", "-1"], "--u-max -1.0: must be > 0"),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--scenario", "robust-arm", "--u-max", "0"],
+        "--u-max",
+    ),
+    (["falsify", "--preset", "paper-case1", "--budget", "10", "--starts", "4"], "[16, 10000000]"),
+    (["falsify", "--preset", "paper-case1", "--budget", "0"], "[64, 10000000] for 16 starts"),
+    (["compare", "tuned-case1", "tuned-case1"], "SET 'tuned-case1' is named twice"),
+    (["compare", "tuned-case1", "duffing"], "SET duffing: is for plant 'duffing'"),
+    # no prefix matching: --set is not --settle, --bud is not --budget
+    (["compare", "--set", "psi=1", "tuned-case1"], "unrecognized arguments: --set"),
+    (["falsify", "--preset", "paper-case1", "--bud", "64", "--sta", "4"], "unrecognized"),
 ]
 
 
@@ -123,7 +148,7 @@ def test_bad_flags_are_refused_up_front_naming_the_flag(tmp_path, capsys, argv, 
 # --- 4. non-finite results -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("override", ["beta=1e6", "fuzzy.width=1e-200"])
+@pytest.mark.parametrize("override", ["beta=1e6", "fuzzy.width=1e-200", "x0=1e300,0"])
 def test_non_finite_control_is_divergence_at_t0_with_finite_metrics(tmp_path, capsys, override):
     out = tmp_path / "o"
     rc, stdout, _ = call(
@@ -329,3 +354,505 @@ def test_parameter_files_keep_the_contract(tmp_path_factory, capsys, changes, dr
         assert not out.exists() and err.count("\n") == 1
     else:
         strict_json(out / "metrics.json")
+
+
+# --- the second pass: one test per class ------------------------------------------------------
+# (data loss, hangs, numbers that mean something else, errors that name the wrong thing,
+# silent no-ops and guesses, tracebacks, where files go; docs/cli.md's contract)
+
+LAUNCH = "from fxt_jax.cli import console; console()"
+
+TUNE_FAILS = [  # a start that settles nothing: the tuned set is rejected (tests/test_tuning.py)
+    "tune",
+    "--preset",
+    "chain3",
+    "--set",
+    "kappa=1,1,1",
+    "--set",
+    "ell=0.5",
+    "--box",
+    "0.5",
+    "--n",
+    "2",
+    "--steps",
+    "1",
+    "--t1",
+    "0.5",
+    "--holdout-n",
+    "3",
+]
+
+
+def test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one(tmp_path, capsys):
+    """Data loss: --force means replace files; accepting a rejected set is its own flag."""
+    out = tmp_path / "good.json"
+    out.write_text('{"a good set": true}\n')
+    rc, _, err = call([*TUNE_FAILS, "--out", str(out), "--force"], capsys)
+    assert rc == 1 and "settles none" in err and err.count("\n") == 1, err
+    assert out.read_text() == '{"a good set": true}\n'  # untouched
+    assert (tmp_path / "good.rejected.json").exists()
+    with pytest.warns(UserWarning, match="settles none.*--accept-rejected"):
+        rc, _, err = call([*TUNE_FAILS, "--out", str(out), "--force", "--accept-rejected"], capsys)
+    assert rc == 0 and "a good set" not in out.read_text()
+    strict_json(out)
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["--coordinator", "garbage"], "expected HOST:PORT"),
+        (["--coordinator", "127.0.0.1:99999"], "port in 1..65535"),
+        (["--coordinator", "127.0.0.1:0"], "port in 1..65535"),
+        (["--coordinator", "127.0.0.1:"], "expected HOST:PORT"),
+        (["--coordinator", ":123"], "expected HOST:PORT"),
+        (["--coordinator", "127.0.0.1:1", "--join-timeout", "0"], "--join-timeout 0.0"),
+        (["--coordinator", "127.0.0.1:1", "--join-timeout", "nan"], "--join-timeout nan"),
+        (["--join-timeout", "5"], "only with --coordinator"),
+        (["--coordinator", "127.0.0.1:1", "--num-processes", "2"], "go together"),
+    ],
+)
+def test_joining_flags_are_checked_before_anything_is_joined(capsys, argv, needle):
+    """Hangs: a bad address is one line at once, never a join that blocks."""
+    if "--num-processes" not in argv and "--coordinator" in argv:
+        argv = [*argv, "--num-processes", "2", "--process-id", "1"]
+    start = time.perf_counter()
+    rc, _, err = call([*argv, "bound", "--preset", "paper-case1"], capsys)
+    assert rc == 2 and needle in err and err.count("\n") == 1, err
+    assert time.perf_counter() - start < 5
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("process_id", ["0", "1"])
+def test_a_peer_that_never_comes_is_one_line_after_the_join_timeout(tmp_path, process_id):
+    """Hangs: process 1 with no coordinator, or process 0 with no peer, gives up after
+    --join-timeout with one line and exit 2 (no XLA abort, no 5-minute block)."""
+    argv = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
+    argv += ["--process-id", process_id, "--join-timeout", "2"]
+    argv += ["falsify", "--preset", "paper-case1", "--out", str(tmp_path / "o")]
+    start = time.perf_counter()
+    r = subprocess.run(
+        [sys.executable, "-c", LAUNCH, *argv], capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 2, r.stderr
+    assert "--join-timeout 2" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert time.perf_counter() - start < 60 and not (tmp_path / "o").exists()
+
+
+def test_ctrl_c_while_joining_exits_130_with_one_line(tmp_path):
+    argv = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
+    argv += ["--process-id", "1", "bound", "--preset", "paper-case1"]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", LAUNCH, *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(15)  # JAX imported, waiting for the coordinator (default deadline 60 s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "interrupted" in err and err.count("\n") == 1, err
+
+
+def test_ctrl_c_during_teardown_keeps_the_commands_status(tmp_path):
+    """Tracebacks: a Ctrl-C that lands in an atexit handler after the command finished."""
+    script = (
+        "import atexit, os, signal, time\n"
+        "import fxt_jax.cli as cli\n"
+        "cli.main = lambda argv=None: 0\n"
+        "def late():\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    time.sleep(2)\n"
+        "atexit.register(late)\n"
+        "cli.console()\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_sampled_data_state_beyond_the_bound_at_t0_diverges_at_t0(tmp_path, capsys):
+    """Numbers: the sampled-data loop checks its initial state too."""
+    out = tmp_path / "o"
+    argv = ["simulate", "--preset", "paper-case1", "--set", "x0=1e300,0", "--t1", "0.1"]
+    rc, _, err = call([*argv, "--control-period", "0.002", "--out", str(out)], capsys)
+    assert rc == 0, err
+    m = strict_json(out / "metrics.json")["metrics"]
+    assert m["status"] == "diverged" and m["diverged_at"] == 0.0
+
+
+def test_search_cases_carry_the_divergence_time_not_the_horizon():
+    """Numbers: a diverged case says when (fxt simulate's time), not the horizon."""
+    from fxt_jax.search.falsify import _record, describe
+    from fxt_jax.sim.metrics import Status
+
+    class Summary:
+        status = np.array([int(Status.DIVERGED), int(Status.SETTLED), int(Status.NOT_SETTLED)])
+        settling_time = np.array([1.0, 0.75, 1.0])
+        t_fail = np.array([0.01, np.inf, np.inf])
+
+    cases = [_record([3.0, 3.0], [], [], Summary, j, 0.0) for j in range(3)]
+    assert cases[0]["diverged_at"] == 0.01 and describe(cases[0]) == "diverged at 0.010 s"
+    assert cases[1]["diverged_at"] is None and describe(cases[1]) == "settled at 0.750 s"
+    assert describe(cases[2]) == "not settled within 1.000 s"
+
+
+def test_statistics_over_nothing_settled_are_null_and_csv_cells_empty():
+    """Numbers: all_settled_radius is None when nothing settled inside the first failure; a
+    sweep's front leaves missing statistics empty."""
+    from fxt_jax.analysis.verdict import verdict
+    from fxt_jax.sim.metrics import Status
+    from tuning.outputs import front_csv
+
+    class Summary:
+        def __init__(self, status):
+            self.status = np.asarray(status)
+            self.settling_time = np.zeros(len(status))
+
+    x0s = np.array([[0.1, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    d, s = int(Status.DIVERGED), int(Status.SETTLED)
+    assert verdict(x0s, Summary([d, d, d]))["all_settled_radius"] is None
+    assert verdict(x0s, Summary([d, s, s]))["all_settled_radius"] is None
+    assert verdict(x0s, Summary([s, s, d]))["all_settled_radius"] == pytest.approx(2.0)
+    assert verdict(x0s, Summary([s, s, s]))["all_settled_radius"] == pytest.approx(2.0)
+    row = {"worst_settling_time": None, "median_effort": None, "settled": 0, "count": 8}
+    line = front_csv([(1e-3, row, "t.json")]).splitlines()[1]
+    assert line == "0.001,,,0,8,t.json" and "None" not in line
+
+
+def test_sampling_and_norms_do_not_overflow():
+    from fxt_jax.analysis.initial_states import Sampling, norms, sample_initial_states
+
+    for kind in ("box", "ball", "grid"):
+        for r in (1.7e308, 1e200, 1e-300):
+            x = sample_initial_states(Sampling(kind, r, per_axis=3), 2, 50, 0)
+            assert np.all(np.isfinite(x)) and 0 < np.abs(x).max() <= r, (kind, r)
+            assert np.all(norms(x) / r <= np.sqrt(2) * (1 + 1e-12)), (kind, r)
+    assert norms([[1e200, 1e200]])[0] == pytest.approx(np.sqrt(2) * 1e200)
+    assert norms([[1e-300, 1e-300]])[0] == pytest.approx(np.sqrt(2) * 1e-300)
+    x = np.random.default_rng(0).normal(size=(20, 3))
+    assert np.array_equal(norms(x), np.linalg.norm(x, axis=1))  # ordinary rows: to the bit
+    # ordinary regions keep their exact numbers
+    rng = np.random.default_rng(7)
+    expected = rng.uniform(-3.0, 3.0, size=(5, 2))
+    assert np.array_equal(sample_initial_states(Sampling("box", 3.0), 2, 5, 7), expected)
+
+
+@pytest.mark.parametrize(
+    "sets",
+    [
+        ["psi=1e-300", "ell=1e-300"],
+        ["beta=1e300", "gamma=20,20"],
+        ["beta=1e300"],
+        ["psi=1e300", "gamma=20,20"],
+        ["mu=1e-300", "gamma=20,20"],
+        ["ell=1e300", "gamma=20,20"],
+    ],
+)
+def test_bound_of_extreme_gains_is_a_report_not_an_overflow(capsys, sets):
+    argv = ["bound", "--preset", "paper-case1", *[a for k in sets for a in ("--set", k)]]
+    rc, out, err = call(argv, capsys)
+    assert rc == 0 and ("T <=" in out or "No settling-time bound" in out), err
+    rc, out, err = call([*argv, "--json"], capsys)
+    assert rc == 0, err
+    report = json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert report["T"] is None or np.isfinite(report["T"])
+
+
+def test_montecarlo_of_a_huge_ball_reports_the_right_numbers(tmp_path, capsys):
+    out = tmp_path / "mc"
+    argv = ["montecarlo", "--preset", "paper-case1", "--ball", "1e200", "--n", "3"]
+    rc, stdout, err = call([*argv, "--t1", "0.1", "--out", str(out)], capsys)
+    assert rc == 0, err
+    s = strict_json(out / "summary.json")["fixed-time"]
+    assert s["counts"]["diverged"] == 3 and s["first_divergence_time"]["max"] == 0.0
+    assert 0 < s["verdict"]["failure_radius"] <= 1e200  # not inf
+    assert "= inf" not in stdout
+
+
+SCENARIO_FILES = [  # (file text, what the one line must say)
+    ('{"foo": 1}', 'key "foo" = 1: not a knob of plant'),
+    ('{"omega": 1.0}', "not a knob of plant 'one-link-arm'"),  # another plant's constant
+    ('{"m": {"uniform": [2, 1]}}', 'key "m" = [2, 1]: uniform range needs lo <= hi'),
+    ('{"d2_omega": {"log_uniform": [0, 1]}}', 'key "d2_omega" = [0, 1]: log_uniform needs lo > 0'),
+    ('{"m": NaN}', "NaN is not JSON"),
+    ('{"m": {"uniform": [1, NaN]}}', "NaN is not JSON"),
+    ('{"anti_windup": "yes", "u_max": 5}', 'key "anti_windup" = "yes": expected true or false'),
+    ('{"anti_windup": false}', 'key "anti_windup" = false: has no effect without'),
+    ('{"m": -1}', 'key "m" = -1: must be > 0 (m is positive)'),
+    ('{"m": {"scale": [-1, 2]}}', "scale needs lo > 0"),
+    ('{"M": {"uniform": [-1, 2]}}', "uniform needs lo >= 0 (M cannot be negative)"),
+    ('{"u_max": {"uniform": [0, 2]}}', "uniform needs lo > 0"),
+    ('{"disturbance_scale": -2}', "must be >= 0"),
+    ('{"control_period": 0}', 'key "control_period" = 0.0: must be > 0'),
+    ('{"control_period": 0.0015}', "whole multiple of dt"),
+    ('{"m": 1.1, "m": 1.2}', 'key "m" appears twice'),
+    ('{"noise": [0.1, 0.1, 0.1]}', "one sigma or one per state"),
+    ("[1, 2]", "expected a JSON object"),
+    ('{"m": 1', "not a scenario JSON file"),
+]
+
+
+@pytest.mark.parametrize("text,needle", SCENARIO_FILES, ids=[t for t, _ in SCENARIO_FILES])
+def test_scenario_file_errors_name_the_file_the_key_and_the_rule(tmp_path, capsys, text, needle):
+    f = tmp_path / "s.json"
+    f.write_text(text)
+    out = tmp_path / "o"
+    start = time.perf_counter()
+    for command in (["simulate"], ["falsify", "--budget", "64"]):
+        rc, _, err = call(
+            [*command, "--preset", "paper-case1", "--scenario", str(f), "--out", str(out)], capsys
+        )
+        assert rc == 2 and needle in err and err.count("\n") == 1 and not out.exists(), err
+        assert "--scenario" in err
+    assert time.perf_counter() - start < 10  # before any work (a negative mass ran 14 s)
+
+
+def test_a_knob_from_its_own_flag_names_the_flag_one_from_the_file_names_the_file(tmp_path, capsys):
+    f = tmp_path / "s.json"
+    f.write_text('{"u_max": -3}')
+    base = ["simulate", "--preset", "paper-case1", "--out", str(tmp_path / "o")]
+    rc, _, err = call([*base, "--scenario", str(f)], capsys)
+    assert rc == 2 and f'--scenario {f}: key "u_max" = -3' in err, err
+    rc, _, err = call([*base, "--scenario", str(f), "--u-max", "-1"], capsys)  # the flag wins
+    assert rc == 2 and err.count("--u-max -1.0: must be > 0") == 1, err
+    rc, _, err = call([*base, "--control-period", "0.0015"], capsys)
+    assert rc == 2 and "--control-period 0.0015: must be a whole multiple" in err, err
+
+
+def test_a_refused_resume_names_resume_and_what_changed(tmp_path):
+    import jax.numpy as jnp
+
+    from fxt_jax.cli.flags import flag_message
+    from fxt_jax.errors import InputError
+    from tuning import checkpoint
+
+    path = str(tmp_path / "t.json.ckpt.npz")
+    z, opt = {"psi": jnp.zeros(())}, {"m": jnp.zeros(())}
+    old = {"start": {"psi": 0.0625}, "config": {"lr": 0.05, "seed": 0}}
+    best = {"loss": 1.0, "step": 0, "z": z}
+    checkpoint.save(path, old, 1, z, opt, [], best, 0)
+    assert checkpoint.load(path, old, z, opt)[0] == 1
+    new = {"start": {"psi": 0.0625}, "config": {"lr": 0.1, "seed": 0}}
+    with pytest.raises(InputError) as exc:
+        checkpoint.load(path, new, z, opt)
+    line = flag_message(exc.value)
+    assert line.startswith(f"--resume {path}: ") and "config.lr 0.05 -> 0.1" in line, line
+    assert "seed" not in line
+
+
+def test_every_parser_refuses_abbreviations():
+    from fxt_jax.cli import build_parser
+
+    parser = build_parser()
+    subparsers = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    commands = subparsers[0].choices
+    assert {"simulate", "compare", "falsify", "region", "tune"} <= set(commands)
+    assert not parser.allow_abbrev and not any(p.allow_abbrev for p in commands.values())
+
+
+def test_duplicate_keys_are_refused_in_every_json_the_tool_reads(tmp_path, capsys):
+    from fxt_jax.io.files import DuplicateKeyError, read_json_text
+
+    with pytest.raises(DuplicateKeyError, match='"width"'):
+        read_json_text('{"fuzzy": {"width": 1, "width": 2}}')
+    with pytest.raises(ValueError, match="Infinity"):
+        read_json_text('{"psi": Infinity}')
+    f = tmp_path / "params.json"
+    d = presets.as_dict("paper-case1")
+    f.write_text(json.dumps(d).replace('"width": ', '"width": 9, "width": '))
+    rc, _, err = call(["bound", "--params", str(f)], capsys)
+    assert rc == 2 and 'key "width" appears twice' in err and err.count("\n") == 1, err
+
+
+def test_resume_without_a_checkpoint_says_so_and_the_first_step_is_announced(
+    tmp_path, capsys, monkeypatch
+):
+    import tuning.tuner
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuning.tuner, "tune", interrupted)
+    with pytest.warns(UserWarning, match="--resume: no checkpoint .* starting from step 1"):
+        rc, out, err = call(["tune", "--resume", "--out", str(tmp_path / "t.json")], capsys)
+    assert rc == 130 and "compiling the closed loop and its gradient (first step" in out
+    assert err.strip().endswith("interrupted") and err.count("\n") == 1, err
+
+
+def test_plant_files_are_guarded_and_imported_after_the_cheap_checks(tmp_path, capsys):
+    marker = tmp_path / "imported"
+    exits = tmp_path / "exits.py"
+    exits.write_text(f"open({str(marker)!r}, 'w').close()\nimport sys\nsys.exit(0)\n")
+    taken = tmp_path / "taken"
+    taken.mkdir()
+    (taken / "keep.txt").write_text("old")
+    for argv in (
+        ["simulate", "--preset", "paper-case1", "--out", str(taken)],
+        ["simulate", "--preset", "paper-case1", "--dt", "-1", "--out", str(tmp_path / "o")],
+        ["compare", "tuned-case1", "--n", "0", "--out", str(tmp_path / "o")],
+        ["falsify", "--preset", "paper-case1", "--budget", "1", "--out", str(tmp_path / "o")],
+        ["tune", "--out", "x.png"],
+    ):
+        rc, _, err = call([*argv, "--plant-file", str(exits)], capsys)
+        assert rc == 2 and err.count("\n") == 1 and not marker.exists(), (argv, err)
+    argv = ["simulate", "--preset", "paper-case1", "--out", str(tmp_path / "o")]
+    rc, out, err = call([*argv, "--plant-file", str(exits)], capsys)
+    assert rc == 2 and "called sys.exit(0) while being imported" in err, err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()
+    broken = tmp_path / "broken.py"
+    broken.write_text("raise RuntimeError('first line\\nsecond line')\n")
+    rc, _, err = call([*argv, "--plant-file", str(broken)], capsys)
+    assert rc == 2 and "RuntimeError: first line" in err and err.count("\n") == 1, err
+
+
+# --- the second pass, property-based: scenario files, plant files, the newer commands ----------
+
+KNOB_NAMES = st.sampled_from(
+    ["m", "L", "M", "N", "g", "d2_omega", "disturbance_scale", "u_max", "control_period"]
+    + ["anti_windup", "noise", "name", "omega", "kappa", ""]
+)
+KNOB_VALUES = st.one_of(
+    st.sampled_from([0.0, -1.0, 1.0, 2.5, 1e308, 1e-300, 0.01, 0.002, 0.0015, True, "x", None]),
+    st.lists(st.sampled_from([0.0, 1e-3, -1.0, 2.0]), max_size=3),
+    st.fixed_dictionaries(
+        {},
+        optional={
+            k: st.lists(st.sampled_from([-1.0, 0.0, 0.5, 1.0, 2.0, 1e300]), max_size=3)
+            for k in ("uniform", "log_uniform", "scale", "normal")
+        },
+    ),
+)
+
+
+SANE_KNOBS = st.fixed_dictionaries(  # worlds that run, so both outcomes are exercised
+    {},
+    optional={
+        "m": st.sampled_from([{"scale": [0.8, 1.2]}, 1.3, {"uniform": [0.5, 2.0]}]),
+        "disturbance_scale": st.sampled_from([0.0, 2.0, {"uniform": [0.0, 3.0]}]),
+        "d2_omega": st.sampled_from([{"log_uniform": [0.01, 2.0]}, 0.5]),
+        "u_max": st.sampled_from([5.0, 1e-3, {"uniform": [1.0, 20.0]}]),
+        "control_period": st.sampled_from([0.002, 0.004]),
+        "noise": st.sampled_from([1e-3, [0.0, 0.01]]),
+    },
+)
+
+
+def mostly(good, *bad):
+    """``good`` four times in five, else one of ``bad``."""
+    return st.sampled_from([good] * (4 * len(bad)) + list(bad))
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(knobs=st.one_of(SANE_KNOBS, st.dictionaries(KNOB_NAMES, KNOB_VALUES, max_size=4)))
+def test_scenario_files_keep_the_contract(tmp_path_factory, capsys, knobs):
+    work = tmp_path_factory.mktemp("scenario")
+    f = work / "s.json"
+    f.write_text(json.dumps(knobs))
+    out = work / "o"
+    argv = ["simulate", "--preset", "paper-case1-damped", "--scenario", str(f), "--t1", "0.04"]
+    rc, _, err = call([*argv, "--out", str(out)], capsys)
+    event(f"exit {rc}")
+    assert rc in (0, 2), err
+    if rc == 2:
+        assert not out.exists() and err.count("\n") == 1 and "--scenario" in err, err
+    else:
+        strict_json(out / "metrics.json")
+    assert not [p for p in os.listdir(work) if p.startswith(".")]
+
+
+PLANT_PREAMBLES = st.sampled_from(
+    ["", "import sys\nsys.exit(0)\n", "import sys\nsys.exit('bye')\n", "raise ValueError('no')\n"]
+    + ["def (:\n", "import no_such_module_anywhere\n", "x = 1 / 0\n"]
+)
+PLANT_DRIFTS = st.sampled_from(
+    [
+        "jnp.stack([0.0 * x[0], -c['k'] * jnp.sin(x[0])])",  # a fine pendulum
+        "jnp.zeros(3)",  # wrong shape
+        "x / 0.0",  # not finite at the origin
+        "np.sin(x)",  # not JAX
+        "jnp.stack([0.0 * x[0], c['nope'] * x[1]])",  # unknown constant
+        "jnp.stack([x[0] ** 3, x[1]])",  # runs, may diverge
+    ]
+)
+
+
+@settings(
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    preamble=st.one_of(st.just(""), PLANT_PREAMBLES),
+    drift=PLANT_DRIFTS,
+    n=mostly("2", "3", "0", "'2'"),
+    constants=mostly("{'k': 2.0}", "{'k': float('nan')}", "{'u_max': 1.0}", "[]"),
+)
+def test_plant_files_keep_the_contract(tmp_path_factory, capsys, preamble, drift, n, constants):
+    from fxt_jax.plants import registry
+
+    work = tmp_path_factory.mktemp("plant")
+    name = f"prop-{work.name}"
+    f = work / "plant.py"
+    f.write_text(
+        preamble + "import numpy as np\nimport jax.numpy as jnp\nfrom fxt_jax import Plant\n"
+        f"P = Plant(name={name!r}, n={n}, constants={constants}, drift=lambda x, c: {drift})\n"
+    )
+    out = work / "o"
+    argv = ["simulate", "--preset", "paper-case1-damped", "--plant-file", str(f)]
+    saved = dict(registry.PLANTS)
+    try:
+        rc, _, err = call(
+            [*argv, "--set", f"plant={name}", "--t1", "0.04", "--out", str(out)], capsys
+        )
+    finally:
+        registry.PLANTS.clear()
+        registry.PLANTS.update(saved)
+    event(f"exit {rc}")
+    assert rc in (0, 2), err
+    if rc == 2:
+        assert not out.exists() and err.count("\n") == 1, err
+    else:
+        strict_json(out / "metrics.json")
+
+
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    command=st.sampled_from(["falsify", "region", "compare"]),
+    budget=mostly("8", "0", "1", "4", "-3", "1e9", "x", "nan"),
+    starts=mostly("2", "0", "1", "8", "-3", "5000", "x"),
+    region=mostly("0.5", "inf", "0", "-1", "1e308", "1e-300", "nan", "1e200"),
+    tol=mostly("0.5", "0", "nan", "1e-30"),
+    t1=mostly("0.04", "0", "-1", "nan", "0.03", "0.0405"),
+)
+def test_search_command_lines_keep_the_contract(
+    tmp_path_factory, capsys, command, budget, starts, region, tol, t1
+):
+    work = tmp_path_factory.mktemp("search")
+    out = work / "o"
+    if command == "compare":
+        argv = ["compare", "tuned-case1", "paper-case1-damped", "--n", starts, "--box", region]
+        written = "compare.json"
+    elif command == "falsify":
+        argv = ["falsify", "--preset", "paper-case1", "--box", region]
+        argv += ["--budget", budget, "--starts", starts]
+        written = "falsify.json"
+    else:
+        argv = ["region", "--preset", "paper-case1", "--r-max", region, "--tol", tol]
+        argv += ["--budget", budget, "--starts", starts]
+        written = "region.json"
+    rc, _, err = call([*argv, "--t1", t1, "--out", str(out)], capsys)
+    event(f"exit {rc}")
+    assert rc in (0, 2), err
+    if rc == 2:
+        assert not out.exists() and err.count("\n") == 1, err
+    else:
+        strict_json(out / written)
+    assert not [p for p in os.listdir(work) if p.startswith(".")]
