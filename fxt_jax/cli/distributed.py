@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import re
 import sys
+import tempfile
 import threading
 import time
 
@@ -95,13 +96,19 @@ def join(args) -> None:
 
     worker = threading.Thread(target=connect, name="fxt-join", daemon=True)
     command = f"fxt {getattr(args, 'command', '')}".rstrip()
+    chatter = _Captured()  # gRPC's and XLA's own log lines while joining
     try:
         worker.start()
         deadline = time.monotonic() + timeout
         while worker.is_alive() and time.monotonic() < deadline:
             worker.join(0.1)
     except KeyboardInterrupt:
+        chatter.drop()
         _leave(f"{command}: interrupted while joining {args.coordinator}", 130)
+    if worker.is_alive() or "error" in outcome:
+        chatter.drop()  # the one line below says what went wrong
+    else:
+        chatter.replay()
     if worker.is_alive():
         _leave(
             f"{command}: error: --coordinator {args.coordinator}: not all "
@@ -115,6 +122,41 @@ def join(args) -> None:
         raise CLIError(f"--coordinator {args.coordinator}: cannot join: {first}")
     if jax.process_index() != 0:
         _silence()
+
+
+class _Captured:
+    """Holds file descriptor 2 (stderr) in a temporary file until :meth:`replay` or
+    :meth:`drop`: the C++ runtime logs a failed join in lines of its own (``E1216 ...
+    add_port.cc ...``), and a failure must be one line."""
+
+    def __init__(self):
+        self.saved = None
+        try:
+            sys.stderr.flush()
+            self.file = tempfile.TemporaryFile()
+            self.saved = os.dup(2)
+            os.dup2(self.file.fileno(), 2)
+        except (OSError, ValueError):  # no real stderr: nothing to hold
+            self.saved = None
+
+    def _restore(self) -> bytes:
+        if self.saved is None:
+            return b""
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
+        self.saved = None
+        self.file.seek(0)
+        text = self.file.read()
+        self.file.close()
+        return text
+
+    def drop(self) -> None:
+        self._restore()
+
+    def replay(self) -> None:
+        text = self._restore()
+        if text:
+            os.write(2, text)
 
 
 def _leave(line: str, status: int) -> None:
