@@ -268,7 +268,9 @@ def test_a_user_plant_file_runs_through_simulate_montecarlo_and_tune(tmp_path, c
     assert summary["fixed-time"]["count"] == 8
     out = tmp_path / "tuned.json"
     argv = ["tune", *common, "--box", "1", "--n", "4", "--steps", "2", "--t1", "3"]
-    rc = main([*argv, "--holdout-n", "4", "--out", str(out), "--force"])
+    # a 2-step run may settle none of its 4 held-out states: it is the file's plant name that
+    # is checked here, so the set is accepted whatever the held-out check says
+    rc = main([*argv, "--holdout-n", "4", "--out", str(out), "--accept-rejected"])
     assert rc == 0 and json.loads(out.read_text())["plant"] == "file-swing"
     capsys.readouterr()
     # the tuned set names its plant: without the file it is refused, with it accepted
