@@ -361,7 +361,7 @@ def test_resume_with_patience_equals_an_uninterrupted_run(tmp_path):
         progress=lambda s: None,
     )
     # a checkpoint of another configuration is refused, not silently loaded
-    with pytest.raises(ValueError, match="another start or configuration"):
+    with pytest.raises(ValueError, match=r"another run \(config.lr 0.05 -> 0.01\)"):
         tune(BASE, cfg.replace(lr=0.01), checkpoint_path=ckpt, resume=True, progress=lambda s: None)
     resumed = tune(BASE, cfg, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
     assert [h["loss"] for h in resumed.history] == pytest.approx(
@@ -467,5 +467,10 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
         and "--help" in captured.err
     )
     assert not out.exists() and (tmp_path / "c.rejected.json").exists()
-    assert main(argv + ["--force"]) == 0  # --force writes it anyway, with a warning
-    assert "warning: the tuned set settles none" in capsys.readouterr().out and out.exists()
+    # --force only replaces files: the rejected set still is not the result
+    assert main(argv + ["--force"]) == 1 and not out.exists()
+    capsys.readouterr()
+    # --accept-rejected writes it as the result, with a warning
+    with pytest.warns(UserWarning, match="settles none.*--accept-rejected"):
+        assert main(argv + ["--accept-rejected"]) == 0
+    assert out.exists()

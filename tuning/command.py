@@ -7,7 +7,9 @@ offers the command without importing this package. Defaults and choices come fro
 
 from __future__ import annotations
 
+import math
 import os
+import warnings
 
 from fxt_jax.cli.common import (
     CLIError,
@@ -73,8 +75,7 @@ def register(sub) -> None:
     p.add_argument(
         "--effort-weight",
         type=float,
-        default=o.effort_weight,
-        help=f"weight of the effort integral (default {o.effort_weight:g})",
+        help=f"weight of the effort integral (default {o.effort_weight:g}; --sweep runs several)",
     )
     p.add_argument(
         "--peak-weight",
@@ -164,7 +165,17 @@ def register(sub) -> None:
         default="tuned.json",
         help="output parameter set (default tuned.json)",
     )
-    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace existing output files (a rejected set still goes to FILE-stem.rejected.json)",
+    )
+    p.add_argument(
+        "--accept-rejected",
+        action="store_true",
+        help="write a set that fails the held-out check (settles none, or fewer than the start) "
+        "to --out as the result, with a warning, instead of FILE-stem.rejected.json and exit 1",
+    )
     p.add_argument(
         "--resume",
         action="store_true",
@@ -218,11 +229,19 @@ def config_of(
 
 def _weights(args) -> list:
     if not args.sweep:
-        return [args.effort_weight]
+        return [D.objective.effort_weight if args.effort_weight is None else args.effort_weight]
+    if args.effort_weight is not None:
+        raise CLIError(
+            f"--effort-weight {args.effort_weight:g} with --sweep {args.sweep}: give one "
+            "(--sweep sets the effort weight of each run)"
+        )
     try:
         weights = [float(w) for w in args.sweep.split(",")]
     except ValueError:
         raise CLIError(f"--sweep {args.sweep}: expected comma-separated effort weights") from None
+    for w in weights:
+        if not (math.isfinite(w) and w >= 0):
+            raise CLIError(f"--sweep {args.sweep}: weight {w:g} must be a finite number >= 0")
     if len(set(weights)) != len(weights):
         raise CLIError(f"--sweep {args.sweep}: a weight is repeated")
     return weights
@@ -248,25 +267,30 @@ def run(args) -> None:
     from tuning.outputs import side_paths, write_front, write_tuned
     from tuning.tuner import tune
 
-    params = load_params(args)
     weights = _weights(args)
-    spec = scenario_of(args, params)
-    configs = [config_of(args, w, spec, params.controller) for w in weights]
-    if configs[0].sampling.kind == "file":
-        sample_initial_states(
-            configs[0].sampling, params.n, 1, 0
-        )  # read and checked once, before any work
     outs = _out_paths(args, weights)
     resumable = [side_paths(p)["checkpoint"] for p in outs]
     protected = [q for p in outs for k, q in side_paths(p).items() if k != "checkpoint"]
     if args.sweep:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
     resuming = args.resume and any(os.path.exists(c) for c in resumable)
-    guard_output_files(
+    guard_output_files(  # the cheap checks come before a plant file is imported
         protected,
         force=args.force or resuming,
         hint=" (or --resume to continue an interrupted run)",
     )
+    params = load_params(args)
+    spec = scenario_of(args, params)
+    configs = [config_of(args, w, spec, params.controller) for w in weights]
+    if configs[0].sampling.kind == "file":
+        sample_initial_states(
+            configs[0].sampling, params.n, 1, 0
+        )  # read and checked once, before any work
+    if args.resume and not resuming:
+        warnings.warn(
+            f"--resume: no checkpoint {resumable[0]} to continue; starting from step 1",
+            stacklevel=1,
+        )
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     front, failures = [], []
     for w, cfg, path in zip(weights, configs, outs):
@@ -279,6 +303,11 @@ def run(args) -> None:
             f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
             f"aggregate {cfg.objective.aggregate}"
         )
+        if not front:  # later weights reuse the compiled step
+            print(
+                "compiling the closed loop and its gradient (first step; about 30 s on 2 cores, "
+                "less with a warm compilation cache)..."
+            )
         try:
             result = tune(params, cfg, checkpoint_path=ckpt, resume=args.resume)
         except KeyboardInterrupt:
@@ -294,13 +323,15 @@ def run(args) -> None:
             else (result.before, result.after)
         )
         failure = failure_of(*judged)
-        if failure and not args.force:
+        if failure and not args.accept_rejected:
             path = f"{path[:-5]}.rejected.json"
             failures.append(
                 f"{failure}; the set is in {path}, not presented as a result (see fxt tune --help)"
             )
         elif failure:
-            print(f"warning: {failure}; written anyway because of --force")
+            warnings.warn(
+                f"{failure}; written to {path} anyway because of --accept-rejected", stacklevel=1
+            )
         written = write_tuned(result, path, source_label(args), source_changes(args))
         if os.path.exists(ckpt):
             os.unlink(ckpt)

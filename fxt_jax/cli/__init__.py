@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import warnings
 from importlib.metadata import entry_points
@@ -100,6 +101,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     multi.add_argument("--num-processes", type=int, metavar="P", help="number of processes")
     multi.add_argument("--process-id", type=int, metavar="I", help="this process, 0..P-1")
+    multi.add_argument(
+        "--join-timeout",
+        type=float,
+        metavar="S",
+        help="give up, with one line and exit status 2, when not every process has joined "
+        f"within S seconds (default {distributed.DEFAULT_JOIN_TIMEOUT:g})",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for command in (*CORE_COMMANDS, *plugin_commands()):
@@ -119,6 +127,11 @@ def main(argv=None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        distributed.check(args)  # before any JAX initialisation
+    except CLIError as exc:
+        print(f"fxt {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     warnings.formatwarning = _one_line_warning
     if hasattr(sys.stdout, "reconfigure"):
         sys.stdout.reconfigure(
@@ -153,11 +166,26 @@ def console() -> None:
 
     After Ctrl-C (status 130) the process ends with ``os._exit`` once output is flushed:
     staged outputs are already cleaned up by then, and skipping interpreter teardown avoids
-    tearing down XLA's threads mid-computation (which can crash at exit).
+    tearing down XLA's threads mid-computation (which can crash at exit). A Ctrl-C after the
+    command has finished (during teardown) ends it at once with the command's status.
     """
-    status = main()
+    try:
+        status = main()
+    except KeyboardInterrupt:  # before the command started (parsing, importing JAX)
+        print("fxt: interrupted", file=sys.stderr)
+        status = EXIT_INTERRUPTED
     if status == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(status)
+    # the command is over and its outputs are whole: a Ctrl-C during interpreter teardown
+    # (atexit handlers, XLA's threads) ends the process with the command's own status, not
+    # with a KeyboardInterrupt traceback from an atexit callback and status 1
+    signal.signal(signal.SIGINT, lambda signum, frame: _leave_now(status))
     sys.exit(status)
+
+
+def _leave_now(status: int) -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)

@@ -122,6 +122,8 @@ def export(args) -> None:
         t1=10.0 if args.t1 is None else args.t1, dt=1e-3 if args.dt is None else args.dt
     )
     real, prefix, anti_windup = args.real or "double", args.prefix or "fxt", not args.no_anti_windup
+    # every knob of the export's world comes from its own flag: errors name that flag
+    args.knob_flags = {"control_period", "u_max", "anti_windup"}
     validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
     guard_output_dir(args)
     done = write_export(

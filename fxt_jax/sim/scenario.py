@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError, finite_number, require
+from fxt_jax.io.files import read_json_text
 from fxt_jax.plants.plant import SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
 from fxt_jax.plants.registry import get_plant
 
@@ -77,6 +78,16 @@ def _range(field, spec, kind):
     return lo, hi
 
 
+def _check_sign(plant, knob, field, spec, least, what) -> None:
+    """A knob's value (or a range's lower end) that its quantity cannot take: u_max <= 0, a
+    negative disturbance scale, a plant constant outside the plant's ``positive`` /
+    ``nonnegative`` rule (a scale range multiplies a nominal of that sign)."""
+    if knob == "u_max" or knob in plant.positive:
+        require(least > 0, field, spec, f"{what} > 0 ({knob} is positive)")
+    elif knob == "disturbance_scale" or knob in plant.nonnegative:
+        require(least >= 0, field, spec, f"{what} >= 0 ({knob} cannot be negative)")
+
+
 @dataclasses.dataclass(frozen=True)
 class ScenarioSpec:
     """A validated scenario: ``knobs`` maps a knob to a number or {distribution: [lo, hi]}.
@@ -91,8 +102,10 @@ class ScenarioSpec:
     knobs: dict = dataclasses.field(default_factory=dict)
 
     def check(self, plant, dt: float) -> None:
-        """Refuse knobs this plant does not have, bad ranges, or a period that is not a
-        whole multiple of ``dt`` (InputError naming the knob)."""
+        """Refuse, before any work, knobs this plant does not have, bad ranges, values a
+        constant cannot take (a mass <= 0: the plant's ``positive`` and ``nonnegative``
+        names), a period that is not > 0 or not a whole multiple of ``dt``, and
+        ``anti_windup`` without ``u_max`` (it would do nothing): InputError naming the knob."""
         allowed = set(plant.constants) | set(WORLD_KNOBS) | set(STRUCTURAL)
         for knob, spec in self.knobs.items():
             field = f"scenario.{knob}"
@@ -100,10 +113,16 @@ class ScenarioSpec:
                 knob in allowed,
                 field,
                 spec,
-                f"unknown knob; this plant has {', '.join(sorted(allowed))}",
+                f"not a knob of plant {plant.name!r}; its knobs: {', '.join(sorted(allowed))}",
             )
             if knob == "anti_windup":
                 require(isinstance(spec, bool), field, spec, "expected true or false")
+                require(
+                    "u_max" in self.knobs,
+                    field,
+                    spec,
+                    "has no effect without an actuator limit (u_max, --u-max U)",
+                )
                 continue
             if knob == "noise":
                 sig = spec if isinstance(spec, list) else [spec]
@@ -129,10 +148,11 @@ class ScenarioSpec:
                     "scale applies to plant constants",
                 )
                 lo, _ = _range(field, rng, kind)
-                require(knob != "u_max" or lo > 0, field, spec, "u_max must be > 0")
+                _check_sign(plant, knob, field, spec, lo, f"{kind} needs lo")
                 continue
             value = finite_number(field, spec)
             if knob == "control_period":
+                require(value > 0, field, value, "must be > 0")
                 m = round(value / dt)
                 require(
                     m >= 1 and abs(m * dt - value) <= 1e-9 * max(1.0, value),
@@ -140,8 +160,7 @@ class ScenarioSpec:
                     value,
                     f"must be a whole multiple of dt = {dt:g}",
                 )
-            if knob in ("u_max", "control_period"):
-                require(value > 0, field, value, "must be > 0")
+            _check_sign(plant, knob, field, spec, value, "must be")
 
     def substeps(self, dt: float) -> int:
         """Plant steps per control period: 0 for continuous control; noise alone implies Tc = dt."""
@@ -176,7 +195,7 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
         return spec_from_dict(copy.deepcopy(BUILT_IN[name_or_path]))
     try:
         with open(name_or_path, "rb") as fh:
-            raw = json.loads(fh.read(2**20).decode("utf-8"))
+            raw = read_json_text(fh.read(2**20).decode("utf-8"))
     except OSError as exc:
         raise InputError(
             "scenario",
@@ -184,9 +203,15 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
             f"neither a built-in ({', '.join(BUILT_IN)}) nor a readable file ({exc.strerror})",
         ) from None
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise InputError(
-            "scenario", name_or_path, f"not a scenario JSON file ({type(exc).__name__})"
-        ) from None
+        if isinstance(exc, json.JSONDecodeError):
+            why = f"{exc.msg} at line {exc.lineno} column {exc.colno}"
+        elif isinstance(exc, UnicodeDecodeError):
+            why = f"not UTF-8 text (byte {exc.start})"
+        elif isinstance(exc, RecursionError):
+            why = "nested too deeply"
+        else:  # a duplicate key, a NaN literal, an integer with too many digits
+            why = str(exc).splitlines()[0][:120]
+        raise InputError("scenario", name_or_path, f"not a scenario JSON file: {why}") from None
     return spec_from_dict(raw)
 
 
