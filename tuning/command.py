@@ -135,6 +135,28 @@ def register(sub) -> None:
         f"{D.gradient}); both give the same gradient to rounding",
     )
     p.add_argument(
+        "--population",
+        type=int,
+        default=D.population,
+        metavar="P",
+        help="candidates of the global phase before gradient descent: a Latin hypercube over "
+        "wide ranges of the tuned keys, the start among them, scored by the exact metric on the "
+        f"first batch; 0 starts gradient descent from the start itself (default {D.population})",
+    )
+    p.add_argument(
+        "--distance-weight",
+        type=float,
+        default=o.distance_weight,
+        help="weight of the mean log-distance to the band in the cost: a direction from a "
+        f"start that settles nothing (default {o.distance_weight:g}; 0 turns it off)",
+    )
+    p.add_argument(
+        "--no-curriculum",
+        action="store_true",
+        help="tune in one run: no growing box for --box wider than 3, no ramped scenario ranges, "
+        "no training horizon that follows the settling time (docs/tuning.md, Curricula)",
+    )
+    p.add_argument(
         "--free-damping",
         action="store_true",
         help="keep observer_damping at its starting value while delta is tuned (default: it "
@@ -194,6 +216,7 @@ def config_of(
         sim=sim_options(args, D.objective.sim.replace(t1=horizon_for(args, controller))),
         effort_weight=effort_weight,
         peak_weight=args.peak_weight,
+        distance_weight=args.distance_weight,
         aggregate=args.aggregate,
         temperature=args.temperature,
         cvar_alpha=args.cvar_alpha,
@@ -213,6 +236,8 @@ def config_of(
         scenario=scenario,
         adversarial=args.adversarial,
         gradient=args.gradient,
+        population=args.population,
+        curriculum=not args.no_curriculum,
     )
 
 
@@ -245,8 +270,8 @@ def _out_paths(args, weights) -> list:
 
 def run(args) -> None:
     from fxt_jax.analysis.initial_states import sample_initial_states
+    from tuning.curriculum import stage_files, tune_curriculum
     from tuning.outputs import side_paths, write_front, write_tuned
-    from tuning.tuner import tune
 
     params = load_params(args)
     weights = _weights(args)
@@ -280,7 +305,7 @@ def run(args) -> None:
             f"aggregate {cfg.objective.aggregate}"
         )
         try:
-            result = tune(params, cfg, checkpoint_path=ckpt, resume=args.resume)
+            result = tune_curriculum(params, cfg, checkpoint_path=ckpt, resume=args.resume)
         except KeyboardInterrupt:
             if os.path.exists(ckpt):
                 print(
@@ -297,13 +322,15 @@ def run(args) -> None:
         if failure and not args.force:
             path = f"{path[:-5]}.rejected.json"
             failures.append(
-                f"{failure}; the set is in {path}, not presented as a result (see fxt tune --help)"
+                f"{failure}; the set is in {path}, not presented as a result. Tried: "
+                f"{tried(result)}. Next: see 'When a tuned set is refused' in docs/tuning.md"
             )
         elif failure:
             print(f"warning: {failure}; written anyway because of --force")
         written = write_tuned(result, path, source_label(args), source_changes(args))
-        if os.path.exists(ckpt):
-            os.unlink(ckpt)
+        for leftover in [ckpt, *stage_files(ckpt)]:
+            if os.path.exists(leftover):
+                os.unlink(leftover)
         for label in ("before", "after", "before_scenario", "after_scenario"):
             m = getattr(result, label)
             if m is None:
@@ -326,6 +353,22 @@ def run(args) -> None:
         print(f"wrote {', '.join(written)}")
     if failures:
         raise CommandFailed("; ".join(failures))
+
+
+def tried(result) -> str:
+    """What the tuner did, in words, for a refusal: the global phase, the stages, the steps."""
+    parts = []
+    if result.global_phase:
+        g = result.global_phase
+        parts.append(
+            f"a global phase of {g['candidates']} candidates ({g['chosen']} chosen, settling "
+            f"{g['best_settled']} of the first batch)"
+        )
+    for s in result.stages or []:
+        where = f"box {s['radius']:g}" if s["radius"] else "the given states"
+        parts.append(f"stage {s['stage']} ({where}): {s['settled']}/{s['count']} held out settled")
+    parts.append(f"{len(result.history)} gradient steps")
+    return "; ".join(parts)
 
 
 def failure_of(before: dict, after: dict) -> str | None:

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from fxt_jax.errors import choice, finite_number, require
+from fxt_jax.params.paramset import for_sample
 from fxt_jax.sim.engine import CHECKPOINTS, rollout
 from fxt_jax.sim.metrics import SoftSettings, surrogate_cost
 from fxt_jax.sim.options import SimOptions
@@ -33,6 +34,9 @@ class Objective:
       sim: horizon, step, band, integrator and dtype of the training rollouts.
       effort_weight: w_e >= 0, weight of the effort integral.
       peak_weight: w_u >= 0, weight of the soft peak |u|.
+      distance_weight: w_d >= 0, weight of the mean log-distance to the band
+        (:func:`fxt_jax.sim.metrics.surrogate_cost`): the direction from a start that settles
+        nothing; 0 is the settling surrogate alone.
       aggregate: ``mean``, ``softmax`` (soft worst case) or ``cvar``.
       temperature: > 0, of the soft worst case, in seconds of cost.
       cvar_alpha: in (0, 1], the fraction of worst samples CVaR averages.
@@ -43,6 +47,7 @@ class Objective:
     sim: SimOptions = SimOptions(t1=4.0, dt=2e-3)
     effort_weight: float = 1e-3
     peak_weight: float = 0.0
+    distance_weight: float = 0.1
     aggregate: str = "mean"
     temperature: float = 0.25
     cvar_alpha: float = 0.2
@@ -50,12 +55,24 @@ class Objective:
     checkpoint: str = "step"
 
     def __post_init__(self):
-        for name in ("effort_weight", "peak_weight", "temperature", "cvar_alpha"):
+        for name in (
+            "effort_weight",
+            "peak_weight",
+            "distance_weight",
+            "temperature",
+            "cvar_alpha",
+        ):
             object.__setattr__(self, name, finite_number(f"Objective.{name}", getattr(self, name)))
         require(
             self.effort_weight >= 0, "Objective.effort_weight", self.effort_weight, "must be >= 0"
         )
         require(self.peak_weight >= 0, "Objective.peak_weight", self.peak_weight, "must be >= 0")
+        require(
+            self.distance_weight >= 0,
+            "Objective.distance_weight",
+            self.distance_weight,
+            "must be >= 0",
+        )
         require(self.temperature > 0, "Objective.temperature", self.temperature, "must be > 0")
         require(
             0 < self.cvar_alpha <= 1, "Objective.cvar_alpha", self.cvar_alpha, "must be in (0, 1]"
@@ -92,15 +109,24 @@ def per_sample(params, x0s, obj: Objective, world=None):
         spec, values, worlds = world
 
         def one(x0, v, w):
-            constants = {**params.plant_constants, **v}
-            p = params.replace(x0=x0, plant_constants=constants)
+            p = for_sample(params, x0, v)
             return rollout(
                 p, obj.sim, soft=obj.soft, checkpoint=obj.checkpoint, scenario=spec, world=w
             )
 
         result = jax.vmap(one)(x0s, values, worlds)
     summary, soft = result.summary, result.soft
-    cost = surrogate_cost(summary, soft, t1, dt, obj.effort_weight, obj.peak_weight, obj.soft)
+    cost = surrogate_cost(
+        summary,
+        soft,
+        t1,
+        dt,
+        obj.effort_weight,
+        obj.peak_weight,
+        obj.soft,
+        distance_weight=obj.distance_weight,
+        eps=obj.sim.eps,
+    )
     return cost, summary, soft
 
 

@@ -22,114 +22,25 @@ from jax.sharding import PartitionSpec
 from fxt_jax.analysis.batch import run_batch
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.analysis.statistics import settled_statistics
-from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
-from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.resources import gradient_bytes, require_memory
-from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, draw, worlds
+from fxt_jax.sim.scenario import batch_inputs, draw, worlds
+from tuning import global_phase
 from tuning.checkpoint import fingerprint as _fingerprint
 from tuning.checkpoint import load as _load_checkpoint
 from tuning.checkpoint import save as _save_checkpoint
+from tuning.config import TuneConfig
 from tuning.gradient import (
-    GRADIENT_MODES,
     batch_mesh,
     gradient_mode,
     placed,
     scalar_count,
     value_and_gradient,
 )
-from tuning.objective import Objective, loss
-from tuning.space import DEFAULT_TUNE, check_names, from_unconstrained, to_unconstrained
-
-
-@dataclasses.dataclass(frozen=True)
-class TuneConfig:
-    """Everything that defines a tuning run (and goes into provenance); validated on construction.
-
-    Attributes:
-      tune: keys to tune (``tuning.space.TUNABLE``).
-      sampling: where training and held-out initial states come from.
-      n: initial states per step (>= 1).
-      steps: optimiser steps (>= 1).
-      lr: Adam learning rate on the unconstrained scale (> 0).
-      clip: global-norm gradient clip (> 0).
-      seed: seed of the batches and the held-out set (>= 0).
-      fresh_batch: a fresh batch each step (else one fixed batch).
-      patience: early stop after this many steps without improvement (>= 1).
-      holdout_n: held-out initial states for the exact before/after check (>= 1).
-      holdout: horizon and step of the held-out check.
-      objective: what is minimised (``tuning.objective.Objective``).
-      keep_damping_ratio: observer damping follows delta (``tuning.space``).
-      adversarial: this many extra states per batch that the falsifier moves: each step they
-        take one normalised gradient-ascent step on the cost (from the same backward pass),
-        projected onto the sampling region, so the batch keeps the current worst cases (a
-        min-max); 0 turns it off.
-      scenario: train under this world (docs/scenarios.md): a fresh draw for every batch
-        sample at every step (domain randomisation); the held-out check then reports the
-        nominal plant and fresh scenario draws side by side.
-      gradient: ``"forward"`` (one tangent per tuned scalar), ``"reverse"`` (one backward
-        pass through the checkpointed scan) or ``"auto"``: forward when at most
-        ``FORWARD_MAX_SCALARS`` scalars are tuned and ``adversarial`` is 0, else reverse.
-    """
-
-    tune: tuple = DEFAULT_TUNE
-    sampling: Sampling = Sampling("box", 3.0)
-    n: int = 48
-    steps: int = 150
-    lr: float = 0.05
-    clip: float = 1.0
-    seed: int = 0
-    fresh_batch: bool = True
-    patience: int = 40
-    holdout_n: int = 400
-    holdout: SimOptions = ANALYSIS_OPTIONS
-    objective: Objective = Objective()
-    keep_damping_ratio: bool = True
-    scenario: ScenarioSpec | None = None
-    adversarial: int = 0
-    gradient: str = "auto"
-
-    def __post_init__(self):
-        object.__setattr__(self, "tune", check_names(self.tune))
-        whole_number("TuneConfig.n", self.n, 1, 100_000)
-        whole_number("TuneConfig.steps", self.steps, 1, 1_000_000)
-        whole_number("TuneConfig.seed", self.seed, 0, 2**63 - 1)
-        whole_number("TuneConfig.patience", self.patience, 1)
-        whole_number("TuneConfig.holdout_n", self.holdout_n, 1, 1_000_000)
-        whole_number("TuneConfig.adversarial", self.adversarial, 0, 100_000)
-        require(
-            not self.adversarial or self.sampling.kind in ("box", "ball"),
-            "TuneConfig.adversarial",
-            self.adversarial,
-            "needs a box or ball to move the states in (not a file)",
-        )
-        choice("TuneConfig.gradient", self.gradient, GRADIENT_MODES)
-        require(
-            not (self.adversarial and self.gradient == "forward"),
-            "TuneConfig.gradient",
-            self.gradient,
-            "adversarial states need the gradient with respect to every state: use reverse or auto",
-        )
-        for name in ("lr", "clip"):
-            value = finite_number(f"TuneConfig.{name}", getattr(self, name))
-            require(value > 0, f"TuneConfig.{name}", value, "must be > 0")
-            object.__setattr__(self, name, value)
-
-    def replace(self, **changes) -> TuneConfig:
-        return dataclasses.replace(self, **changes)
-
-    def record(self) -> dict:
-        """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        return d | {
-            "tune": list(self.tune),
-            "sampling": dataclasses.asdict(self.sampling),
-            "holdout": self.holdout.as_dict(),
-            "objective": self.objective.describe(),
-            "scenario": None if self.scenario is None else self.scenario.as_dict(),
-        }
+from tuning.objective import loss
+from tuning.space import from_unconstrained, to_unconstrained
 
 
 def exact_metrics(res) -> dict:
@@ -154,6 +65,10 @@ class TuneResult:
       best_step: the step whose parameters were kept (0-based).
       config: the TuneConfig as recorded in provenance.
       gradient_mode: ``forward`` or ``reverse``, as used.
+      global_phase: what the global phase did (``GlobalPhase.record``), None when skipped.
+      stages: the curriculum's stages (``tuning.curriculum``), None for a single run.
+      budget: trajectories simulated by each phase (a gradient step counts its batch twice,
+        as the falsifier counts a gradient), and the held-out checks'.
     """
 
     params: object
@@ -167,6 +82,9 @@ class TuneResult:
     gradient_mode: str
     before_scenario: dict | None = None
     after_scenario: dict | None = None
+    global_phase: dict | None = None
+    budget: dict | None = None
+    stages: list | None = None
 
 
 def _batch(cfg: TuneConfig, n_states: int, step: int) -> np.ndarray:
@@ -231,19 +149,74 @@ def tune(
     checkpoint_path: str | None = None,
     resume: bool = False,
     progress=print,
+    reference=None,
 ) -> TuneResult:
     """Tune ``cfg.tune`` of ``base`` with Adam; returns the best parameter set and a record.
 
     With ``checkpoint_path`` every step's complete loop state is written there; with
     ``resume`` a checkpoint written for the same ``base`` and ``cfg`` is continued (a
-    different one is refused), giving the numbers of an uninterrupted run.
+    different one is refused), giving the numbers of an uninterrupted run. The held-out
+    "before" is ``reference`` (default ``base``): a curriculum stage starts from the previous
+    stage's set but is judged against the user's start.
 
     Returns:
       :class:`TuneResult`.
     """
     obj = cfg.objective
     dtype = jnp.dtype(obj.sim.resolved_dtype)
-    z = {k: jnp.asarray(v) for k, v in to_unconstrained(base, cfg.tune).items()}
+    spec = cfg.scenario
+    if spec is not None:
+        plant = get_plant(base.plant)
+        spec.check(plant, obj.sim.dt)
+        spec.check(plant, cfg.holdout.dt)
+        plan_for(obj.sim, spec)
+        plan_for(cfg.holdout, spec)
+
+    def batch(step):
+        """The training states of ``step`` (and their scenario draws)."""
+        x0s = _batch(cfg, base.n, step)
+        if adversaries is not None:
+            x0s = np.concatenate([x0s, adversaries])
+        if spec is None:
+            return x0s, None
+        seed = int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0])
+        values = draw(spec, plant, base.plant_constants, len(x0s), seed)
+        consts = {k: jnp.asarray(v, dtype) for k, v in values["constants"].items()}
+        return x0s, (consts, worlds(values, seed, dtype))
+
+    adversaries = None
+    if cfg.adversarial:
+        adversaries = sample_initial_states(
+            cfg.sampling, base.n, cfg.adversarial, cfg.seed + 20_000
+        )
+    phase = None
+    start_set = base
+    if cfg.population > 1:  # the global phase: where gradient descent begins
+        progress(
+            f"global phase: {cfg.population} candidates (the start among them) on the first "
+            f"batch of {cfg.n + cfg.adversarial} states"
+        )
+        x0s0, w0 = batch(0)
+        phase = global_phase.search(
+            base,
+            cfg.tune,
+            obj,
+            jnp.asarray(x0s0, dtype),
+            None if w0 is None else (spec, *w0),
+            cfg.population,
+            cfg.seed,
+            cfg.keep_damping_ratio,
+        )
+        start_set = from_unconstrained(base, phase.best, cfg.keep_damping_ratio)
+        start_set = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), start_set)
+        r = phase.record(len(x0s0))
+        progress(
+            f"global phase: {r['chosen']} of {r['candidates']} (score {r['best_score']:.3f}, "
+            f"settles {r['best_settled']}; the start {r['start_score']:.3f}, "
+            f"{r['start_settled']}), "
+            f"{r['evaluations']} trajectories in {r['seconds']:.1f} s"
+        )
+    z = {k: jnp.asarray(v) for k, v in to_unconstrained(start_set, cfg.tune).items()}
     mode = gradient_mode(cfg, z)
     if mode == "reverse":
         require_memory(
@@ -261,7 +234,7 @@ def tune(
     opt_state = placed(optimiser.init(z), mesh)
     history, start, stale = [], 0, 0
     best = {"loss": float("inf"), "step": -1, "z": z}
-    fingerprint = _fingerprint(base, cfg)
+    fingerprint = _fingerprint(start_set, cfg)
     if resume and checkpoint_path and os.path.exists(checkpoint_path):
         start, z, opt_state, history, best, stale = _load_checkpoint(
             checkpoint_path, fingerprint, z, opt_state
@@ -269,32 +242,12 @@ def tune(
         z, opt_state = placed((z, opt_state), mesh)
         progress(f"resumed from {checkpoint_path} at step {start}")
 
-    spec = cfg.scenario
-    if spec is not None:
-        plant = get_plant(base.plant)
-        spec.check(plant, obj.sim.dt)
-        spec.check(plant, cfg.holdout.dt)
-        plan_for(obj.sim, spec)
-        plan_for(cfg.holdout, spec)
-
-    def batch_world(step_seed, count):
-        if spec is None:
-            return None
-        values = draw(spec, plant, base.plant_constants, count, step_seed)
-        consts = {k: jnp.asarray(v, dtype) for k, v in values["constants"].items()}
-        return consts, worlds(values, step_seed, dtype)
-
     def objective(zz, x0s, w):
         world = None if w is None else (spec, *w)
-        return loss(zz, base, x0s, obj, cfg.keep_damping_ratio, world)
+        return loss(zz, start_set, x0s, obj, cfg.keep_damping_ratio, world)
 
     value_and_grad = value_and_gradient(objective, mode, with_states=bool(cfg.adversarial))
     progress(f"gradient: {mode} mode over {scalar_count(z)} tuned scalars")
-    adversaries = None
-    if cfg.adversarial:
-        adversaries = sample_initial_states(
-            cfg.sampling, base.n, cfg.adversarial, cfg.seed + 20_000
-        )
 
     @jax.jit
     def apply(zz, state, grads):
@@ -306,12 +259,7 @@ def tune(
         if stale >= cfg.patience:
             break
         t_start = time.perf_counter()
-        x0s = _batch(cfg, base.n, step)
-        if adversaries is not None:
-            x0s = np.concatenate([x0s, adversaries])
-        world = batch_world(
-            int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]), len(x0s)
-        )
+        x0s, world = batch(step)
         x0s = placed(jnp.asarray(x0s, dtype), mesh, PartitionSpec("batch"))
         (value, (summary, soft)), grads = value_and_grad(z, x0s, world)
         if adversaries is not None:
@@ -344,15 +292,16 @@ def tune(
                 f"early stop: no improvement for {cfg.patience} steps (best at step "
                 f"{best['step'] + 1})"
             )
-    tuned = from_unconstrained(base, best["z"], cfg.keep_damping_ratio)
+    tuned = from_unconstrained(start_set, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
         f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s at dt = "
         f"{cfg.holdout.dt:g}"
     )
+    reference = base if reference is None else reference
     runs = {
         label: run_batch(p, holdout, cfg.holdout)
-        for label, p in (("before", base), ("after", tuned))
+        for label, p in (("before", reference), ("after", tuned))
     }
     scenario_metrics = {"before_scenario": None, "after_scenario": None}
     if spec is not None:
@@ -360,7 +309,7 @@ def tune(
         kw, _ = batch_inputs(
             spec, base, len(holdout), cfg.seed + 10_000, cfg.holdout.resolved_dtype
         )
-        for label, p in (("before", base), ("after", tuned)):
+        for label, p in (("before", reference), ("after", tuned)):
             runs[f"{label} ({spec.name})"] = run_batch(p, holdout, cfg.holdout, **kw)
             scenario_metrics[f"{label}_scenario"] = exact_metrics(runs[f"{label} ({spec.name})"])
     return TuneResult(
@@ -374,4 +323,10 @@ def tune(
         config=cfg.record(),
         gradient_mode=mode,
         **scenario_metrics,
+        global_phase=None if phase is None else phase.record(cfg.n + cfg.adversarial),
+        budget={
+            "global_phase": 0 if phase is None else phase.evaluations,
+            "gradient_phase": 2 * len(history) * (cfg.n + cfg.adversarial),
+            "held_out_checks": sum(len(holdout) for _ in runs),
+        },
     )

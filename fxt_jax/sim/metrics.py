@@ -239,10 +239,20 @@ class SoftAccumulator(NamedTuple):
     last_outside: jnp.ndarray  # soft time of the last sample outside the band
     alive_time: jnp.ndarray  # soft time spent before blowing up
     log_peak_u: jnp.ndarray  # running log-sum-exp of kappa |u|
+    distance: jnp.ndarray  # integral of log(1 + max_i |x_i| / eps) dt while alive
 
 
 def init_soft(dtype) -> SoftAccumulator:
-    return SoftAccumulator(jnp.zeros((), dtype), jnp.zeros((), dtype), jnp.asarray(-jnp.inf, dtype))
+    zero = jnp.zeros((), dtype)
+    return SoftAccumulator(zero, zero, jnp.asarray(-jnp.inf, dtype), zero)
+
+
+def log_distance(x_k, eps):
+    """log(1 + max_i |x_i| / eps): how far (in e-folds) a state is from the band; 0 at the
+    origin, about log(r / eps) far from it. Its time integral falls as a trajectory gets closer
+    to the band, also when it never enters it, so it gives the tuner a direction from a start
+    that settles nothing (where the settling surrogate is flat at t1)."""
+    return jnp.log1p(jnp.max(jnp.abs(x_k)) / eps)
 
 
 def soft_accumulate(
@@ -262,6 +272,7 @@ def soft_accumulate(
         last_outside=sacc.last_outside * (1 - o) + t_k * o,
         alive_time=sacc.alive_time + dt * a,
         log_peak_u=jnp.logaddexp(sacc.log_peak_u, soft.u_temperature * jnp.abs(u_k)),
+        distance=sacc.distance + dt * log_distance(x_k, eps),
     )
     return jax.tree_util.tree_map(lambda n, o_: jnp.where(alive, n, o_), new, sacc)
 
@@ -274,10 +285,12 @@ def surrogate_cost(
     effort_weight=0.0,
     peak_weight=0.0,
     soft: SoftSettings = SoftSettings(),
+    distance_weight=0.0,
+    eps=0.02,
 ):
     """The smooth cost of one trajectory (or a batch, leafwise), higher is worse:
 
-        J = S + w_e effort + w_u peak_soft + (t1 - alive_soft)
+        J = S + w_e effort + w_u peak_soft + (t1 - alive_soft) + w_d D
 
     * S: the soft last exceedance of the band plus dt (exactly the settling time when the
       band indicator is hard), or t1 for a diverged trajectory;
@@ -286,7 +299,10 @@ def surrogate_cost(
     * peak_soft: the log-sum-exp soft maximum of |u| (only with w_u > 0);
     * alive_soft: the soft time before max(|x_i|, chi_hat) grows past ``soft.alive_level``, so
       t1 - alive_soft is about 0 for a healthy trajectory and a finite, differentiable penalty
-      telling a diverging one to grow more slowly.
+      telling a diverging one to grow more slowly;
+    * D: the mean over the horizon of log(1 + max_i |x_i| / eps) (:func:`log_distance`), the
+      time after a soft divergence counted at the distance of the blow-up level, so diverging
+      earlier never lowers it: a direction towards the band from anywhere (only with w_d > 0).
 
     The tuner minimises it; the falsifier ascends it.
     """
@@ -296,4 +312,8 @@ def surrogate_cost(
     cost = settle + effort_weight * effort + (t1 - soft_acc.alive_time)
     if peak_weight:
         cost = cost + peak_weight * soft_acc.log_peak_u / soft.u_temperature
+    if distance_weight:
+        far = jnp.log1p(soft.alive_level / eps)
+        mean_distance = (soft_acc.distance + (t1 - soft_acc.alive_time) * far) / t1
+        cost = cost + distance_weight * mean_distance
     return cost

@@ -1,0 +1,109 @@
+"""Everything that defines a tuning run: :class:`TuneConfig` (validated on construction)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from fxt_jax.analysis.initial_states import Sampling
+from fxt_jax.errors import choice, finite_number, require, whole_number
+from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
+from fxt_jax.sim.scenario import ScenarioSpec
+from tuning.gradient import GRADIENT_MODES
+from tuning.objective import Objective
+from tuning.space import DEFAULT_TUNE, check_names
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    """Everything that defines a tuning run (and goes into provenance); validated on construction.
+
+    Attributes:
+      tune: keys to tune (``tuning.space.TUNABLE``).
+      sampling: where training and held-out initial states come from.
+      n: initial states per step (>= 1).
+      steps: optimiser steps (>= 1).
+      lr: Adam learning rate on the unconstrained scale (> 0).
+      clip: global-norm gradient clip (> 0).
+      seed: seed of the batches and the held-out set (>= 0).
+      fresh_batch: a fresh batch each step (else one fixed batch).
+      patience: early stop after this many steps without improvement (>= 1).
+      holdout_n: held-out initial states for the exact before/after check (>= 1).
+      holdout: horizon and step of the held-out check.
+      objective: what is minimised (``tuning.objective.Objective``).
+      keep_damping_ratio: observer damping follows delta (``tuning.space``).
+      adversarial: this many extra states per batch that the falsifier moves: each step they
+        take one normalised gradient-ascent step on the cost (from the same backward pass),
+        projected onto the sampling region, so the batch keeps the current worst cases (a
+        min-max); 0 turns it off.
+      scenario: train under this world (docs/scenarios.md): a fresh draw for every batch
+        sample at every step (domain randomisation); the held-out check then reports the
+        nominal plant and fresh scenario draws side by side.
+      curriculum: grow a wide box and ramp a ranged scenario in stages, the training horizon
+        following the settling time (``tuning.curriculum``); False tunes in one run.
+      population: candidates of the global phase (``tuning.global_phase``) scored on the
+        first training batch before gradient descent, the start among them; 0 or 1 skips it
+        (gradient descent from the start itself).
+      gradient: ``"forward"`` (one tangent per tuned scalar), ``"reverse"`` (one backward
+        pass through the checkpointed scan) or ``"auto"``: forward when at most
+        ``FORWARD_MAX_SCALARS`` scalars are tuned and ``adversarial`` is 0, else reverse.
+    """
+
+    tune: tuple = DEFAULT_TUNE
+    sampling: Sampling = Sampling("box", 3.0)
+    n: int = 48
+    steps: int = 150
+    lr: float = 0.05
+    clip: float = 1.0
+    seed: int = 0
+    fresh_batch: bool = True
+    patience: int = 40
+    holdout_n: int = 400
+    holdout: SimOptions = ANALYSIS_OPTIONS
+    objective: Objective = Objective()
+    keep_damping_ratio: bool = True
+    scenario: ScenarioSpec | None = None
+    adversarial: int = 0
+    gradient: str = "auto"
+    population: int = 64
+    curriculum: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "tune", check_names(self.tune))
+        whole_number("TuneConfig.n", self.n, 1, 100_000)
+        whole_number("TuneConfig.steps", self.steps, 1, 1_000_000)
+        whole_number("TuneConfig.seed", self.seed, 0, 2**63 - 1)
+        whole_number("TuneConfig.patience", self.patience, 1)
+        whole_number("TuneConfig.holdout_n", self.holdout_n, 1, 1_000_000)
+        whole_number("TuneConfig.adversarial", self.adversarial, 0, 100_000)
+        whole_number("TuneConfig.population", self.population, 0, 100_000)
+        require(
+            not self.adversarial or self.sampling.kind in ("box", "ball"),
+            "TuneConfig.adversarial",
+            self.adversarial,
+            "needs a box or ball to move the states in (not a file)",
+        )
+        choice("TuneConfig.gradient", self.gradient, GRADIENT_MODES)
+        require(
+            not (self.adversarial and self.gradient == "forward"),
+            "TuneConfig.gradient",
+            self.gradient,
+            "adversarial states need the gradient with respect to every state: use reverse or auto",
+        )
+        for name in ("lr", "clip"):
+            value = finite_number(f"TuneConfig.{name}", getattr(self, name))
+            require(value > 0, f"TuneConfig.{name}", value, "must be > 0")
+            object.__setattr__(self, name, value)
+
+    def replace(self, **changes) -> TuneConfig:
+        return dataclasses.replace(self, **changes)
+
+    def record(self) -> dict:
+        """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return d | {
+            "tune": list(self.tune),
+            "sampling": dataclasses.asdict(self.sampling),
+            "holdout": self.holdout.as_dict(),
+            "objective": self.objective.describe(),
+            "scenario": None if self.scenario is None else self.scenario.as_dict(),
+        }

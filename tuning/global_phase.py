@@ -1,0 +1,216 @@
+"""The global phase: a population over the tuner's search space, scored by the exact metric.
+
+Gradient descent on the settling surrogate only refines: from a start that settles nothing
+its gradient is nearly flat, and it stays near the basin it starts in. So before it, a
+Latin-hypercube population over wide ranges of the tuned keys (several decades for the
+positive gains; observer damping follows delta at the start's damping ratio, as in the
+gradient phase) is simulated on the training batch, vmapped over candidates and states, and
+scored by an exact cost; the best candidate, the start included, is where gradient descent
+begins. Everything is reproducible from the seed.
+
+Exact cost of one trajectory (lower is better): its settling time plus w_e times its effort
+when it settled; t1 plus its mean log-distance to the band when it did not (so candidates
+that settle nothing are still ranked by how close they get); 2 t1 plus the blow-up level's
+log-distance when it diverged. Aggregated over the batch like the objective.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from fxt_jax.sim.metrics import Status
+from tuning.objective import Objective, per_sample
+from tuning.space import from_unconstrained, to_unconstrained
+
+# (scale, lo, hi) of each key in the constrained space: "log" draws log-uniformly, "b" draws
+# the fraction -b n uniformly, "beta" draws beta - 1 log-uniformly
+RANGES = {
+    "psi": ("log", 1e-3, 1e2),
+    "ell": ("log", 1e-3, 1e1),
+    "mu": ("log", 1e-1, 1e2),
+    "delta": ("log", 1e-1, 1e3),
+    "gamma": ("log", 1e-2, 1e2),
+    "kappa": ("log", 0.3, 10.0),
+    "observer_damping": ("log", 1e-1, 1e2),
+    "b": ("b", 0.02, 0.98),
+    "beta": ("beta", 1e-2, 1.0),
+}
+CHUNK = 16  # candidates per compiled call
+
+
+class GlobalPhase(NamedTuple):
+    """What :func:`search` found.
+
+    Attributes:
+      best: the unconstrained parameters of the best candidate (dict of arrays).
+      candidates: how many were drawn (the start included).
+      best_index: its index among the candidates (0 is the start itself).
+      scores: the exact score of each finalist on the whole batch (the first is the start).
+      settled: how many batch states each finalist settled.
+      evaluations: trajectories simulated, in whole-horizon equivalents.
+      seconds: wall time.
+    """
+
+    best: dict
+    candidates: int
+    best_index: int
+    scores: np.ndarray
+    settled: np.ndarray
+    evaluations: int
+    seconds: float
+
+    def record(self, batch: int) -> dict:
+        """JSON-ready summary for provenance and the report."""
+        return {
+            "candidates": self.candidates,
+            "finalists": int(self.scores.size),
+            "best_index": self.best_index,
+            "chosen": "the start" if self.best_index == 0 else f"candidate {self.best_index}",
+            "best_score": float(np.min(self.scores)),
+            "start_score": float(self.scores[0]),
+            "best_settled": f"{int(self.settled[np.argmin(self.scores)])}/{batch}",
+            "start_settled": f"{int(self.settled[0])}/{batch}",
+            "evaluations": self.evaluations,
+            "seconds": round(self.seconds, 1),
+        }
+
+
+def latin_hypercube(count: int, dims: int, seed: int) -> np.ndarray:
+    """``count`` points in [0, 1)^dims, one in each of ``count`` strata of every axis."""
+    rng = np.random.default_rng([seed, 3])
+    strata = np.stack([rng.permutation(count) for _ in range(dims)], axis=1)
+    return (strata + rng.uniform(size=(count, dims))) / count
+
+
+def _value(u, scale, lo, hi, n):
+    if scale == "log":
+        return np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo)))
+    if scale == "b":
+        return -(lo + u * (hi - lo)) / n
+    return 1.0 + np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo)))  # beta
+
+
+def candidates(base, names, count: int, seed: int) -> dict:
+    """Unconstrained parameters of ``count`` candidates (leading axis), the first being
+    ``base`` itself and the rest a Latin hypercube over :data:`RANGES`."""
+    start = to_unconstrained(base, names)
+    sizes = {k: int(np.size(start[k])) for k in names}
+    u = latin_hypercube(max(count - 1, 1), sum(sizes.values()), seed)
+    out, col = {}, 0
+    for k in names:
+        scale, lo, hi = RANGES[k]
+        values = _value(u[:, col : col + sizes[k]], scale, lo, hi, base.n)
+        col += sizes[k]
+        drawn = to_unconstrained(
+            base.replace(**{k: values.reshape((-1,) + np.shape(start[k]))}), (k,)
+        )
+        out[k] = np.concatenate([np.asarray(start[k])[None], drawn[k]])[:count]
+    return out
+
+
+def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
+    """The exact cost of each trajectory (module docstring)."""
+    t1 = obj.sim.t1
+    far = jnp.log1p(obj.soft.alive_level / obj.sim.eps)
+    settled = summary.settling_time + obj.effort_weight * summary.effort
+    return jnp.where(
+        summary.status == int(Status.SETTLED),
+        settled,
+        jnp.where(summary.status == int(Status.DIVERGED), 2 * t1 + far, t1 + soft.distance / t1),
+    )
+
+
+def _aggregate(costs, obj: Objective):
+    if obj.aggregate == "mean":
+        return jnp.mean(costs, axis=-1)
+    if obj.aggregate == "softmax":
+        n = costs.shape[-1]
+        return obj.temperature * (jax.nn.logsumexp(costs / obj.temperature, axis=-1) - jnp.log(n))
+    k = max(1, int(round(obj.cvar_alpha * costs.shape[-1])))
+    return jnp.mean(jax.lax.top_k(costs, k)[0], axis=-1)
+
+
+def _scores(base, names, obj, zs, x0s, world, keep_ratio):
+    """(scores (P,), settled counts (P,)) of the candidates ``zs`` on the states ``x0s``."""
+    count = next(iter(zs.values())).shape[0]
+    devices = jax.local_devices() if jax.process_count() == 1 else jax.local_devices()[:1]
+    used = max(d for d in range(1, len(devices) + 1) if CHUNK % d == 0)
+    spread = NamedSharding(Mesh(np.asarray(devices[:used]), ("c",)), PartitionSpec("c"))
+
+    @jax.jit
+    def scores_of(z_chunk, states, w):
+        def one(z):
+            params = from_unconstrained(base, z, keep_ratio)
+            _, summary, soft = per_sample(params, states, obj, w)
+            costs = exact_costs(summary, soft, obj)
+            return _aggregate(costs, obj), jnp.sum(summary.status == int(Status.SETTLED))
+
+        return jax.vmap(one)(z_chunk)
+
+    scores, settled = [], []
+    for lo in range(0, count, CHUNK):
+        part = {k: v[lo : lo + CHUNK] for k, v in zs.items()}
+        size = next(iter(part.values())).shape[0]
+        padded = {
+            k: np.concatenate([v, np.repeat(v[:1], CHUNK - size, axis=0)]) for k, v in part.items()
+        }
+        s, m = scores_of(jax.device_put(padded, spread), jnp.asarray(x0s), world)
+        scores.append(np.asarray(s)[:size])
+        settled.append(np.asarray(m)[:size])
+    scores = np.concatenate(scores)
+    return np.where(np.isfinite(scores), scores, np.inf), np.concatenate(settled)
+
+
+def _subset(world, index):
+    """The scenario batch ``world`` (spec, constants, World) at the states ``index``."""
+    if world is None:
+        return None
+    spec, values, worlds = world
+    pick = lambda a: a[index]  # noqa: E731
+    return spec, jax.tree_util.tree_map(pick, values), jax.tree_util.tree_map(pick, worlds)
+
+
+def search(base, names, obj: Objective, x0s, world, count: int, seed: int, keep_ratio=True):
+    """Score ``count`` candidates on the batch ``x0s`` (with its scenario ``world``, as the
+    objective takes it) and return a :class:`GlobalPhase`.
+
+    Successive halving keeps it cheap: every candidate is first simulated on a quarter of
+    the states over a quarter of the horizon (candidates that settle nothing there are still
+    ranked, by their log-distance); the best quarter of the candidates (the start always
+    among them) then meets the whole batch over the whole horizon, and the best of those wins.
+    """
+    started = time.perf_counter()
+    obj = obj.replace(checkpoint="none")
+    zs = candidates(base, names, count, seed)
+    states = np.asarray(x0s)
+    keep = max(2, -(-count // 4))
+    evaluations = 0
+    if count > keep:
+        n_steps = obj.sim.n_steps
+        short = obj.replace(sim=obj.sim.replace(t1=obj.sim.t0 + max(1, n_steps // 4) * obj.sim.dt))
+        few = np.arange(max(4, len(states) // 4))
+        first, _ = _scores(base, names, short, zs, states[few], _subset(world, few), keep_ratio)
+        evaluations += count * few.size * (short.sim.n_steps / n_steps)
+        order = np.argsort(first, kind="stable")
+        chosen = np.concatenate([[0], [i for i in order if i != 0][: keep - 1]])
+    else:
+        chosen = np.arange(count)
+    finalists = {k: v[chosen] for k, v in zs.items()}
+    scores, settled = _scores(base, names, obj, finalists, states, world, keep_ratio)
+    evaluations += chosen.size * len(states)
+    best = int(np.argmin(scores))  # ties go to the lowest index: the start first
+    return GlobalPhase(
+        best={k: np.asarray(v[best]) for k, v in finalists.items()},
+        candidates=count,
+        best_index=int(chosen[best]),
+        scores=scores,
+        settled=settled,
+        evaluations=int(round(evaluations)),
+        seconds=time.perf_counter() - started,
+    )
