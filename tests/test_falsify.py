@@ -197,6 +197,7 @@ def test_adversarial_states_climb_and_stay_in_the_box(monkeypatch):
         objective=Objective(sim=Opt(t1=1.0, dt=2e-3)),
         adversarial=k,
         patience=10,
+        population=0,
     )
     # record each step's parameters and batch, and each ascent of the adversarial states
     steps, ascents = [], []

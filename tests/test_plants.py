@@ -268,6 +268,7 @@ def test_a_user_plant_file_runs_through_simulate_montecarlo_and_tune(tmp_path, c
     assert summary["fixed-time"]["count"] == 8
     out = tmp_path / "tuned.json"
     argv = ["tune", *common, "--box", "1", "--n", "4", "--steps", "2", "--t1", "3"]
+    argv += ["--population", "0"]
     rc = main([*argv, "--holdout-n", "4", "--out", str(out), "--force"])
     assert rc == 0 and json.loads(out.read_text())["plant"] == "file-swing"
     capsys.readouterr()

@@ -201,6 +201,7 @@ def test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_gu
 ):
     out = tmp_path / "new" / "t.json"
     tiny = ["tune", "--box", "1", "--n", "2", "--steps", "1", "--t1", "0.5", "--holdout-n", "2"]
+    tiny += ["--population", "0"]
     rc, _, err = call([*tiny, "--out", str(out)], capsys)
     assert rc == 0, err
     strict_json(out)

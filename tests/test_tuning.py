@@ -168,6 +168,7 @@ CFG = TuneConfig(
     holdout=SimOptions(t1=2.0),
     objective=SMALL,
     patience=100,
+    population=0,  # gradient descent from the start itself (tests/test_tuning_global.py)
 )
 
 
@@ -378,7 +379,7 @@ def test_truncated_checkpoint_is_refused(tmp_path):
         tune(BASE, CFG, checkpoint_path=str(ckpt), resume=True, progress=lambda s: None)
 
 
-TINY = ["--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4"]
+TINY = ["--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4", "--population", "0"]
 
 
 def test_cli_sweep_writes_one_set_per_weight_and_the_front(tmp_path, capsys):
@@ -456,6 +457,8 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
         "0.5",
         "--holdout-n",
         "3",
+        "--population",
+        "0",
         "--out",
         str(out),
     ]
@@ -464,7 +467,8 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
     assert (
         "settles none" in captured.err
         and captured.err.count("\n") == 1
-        and "--help" in captured.err
+        and "Tried: 1 gradient steps" in captured.err
+        and "docs/tuning.md" in captured.err
     )
     assert not out.exists() and (tmp_path / "c.rejected.json").exists()
     assert main(argv + ["--force"]) == 0  # --force writes it anyway, with a warning

@@ -1,0 +1,143 @@
+"""The tuner from its defaults: the cost's direction where nothing settles, the global phase,
+and the curricula (tuning.global_phase, tuning.curriculum)."""
+
+import numpy as np
+import pytest
+
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.params import presets
+from fxt_jax.params.schema import from_dict, to_dict
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.scenario import load_spec
+from tuning import curriculum, global_phase
+from tuning.config import TuneConfig
+from tuning.gradient import value_and_forward_grad
+from tuning.objective import Objective, loss
+from tuning.space import DEFAULT_TUNE, to_unconstrained
+
+
+def _duffing():
+    d = presets.as_dict("paper-case1-damped") | {"plant": "duffing", "plant_constants": {}}
+    return from_dict(d)
+
+
+STATES = sample_initial_states(Sampling("box", 3.0), 2, 8, 0)
+
+
+def test_latin_hypercube_has_one_point_per_stratum_and_the_start_comes_first():
+    u = global_phase.latin_hypercube(16, 5, seed=3)
+    assert u.shape == (16, 5) and np.all((u >= 0) & (u < 1))
+    for column in u.T:  # every axis: exactly one point in each of the 16 strata
+        assert sorted(np.floor(column * 16).astype(int)) == list(range(16))
+    base = presets.get("paper-case1-damped")
+    zs = global_phase.candidates(base, DEFAULT_TUNE, 16, seed=3)
+    start = to_unconstrained(base, DEFAULT_TUNE)
+    for k in DEFAULT_TUNE:
+        assert zs[k].shape[0] == 16
+        np.testing.assert_array_equal(zs[k][0], start[k])
+    psi = np.exp(zs["psi"][1:])
+    assert np.all((psi >= 1e-3) & (psi <= 1e2)) and psi.max() / psi.min() > 100
+    b = -1 / (1 + np.exp(-zs["b"][1:])) / base.n
+    assert np.all((b > -1 / base.n) & (b < 0))
+
+
+def test_curriculum_plans_a_growing_box_and_a_hardening_world():
+    assert curriculum.radii(3.0) == [3.0] and curriculum.radii(100.0) == [3.0, 9.0, 27.0, 100.0]
+    assert curriculum.stages(TuneConfig()) == [curriculum.Stage(3.0)]
+    assert curriculum.stages(TuneConfig(curriculum=False, sampling=Sampling("box", 100.0))) == [
+        curriculum.Stage(None)
+    ]
+    spec = load_spec("robust-arm")
+    plan = curriculum.stages(TuneConfig(scenario=spec))
+    assert [s.strength for s in plan] == [0.5, 1.0]
+    nominal = presets.get("tuned-case1").plant_constants
+    half = curriculum.ramped(spec, 0.5, nominal).knobs
+    assert curriculum.ramped(spec, 1.0, nominal) is spec
+    assert half["m"] == {"scale": [0.85, 1.15]}
+    assert half["disturbance_scale"] == {"uniform": [0.5, 2.0]}
+    lo, hi = half["d2_omega"]["log_uniform"]  # around the paper's 0.01, in logarithms
+    assert lo == pytest.approx(0.01) and hi == pytest.approx(np.sqrt(0.01 * 2.0))
+    assert half["u_max"] == 20.0 and half["control_period"] == 0.01
+
+
+@pytest.mark.slow
+def test_the_cost_points_towards_the_band_where_nothing_settles():
+    """The paper's case-1 gains settle none of these Duffing states in 1 s: the settling
+    surrogate is flat at t1, the log-distance term is not."""
+    base = _duffing()
+    z = to_unconstrained(base, DEFAULT_TUNE)
+    sim = SimOptions(t1=1.0, dt=2e-3)
+    grads = {}
+    for w in (0.0, 0.1):
+        obj = Objective(sim=sim, distance_weight=w, checkpoint="none")
+
+        def cost(zz, x, o=obj):
+            return loss(zz, base, x, o)
+
+        (value, (summary, _)), g = value_and_forward_grad(cost)(z, STATES)
+        assert int(np.sum(np.asarray(summary.status) == 0)) == 0  # nothing settles
+        flat = np.concatenate([np.ravel(np.asarray(v)) for v in g.values()])
+        assert np.all(np.isfinite(flat)) and np.isfinite(float(value))
+        grads[w] = np.linalg.norm(flat)
+    assert grads[0.1] > 1e-3 and grads[0.1] > 10 * grads[0.0]
+
+
+@pytest.mark.slow
+def test_the_global_phase_finds_a_settling_start_where_the_default_settles_nothing():
+    base = _duffing()
+    obj = Objective(sim=SimOptions(t1=4.0, dt=2e-3))
+    phase = global_phase.search(base, DEFAULT_TUNE, obj, STATES, None, 16, seed=0)
+    record = phase.record(len(STATES))
+    assert record["start_settled"] == "0/8"  # the paper's gains settle none of them
+    best = int(np.argmin(phase.scores))
+    assert phase.best_index != 0 and phase.settled[best] >= 6
+    assert phase.scores[best] < phase.scores[0]
+    # 16 candidates on 2 states over a quarter of the horizon, then 4 finalists on all 8
+    assert phase.evaluations == round(16 * 2 * 0.25) + 4 * 8
+
+
+TINY = TuneConfig(
+    sampling=Sampling("box", 5.0),
+    n=4,
+    steps=2,
+    holdout_n=4,
+    holdout=SimOptions(t1=2.0),
+    objective=Objective(sim=SimOptions(t1=1.0, dt=2e-3)),
+    population=4,
+)
+
+
+@pytest.mark.slow
+def test_a_curriculum_is_reproducible_resumes_by_stage_and_adds_up_its_budget(tmp_path):
+    base = presets.get("paper-case1-damped")
+    quiet = lambda line: None  # noqa: E731
+    straight = curriculum.tune_curriculum(base, TINY, progress=quiet)
+    assert [s["radius"] for s in straight.stages] == [3.0, 5.0]
+    again = curriculum.tune_curriculum(base, TINY, progress=quiet)
+    assert to_dict(again.params) == to_dict(straight.params)  # the same seed, the same set
+    # budgets: the global phase in stage 1 only, every gradient step counted twice
+    assert straight.budget["global_phase"] == straight.stages[0]["budget"]["global_phase"] > 0
+    assert straight.stages[1]["budget"]["global_phase"] == 0
+    assert straight.budget["gradient_phase"] == sum(
+        s["budget"]["gradient_phase"] for s in straight.stages
+    )
+    assert straight.stages[1]["budget"]["gradient_phase"] == 2 * TINY.steps * TINY.n
+
+    ckpt = str(tmp_path / "t.json.ckpt.npz")
+    lines = []
+
+    def stop_at_stage_two(line):
+        lines.append(line)
+        if line.startswith("curriculum stage 2/2"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        curriculum.tune_curriculum(base, TINY, checkpoint_path=ckpt, progress=stop_at_stage_two)
+    assert curriculum.stage_files(ckpt) == [f"{ckpt}.stage1.json"]
+    lines = []
+    resumed = curriculum.tune_curriculum(
+        base, TINY, checkpoint_path=ckpt, resume=True, progress=lines.append
+    )
+    assert any("stage 1 was finished before" in line for line in lines)
+    assert not any(line.startswith("global phase") for line in lines)  # not run again
+    assert to_dict(resumed.params) == to_dict(straight.params)
