@@ -85,12 +85,19 @@ def test_soft_settling_tracks_exact_settling_at_the_shipped_band():
     )
     assert np.all(np.abs(np.asarray(soft.alive_time) - 6.0) < 0.01)
     # the cost is the surrogate plus the weighted effort plus the (here ~0) blow-up penalty
+    # plus the weighted mean log-distance to the band (the blow-up level's after a divergence)
+    far = np.log1p(obj.soft.alive_level / obj.sim.eps)
+    alive = np.asarray(soft.alive_time)
     expected = (
         np.asarray(soft.last_outside)
         + obj.sim.dt
-        + 1e-3 * np.asarray(summary.effort)
-        + (6.0 - np.asarray(soft.alive_time))
+        + obj.effort_weight * np.asarray(summary.effort)
+        + (6.0 - alive)
+        + obj.distance_weight * (np.asarray(soft.distance) + (6.0 - alive) * far) / 6.0
     )
+    # the distance is the integral of log(1 + max_i |x_i| / eps): positive, below its bound
+    assert np.all(np.asarray(soft.distance) > 0)
+    assert np.all(np.asarray(soft.distance) < 6.0 * np.log1p(2.0 / obj.sim.eps))
     np.testing.assert_allclose(np.asarray(costs), expected, rtol=1e-12)
 
 

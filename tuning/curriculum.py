@@ -171,14 +171,17 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
             t1 = saved["next_horizon"]
             growing = saved["grows"]
             continue
+        stage_ckpt = None if checkpoint_path is None else f"{checkpoint_path}.stage{k + 1}"
         result = tune(
             start,
             stage_cfg,
-            checkpoint_path=None if checkpoint_path is None else f"{checkpoint_path}.stage{k + 1}",
+            checkpoint_path=stage_ckpt,
             resume=resume,
             progress=progress,
             reference=base,
         )
+        if stage_ckpt and os.path.exists(stage_ckpt):  # done: its set is kept below instead
+            os.unlink(stage_ckpt)
         judged = _judged(result)
         fraction = judged["settled"] / judged["count"]
         grows = fraction >= GATE

@@ -45,7 +45,7 @@ class Objective:
     """
 
     sim: SimOptions = SimOptions(t1=4.0, dt=2e-3)
-    effort_weight: float = 1e-3
+    effort_weight: float = 6e-3
     peak_weight: float = 0.0
     distance_weight: float = 0.1
     aggregate: str = "mean"
