@@ -7,6 +7,7 @@ import pytest
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.params import presets
 from fxt_jax.params.schema import from_dict, to_dict
+from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from fxt_jax.sim.scenario import load_spec
 from tuning import curriculum, global_phase
@@ -62,24 +63,33 @@ def test_curriculum_plans_a_growing_box_and_a_hardening_world():
 
 @pytest.mark.slow
 def test_the_cost_points_towards_the_band_where_nothing_settles():
-    """The paper's case-1 gains settle none of these Duffing states in 1 s: the settling
-    surrogate is flat at t1, the log-distance term is not."""
+    """The paper's case-1 gains neither settle nor lose these Duffing states in 4 s: the
+    settling surrogate sits at t1 and its gradient is nearly flat; the log-distance term's
+    gradient is not, and it raises the observer gain of the actuated channel, the one that
+    must cancel Duffing's forcing."""
     base = _duffing()
     z = to_unconstrained(base, DEFAULT_TUNE)
-    sim = SimOptions(t1=1.0, dt=2e-3)
+    states = sample_initial_states(Sampling("box", 1.0), 2, 8, 0)
+    sim = SimOptions(t1=4.0, dt=2e-3)
     grads = {}
-    for w in (0.0, 0.1):
-        obj = Objective(sim=sim, distance_weight=w, checkpoint="none")
+    for w in (0.0, 1.0):
+        # without the effort term: only the settling surrogate (and the blow-up penalty) is left
+        obj = Objective(sim=sim, distance_weight=w, effort_weight=0.0, checkpoint="none")
 
         def cost(zz, x, o=obj):
             return loss(zz, base, x, o)
 
-        (value, (summary, _)), g = value_and_forward_grad(cost)(z, STATES)
-        assert int(np.sum(np.asarray(summary.status) == 0)) == 0  # nothing settles
-        flat = np.concatenate([np.ravel(np.asarray(v)) for v in g.values()])
-        assert np.all(np.isfinite(flat)) and np.isfinite(float(value))
-        grads[w] = np.linalg.norm(flat)
-    assert grads[0.1] > 1e-3 and grads[0.1] > 10 * grads[0.0]
+        (value, (summary, _)), g = value_and_forward_grad(cost)(z, states)
+        assert np.all(np.asarray(summary.status) == Status.NOT_SETTLED)
+        assert np.isfinite(float(value))
+        grads[w] = g
+    flat = lambda g: np.concatenate([np.ravel(np.asarray(v)) for v in g.values()])  # noqa: E731
+    g0, g1 = flat(grads[0.0]), flat(grads[1.0])
+    assert np.all(np.isfinite(g1))
+    direction = {k: np.asarray(grads[1.0][k]) - np.asarray(grads[0.0][k]) for k in DEFAULT_TUNE}
+    assert np.linalg.norm(g1 - g0) > 2 * np.linalg.norm(g0)  # not flat
+    # descent raises the observer gain of the actuated channel, where Duffing's forcing acts
+    assert direction["delta"][1] < 0
 
 
 @pytest.mark.slow
@@ -92,8 +102,9 @@ def test_the_global_phase_finds_a_settling_start_where_the_default_settles_nothi
     best = int(np.argmin(phase.scores))
     assert phase.best_index != 0 and phase.settled[best] >= 6
     assert phase.scores[best] < phase.scores[0]
-    # 16 candidates on 2 states over a quarter of the horizon, then 4 finalists on all 8
-    assert phase.evaluations == round(16 * 2 * 0.25) + 4 * 8
+    # 16 candidates on 4 states (at least 4) over a quarter of the horizon, then 4 finalists
+    # on all 8, in whole-horizon equivalents
+    assert phase.evaluations == round(16 * 4 * 0.25) + 4 * 8
 
 
 TINY = TuneConfig(
