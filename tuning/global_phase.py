@@ -143,8 +143,12 @@ def _scores(base, names, obj, zs, x0s, world, keep_ratio):
     used = max(d for d in range(1, len(devices) + 1) if CHUNK % d == 0)
     spread = NamedSharding(Mesh(np.asarray(devices[:used]), ("c",)), PartitionSpec("c"))
 
+    spec = None if world is None else world[0]  # static: the scenario's structure
+
     @jax.jit
-    def scores_of(z_chunk, states, w):
+    def scores_of(z_chunk, states, w_arrays):
+        w = None if w_arrays is None else (spec, *w_arrays)
+
         def one(z):
             params = from_unconstrained(base, z, keep_ratio)
             _, summary, soft = per_sample(params, states, obj, w)
@@ -160,7 +164,8 @@ def _scores(base, names, obj, zs, x0s, world, keep_ratio):
         padded = {
             k: np.concatenate([v, np.repeat(v[:1], CHUNK - size, axis=0)]) for k, v in part.items()
         }
-        s, m = scores_of(jax.device_put(padded, spread), jnp.asarray(x0s), world)
+        arrays = None if world is None else world[1:]
+        s, m = scores_of(jax.device_put(padded, spread), jnp.asarray(x0s), arrays)
         scores.append(np.asarray(s)[:size])
         settled.append(np.asarray(m)[:size])
     scores = np.concatenate(scores)
@@ -176,14 +181,31 @@ def _subset(world, index):
     return spec, jax.tree_util.tree_map(pick, values), jax.tree_util.tree_map(pick, worlds)
 
 
-def search(base, names, obj: Objective, x0s, world, count: int, seed: int, keep_ratio=True):
-    """Score ``count`` candidates on the batch ``x0s`` (with its scenario ``world``, as the
-    objective takes it) and return a :class:`GlobalPhase`.
+def _refined(zs: dict, screen: np.ndarray, count: int, rng) -> dict:
+    """``count`` new candidates drawn from a Gaussian fitted (in the unconstrained space) to the
+    best eighth of those screened so far: a cross-entropy step towards where they were good."""
+    elite = np.argsort(screen, kind="stable")[: max(4, screen.size // 8)]
+    out = {}
+    for k, v in zs.items():
+        flat = v.reshape(v.shape[0], -1)[elite]
+        mean, std = flat.mean(axis=0), np.maximum(flat.std(axis=0), 0.1)
+        draw = mean + std * rng.standard_normal((count, flat.shape[1]))
+        out[k] = np.clip(draw, -30.0, 30.0).reshape((count,) + v.shape[1:])
+    return out
 
-    Successive halving keeps it cheap: every candidate is first simulated on a quarter of
-    the states over a quarter of the horizon (candidates that settle nothing there are still
-    ranked, by their log-distance); the best quarter of the candidates (the start always
-    among them) then meets the whole batch over the whole horizon, and the best of those wins.
+
+def search(
+    base, names, obj: Objective, x0s, world, count: int, seed: int, keep_ratio=True, rounds=3
+):
+    """Score candidates on the batch ``x0s`` (with its scenario ``world``, as the objective
+    takes it) and return a :class:`GlobalPhase`.
+
+    Screening: ``count`` Latin-hypercube candidates (the start first) are simulated on a
+    quarter of the states over a quarter of the horizon, ranked by the exact cost (those that
+    settle nothing by their log-distance); each of the ``rounds - 1`` further rounds draws
+    ``count`` more around the best eighth so far (a cross-entropy step) and screens them
+    too. Final: the best quarter of ``count`` screened candidates, the start always among them,
+    meet the whole batch over the whole horizon, and the best of those wins.
     """
     started = time.perf_counter()
     obj = obj.replace(checkpoint="none")
@@ -194,10 +216,19 @@ def search(base, names, obj: Objective, x0s, world, count: int, seed: int, keep_
     if count > keep:
         n_steps = obj.sim.n_steps
         short = obj.replace(sim=obj.sim.replace(t1=obj.sim.t0 + max(1, n_steps // 4) * obj.sim.dt))
-        few = np.arange(max(4, len(states) // 4))
-        first, _ = _scores(base, names, short, zs, states[few], _subset(world, few), keep_ratio)
-        evaluations += count * few.size * (short.sim.n_steps / n_steps)
-        order = np.argsort(first, kind="stable")
+        few = np.arange(min(len(states), max(4, len(states) // 4)))
+        rng = np.random.default_rng([seed, 4])
+
+        def screened(z):
+            return _scores(base, names, short, z, states[few], _subset(world, few), keep_ratio)[0]
+
+        screen = screened(zs)
+        for _ in range(rounds - 1):
+            more = _refined(zs, screen, count, rng)
+            screen = np.concatenate([screen, screened(more)])
+            zs = {k: np.concatenate([zs[k], more[k]]) for k in zs}
+        evaluations += screen.size * few.size * (short.sim.n_steps / n_steps)
+        order = np.argsort(screen, kind="stable")
         chosen = np.concatenate([[0], [i for i in order if i != 0][: keep - 1]])
     else:
         chosen = np.arange(count)
@@ -207,7 +238,7 @@ def search(base, names, obj: Objective, x0s, world, count: int, seed: int, keep_
     best = int(np.argmin(scores))  # ties go to the lowest index: the start first
     return GlobalPhase(
         best={k: np.asarray(v[best]) for k, v in finalists.items()},
-        candidates=count,
+        candidates=int(next(iter(zs.values())).shape[0]),
         best_index=int(chosen[best]),
         scores=scores,
         settled=settled,
