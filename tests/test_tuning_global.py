@@ -7,6 +7,7 @@ import pytest
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.params import presets
 from fxt_jax.params.schema import from_dict, to_dict
+from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from fxt_jax.sim.scenario import load_spec
@@ -152,3 +153,23 @@ def test_a_curriculum_is_reproducible_resumes_by_stage_and_adds_up_its_budget(tm
     assert any("stage 1 was finished before" in line for line in lines)
     assert not any(line.startswith("global phase") for line in lines)  # not run again
     assert to_dict(resumed.params) == to_dict(straight.params)
+
+
+@pytest.mark.slow
+def test_the_global_phase_scores_candidates_under_a_scenario():
+    """Each state meets its own robust-arm draw (the scenario's structure stays static)."""
+    import jax.numpy as jnp
+
+    from fxt_jax.sim.scenario import draw, worlds
+
+    base = presets.get("paper-case1-damped")
+    spec = load_spec("robust-arm")
+    values = draw(spec, get_plant(base.plant), base.plant_constants, len(STATES), 5)
+    consts = {k: jnp.asarray(v) for k, v in values["constants"].items()}
+    world = (spec, consts, worlds(values, 5, "float64"))
+    obj = Objective(sim=SimOptions(t1=1.0, dt=2e-3))
+    phase = global_phase.search(base, DEFAULT_TUNE, obj, STATES, world, 8, seed=1, rounds=1)
+    assert phase.scores.size == 2 and np.all(np.isfinite(phase.scores))
+    assert phase.scores[0] == pytest.approx(
+        global_phase.search(base, DEFAULT_TUNE, obj, STATES, world, 1, seed=1).scores[0]
+    )
