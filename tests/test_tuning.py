@@ -85,12 +85,19 @@ def test_soft_settling_tracks_exact_settling_at_the_shipped_band():
     )
     assert np.all(np.abs(np.asarray(soft.alive_time) - 6.0) < 0.01)
     # the cost is the surrogate plus the weighted effort plus the (here ~0) blow-up penalty
+    # plus the weighted mean log-distance to the band (the blow-up level's after a divergence)
+    far = np.log1p(obj.soft.alive_level / obj.sim.eps)
+    alive = np.asarray(soft.alive_time)
     expected = (
         np.asarray(soft.last_outside)
         + obj.sim.dt
-        + 1e-3 * np.asarray(summary.effort)
-        + (6.0 - np.asarray(soft.alive_time))
+        + obj.effort_weight * np.asarray(summary.effort)
+        + (6.0 - alive)
+        + obj.distance_weight * (np.asarray(soft.distance) + (6.0 - alive) * far) / 6.0
     )
+    # the distance is the integral of log(1 + max_i |x_i| / eps): positive, below its bound
+    assert np.all(np.asarray(soft.distance) > 0)
+    assert np.all(np.asarray(soft.distance) < 6.0 * np.log1p(2.0 / obj.sim.eps))
     np.testing.assert_allclose(np.asarray(costs), expected, rtol=1e-12)
 
 
@@ -168,6 +175,7 @@ CFG = TuneConfig(
     holdout=SimOptions(t1=2.0),
     objective=SMALL,
     patience=100,
+    population=0,  # gradient descent from the start itself (tests/test_tuning_global.py)
 )
 
 
@@ -378,7 +386,7 @@ def test_truncated_checkpoint_is_refused(tmp_path):
         tune(BASE, CFG, checkpoint_path=str(ckpt), resume=True, progress=lambda s: None)
 
 
-TINY = ["--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4"]
+TINY = ["--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4", "--population", "0"]
 
 
 def test_cli_sweep_writes_one_set_per_weight_and_the_front(tmp_path, capsys):
@@ -456,6 +464,8 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
         "0.5",
         "--holdout-n",
         "3",
+        "--population",
+        "0",
         "--out",
         str(out),
     ]
@@ -464,7 +474,8 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
     assert (
         "settles none" in captured.err
         and captured.err.count("\n") == 1
-        and "--help" in captured.err
+        and "Tried: 1 gradient steps" in captured.err
+        and "docs/tuning.md" in captured.err
     )
     assert not out.exists() and (tmp_path / "c.rejected.json").exists()
     # --force only replaces files: the rejected set still is not the result
