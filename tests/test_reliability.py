@@ -678,12 +678,12 @@ def test_duplicate_keys_are_refused_in_every_json_the_tool_reads(tmp_path, capsy
 def test_resume_without_a_checkpoint_says_so_and_the_first_step_is_announced(
     tmp_path, capsys, monkeypatch
 ):
-    import tuning.tuner
+    import tuning.curriculum
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tuning.tuner, "tune", interrupted)
+    monkeypatch.setattr(tuning.curriculum, "tune_curriculum", interrupted)
     with pytest.warns(UserWarning, match="--resume: no checkpoint .* starting from step 1"):
         rc, out, err = call(["tune", "--resume", "--out", str(tmp_path / "t.json")], capsys)
     assert rc == 130 and "compiling the closed loop and its gradient (first step" in out

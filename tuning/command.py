@@ -290,7 +290,7 @@ def _out_paths(args, weights) -> list:
 def run(args) -> None:
     from fxt_jax.analysis.initial_states import sample_initial_states
     from tuning.curriculum import stage_files, tune_curriculum
-    from tuning.outputs import side_paths, write_front, write_tuned
+    from tuning.outputs import side_paths, tried, write_front, write_tuned
 
     weights = _weights(args)
     outs = _out_paths(args, weights)
@@ -384,22 +384,6 @@ def run(args) -> None:
         print(f"wrote {', '.join(written)}")
     if failures:
         raise CommandFailed("; ".join(failures))
-
-
-def tried(result) -> str:
-    """What the tuner did, in words, for a refusal: the global phase, the stages, the steps."""
-    parts = []
-    if result.global_phase:
-        g = result.global_phase
-        parts.append(
-            f"a global phase of {g['candidates']} candidates ({g['chosen']} chosen, settling "
-            f"{g['best_settled']} of the first batch)"
-        )
-    for s in result.stages or []:
-        where = f"box {s['radius']:g}" if s["radius"] else "the given states"
-        parts.append(f"stage {s['stage']} ({where}): {s['settled']}/{s['count']} held out settled")
-    parts.append(f"{len(result.history)} gradient steps")
-    return "; ".join(parts)
 
 
 def failure_of(before: dict, after: dict) -> str | None:

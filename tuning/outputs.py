@@ -132,3 +132,19 @@ def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> 
         "versions": library_versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+
+
+def tried(result) -> str:
+    """What the tuner did, in words, for a refusal: the global phase, the stages, the steps."""
+    parts = []
+    if result.global_phase:
+        g = result.global_phase
+        parts.append(
+            f"a global phase of {g['candidates']} candidates ({g['chosen']} chosen, settling "
+            f"{g['best_settled']} of the first batch)"
+        )
+    for s in result.stages or []:
+        where = f"box {s['radius']:g}" if s["radius"] else "the given states"
+        parts.append(f"stage {s['stage']} ({where}): {s['settled']}/{s['count']} held out settled")
+    parts.append(f"{len(result.history)} gradient steps")
+    return "; ".join(parts)

@@ -184,6 +184,18 @@ def tune(
         consts = {k: jnp.asarray(v, dtype) for k, v in values["constants"].items()}
         return x0s, (consts, worlds(values, seed, dtype))
 
+    # what the gradient will cost is refused or settled before any work (the global phase too)
+    mode = gradient_mode(cfg, to_unconstrained(base, cfg.tune))
+    if mode == "reverse":
+        require_memory(
+            gradient_bytes(cfg.n + cfg.adversarial, obj.sim.n_steps, base.n),
+            "TuneConfig.n",
+            cfg.n,
+            "a smaller batch, a shorter training horizon, a larger dt"
+            + ("" if cfg.adversarial else " or --gradient forward (nothing stored per step)"),
+        )
+    else:  # nothing is stored for a backward pass
+        obj = obj.replace(checkpoint="none")
     adversaries = None
     if cfg.adversarial:
         adversaries = sample_initial_states(
@@ -217,17 +229,6 @@ def tune(
             f"{r['evaluations']} trajectories in {r['seconds']:.1f} s"
         )
     z = {k: jnp.asarray(v) for k, v in to_unconstrained(start_set, cfg.tune).items()}
-    mode = gradient_mode(cfg, z)
-    if mode == "reverse":
-        require_memory(
-            gradient_bytes(cfg.n + cfg.adversarial, obj.sim.n_steps, base.n),
-            "TuneConfig.n",
-            cfg.n,
-            "a smaller batch, a shorter training horizon, a larger dt"
-            + ("" if cfg.adversarial else " or --gradient forward (nothing stored per step)"),
-        )
-    else:  # nothing is stored for a backward pass
-        obj = obj.replace(checkpoint="none")
     mesh = batch_mesh(cfg.n + cfg.adversarial)
     z = placed(z, mesh)
     optimiser = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
