@@ -103,9 +103,9 @@ def test_the_global_phase_finds_a_settling_start_where_the_default_settles_nothi
     best = int(np.argmin(phase.scores))
     assert phase.best_index != 0 and phase.settled[best] >= 6
     assert phase.scores[best] < phase.scores[0]
-    # 3 rounds of 16 candidates on 4 states (at least 4) over a quarter of the horizon, then 4
+    # 3 rounds of 16 candidates on 4 states (at least 4) over half the horizon, then 4
     # finalists on all 8, in whole-horizon equivalents
-    assert phase.evaluations == round(3 * 16 * 4 * 0.25) + 4 * 8  # three screening rounds
+    assert phase.evaluations == round(3 * 16 * 4 * 0.5) + 4 * 8
 
 
 TINY = TuneConfig(

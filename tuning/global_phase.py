@@ -201,7 +201,7 @@ def search(
     takes it) and return a :class:`GlobalPhase`.
 
     Screening: ``count`` Latin-hypercube candidates (the start first) are simulated on a
-    quarter of the states over a quarter of the horizon, ranked by the exact cost (those that
+    quarter of the states over half the horizon, ranked by the exact cost (those that
     settle nothing by their log-distance); each of the ``rounds - 1`` further rounds draws
     ``count`` more around the best eighth so far (a cross-entropy step) and screens them
     too. Final: the best quarter of ``count`` screened candidates, the start always among them,
@@ -215,7 +215,7 @@ def search(
     evaluations = 0
     if count > keep:
         n_steps = obj.sim.n_steps
-        short = obj.replace(sim=obj.sim.replace(t1=obj.sim.t0 + max(1, n_steps // 4) * obj.sim.dt))
+        short = obj.replace(sim=obj.sim.replace(t1=obj.sim.t0 + max(1, n_steps // 2) * obj.sim.dt))
         few = np.arange(min(len(states), max(4, len(states) // 4)))
         rng = np.random.default_rng([seed, 4])
 
