@@ -861,3 +861,21 @@ def test_search_command_lines_keep_the_contract(
     else:
         strict_json(out / written)
     assert not [p for p in os.listdir(work) if p.startswith(".")]
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback(tmp_path):
+    """``fxt montecarlo ... | head -1``: the reader leaves after the first progress line; the
+    command stops there like a program killed by SIGPIPE (status 141), without a traceback,
+    and leaves no partial output."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "mc"
+    command = (
+        f'"{sys.executable}" -m fxt_jax.cli montecarlo --preset paper-case1-damped --box 1 '
+        f'--n 4 --t1 0.5 --out "{out}" | head -1; echo "status=${{PIPESTATUS[0]}}" >&2'
+    )
+    done = subprocess.run(["bash", "-c", command], capture_output=True, text=True, timeout=300)
+    assert done.stdout.startswith("fixed-time: 4 initial states")
+    assert "Traceback" not in done.stderr and "status=141" in done.stderr, done.stderr
+    assert not out.exists()

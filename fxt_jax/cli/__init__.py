@@ -174,6 +174,9 @@ def console() -> None:
     except KeyboardInterrupt:  # before the command started (parsing, importing JAX)
         print("fxt: interrupted", file=sys.stderr)
         status = EXIT_INTERRUPTED
+    except BrokenPipeError:  # `fxt ... | head`: the reader left, so the command stops there
+        _quiet_stdout()  # as a program killed by SIGPIPE would, without a traceback
+        status = EXIT_BROKEN_PIPE
     if status == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -183,6 +186,21 @@ def console() -> None:
     # with a KeyboardInterrupt traceback from an atexit callback and status 1
     signal.signal(signal.SIGINT, lambda signum, frame: _leave_now(status))
     sys.exit(status)
+
+
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: what a shell reports for a writer whose reader left
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of a pipe whose reader
+    has gone raises nothing (the Python documentation's recipe for SIGPIPE)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # an in-process stdout replacement
+        pass
+    finally:
+        os.close(devnull)
 
 
 def _leave_now(status: int) -> None:
