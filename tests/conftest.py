@@ -87,6 +87,7 @@ SLOW = {
     ),
     "test_reliability.py": (
         "test_a_reader_that_leaves_early_gets_no_traceback",
+        "test_falsify_announces_its_budget_before_the_work",
         "test_a_peer_that_never_comes_is_one_line_after_the_join_timeout",
         "test_ctrl_c_during_teardown_keeps_the_commands_status",
         "test_ctrl_c_exits_130_with_one_line_and_leaves_nothing",

@@ -879,3 +879,51 @@ def test_a_reader_that_leaves_early_gets_no_traceback(tmp_path):
     assert done.stdout.startswith("fixed-time: 4 initial states")
     assert "Traceback" not in done.stderr and "status=141" in done.stderr, done.stderr
     assert not out.exists()
+
+
+def test_force_never_replaces_the_current_folder_or_one_that_holds_it(
+    tmp_path, capsys, monkeypatch
+):
+    inner = tmp_path / "work" / "inner"
+    inner.mkdir(parents=True)
+    (tmp_path / "work" / "keep.txt").write_text("x")
+    monkeypatch.chdir(inner)
+    for out in (".", "..", str(tmp_path)):
+        rc, _, err = call(
+            ["simulate", "--preset", "paper-case1", "--t1", "0.1", "--out", out, "--force"], capsys
+        )
+        assert rc == 2 and "holds it" in err and err.count("\n") == 1, err
+    assert (tmp_path / "work" / "keep.txt").read_text() == "x" and inner.is_dir()
+
+
+def test_seeds_beyond_64_bits_and_huge_gains_are_refused_or_reported(capsys):
+    big = "99999999999999999999999"
+    rc, _, err = call(
+        ["simulate", "--preset", "paper-case1", "--seed", big, "--noise", "0.01"], capsys
+    )
+    assert rc == 2 and err.startswith("fxt simulate: error: --seed") and "Traceback" not in err
+    rc, out, err = call(
+        ["bound", "--preset", "paper-case1-damped", "--set", "gamma=1e308,1e308"], capsys
+    )
+    assert rc == 0 and "T <=" in out and "Traceback" not in err
+
+
+def test_falsify_announces_its_budget_before_the_work(tmp_path, capsys):
+    argv = [
+        "falsify",
+        "--preset",
+        "paper-case1-damped",
+        "--t1",
+        "0.2",
+        "--budget",
+        "16",
+        "--starts",
+        "2",
+        "--out",
+        str(tmp_path / "f"),
+    ]
+    rc, out, _ = call(argv, capsys)
+    first = out.splitlines()[0]
+    assert (
+        rc == 0 and first.startswith("falsify: 16 trajectory evaluations") and "2 starts" in first
+    )

@@ -93,7 +93,7 @@ def check_request(sampling: Sampling, n: int, count: int, seed: int) -> None:
         total,
         f"at most {MAX_SAMPLES:.0e} initial states per run",
     )
-    whole_number("seed", seed, 0)
+    whole_number("seed", seed, 0, 2**63 - 1)
 
 
 def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> np.ndarray:

@@ -74,7 +74,7 @@ def run(args) -> None:
     options = sim_options(args, DEFAULTS)
     sampling = Sampling("box", args.box)
     whole_number("count", args.n, 1)
-    whole_number("seed", args.seed, 0)
+    whole_number("seed", args.seed, 0, 2**63 - 1)
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     register_plant_files(args)
     sets = {name: _load(name) for name in args.sets}

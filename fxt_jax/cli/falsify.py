@@ -112,6 +112,11 @@ def run_falsify(args) -> None:
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     params = load_params(args)
     spec = scenario_of(args, params)
+    print(
+        f"falsify: {cfg.budget} trajectory evaluations of {cfg.options.t1:g} s at dt = "
+        f"{cfg.options.dt:g}: {cfg.random_budget} random states, then {cfg.ascent_steps} ascent "
+        f"steps x {cfg.starts} starts, then random sampling at the same budget"
+    )
     out = falsify(params, cfg, spec, progress=print)
     worst = out.worst
     p = params.replace(x0=worst["x0"])

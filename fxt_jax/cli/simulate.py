@@ -49,7 +49,7 @@ def run(args) -> None:
     from fxt_jax.sim.scenario import fixed
 
     options = sim_options(args)
-    whole_number("seed", args.seed, 0)
+    whole_number("seed", args.seed, 0, 2**63 - 1)
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     params = load_params(args)
     spec = scenario_of(args, params)

@@ -155,6 +155,8 @@ def check_output_dir(out_dir, force: bool = False) -> None:
 
     Raises:
       FileExistsError: ``out_dir`` is a non-empty folder and ``force`` is off.
+      IsADirectoryError: ``out_dir`` is the current folder or one that holds it (replacing
+        it whole would delete the folder the user is working in).
       NotADirectoryError: ``out_dir`` (or its parent) is an existing file.
       PermissionError: the first existing ancestor is not writable.
       ValueError: ``out_dir`` is empty.
@@ -164,6 +166,13 @@ def check_output_dir(out_dir, force: bool = False) -> None:
     out_dir = os.path.abspath(os.fspath(out_dir))
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise NotADirectoryError(f"{out_dir} exists and is not a folder")
+    here = os.path.realpath(os.getcwd())
+    real = os.path.realpath(out_dir)
+    if os.path.isdir(out_dir) and (here == real or here.startswith(real.rstrip(os.sep) + os.sep)):
+        raise IsADirectoryError(
+            f"{out_dir} is the current folder or holds it; name a folder of its own "
+            "(an output folder is replaced whole)"
+        )
     if os.path.isdir(out_dir) and os.listdir(out_dir) and not force:
         raise FileExistsError(f"{out_dir} exists and is not empty; pass --force to replace it")
     check_writable_parent(out_dir)

@@ -209,6 +209,9 @@ def theorem1(
         fixes.append("or use fewer fuzzy rules l_k (the bound needs gamma_k > l_k / (2 p))")
         return report
 
+    # p's lower end underflows to 0 for huge gamma_k (l_k / (2 gamma_k) < the smallest float):
+    # any p > 0 satisfies rho_2,k > 0 then, so the grid starts a dozen decades below p's top
+    lo = lo if lo > 0 else hi * 1e-12
     ps = np.geomspace(lo * (1 + 1e-9), hi * (1 - 1e-9), grid)
     bs = 0.5 + np.geomspace(1e-3, b_max - 0.5, grid)
     P, B1, B2 = np.meshgrid(ps, bs, bs, indexing="ij")

@@ -76,7 +76,7 @@ class FalsifyConfig:
     def __post_init__(self):
         choice("Falsify.region", self.region.kind, ("box", "ball"))
         whole_number("Falsify.starts", self.starts, 1, 4096)
-        whole_number("Falsify.seed", self.seed, 0)
+        whole_number("Falsify.seed", self.seed, 0, 2**63 - 1)
         frac = finite_number("Falsify.random_fraction", self.random_fraction)
         require(0 < frac < 1, "Falsify.random_fraction", frac, "must be in (0, 1)")
         lr = finite_number("Falsify.lr", self.lr)
