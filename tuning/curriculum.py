@@ -166,7 +166,8 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
         saved = _saved(side, stamp) if (resume and side and not last) else None
         if saved is not None:
             progress(f"  stage {k + 1} was finished before: its set is read from {side}")
-            start = from_dict(saved["params"])
+            if saved["summary"]["accepted"]:  # as when it ran: only an accepted set carries on
+                start = from_dict(saved["params"])
             record.append(saved["summary"])
             t1 = saved["next_horizon"]
             growing = saved["grows"]
