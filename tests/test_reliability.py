@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from test_tuning import TUNE_FAILS  # a start whose tuned set is rejected
 
 from fxt_jax.cli import main
 from fxt_jax.params import presets
@@ -362,26 +363,6 @@ def test_parameter_files_keep_the_contract(tmp_path_factory, capsys, changes, dr
 # silent no-ops and guesses, tracebacks, where files go; docs/cli.md's contract)
 
 LAUNCH = "from fxt_jax.cli import console; console()"
-
-TUNE_FAILS = [  # a start that settles nothing: the tuned set is rejected (tests/test_tuning.py)
-    "tune",
-    "--preset",
-    "chain3",
-    "--set",
-    "kappa=1,1,1",
-    "--set",
-    "ell=0.5",
-    "--box",
-    "0.5",
-    "--n",
-    "2",
-    "--steps",
-    "1",
-    "--t1",
-    "0.5",
-    "--holdout-n",
-    "3",
-]
 
 
 def test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one(tmp_path, capsys):

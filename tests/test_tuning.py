@@ -442,33 +442,36 @@ def test_cli_resume_continues_an_interrupted_run(tmp_path, capsys, monkeypatch):
     assert [h["step"] for h in history] == [0, 1, 2] and not (tmp_path / "r.json.ckpt.npz").exists()
 
 
+# a start that settles nothing, in training or held out (chain3 without its step gains), and
+# no global phase to find it a better one: the tuned set is rejected (also test_reliability.py)
+TUNE_FAILS = [
+    "tune",
+    "--preset",
+    "chain3",
+    "--set",
+    "kappa=1,1,1",
+    "--set",
+    "ell=0.5",
+    "--box",
+    "0.5",
+    "--n",
+    "2",
+    "--steps",
+    "1",
+    "--t1",
+    "0.5",
+    "--holdout-n",
+    "3",
+    "--population",
+    "0",
+]
+
+
 def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
     """chain3 without its step gains (kappa = 1, ell = 0.5: the paper's gains) settles
     nothing, in training or held out: the tuned set is rejected, exit 1."""
     out = tmp_path / "c.json"
-    argv = [
-        "tune",
-        "--preset",
-        "chain3",
-        "--set",
-        "kappa=1,1,1",
-        "--set",
-        "ell=0.5",
-        "--box",
-        "0.5",
-        "--n",
-        "2",
-        "--steps",
-        "1",
-        "--t1",
-        "0.5",
-        "--holdout-n",
-        "3",
-        "--population",
-        "0",
-        "--out",
-        str(out),
-    ]
+    argv = [*TUNE_FAILS, "--out", str(out)]
     assert main(argv) == 1
     captured = capsys.readouterr()
     assert (
