@@ -179,5 +179,5 @@ def test_argparse_errors_exit_2(capsys):
         main(["simulate"])
     assert exc.value.code == 2
     with pytest.raises(SystemExit) as exc:
-        main(["simulate", "--preset", "paper-case1", "--controller", "pid"])
+        main(["simulate", "--preset", "paper-case1", "--controller", "lqr"])
     assert exc.value.code == 2

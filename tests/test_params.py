@@ -57,7 +57,7 @@ BAD = [
     ({"gamma": [1.0]}, "gamma: expected 2 values"),
     ({"delta": [1.0, -2.0]}, r"delta\[1\]"),
     ({"observer_damping": [0.0, -0.1]}, "observer_damping"),
-    ({"controller": "pid"}, "controller = 'pid'"),
+    ({"controller": "lqr"}, "controller = 'lqr'"),
     ({"plant": "cartpole"}, "plant = 'cartpole'"),
     ({"x0": [0.0, float("nan")]}, "must be finite"),
     ({"fuzzy": {"centers": [0.0], "width": 0.0, "rules": "shared"}}, "fuzzy.width"),

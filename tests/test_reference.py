@@ -7,6 +7,7 @@ error variable crosses 0, which costs fixed-step RK4 its fourth order there; hal
 gives 3.5e-6. So 1e-5 is checked at 5e-4, and dt = 1e-3 at 2.5e-5.
 """
 
+import jax
 import numpy as np
 import pytest
 import reference
@@ -33,7 +34,7 @@ def _compare(p, t1, dt=5e-4, tol_x=1e-5, grid=1e-3):
         "reference comparison needs a trajectory that does not diverge"
     )
     every = int(round(grid / dt))
-    traj = type(traj)(*(np.asarray(a)[::every] for a in traj[:-1]), traj.summary)
+    traj = jax.tree_util.tree_map(lambda a: np.asarray(a)[::every], traj._replace(summary=None))
     np.testing.assert_allclose(np.asarray(traj.t), ref["t"], atol=1e-9)
     err_x = np.max(np.abs(np.asarray(traj.x) - ref["x"]))
     assert err_x < tol_x, f"max |x - x_ref| = {err_x:.3e}"

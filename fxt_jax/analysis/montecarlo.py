@@ -18,6 +18,7 @@ from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.analysis.initial_states import check_request as check_sampling
 from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.errors import finite_number, require, whole_number
+from fxt_jax.model.registry import get_controller
 from fxt_jax.model.theory import theorem1
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.engine import plan_for
@@ -142,6 +143,14 @@ class MonteCarlo:
         }
 
 
+def _theory(params) -> dict | None:
+    """Theorem 1's bound and failing conditions for the paper's laws; None for a baseline."""
+    if not get_controller(params.controller).paper:
+        return None
+    bound = theorem1(params)
+    return {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
+
+
 def montecarlo(
     params,
     sampling: Sampling = Sampling(),
@@ -177,7 +186,7 @@ def montecarlo(
     x0s = sample_initial_states(sampling, params.n, count, seed)
     kw, draws = batch_inputs(spec, params, len(x0s), seed, options.resolved_dtype)
     controllers = {params.controller: params}
-    if compare_finite_time and params.controller != "finite-time":
+    if compare_finite_time and params.controller == "fixed-time":
         controllers["finite-time"] = params.replace(controller="finite-time")
     runs = {}
     for label, p in controllers.items():
@@ -187,7 +196,7 @@ def montecarlo(
                 + (f", scenario {spec.name}" if spec else "")
             )
         res = run_batch(p, x0s, options, chunk=chunk, devices=devices, progress=progress, **kw)
-        summary = statistics(res.summary)
+        summary = statistics(res.summary, label)
         summary["verdict"] = verdict(x0s, res.summary, n_bins)
         if draws:
             summary["failure_by_knob"] = knob_breakdown(draws, res.summary.status)
@@ -195,11 +204,10 @@ def montecarlo(
         summary["seconds"] = res.seconds
         summary["trajectory_steps_per_second"] = len(x0s) * res.n_steps / res.seconds
         runs[label] = ControllerRun(res, summary)
-    bound = theorem1(params)
     return MonteCarlo(
         x0=x0s,
         runs=runs,
-        theory={"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]},
+        theory=_theory(params),
         sampling=dataclasses.asdict(sampling)
         | {"count": len(x0s), "seed": seed}
         | options.as_dict(),

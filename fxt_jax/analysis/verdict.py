@@ -17,13 +17,13 @@ from fxt_jax.sim.diagnostics import component_names
 from fxt_jax.sim.metrics import Status
 
 
-def statistics(results) -> dict:
+def statistics(results, controller: str = "fixed-time") -> dict:
     """Counts by status and the distributions over the settled samples of a batch
     ``Summary``: what ``summary.json`` reports per controller."""
     status = np.asarray(results.status)
     settled = status == Status.SETTLED
     stats = settled_statistics(results)
-    names = component_names(results.final_abs.shape[1])
+    names = component_names(results.final_abs.shape[1], controller)
     diverged = status == Status.DIVERGED
     runaway = np.asarray(results.runaway)[diverged]
     return {

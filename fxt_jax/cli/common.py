@@ -14,6 +14,7 @@ import os
 
 from fxt_jax.cli.flags import KNOB_FLAGS, flag_for, flag_message  # noqa: F401 (re-exported)
 from fxt_jax.params import presets
+from fxt_jax.params.baseline_sets import converted
 from fxt_jax.params.paramset import ParamError
 from fxt_jax.params.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
 from fxt_jax.sim.integrators import INTEGRATORS
@@ -22,7 +23,7 @@ from fxt_jax.sim.options import DTYPES, SETTLE_MODES, SimOptions
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-_NESTED = ("fuzzy", "plant_constants")
+_NESTED = ("fuzzy", "plant_constants", "gains")
 SETTABLE = tuple(k for k in REQUIRED + OPTIONAL if k not in ("provenance", "name", *_NESTED))
 
 
@@ -64,12 +65,14 @@ def add_param_source(
         default=[],
         dest="overrides",
         help="override a key, e.g. --set psi=0.1 --set observer_damping=2,2 --set fuzzy.width=1.5 "
-        "(lists are comma-separated; repeatable)",
+        "--set gains.kp=100 (a baseline's gains; lists are comma-separated; repeatable)",
     )
     p.add_argument(
         "--controller",
         choices=CONTROLLERS,
-        help="override the controller: fixed-time (Section 3) or finite-time (Section 4)",
+        help="override the controller: fixed-time (Section 3), finite-time (Section 4), or a "
+        "baseline: pid, adrc (linear ADRC), sta (super-twisting); a baseline starts from its "
+        "default gains for the set's plant (docs/baselines.md)",
     )
     add_plant_file(p)
 
@@ -133,14 +136,16 @@ def apply_overrides(d: dict, assignments) -> dict:
         head, _, tail = key.partition(".")
         if tail:
             if head not in _NESTED or not tail:
-                raise ParamError(f"--set {key}: only fuzzy.* and plant_constants.* are nested keys")
+                raise ParamError(
+                    f"--set {key}: only fuzzy.*, plant_constants.* and gains.* are nested keys"
+                )
             if not isinstance(out.get(head, {}), dict):
                 raise ParamError(f"--set {key}: {head} is not an object in this parameter set")
             out.setdefault(head, {})[tail] = value
         elif key not in SETTABLE:
             raise ParamError(
                 f"--set {key}: unknown key; settable: {', '.join(SETTABLE)}, fuzzy.*, "
-                "plant_constants.*"
+                "plant_constants.*, gains.*"
             )
         else:
             out[key] = value
@@ -162,16 +167,34 @@ def load_params(args):
         except ValueError as exc:
             raise CLIError(f"--preset {exc}") from None
         origin = f"preset {args.preset}"
-    if getattr(args, "controller", None):
-        raw["controller"] = args.controller
+    overrides = [o for o in args.overrides if not o.strip().startswith("gains.")]
+    gain_overrides = [o for o in args.overrides if o.strip().startswith("gains.")]
     try:
-        changed = apply_overrides(raw, args.overrides)
+        changed = apply_overrides(raw, overrides)
         if changed.get("plant") != raw.get("plant"):
             # the set's constants belong to its old plant: start from the new plant's defaults
-            changed = apply_overrides({**raw, "plant_constants": {}}, args.overrides)
-        return from_dict(changed)
+            changed = apply_overrides({**raw, "plant_constants": {}}, overrides)
+        target = getattr(args, "controller", None) or changed.get("controller")
+        if isinstance(target, str) and target in CONTROLLERS:
+            changed = converted(changed, target, _input_gain(changed))
+        return from_dict(apply_overrides(changed, gain_overrides))
     except ParamError as exc:
         raise CLIError(f"{origin}: {exc}") from None
+
+
+def _input_gain(raw: dict) -> float:
+    """The input gain of ``raw``'s plant at its constants (1 where the plant is unknown: the
+    set's validation reports that)."""
+    from fxt_jax.plants.registry import PLANTS
+
+    plant = PLANTS.get(raw.get("plant")) if isinstance(raw.get("plant"), str) else None
+    if plant is None:
+        return 1.0
+    given = raw.get("plant_constants") if isinstance(raw.get("plant_constants"), dict) else {}
+    try:
+        return float(plant.input_gain({**plant.constants, **given}))
+    except (TypeError, ValueError, ArithmeticError):
+        return 1.0
 
 
 def source_label(args) -> str:

@@ -182,10 +182,11 @@ def run(args) -> None:
             f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on {len(s['devices'])} "
             "device(s)"
         )
-    t_bound = out.theory["T"]
-    print(
-        f"Theorem 1 bound: {t_bound:.4g} s"
-        if t_bound
-        else f"Theorem 1 bound: none (fails: {'; '.join(out.theory['failing'])})"
-    )
+    if out.theory is not None:
+        t_bound = out.theory["T"]
+        print(
+            f"Theorem 1 bound: {t_bound:.4g} s"
+            if t_bound
+            else f"Theorem 1 bound: none (fails: {'; '.join(out.theory['failing'])})"
+        )
     print(f"wrote {args.out}/{', '.join(written)}")

@@ -58,7 +58,7 @@ def run(args) -> None:
     if spec is not None:
         params, world = fixed(spec, params, args.seed, options.resolved_dtype)
     traj = rollout(params, options, save=True, scenario=spec, world=world).trajectory
-    m = summary_to_dict(traj.summary)
+    m = summary_to_dict(traj.summary, params.controller)
     record = {
         "metrics": m,
         "options": options.as_dict(),

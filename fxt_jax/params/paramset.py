@@ -34,6 +34,10 @@ class ParamSet:
     ``plant``, ``controller`` and ``rules`` are static (they select code, not numbers);
     every other field is a float array leaf: scalars have shape (), per-state fields (n,),
     ``centers`` (m,), ``plant_constants`` a dict of scalars.
+
+    The paper's laws (``fixed-time``, ``finite-time``) use the fields from ``psi`` to
+    ``width``; a baseline controller (``pid``, ``adrc``, ``sta``) has them None and keeps its
+    gains in ``gains``, a dict of scalars (empty for the paper's laws).
     """
 
     plant: str
@@ -54,6 +58,7 @@ class ParamSet:
     psi_hat0: Any
     centers: Any
     width: Any
+    gains: Any = dataclasses.field(default_factory=dict)
 
     @property
     def n(self) -> int:

@@ -10,7 +10,8 @@ plant                  plant name (``plants.registry.PLANTS``); its drift and  r
                        disturbance must be finite, shape (n,), at x0
 plant_constants        physical constants of the plant (optional)              finite; arm: N, m,
                                                                                g, L > 0, M >= 0
-controller             ``fixed-time`` (Section 3) | ``finite-time`` (Sec. 4)   either
+controller             ``fixed-time`` (Section 3) | ``finite-time`` (Sec. 4)   either, or a
+                       (a baseline's set: ``fxt_jax.params.baseline_sets``)    baseline
 psi                    psi in (20), (52), (54)                                 > 0
 ell                    ell in (20), (52), (54)                                 > 0
 mu                     mu in (54)                                              > 0
@@ -36,17 +37,23 @@ Choices the paper leaves open and their defaults: theta_hat_i(0) = 0, phi_i(0) =
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from fxt_jax.model.fuzzy import RULE_LAYOUTS
+from fxt_jax.model.registry import BASELINES
+from fxt_jax.model.registry import CONTROLLERS as CONTROLLER_REGISTRY
+from fxt_jax.params import baseline_sets
 from fxt_jax.params.paramset import ParamError, ParamSet
+from fxt_jax.params.validate import check as _check
+from fxt_jax.params.validate import choice as _choice
+from fxt_jax.params.validate import number as _number
+from fxt_jax.params.validate import number_list as _number_list
+from fxt_jax.params.validate import short as _short
 from fxt_jax.plants.plant import PlantError, check_terms
 from fxt_jax.plants.registry import PLANTS, get_plant
 
 SCHEMA = 1
-CONTROLLERS = ("fixed-time", "finite-time")
+CONTROLLERS = tuple(CONTROLLER_REGISTRY)
 _SCALARS = ("psi", "ell", "mu", "b", "beta", "chi_hat0")
 _PER_STATE = ("gamma", "delta", "observer_damping", "kappa", "x0", "psi_hat0")
 REQUIRED = (
@@ -65,58 +72,6 @@ STRING_KEYS = ("plant", "controller", "fuzzy.rules")
 LIST_KEYS = (*_PER_STATE, "fuzzy.centers")
 
 
-def _short(value) -> str:
-    """repr of ``value``, cut to 60 characters (a hostile value can be huge)."""
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _number(key, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamError(f"{key}: expected a number, got {_short(value)} ({type(value).__name__})")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ParamError(
-            f"{key} = {_short(value)}: too large for a float; must be finite"
-        ) from None
-    if not math.isfinite(number):
-        raise ParamError(f"{key} = {value!r}: must be finite")
-    return number
-
-
-def _number_list(key, value, length=None, plant=None):
-    if not isinstance(value, (list, tuple)):
-        raise ParamError(
-            f"{key}: expected a list of numbers, got {_short(value)} ({type(value).__name__})"
-        )
-    if length is not None and len(value) != length:
-        whose = f"plant {plant!r} has n = {length}" if plant else f"n = {length}"
-        raise ParamError(
-            f"{key}: expected {length} values (one per state: {whose}), got {len(value)}"
-            + (
-                f"; give it {length} comma-separated values (--set {key}=...), or start from a "
-                f"preset of order {length}"
-                if plant
-                else ""
-            )
-        )
-    if len(value) == 0:
-        raise ParamError(f"{key}: expected at least one value, got an empty list")
-    return [_number(f"{key}[{i}]", v) for i, v in enumerate(value)]
-
-
-def _check(key, value, ok, allowed):
-    if not ok:
-        raise ParamError(f"{key} = {value!r} is out of range: allowed {allowed}")
-
-
-def _choice(key, value, choices):
-    if not isinstance(value, str) or value not in choices:
-        raise ParamError(f"{key} = {_short(value)}: must be one of {', '.join(map(repr, choices))}")
-    return value
-
-
 def _check_order(d: dict, n: int, plant: str) -> None:
     """Every per-state list of another length than n, named in one message (a set written
     for another plant order has several)."""
@@ -133,6 +88,31 @@ def _check_order(d: dict, n: int, plant: str) -> None:
         )
 
 
+def _plant_constants(d: dict, plant, x0) -> dict:
+    """The plant's constants with ``d``'s ``plant_constants`` applied, checked, and its
+    drift and disturbance checked finite at ``x0``."""
+    constants = dict(plant.constants)
+    given = d.get("plant_constants", {})
+    if not isinstance(given, dict):
+        raise ParamError(f"plant_constants: expected an object, got {given!r}")
+    for k, val in given.items():
+        if k not in plant.constants:
+            raise ParamError(
+                f"plant_constants.{k}: unknown for plant {plant.name!r}; known: "
+                f"{', '.join(plant.constants)}"
+            )
+        constants[k] = _number(f"plant_constants.{k}", val)
+    for k in plant.positive:
+        _check(f"plant_constants.{k}", constants[k], constants[k] > 0, f"{k} > 0")
+    for k in plant.nonnegative:
+        _check(f"plant_constants.{k}", constants[k], constants[k] >= 0, f"{k} >= 0")
+    try:
+        check_terms(plant, x0, constants, f"x0 = {x0}")
+    except PlantError as exc:
+        raise ParamError(str(exc)) from None
+    return constants
+
+
 def from_dict(d: dict) -> ParamSet:
     """Validate a JSON-style dict and build a :class:`ParamSet`.
 
@@ -141,13 +121,19 @@ def from_dict(d: dict) -> ParamSet:
     """
     if not isinstance(d, dict):
         raise ParamError(f"parameter set: expected a JSON object, got {type(d).__name__}")
-    missing = [k for k in REQUIRED if k not in d]
+    kind = d.get("controller")
+    if isinstance(kind, str) and kind in BASELINES:
+        required, optional = baseline_sets.REQUIRED, baseline_sets.OPTIONAL
+    else:
+        required, optional = REQUIRED, OPTIONAL
+    missing = [k for k in required if k not in d]
     if missing:
         raise ParamError(f"missing key(s): {', '.join(missing)}")
-    unknown = sorted(set(d) - set(REQUIRED) - set(OPTIONAL))
+    unknown = sorted(set(d) - set(required) - set(optional))
     if unknown:
         raise ParamError(
-            f"unknown key(s): {', '.join(unknown)}; allowed: {', '.join(REQUIRED + OPTIONAL)}"
+            f"unknown key(s): {', '.join(unknown)}; allowed: {', '.join(required + optional)}"
+            + (f" (a {kind} set keeps its gains in 'gains')" if required is not REQUIRED else "")
         )
     if type(d["schema"]) is not int or d["schema"] != SCHEMA:
         raise ParamError(
@@ -161,6 +147,10 @@ def from_dict(d: dict) -> ParamSet:
     plant = get_plant(d["plant"])
     n = plant.n
     controller = _choice("controller", d["controller"], CONTROLLERS)
+    if controller in BASELINES:
+        x0 = _number_list("x0", d["x0"], n, plant.name)
+        constants = _plant_constants(d, plant, x0)
+        return baseline_sets.build(d, plant, constants, x0)
 
     s = {k: _number(k, d[k]) for k in _SCALARS}
     _check("psi", s["psi"], s["psi"] > 0, "psi > 0")
@@ -210,25 +200,7 @@ def from_dict(d: dict) -> ParamSet:
             f"{len(centers) ** n} rules; at most 4096 allowed"
         )
 
-    constants = dict(plant.constants)
-    given = d.get("plant_constants", {})
-    if not isinstance(given, dict):
-        raise ParamError(f"plant_constants: expected an object, got {given!r}")
-    for k, val in given.items():
-        if k not in plant.constants:
-            raise ParamError(
-                f"plant_constants.{k}: unknown for plant {plant.name!r}; known: "
-                f"{', '.join(plant.constants)}"
-            )
-        constants[k] = _number(f"plant_constants.{k}", val)
-    for k in plant.positive:
-        _check(f"plant_constants.{k}", constants[k], constants[k] > 0, f"{k} > 0")
-    for k in plant.nonnegative:
-        _check(f"plant_constants.{k}", constants[k], constants[k] >= 0, f"{k} >= 0")
-    try:
-        check_terms(plant, v["x0"], constants, f"x0 = {v['x0']}")
-    except PlantError as exc:
-        raise ParamError(str(exc)) from None
+    constants = _plant_constants(d, plant, v["x0"])
 
     f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
     return ParamSet(
@@ -245,6 +217,8 @@ def from_dict(d: dict) -> ParamSet:
 
 def to_dict(p: ParamSet) -> dict:
     """The JSON-style dict of ``p`` (inverse of :func:`from_dict`)."""
+    if p.controller in BASELINES:
+        return baseline_sets.to_dict(p, SCHEMA)
     scalar = lambda x: float(np.asarray(x))  # noqa: E731
     vector = lambda x: [float(v) for v in np.asarray(x).reshape(-1)]  # noqa: E731
     return {

@@ -34,8 +34,32 @@ def plot_signal(traj, key, index=None, ax=None, label=None, **style):
     return ax, line
 
 
+def _controller_panels(traj, axes, n: int) -> None:
+    """The controller's own states in two panels: chi_hat and Psi_hat for the paper's laws,
+    the stored signals of a baseline (``Trajectory.signals``) otherwise."""
+    if "chi_hat" in traj.signals:
+        plot_signal(traj, "chi_hat", ax=axes[0], color="C4")
+        axes[0].set_ylabel(r"$\hat\chi$")
+        for i in range(n):
+            plot_signal(traj, "psi_hat", i, ax=axes[1], label=rf"$\hat\Psi_{i + 1}$")
+        axes[1].set_ylabel(r"observer $\hat\Psi$")
+        axes[1].legend(fontsize=8, loc="upper right")
+        return
+    for ax, key in zip(axes, sorted(traj.signals)):
+        values = np.asarray(traj.signals[key])
+        columns = values.reshape(values.shape[0], -1)
+        for i in range(columns.shape[1]):
+            label = f"{key}_{i + 1}" if columns.shape[1] > 1 else key
+            ax.plot(np.asarray(traj.t), _alive_mask(traj, columns[:, i]), label=label)
+        ax.set_ylabel(f"controller: {key}")
+        ax.legend(fontsize=8, loc="upper right")
+    for ax in axes[len(traj.signals) :]:
+        ax.set_visible(False)
+
+
 def trajectory_figure(traj, title: str = "", eps: float = 0.02):
-    """Four panels: states with the eps band and settling time, u, chi_hat, Psi_hat."""
+    """Four panels: states with the eps band and settling time, u, and the controller's own
+    states (chi_hat and Psi_hat for the paper's laws)."""
     fig = Figure(figsize=(11, 6.5))
     axes = fig.subplots(2, 2, sharex=True)
     n = np.asarray(traj.x).shape[1]
@@ -61,12 +85,7 @@ def trajectory_figure(traj, title: str = "", eps: float = 0.02):
     ax.legend(fontsize=8, loc="upper right")
     plot_signal(traj, "u", ax=axes[0, 1], color="C3")
     axes[0, 1].set_ylabel("u")
-    plot_signal(traj, "chi_hat", ax=axes[1, 0], color="C4")
-    axes[1, 0].set_ylabel(r"$\hat\chi$")
-    for i in range(n):
-        plot_signal(traj, "psi_hat", i, ax=axes[1, 1], label=rf"$\hat\Psi_{i + 1}$")
-    axes[1, 1].set_ylabel(r"observer $\hat\Psi$")
-    axes[1, 1].legend(fontsize=8, loc="upper right")
+    _controller_panels(traj, axes[1], n)
     for a in axes[1]:
         a.set_xlabel("t [s]")
     for a in axes.flat:

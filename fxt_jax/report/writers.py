@@ -27,9 +27,7 @@ def write_simulation(
 
     eps = record.get("options", {}).get("eps", 0.02)
     with staged_output(out_dir, force=force) as tmp:
-        arrays = {
-            k: np.asarray(getattr(trajectory, k)) for k in trajectory._fields if k != "summary"
-        }
+        arrays = {k: np.asarray(v) for k, v in trajectory.arrays().items()}
         np.savez_compressed(os.path.join(tmp, "trajectory.npz"), **arrays)
         write_json(os.path.join(tmp, "metrics.json"), record)
         drawings = {"trajectory.png": lambda: figures.trajectory_figure(trajectory, title, eps)}
@@ -40,10 +38,10 @@ def sample_arrays(out, n: int) -> dict:
     """The per-sample arrays of a :class:`~fxt_jax.analysis.montecarlo.MonteCarlo` as
     ``samples.npz`` holds them (statuses and runaway components as strings; the second
     controller's prefixed ``finite_time_``)."""
-    names = component_names(n)
     arrays = {"x0": out.x0}
-    for i, run in enumerate(out.runs.values()):
+    for i, (label, run) in enumerate(out.runs.items()):
         s, prefix = run.result.summary, "" if i == 0 else "finite_time_"
+        names = component_names(n, label)
         arrays[prefix + "status"] = np.array([Status(int(k)).label for k in s.status])
         for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs", "tail_max"):
             arrays[prefix + key] = getattr(s, key)

@@ -1,42 +1,28 @@
 """What a diverged trajectory is diagnosed by: magnitudes of the loop-state components.
 
 ``component_magnitudes`` is compared with its value at t0 to name the component that ran
-away (``metrics.Summary.runaway``); ``runaway_magnitude`` feeds the tuner's soft "alive"
-surrogate. Neither takes part in the closed loop itself (``closed_loop``).
+away (``metrics.Summary.runaway``, an index into ``component_names``); ``runaway_magnitude``
+feeds the tuner's soft "alive" surrogate. Each controller defines its components
+(``fxt_jax.model.controller.Controller``); neither takes part in the closed loop itself.
 """
 
 from __future__ import annotations
 
-import jax.numpy as jnp
-
-from fxt_jax.sim.loop import LoopState
+from fxt_jax.model.registry import get_controller
 
 
-def component_names(n: int) -> tuple:
-    """Names of the entries of :func:`component_magnitudes` for order ``n`` (4n + 1 names)."""
-    return (
-        tuple(f"x_{i + 1}" for i in range(n))
-        + ("chi_hat",)
-        + tuple(f"theta_hat_{i + 1}" for i in range(n))
-        + tuple(f"psi_hat_{i + 1}" for i in range(n))
-        + tuple(f"phi_{i + 1}" for i in range(n))
-    )
+def component_names(n: int, controller: str = "fixed-time") -> tuple:
+    """Names of the entries of :func:`component_magnitudes` for order ``n`` under
+    ``controller`` (the paper's laws: x_i, chi_hat, theta_hat_i, psi_hat_i, phi_i)."""
+    return get_controller(controller).component_names(n)
 
 
-def theta_norms(y: LoopState):
-    """||theta_hat_i|| for i = 1..n, shape (n,)."""
-    return jnp.stack([jnp.linalg.norm(th) for th in y.theta_hat])
+def component_magnitudes(y, p):
+    """|x_i| and the magnitude of each controller state of ``p``'s controller."""
+    return get_controller(p.controller).component_magnitudes(y)
 
 
-def component_magnitudes(y: LoopState):
-    """|x_i| (n), |chi_hat| (1), ||theta_hat_i|| (n), |Psi_hat_i| (n), |phi_i| (n): shape
-    (4n + 1,)."""
-    return jnp.concatenate(
-        [jnp.abs(y.x), jnp.abs(y.chi_hat)[None], theta_norms(y), jnp.abs(y.psi_hat), jnp.abs(y.phi)]
-    )
-
-
-def runaway_magnitude(y: LoopState):
-    """max(|x_i|, |chi_hat|): what grows without bound when the loop escapes
-    (chi_hat and the virtual control feed each other; docs/paper-notes.md)."""
-    return jnp.maximum(jnp.max(jnp.abs(y.x)), jnp.abs(y.chi_hat))
+def runaway_magnitude(y, p):
+    """What grows without bound when the loop escapes (the paper's laws: max(|x_i|,
+    |chi_hat|); chi_hat and the virtual control feed each other, docs/paper-notes.md)."""
+    return get_controller(p.controller).runaway_magnitude(y)

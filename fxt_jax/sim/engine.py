@@ -138,7 +138,7 @@ def engine(plan: Plan) -> Engine:
         (_, unravel), _ = flat_initial(p)
         world = world if world is not None else nominal_world(p.n, dtype)
         if plan.substeps:
-            record = _record if plan.save else None
+            record = functools.partial(_record, p) if plan.save else None
             return sampled.advance(
                 plan, p, carry, k0, clk, soft, world, unravel, n_steps=n_steps, record=record
             )
@@ -159,9 +159,9 @@ def engine(plan: Plan) -> Engine:
             acc = metrics.record_failure(acc, metrics.failed_at(z, signals.u, clk), t)
             saturated = jnp.abs(signals.u_command) > u_max if plan.limited else False
             acc, sacc = metrics.observe(
-                acc, sacc, k, t, y.x, runaway_magnitude(y), signals.u, saturated, clk, soft
+                acc, sacc, k, t, y.x, runaway_magnitude(y, p), signals.u, saturated, clk, soft
             )
-            out = _record(y, signals, effort, acc.alive) if plan.save else None
+            out = _record(p, y, signals, effort, acc.alive) if plan.save else None
             z, acc = metrics.commit_step(acc, z, z_next, t + clk.dt, clk)
             return Carry(z, acc, sacc), out
 
@@ -185,7 +185,7 @@ def engine(plan: Plan) -> Engine:
         y_n, effort_n = unravel(carry.z)
         t_n = clk.t0 + n_steps * clk.dt
         if plan.substeps:
-            signals_n, saturated = sampled.final_signals(plan, p, y_n, world, n_steps)
+            signals_n, saturated = sampled.final_signals(plan, p, t_n, y_n, world, n_steps)
         else:
             signals_n = dynamics(
                 t_n, y_n, p, world.u_max if plan.limited else None, plan.anti_windup
@@ -199,18 +199,18 @@ def engine(plan: Plan) -> Engine:
             n_steps,
             t_n,
             y_n.x,
-            runaway_magnitude(y_n),
+            runaway_magnitude(y_n, p),
             signals_n.u,
             saturated,
             clk,
             soft,
         )
         # a diverged trajectory is frozen at its last good state, so y_n is where it ran away from
-        growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
+        growth = component_magnitudes(y_n, p) / (1.0 + component_magnitudes(y0, p))
         summary = metrics.finalize(acc, effort_n, n_steps, growth, clk)
         trajectory = None
         if records is not None:
-            last = _record(y_n, signals_n, effort_n, acc.alive)
+            last = _record(p, y_n, signals_n, effort_n, acc.alive)
             stacked = jax.tree_util.tree_map(
                 lambda a, b: jnp.concatenate([a, b[None]]), records, last
             )

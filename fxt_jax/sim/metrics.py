@@ -173,12 +173,13 @@ def crossing_fraction(acc: Accumulator, eps):
     return jnp.where(drop > 0, jnp.clip((hi - jnp.log(eps)) / safe, 0.0, 1.0), 1.0)
 
 
-def summary_to_dict(s: Summary) -> dict:
-    """JSON-ready metrics of one trajectory (snake_case keys, status as a string)."""
+def summary_to_dict(s: Summary, controller: str = "fixed-time") -> dict:
+    """JSON-ready metrics of one trajectory (snake_case keys, status as a string; the runaway
+    component named as ``controller``'s)."""
     status = Status(int(s.status)).label
     t_fail = float(s.t_fail)
     runaway = int(s.runaway)
-    names = component_names(int(np.shape(s.final_abs)[0]))
+    names = component_names(int(np.shape(s.final_abs)[0]), controller)
     return {
         "status": status,
         "settling_time": float(s.settling_time),

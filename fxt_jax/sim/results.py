@@ -6,31 +6,39 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from fxt_jax.model.registry import get_controller
 from fxt_jax.sim import metrics
-from fxt_jax.sim.diagnostics import theta_norms
-from fxt_jax.sim.loop import LoopState
 
 
 class Trajectory(NamedTuple):
     """A stored closed-loop trajectory at t_k = t0 + k dt, k = 0..N (N + 1 samples).
 
-    Arrays: t (N+1,), x (N+1, n), u (N+1,), chi_hat (N+1,), psi_hat (N+1, n),
-    phi (N+1, n), vartheta (N+1, n), theta_norm (N+1, n) (||theta_hat_i||),
-    effort (N+1,) (running integral of u^2), alive (N+1,) (False after divergence; the
-    state is frozen at its last good value there); summary: :class:`metrics.Summary`.
+    Arrays: t (N+1,), x (N+1, n), u (N+1,), effort (N+1,) (running integral of u^2), alive
+    (N+1,) (False after divergence; the state is frozen at its last good value there);
+    summary: :class:`metrics.Summary`; signals: the controller's own stored signals by name
+    (``Controller.record``), also readable as attributes. The paper's laws store chi_hat
+    (N+1,), psi_hat, phi, vartheta and theta_norm (||theta_hat_i||), each (N+1, n); PID its
+    integral ``z``, ADRC its observer ``zhat`` (N+1, n+1), super-twisting ``v`` and ``s``.
     """
 
     t: jnp.ndarray
     x: jnp.ndarray
     u: jnp.ndarray
-    chi_hat: jnp.ndarray
-    psi_hat: jnp.ndarray
-    phi: jnp.ndarray
-    vartheta: jnp.ndarray
-    theta_norm: jnp.ndarray
     effort: jnp.ndarray
     alive: jnp.ndarray
     summary: metrics.Summary
+    signals: dict
+
+    def __getattr__(self, name):
+        signals = tuple.__getitem__(self, 6)
+        if name in signals:
+            return signals[name]
+        raise AttributeError(f"Trajectory has no field or stored signal {name!r}")
+
+    def arrays(self) -> dict:
+        """Every stored array by name (t, x, u, effort, alive and the controller's signals)."""
+        fixed = {k: getattr(self, k) for k in ("t", "x", "u", "effort", "alive")}
+        return {**fixed, **self.signals}
 
 
 class Rollout(NamedTuple):
@@ -48,16 +56,12 @@ class Rollout(NamedTuple):
     trajectory: Trajectory | None = None
 
 
-def record(y: LoopState, signals, effort, alive) -> dict:
+def record(p, y, signals, effort, alive) -> dict:
     """One stored sample of a :class:`Trajectory` (every field but t and summary)."""
     return {
         "x": y.x,
         "u": signals.u,
-        "chi_hat": y.chi_hat,
-        "psi_hat": y.psi_hat,
-        "phi": y.phi,
-        "vartheta": signals.vartheta,
-        "theta_norm": theta_norms(y),
         "effort": effort,
         "alive": alive,
+        "signals": get_controller(p.controller).record(y, signals),
     }

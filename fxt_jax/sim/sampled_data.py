@@ -2,8 +2,10 @@
 
 Every control period Tc = m dt the controller samples the state (plus measurement noise),
 computes u, which is held (zero-order hold, clipped at the actuator limit) while the plant
-is integrated by m fixed steps of dt; the controller's own states (theta_hat, Psi_hat, phi,
-chi_hat) then advance by one explicit Euler step from the sample and the applied input.
+is integrated by m fixed steps of dt; the controller's own states (for the paper's laws
+theta_hat, Psi_hat, phi, chi_hat) then advance by one period from the sample and the applied
+input: one explicit Euler step unless the controller says otherwise
+(``fxt_jax.model.controller.Controller.update``).
 Metrics are judged on the true plant state at every dt. The continuous loop of
 ``fxt_jax.sim.engine.engine`` is a separate, static branch, so the nominal numbers never move.
 """
@@ -14,36 +16,36 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from fxt_jax.model.backstepping import control
 from fxt_jax.model.numerics import is_exploded
+from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim import metrics
 from fxt_jax.sim.integrators import INTEGRATORS
-from fxt_jax.sim.loop import LoopState, controller_rates, saturate
+from fxt_jax.sim.loop import actuate
 
 
-def measured(y: LoopState, world, period):
+def measured(y, world, period):
     """The controller's view of ``y`` in control period ``period``: x plus Gaussian noise of
     sigma ``world.noise`` drawn from ``fold_in(world.key, period)``."""
     draw = jax.random.normal(jax.random.fold_in(world.key, period), y.x.shape, y.x.dtype)
     return y._replace(x=y.x + world.noise * draw)
 
 
-def command(plan, p, seen: LoopState, world):
-    """(signals with u applied, u applied, anti-windup weight, saturated?) at the measurement."""
-    signals = control(seen, p)
+def command(plan, p, t, seen, world):
+    """(signals with u applied, :class:`~fxt_jax.model.controller.Actuation`, saturated?) at
+    the measurement ``seen``."""
+    signals = get_controller(p.controller).command(t, seen, p)
     if not plan.limited:
-        return signals, signals.u, None, False
-    u_applied, weight = saturate(signals.u, world.u_max, plan.anti_windup)
-    saturated = jnp.abs(signals.u) > world.u_max
-    return signals._replace(u=u_applied, u_command=signals.u), u_applied, weight, saturated
+        return (*actuate(signals, None, plan.anti_windup), False)
+    signals, act = actuate(signals, world.u_max, plan.anti_windup)
+    return signals, act, jnp.abs(act.commanded) > world.u_max
 
 
-def final_signals(plan, p, y_n: LoopState, world, n_steps: int):
+def final_signals(plan, p, t_n, y_n, world, n_steps: int):
     """The signals and saturation at the last sample t_N (what the controller would command)."""
-    signals, _, _, saturated = command(
-        plan, p, measured(y_n, world, n_steps // plan.substeps), world
+    signals, _, saturated = command(
+        plan, p, t_n, measured(y_n, world, n_steps // plan.substeps), world
     )
     return signals, saturated
 
@@ -61,6 +63,7 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
         raise ValueError(f"a segment of {n_steps} steps is not whole control periods of {m} steps")
     dtype = jnp.dtype(plan.dtype)
     plant = get_plant(p.plant)
+    controller = get_controller(p.controller)
     step = INTEGRATORS[plan.integrator]
 
     def period(carry, j):
@@ -70,9 +73,9 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
         # finite partials (as in the continuous loop)
         y, effort = unravel(jnp.where(acc.alive, z, 0.0))
         seen = measured(y, world, j)
-        signals, u_applied, weight, saturated = command(plan, p, seen, world)
+        signals, act, saturated = command(plan, p, t, seen, world)
+        u_applied = act.applied
         acc = metrics.record_failure(acc, metrics.failed_at(z, signals.u, clk), t)
-        rates = controller_rates(seen, signals, u_applied, weight, p)
 
         def plant_f(tk, xe):
             x = jnp.clip(xe[:-1], -clk.blowup, clk.blowup)
@@ -84,7 +87,7 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
             k = j * m + i
             tk = clk.t0 + k.astype(dtype) * clk.dt
             x = xe[:-1]
-            magnitude = jnp.maximum(jnp.max(jnp.abs(x)), jnp.abs(y.chi_hat))
+            magnitude = controller.runaway_magnitude(y._replace(x=x))
             acc, sacc = metrics.observe(
                 acc, sacc, k, tk, x, magnitude, u_applied, saturated, clk, soft
             )
@@ -98,10 +101,8 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
             substep, (xe0, acc, sacc), jnp.arange(m, dtype=jnp.int32)
         )
         tc = m * clk.dt
-        theta, psi_hat, phi, chi = jax.tree_util.tree_map(
-            lambda c, r: c + tc * r, (y.theta_hat, y.psi_hat, y.phi, y.chi_hat), rates
-        )
-        z_next = ravel_pytree((LoopState(xe[:-1], theta, psi_hat, phi, chi), xe[-1]))[0]
+        y_next = controller.update(t, seen, signals, act, p, tc)._replace(x=xe[:-1])
+        z_next = ravel_pytree((y_next, xe[-1]))[0]
         acc = metrics.record_failure(acc, is_exploded(z_next[:-1], clk.blowup), t + tc)
         return carry_type(jnp.where(acc.alive, z_next, z), acc, sacc), outs
 
