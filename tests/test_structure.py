@@ -149,7 +149,7 @@ def test_cli_defaults_are_the_configs_defaults():
         tune["holdout_n"],
         tune["seed"],
     ) == (cfg.n, cfg.steps, cfg.lr, cfg.patience, cfg.holdout_n, cfg.seed)
-    assert tune["tune"] == ",".join(cfg.tune)
+    assert tune["tune"] is None and cfg.tune is None  # the controller's own keys (keys_for)
     sim = _defaults("simulate")
     assert (sim["t1"], sim["dt"], sim["eps"]) == (
         SimOptions().t1,

@@ -27,7 +27,7 @@ from fxt_jax.cli.common import (
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, Objective
-from tuning.space import TUNABLE
+from tuning.space import DEFAULT_TUNE, TUNABLE, keys_for
 from tuning.tuner import TuneConfig
 
 D = TuneConfig()
@@ -103,8 +103,10 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--tune",
-        default=",".join(D.tune),
-        help=f"keys to tune, from {','.join(TUNABLE)} (default {','.join(D.tune)})",
+        default=None,
+        help=f"keys to tune: for the paper's laws from {','.join(TUNABLE)} (default "
+        f"{','.join(DEFAULT_TUNE)}); for a baseline its gains (default: all but kb; "
+        "docs/baselines.md)",
     )
     p.add_argument(
         "--seed",
@@ -206,9 +208,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-FINITE_TIME_HORIZON = (
-    10.0  # the finite-time law settles in 6-7 s: a 4 s horizon sees a flat surrogate
-)
+FINITE_TIME_HORIZON = 10.0  # the finite-time law settles in 6-7 s: 4 s sees a flat surrogate
 
 
 def horizon_for(args, controller: str) -> float:
@@ -233,7 +233,7 @@ def config_of(
         cvar_alpha=args.cvar_alpha,
     )
     return TuneConfig(
-        tune=tuple(t.strip() for t in args.tune.split(",")),
+        tune=None if args.tune is None else tuple(t.strip() for t in args.tune.split(",")),
         sampling=sampling_of(args, D.sampling.r1),
         n=args.n,
         steps=args.steps,
@@ -307,6 +307,7 @@ def run(args) -> None:
     params = load_params(args)
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
+    configs = [c.replace(tune=keys_for(params, c.tune)) for c in configs]
     if configs[0].sampling.kind == "file":
         sample_initial_states(
             configs[0].sampling, params.n, 1, 0

@@ -10,7 +10,7 @@ from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
 from tuning.objective import Objective
-from tuning.space import DEFAULT_TUNE, check_names
+from tuning.space import check_names
 
 
 @dataclasses.dataclass(frozen=True)
@@ -18,7 +18,8 @@ class TuneConfig:
     """Everything that defines a tuning run (and goes into provenance); validated on construction.
 
     Attributes:
-      tune: keys to tune (``tuning.space.TUNABLE``).
+      tune: keys to tune (``tuning.space.TUNABLE`` for the paper's laws, a baseline's gains);
+        None: the controller's defaults (``tuning.space.keys_for``).
       sampling: where training and held-out initial states come from.
       n: initial states per step (>= 1).
       steps: optimiser steps (>= 1).
@@ -48,7 +49,7 @@ class TuneConfig:
         ``FORWARD_MAX_SCALARS`` scalars are tuned and ``adversarial`` is 0, else reverse.
     """
 
-    tune: tuple = DEFAULT_TUNE
+    tune: tuple | None = None
     sampling: Sampling = Sampling("box", 3.0)
     n: int = 48
     steps: int = 150
@@ -101,7 +102,7 @@ class TuneConfig:
         """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         return d | {
-            "tune": list(self.tune),
+            "tune": None if self.tune is None else list(self.tune),
             "sampling": dataclasses.asdict(self.sampling),
             "holdout": self.holdout.as_dict(),
             "objective": self.objective.describe(),

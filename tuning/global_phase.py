@@ -24,9 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from fxt_jax.model.registry import get_controller
 from fxt_jax.sim.metrics import Status
 from tuning.objective import Objective, per_sample
-from tuning.space import from_unconstrained, to_unconstrained
+from tuning.space import assign, from_unconstrained, to_unconstrained
 
 # (scale, lo, hi) of each key in the constrained space: "log" draws log-uniformly, "b" draws
 # the fraction -b n uniformly, "beta" draws beta - 1 log-uniformly
@@ -42,6 +43,15 @@ RANGES = {
     "beta": ("beta", 1e-2, 1.0),
 }
 CHUNK = 16  # candidates per compiled call
+
+
+def range_of(base, key: str) -> tuple:
+    """(scale, lo, hi) of ``key``: :data:`RANGES` for the paper's keys, the controller's own
+    log-uniform range (``Gain.lo``, ``Gain.hi``) for a baseline's gain."""
+    if key in base.gains:
+        gain = {g.key: g for g in get_controller(base.controller).gains(base.n)}[key]
+        return ("log", gain.lo, gain.hi)
+    return RANGES[key]
 
 
 class GlobalPhase(NamedTuple):
@@ -104,11 +114,11 @@ def candidates(base, names, count: int, seed: int) -> dict:
     u = latin_hypercube(max(count - 1, 1), sum(sizes.values()), seed)
     out, col = {}, 0
     for k in names:
-        scale, lo, hi = RANGES[k]
+        scale, lo, hi = range_of(base, k)
         values = _value(u[:, col : col + sizes[k]], scale, lo, hi, base.n)
         col += sizes[k]
         drawn = to_unconstrained(
-            base.replace(**{k: values.reshape((-1,) + np.shape(start[k]))}), (k,)
+            assign(base, {k: values.reshape((-1,) + np.shape(start[k]))}, False), (k,)
         )
         out[k] = np.concatenate([np.asarray(start[k])[None], drawn[k]])[:count]
     return out

@@ -18,6 +18,11 @@ and 1 + exp(-50) is exactly 1, which would put b on -1/n or 0 and beta on 1, out
 parameter set's ranges (tau_(n+1) = 0, or eta = 2 - b). Within the clip every z maps to a
 valid set; beyond it the gradient is 0 (the search has reached a degenerate edge anyway).
 
+A baseline controller's gains (``pid``, ``adrc``, ``sta``: ``fxt_jax.model.baselines``) are
+all positive (kb may also be 0, its conditional-integration setting) and map through exp(z);
+their keys are those of the parameter set's ``gains`` (``kp``, ``w_c``, ``k1``, ...), and
+with no keys named the tuner tunes every gain of the controller but ``kb``.
+
 Observer damping follows delta (``keep_damping_ratio``, default on): when delta is tuned and
 observer_damping is not, k_i = k_i0 sqrt(delta_i / delta_i0), so the damping ratio
 zeta_i = k_i / (2 sqrt(delta_i)) of the observer error e'' + k_i e' + delta_i e = Psi_i' stays
@@ -36,23 +41,62 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError
+from fxt_jax.model.registry import BASELINES, get_controller
 
 TUNABLE = ("psi", "ell", "b", "delta", "observer_damping", "beta", "gamma", "mu", "kappa")
 DEFAULT_TUNE = ("psi", "ell", "b", "delta")
+# every baseline gain of orders 1..8, for a first check before the plant is known
+GAIN_KEYS = tuple(
+    dict.fromkeys(g.key for c in BASELINES for n in range(1, 9) for g in get_controller(c).gains(n))
+)
 _POSITIVE = ("psi", "ell", "mu", "delta", "gamma", "observer_damping", "kappa")
 _FLOOR = 1e-3  # a zero observer_damping has no logarithm; it starts from this instead
 Z_CLIP = 30.0  # |z| bound for b and beta (module docstring)
 
 
-def check_names(names) -> tuple:
-    """Validate a list of tunable keys; returns it as a tuple."""
+def check_names(names) -> tuple | None:
+    """Validate a list of tunable keys (None: the controller's defaults); returns a tuple."""
+    if names is None:
+        return None
     names = tuple(names)
-    unknown = [k for k in names if k not in TUNABLE]
+    unknown = [k for k in names if k not in TUNABLE + GAIN_KEYS]
     if unknown or not names:
-        raise InputError("TuneConfig.tune", ",".join(names), f"choose from {', '.join(TUNABLE)}")
+        raise InputError(
+            "TuneConfig.tune",
+            ",".join(names),
+            f"choose from {', '.join(TUNABLE)} (the paper's laws) or a baseline's gains "
+            f"({', '.join(GAIN_KEYS)})",
+        )
     if len(set(names)) != len(names):
         raise InputError("TuneConfig.tune", ",".join(names), "a key is repeated")
     return names
+
+
+def keys_for(params, names) -> tuple:
+    """The keys to tune of ``params``: ``names`` checked against its controller, or its
+    controller's defaults when ``names`` is None."""
+    controller = get_controller(params.controller)
+    if controller.paper:
+        allowed, default = TUNABLE, DEFAULT_TUNE
+    else:
+        allowed = tuple(g.key for g in controller.gains(params.n))
+        default = controller.default_tune(params.n)
+    if names is None:
+        return default
+    wrong = [k for k in names if k not in allowed]
+    if wrong:
+        raise InputError(
+            "TuneConfig.tune",
+            ",".join(names),
+            f"{', '.join(wrong)} is not a key of the {controller.name} controller; "
+            f"choose from {', '.join(allowed)}",
+        )
+    return tuple(names)
+
+
+def value_of(params, key):
+    """The current value of tunable ``key`` (a baseline's gain or a field of the set)."""
+    return params.gains[key] if key in params.gains else getattr(params, key)
 
 
 def to_unconstrained(params, names) -> dict:
@@ -60,8 +104,8 @@ def to_unconstrained(params, names) -> dict:
     z = {}
     n = params.n
     for k in names:
-        v = np.asarray(getattr(params, k), np.float64)
-        if k in _POSITIVE:
+        v = np.asarray(value_of(params, k), np.float64)
+        if k in _POSITIVE or k in params.gains:
             z[k] = np.log(np.maximum(v, _FLOOR))
         elif k == "beta":
             z[k] = np.log(v - 1.0)
@@ -77,7 +121,7 @@ def from_unconstrained(params, z: dict, keep_damping_ratio: bool = True):
     n = params.n
     changes = {}
     for k, zk in z.items():
-        if k in _POSITIVE:
+        if k in _POSITIVE or k in params.gains:
             changes[k] = jnp.exp(zk)
         elif k == "beta":
             changes[k] = 1.0 + jnp.exp(jnp.clip(zk, -Z_CLIP, Z_CLIP))
@@ -89,9 +133,12 @@ def from_unconstrained(params, z: dict, keep_damping_ratio: bool = True):
 def assign(params, values: dict, keep_damping_ratio: bool = True):
     """``params`` with tunable keys set to ``values`` (constrained scale); with
     ``keep_damping_ratio`` the observer damping follows a changed delta (module docstring)."""
-    changes = dict(values)
+    changes = {k: v for k, v in values.items() if k not in params.gains}
+    gains = {k: v for k, v in values.items() if k in params.gains}
     if keep_damping_ratio and "delta" in changes and "observer_damping" not in changes:
         changes["observer_damping"] = params.observer_damping * jnp.sqrt(
             changes["delta"] / params.delta
         )
+    if gains:
+        changes["gains"] = {**params.gains, **gains}
     return params.replace(**changes)

@@ -22,6 +22,7 @@ import math
 from importlib import resources
 
 from fxt_jax.io.files import read_json_text
+from fxt_jax.params.baseline_sets import converted
 from fxt_jax.params.paramset import ParamSet
 from fxt_jax.params.schema import from_dict
 
@@ -68,6 +69,9 @@ PRESETS = {
     "paper-case1-damped": {**_CASE1, **_DAMPED},
     "paper-case2-damped": {**_CASE2, **_DAMPED},
     "chain3": _CHAIN3,
+    **{
+        name: converted(_CASE1, name, 1.0) | {"x0": _CASE1["x0"]} for name in ("pid", "adrc", "sta")
+    },
 }
 
 _TUNED_FILES = {
@@ -96,6 +100,9 @@ DESCRIPTIONS = {
     "paper-case1-damped": "case 1 with observer damping k_i = 2 sqrt(delta_i)",
     "paper-case2-damped": "case 2 with observer damping k_i = 2 sqrt(delta_i)",
     "chain3": "third-order chain (n = 3), b = -0.1, damped observers, step gains kappa = 1, 2, 4",
+    "pid": "PID on the one-link arm, default gains: closed-loop poles at -5 (docs/baselines.md)",
+    "adrc": "linear ADRC on the one-link arm, default gains: w_c = 5, w_o = 25, b0 = 1",
+    "sta": "super-twisting on the one-link arm, default gains: c_1 = 5, k_1 = 15, k_2 = 110",
     "tuned-case1": "fxt tune (defaults) from paper-case1-damped over [-3, 3]^2: the headline set",
     "tuned-robust-arm": "fxt tune --scenario robust-arm from tuned-case1 (domain randomisation)",
     "tuned-box10": "fxt tune --box 10 --adversarial 16 from tuned-case1: certified to norm 100",
