@@ -54,6 +54,7 @@ nav:
       - Tuning: tuning.md
       - Monte-Carlo: montecarlo.md
       - Scenarios: scenarios.md
+      - Baseline controllers: baselines.md
       - Searching for the worst case: search.md
       - Plants: plants.md
       - Presets and parameter sets: parameters.md
