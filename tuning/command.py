@@ -87,7 +87,8 @@ def register(sub) -> None:
         "--aggregate",
         choices=AGGREGATES,
         default=o.aggregate,
-        help=f"batch aggregate: mean, softmax (soft worst case) or cvar (default {o.aggregate})",
+        help="batch aggregate: mean, softmax (soft worst case), cvar, or auto: cvar under a "
+        "scenario with ranged knobs, mean otherwise (default auto)",
     )
     p.add_argument(
         "--temperature",

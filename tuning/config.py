@@ -84,6 +84,10 @@ class TuneConfig:
             "needs a box or ball to move the states in (not a file)",
         )
         choice("TuneConfig.gradient", self.gradient, GRADIENT_MODES)
+        if self.objective.aggregate == "auto":
+            ranged = self.scenario is not None and self.scenario.ranged
+            resolved = self.objective.replace(aggregate="cvar" if ranged else "mean")
+            object.__setattr__(self, "objective", resolved)
         require(
             not (self.adversarial and self.gradient == "forward"),
             "TuneConfig.gradient",

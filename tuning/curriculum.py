@@ -65,9 +65,7 @@ def radii(target: float) -> list:
 
 
 def _ranged(spec: ScenarioSpec | None) -> bool:
-    return spec is not None and any(
-        isinstance(v, dict) and k not in STRUCTURAL for k, v in spec.knobs.items()
-    )
+    return spec is not None and spec.ranged
 
 
 def stages(cfg: TuneConfig) -> list:

@@ -64,10 +64,12 @@ def compare(
     options: SimOptions = ANALYSIS_OPTIONS,
     scenario=None,
     progress=None,
+    x0s=None,
 ) -> Comparison:
     """Every ``{label: ParamSet}`` on the same states and draws (the ``fxt compare`` call).
 
-    The sets must be of one plant (InputError naming the first that is not).
+    The sets must be of one plant (InputError naming the first that is not); they may be of
+    any controller kinds. ``x0s`` (shape (count, n)) replaces the sampled states.
     """
     first_label, first = next(iter(sets.items()))
     for label, p in sets.items():
@@ -78,7 +80,11 @@ def compare(
                 f"is for plant {p.plant!r}, {first_label} for {first.plant!r}: "
                 "compare sets of one plant",
             )
-    x0s = sample_initial_states(sampling, first.n, count, seed)
+    given = x0s is not None
+    if not given:
+        x0s = sample_initial_states(sampling, first.n, count, seed)
+    else:
+        x0s = np.asarray(x0s, dtype=np.float64)
     rows, results = {}, {}
     for label, p in sets.items():
         kw, _ = batch_inputs(scenario, p, len(x0s), seed, options.resolved_dtype)
@@ -93,6 +99,11 @@ def compare(
         x0=x0s,
         results=results,
         scenario=None if scenario is None else scenario.as_dict(),
-        sampling={"kind": sampling.kind, "r1": sampling.r1, "count": len(x0s), "seed": seed}
+        sampling={
+            "kind": "given" if given else sampling.kind,
+            "r1": sampling.r1,
+            "count": len(x0s),
+            "seed": seed,
+        }
         | options.as_dict(),
     )

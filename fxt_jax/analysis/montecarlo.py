@@ -18,8 +18,7 @@ from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.analysis.initial_states import check_request as check_sampling
 from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.errors import finite_number, require, whole_number
-from fxt_jax.model.registry import get_controller
-from fxt_jax.model.theory import theorem1
+from fxt_jax.model.theory import bound_summary
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
@@ -143,14 +142,6 @@ class MonteCarlo:
         }
 
 
-def _theory(params) -> dict | None:
-    """Theorem 1's bound and failing conditions for the paper's laws; None for a baseline."""
-    if not get_controller(params.controller).paper:
-        return None
-    bound = theorem1(params)
-    return {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
-
-
 def montecarlo(
     params,
     sampling: Sampling = Sampling(),
@@ -207,7 +198,7 @@ def montecarlo(
     return MonteCarlo(
         x0=x0s,
         runs=runs,
-        theory=_theory(params),
+        theory=bound_summary(params),
         sampling=dataclasses.asdict(sampling)
         | {"count": len(x0s), "seed": seed}
         | options.as_dict(),

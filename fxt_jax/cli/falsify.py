@@ -150,7 +150,7 @@ def run_falsify(args) -> None:
 def run_region(args) -> None:
     from fxt_jax.analysis.initial_states import Sampling
     from fxt_jax.io.files import save_all, staged_output, write_json
-    from fxt_jax.model.theory import theorem1
+    from fxt_jax.model.theory import bound_summary
     from fxt_jax.report.figures import region_search_figure
     from fxt_jax.search.region import check_bracket, region
 
@@ -160,10 +160,8 @@ def run_region(args) -> None:
     params = load_params(args)
     spec = scenario_of(args, params)
     out = region(params, cfg, r_max=args.r_max, tol=args.tol, scenario=spec, progress=print)
-    bound = theorem1(params)
-    record = out.to_dict() | {
-        "theorem1": {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}
-    }
+    bound = bound_summary(params)
+    record = out.to_dict() | {"theorem1": bound}
     with staged_output(args.out, force=args.force) as tmp:
         write_json(os.path.join(tmp, "region.json"), record)
         written = [
@@ -171,9 +169,10 @@ def run_region(args) -> None:
             *save_all({"region.png": lambda: region_search_figure(record, params.n)}, tmp),
         ]
     print(out.statement)
-    print(
-        f"Theorem 1 bound: {bound.T:.4g} s"
-        if bound.T
-        else f"Theorem 1 bound: none (fails: {'; '.join(record['theorem1']['failing'])})"
-    )
+    if bound is not None:
+        print(
+            f"Theorem 1 bound: {bound['T']:.4g} s"
+            if bound["T"]
+            else f"Theorem 1 bound: none (fails: {'; '.join(bound['failing'])})"
+        )
     print(f"wrote {args.out}/{', '.join(written)}")

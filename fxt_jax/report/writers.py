@@ -72,7 +72,7 @@ def write_montecarlo(out_dir, out, *, force: bool = False) -> list:
         write_json(os.path.join(tmp, "summary.json"), out.to_dict())
         drawings = {
             "settling_vs_norm.png": lambda: figures.settling_vs_norm_figure(
-                out.x0, runs, t1, out.theory["T"]
+                out.x0, runs, t1, out.theory["T"] if out.theory else None
             )
         }
         if n >= 2:  # n > 2: the projection on (x_1, x_2), labelled

@@ -174,6 +174,11 @@ class ScenarioSpec:
         return bool(self.knobs.get("anti_windup", True))
 
     @property
+    def ranged(self) -> bool:
+        """Whether a knob is drawn from a range (domain randomisation), not fixed."""
+        return any(isinstance(v, dict) and k not in STRUCTURAL for k, v in self.knobs.items())
+
+    @property
     def limited(self) -> bool:
         return "u_max" in self.knobs
 
