@@ -37,6 +37,11 @@ sys.path.insert(0, os.path.dirname(__file__))
 # fxt compare, and the export's numpy Controller against the JAX sampled-data loop (its
 # module fixture compiles one saturated sampled rollout). Compiling C is always slow tier.
 SLOW = {
+    "test_controllers.py": (
+        "test_gradients_through_each_baseline_are_finite_even_from_rest",
+        "test_every_baseline_settles_the_arm_from_its_defaults_in_both_loops",
+        "test_cli_controller_switch_and_gain_override",
+    ),
     "test_cli.py": (
         "test_reproduce_writes_report_and_figures",
         "test_simulate_float32_in_a_subprocess",

@@ -27,7 +27,7 @@ from fxt_jax.cli.common import (
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, Objective
-from tuning.space import DEFAULT_TUNE, TUNABLE, keys_for
+from tuning.space import DEFAULT_TUNE, TUNABLE
 from tuning.tuner import TuneConfig
 
 D = TuneConfig()
@@ -308,7 +308,7 @@ def run(args) -> None:
     params = load_params(args)
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
-    configs = [c.replace(tune=keys_for(params, c.tune)) for c in configs]
+    configs = [c.resolved(params) for c in configs]
     if configs[0].sampling.kind == "file":
         sample_initial_states(
             configs[0].sampling, params.n, 1, 0

@@ -10,7 +10,7 @@ from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
 from tuning.objective import Objective
-from tuning.space import check_names
+from tuning.space import check_names, keys_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,10 +84,6 @@ class TuneConfig:
             "needs a box or ball to move the states in (not a file)",
         )
         choice("TuneConfig.gradient", self.gradient, GRADIENT_MODES)
-        if self.objective.aggregate == "auto":
-            ranged = self.scenario is not None and self.scenario.ranged
-            resolved = self.objective.replace(aggregate="cvar" if ranged else "mean")
-            object.__setattr__(self, "objective", resolved)
         require(
             not (self.adversarial and self.gradient == "forward"),
             "TuneConfig.gradient",
@@ -101,6 +97,16 @@ class TuneConfig:
 
     def replace(self, **changes) -> TuneConfig:
         return dataclasses.replace(self, **changes)
+
+    def resolved(self, base) -> TuneConfig:
+        """This config with its choices made for start ``base``: the keys to tune (the
+        controller's defaults when None, ``tuning.space.keys_for``) and the ``auto``
+        aggregate (CVaR under a scenario with ranged knobs, else the mean)."""
+        objective = self.objective
+        if objective.aggregate == "auto":
+            ranged = self.scenario is not None and self.scenario.ranged
+            objective = objective.replace(aggregate="cvar" if ranged else "mean")
+        return self.replace(tune=keys_for(base, self.tune), objective=objective)
 
     def record(self) -> dict:
         """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""

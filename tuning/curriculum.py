@@ -32,7 +32,6 @@ from fxt_jax.params.schema import from_dict, to_dict
 from fxt_jax.sim.scenario import STRUCTURAL, ScenarioSpec
 from tuning.checkpoint import fingerprint
 from tuning.config import TuneConfig
-from tuning.space import keys_for
 from tuning.tuner import TuneResult, tune
 
 FIRST_RADIUS = 3.0  # a box wider than this grows from here
@@ -147,7 +146,7 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
     """Run the curriculum of ``cfg`` from ``base``; returns the last stage's
     :class:`~tuning.tuner.TuneResult` (judged against ``base``) with every stage in
     ``result.stages``."""
-    cfg = cfg.replace(tune=keys_for(base, cfg.tune))
+    cfg = cfg.resolved(base)
     plan = stages(cfg)
     if len(plan) == 1:
         return tune(base, cfg, checkpoint_path=checkpoint_path, resume=resume, progress=progress)

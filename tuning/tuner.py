@@ -40,7 +40,7 @@ from tuning.gradient import (
     value_and_gradient,
 )
 from tuning.objective import loss
-from tuning.space import from_unconstrained, keys_for, to_unconstrained
+from tuning.space import from_unconstrained, to_unconstrained
 
 
 def exact_metrics(res) -> dict:
@@ -162,7 +162,7 @@ def tune(
     Returns:
       :class:`TuneResult`.
     """
-    cfg = cfg.replace(tune=keys_for(base, cfg.tune))
+    cfg = cfg.resolved(base)
     obj = cfg.objective
     dtype = jnp.dtype(obj.sim.resolved_dtype)
     spec = cfg.scenario
