@@ -42,6 +42,16 @@ SLOW = {
         "test_every_baseline_settles_the_arm_from_its_defaults_in_both_loops",
         "test_cli_controller_switch_and_gain_override",
     ),
+    "test_baselines.py": (
+        "test_actuator_limit_matches_the_reference",
+        "test_adrc_observer_starts_from_the_first_measurement",
+        "test_adrc_observer_step_with_noise_is_the_zero_order_hold",
+        "test_adrc_sampled_loop_without_noise_is_the_exact_zero_order_hold",
+        "test_adrc_zero_order_hold_is_stable_where_euler_is_not",
+        "test_continuous_loop_matches_the_reference",
+        "test_gradients_with_respect_to_the_gains_are_finite",
+        "test_robust_arm_sampled_loop_matches_the_reference",
+    ),
     "test_cli.py": (
         "test_reproduce_writes_report_and_figures",
         "test_simulate_float32_in_a_subprocess",

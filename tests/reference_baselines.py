@@ -127,6 +127,7 @@ class ADRC:
         en = np.zeros(n + 1)
         en[n - 1] = 1.0
         self.G = np.column_stack([self.b0 * en, self.l])
+        self._zoh = {}
 
     def initial(self, y0):
         return np.append(np.asarray(y0, float), 0.0)
@@ -142,12 +143,15 @@ class ADRC:
 
     def zoh(self, tc):
         """(Ad, Bd) with [[Ad, Bd], [0, I]] = expm([[M, G], [0, 0]] tc)."""
+        if tc in self._zoh:
+            return self._zoh[tc]
         n1 = self.n + 1
         big = np.zeros((n1 + 2, n1 + 2))
         big[:n1, :n1] = self.M
         big[:n1, n1:] = self.G
         E = expm(big * tc)
-        return E[:n1, :n1], E[:n1, n1:]
+        self._zoh[tc] = E[:n1, :n1], E[:n1, n1:]
+        return self._zoh[tc]
 
     def step(self, y, c, u_c, u_a, act, tc):
         Ad, Bd = self.zoh(tc)

@@ -216,7 +216,9 @@ def test_actuator_limit_matches_the_reference(controller, gains, anti_windup, x0
     d, p = _sets(controller, x0, **gains)
     t1, u_max = 6.0, 5.0
     tr, _ = _library(p, t1, DT, {"u_max": u_max, "anti_windup": anti_windup})
-    theirs = ref.simulate(d, t1, DT, u_max=u_max, anti_windup=anti_windup)
+    # super-twisting: RK4 at dt / 4 (the reference's own error ~3e-4, a tenth of the library's)
+    sub = 4 if controller == "sta" else None
+    theirs = ref.simulate(d, t1, DT, u_max=u_max, anti_windup=anti_windup, rk4_substeps=sub)
     assert theirs["saturation_fraction"] > 0.05 and float(tr.summary.saturation_fraction) > 0.05
     assert float(np.max(np.abs(tr.u))) <= u_max
     switching = controller == "sta" or (controller == "pid" and anti_windup and not gains["kb"])
@@ -360,6 +362,7 @@ GRADIENT_CASES = [
     ("pid", [0.0, 0.0], None),
     ("pid", [0.5, -1.5], None),
     ("adrc", [0.0, 0.0], None),
+    ("adrc", [0.5, -1.5], None),
     ("sta", [0.0, 0.0], None),  # s = 0 exactly
     ("sta", [1.0, -5.0], None),  # s = x2 + c1 x1 = 0 exactly, x != 0
     ("pid", [0.0, 0.0], {"u_max": 5.0, "control_period": 0.01, "noise": 1e-3}),
