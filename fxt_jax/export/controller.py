@@ -30,6 +30,9 @@ import numpy as np
 
 from fxt_jax.errors import InputError
 
+#: the baseline controllers, whose sets :class:`Controller` hands to fxt_jax.export.baselines
+BASELINE_KINDS = ("pid", "adrc", "sta")
+
 
 class Gains(NamedTuple):
     """Every number the controller uses, derived once from a parameter set (float64).
@@ -155,7 +158,20 @@ class Controller:
         exceeded the limit. A non-finite ``u`` means the controller itself diverged.
     """
 
+    def __new__(cls, params=None, *args, **kwargs):
+        # a baseline's set (pid, adrc, sta) gets its own law (fxt_jax.export.baselines)
+        if cls is Controller and getattr(params, "controller", None) in BASELINE_KINDS:
+            from fxt_jax.export.baselines import CLASSES
+
+            cls = CLASSES[params.controller]
+        return super().__new__(cls)
+
     def __init__(self, params, control_period, u_max=None, anti_windup=True, dtype=np.float64):
+        self._setup(control_period, u_max, anti_windup, dtype)
+        self.gains = gains(params)
+
+    def _setup(self, control_period, u_max, anti_windup, dtype) -> None:
+        """Check and keep the arguments every controller shares."""
         tc = float(control_period)
         if not (math.isfinite(tc) and tc > 0):
             raise InputError("control_period", control_period, "must be a number > 0")
@@ -163,7 +179,6 @@ class Controller:
             raise InputError("u_max", u_max, "must be a number > 0 (or None: no limit)")
         if np.dtype(dtype) not in (np.dtype(np.float64), np.dtype(np.float32)):
             raise InputError("dtype", dtype, "must be float64 or float32")
-        self.gains = gains(params)
         self.control_period = tc
         self.u_max = None if u_max is None else float(u_max)
         self.anti_windup = bool(anti_windup)
