@@ -20,8 +20,8 @@ import numpy as np
 
 from fxt_jax.errors import InputError
 from fxt_jax.export.c_header import HEADER
-from fxt_jax.export.c_programs import TEST_SOURCE, TIME_SOURCE
-from fxt_jax.export.controller import gains
+from fxt_jax.export.c_programs import STATE_READERS, TEST_SOURCE, TIME_SOURCE
+from fxt_jax.export.controller import BASELINE_KINDS, gains
 
 REALS = ("double", "float")
 PREFIX_RULE = "a C identifier: a lowercase letter, then lowercase letters, digits or _ (<= 32)"
@@ -97,6 +97,19 @@ def header(
     if real not in REALS:
         raise InputError("real", real, f"must be one of {', '.join(REALS)}")
     check_prefix(prefix)
+    if params.controller in BASELINE_KINDS:
+        from fxt_jax.export import c_baselines
+
+        return c_baselines.header(
+            params,
+            control_period,
+            u_max=u_max,
+            anti_windup=anti_windup,
+            real=real,
+            prefix=prefix,
+            source=source,
+            version=version,
+        )
     g = gains(params)
     offsets = np.concatenate([[0], np.cumsum(g.rules)[:-1]])
     limited = u_max is not None
@@ -148,9 +161,12 @@ def header(
     return text
 
 
-def golden_test_source(prefix: str = "fxt") -> str:
-    """``test_<prefix>_controller.c`` (:mod:`fxt_jax.export.c_programs`)."""
-    return renamed(TEST_SOURCE, prefix)
+def golden_test_source(prefix: str = "fxt", controller: str = "fixed-time") -> str:
+    """``test_<prefix>_controller.c`` (:mod:`fxt_jax.export.c_programs`) for ``controller``'s
+    state columns."""
+    count, names, body = STATE_READERS.get(controller, STATE_READERS["paper"])
+    text = TEST_SOURCE.replace("@STATES@", count).replace("@STATE_NAMES@", names)
+    return renamed(text.replace("@STATE_BODY@", body), prefix)
 
 
 def time_source(prefix: str = "fxt") -> str:

@@ -32,7 +32,8 @@ TEST_SOURCE = r"""/* test_fxt_controller.c: the exported controller against the 
 
 #include "fxt_controller.h"
 
-#define FXT_TEST_COLUMNS (5 + 4 * FXT_N)
+#define FXT_TEST_STATES @STATES@
+#define FXT_TEST_COLUMNS (4 + FXT_N + FXT_TEST_STATES)
 #define FXT_TEST_LINE 16384
 #define FXT_TEST_RUNS 64
 
@@ -66,13 +67,18 @@ static double fxt_test_rel(double got, double want, double scale) {
     return scale > 0.0 ? d / scale : d;
 }
 
+/* the controller's state before a step, in the golden file's column order: @STATE_NAMES@ */
+static void fxt_test_state(const fxt_controller *c, double out[FXT_TEST_STATES]) {
+@STATE_BODY@
+}
+
 int main(int argc, char **argv) {
     static double row[FXT_TEST_COLUMNS], peak[FXT_TEST_RUNS][FXT_TEST_COLUMNS];
     const double tolerance = argc > 2 ? atof(argv[2]) : (FXT_USE_FLOAT ? 1e-4 : 1e-9);
     const double state_tolerance = argc > 3 ? atof(argv[3]) : tolerance;
     double worst_u = 0.0, worst_state = 0.0, worst_t = 0.0;
     long rows = 0, saturated = 0, flags_differ = 0;
-    int run = -1, runs = 0, worst_run = 0, status, i, j, k;
+    int run = -1, runs = 0, worst_run = 0, status, i, k;
     fxt_controller c;
     FXT_REAL y[FXT_N];
     FILE *f;
@@ -101,7 +107,7 @@ int main(int argc, char **argv) {
     }
     rewind(f);
     while (fxt_test_row(f, row) == 1) { /* pass 2: drive the controller */
-        double rel_u, rel_state = 0.0, r;
+        double rel_u, rel_state = 0.0, r, state[FXT_TEST_STATES];
         FXT_REAL u;
         for (i = 0; i < FXT_N; ++i) {
             y[i] = (FXT_REAL)row[2 + i];
@@ -111,21 +117,11 @@ int main(int argc, char **argv) {
             ++runs;
             fxt_init(&c, y);
         }
-        for (i = 0; i < FXT_N; ++i) { /* the state at the sample, before the step */
-            double norm = 0.0;
-            const int off = fxt_priv_offset(i);
-            for (j = 0; j < fxt_priv_rules(i); ++j) {
-                norm += (double)c.theta_hat[off + j] * (double)c.theta_hat[off + j];
-            }
-            r = fxt_test_rel(c.psi_hat[i], row[4 + FXT_N + i], peak[run][4 + FXT_N + i]);
-            rel_state = r > rel_state ? r : rel_state;
-            r = fxt_test_rel(c.phi[i], row[4 + 2 * FXT_N + i], peak[run][4 + 2 * FXT_N + i]);
-            rel_state = r > rel_state ? r : rel_state;
-            r = fxt_test_rel(sqrt(norm), row[5 + 3 * FXT_N + i], peak[run][5 + 3 * FXT_N + i]);
+        fxt_test_state(&c, state); /* the state at the sample, before the step */
+        for (k = 0; k < FXT_TEST_STATES; ++k) {
+            r = fxt_test_rel(state[k], row[4 + FXT_N + k], peak[run][4 + FXT_N + k]);
             rel_state = r > rel_state ? r : rel_state;
         }
-        r = fxt_test_rel(c.chi_hat, row[4 + 3 * FXT_N], peak[run][4 + 3 * FXT_N]);
-        rel_state = r > rel_state ? r : rel_state;
         u = fxt_step(&c, y);
         rel_u = fxt_test_rel(u, row[2 + FXT_N], peak[run][2 + FXT_N]);
         saturated += row[3 + FXT_N] > 0.0;
@@ -258,3 +254,37 @@ int main(int argc, char **argv) {
     return 0;
 }
 """
+
+#: per controller: (the number of state columns, their names, the body of fxt_test_state)
+STATE_READERS = {
+    "paper": (
+        "(3 * FXT_N + 1)",
+        "Psi_hat, phi, chi_hat, ||theta_hat_i||",
+        """    int i, j, k = 0;
+    for (i = 0; i < FXT_N; ++i) {
+        out[k++] = c->psi_hat[i];
+    }
+    for (i = 0; i < FXT_N; ++i) {
+        out[k++] = c->phi[i];
+    }
+    out[k++] = c->chi_hat;
+    for (i = 0; i < FXT_N; ++i) {
+        double norm = 0.0;
+        const int off = fxt_priv_offset(i);
+        for (j = 0; j < fxt_priv_rules(i); ++j) {
+            norm += (double)c->theta_hat[off + j] * (double)c->theta_hat[off + j];
+        }
+        out[k++] = sqrt(norm);
+    }""",
+    ),
+    "pid": ("1", "z", "    out[0] = c->z;"),
+    "adrc": (
+        "(FXT_N + 1)",
+        "zhat_1..zhat_(n+1)",
+        """    int i;
+    for (i = 0; i <= FXT_N; ++i) {
+        out[i] = c->zhat[i];
+    }""",
+    ),
+    "sta": ("1", "v", "    out[0] = c->v;"),
+}

@@ -232,13 +232,20 @@ int fxt_abi_saturated(const void *c) { return ((const fxt_controller *)c)->satur
 FXT_REAL fxt_abi_u_command(const void *c) { return ((const fxt_controller *)c)->u_command; }
 void fxt_abi_state(const void *c, FXT_REAL *out) {
     const fxt_controller *s = (const fxt_controller *)c;
-    int i, k = 0;
+@STATE@
+}
+"""
+#: the body of fxt_abi_state: the state as one vector, per controller
+_ABI_STATE = {
+    "paper": """    int i, k = 0;
     for (i = 0; i < FXT_RULES_TOTAL; ++i) out[k++] = s->theta_hat[i];
     for (i = 0; i < FXT_N; ++i) out[k++] = s->psi_hat[i];
     for (i = 0; i < FXT_N; ++i) out[k++] = s->phi[i];
-    out[k] = s->chi_hat;
+    out[k] = s->chi_hat;""",
+    "pid": "    out[0] = s->z;",
+    "adrc": "    int i;\n    for (i = 0; i <= FXT_N; ++i) out[i] = s->zhat[i];",
+    "sta": "    out[0] = s->v;",
 }
-"""
 
 
 class CController:
@@ -258,13 +265,15 @@ class CController:
         manifest = read_manifest(directory)
         self.real = real or manifest["real"]
         self.n, self.rules = int(manifest["n"]), [int(r) for r in manifest["rules"]]
+        self.controller = manifest.get("controller", "fixed-time")
+        kind = self.controller if self.controller in _ABI_STATE else "paper"
         self._ctype = ctypes.c_float if self.real == "float" else ctypes.c_double
         self._dtype = np.float32 if self.real == "float" else np.float64
         prefix = manifest["prefix"]
         with tempfile.TemporaryDirectory(prefix="fxt-abi-") as build:
             source = os.path.join(build, "abi.c")
             with open(source, "w", encoding="utf-8") as fh:
-                fh.write(renamed(_ABI, prefix))
+                fh.write(renamed(_ABI.replace("@STATE@", _ABI_STATE[kind]), prefix))
             library = os.path.join(build, "libfxt_abi.so")
             compile_c(
                 find_compiler(compiler),
@@ -312,7 +321,19 @@ class CController:
         return float(self._u_command(self._buffer))
 
     @property
-    def state(self) -> ControllerState:
+    def state(self):
+        """The state as the numpy Controller's (``ControllerState``; for a baseline its
+        ``PIDState``, ``ADRCState`` or ``STAState``)."""
+        if self.controller in _ABI_STATE:
+            from fxt_jax.export import baselines
+
+            size = self.n + 1 if self.controller == "adrc" else 1
+            out = np.zeros(size, self._dtype)
+            self._state(self._buffer, out.ctypes.data_as(ctypes.POINTER(self._ctype)))
+            if self.controller == "adrc":
+                return baselines.ADRCState(out)
+            kind = baselines.PIDState if self.controller == "pid" else baselines.STAState
+            return kind(out[0])
         total = sum(self.rules)
         out = np.zeros(total + 2 * self.n + 1, self._dtype)
         self._state(self._buffer, out.ctypes.data_as(ctypes.POINTER(self._ctype)))

@@ -28,6 +28,18 @@ from fxt_jax.sim.scenario import ScenarioSpec, nominal_world
 SATURATION_SCALES = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
 
 
+def state_layout(controller: str, n: int) -> tuple:
+    """(name, width) of the controller state a golden file stores, in column order (width None
+    for a scalar): the names of the stored trajectory's signals (``Controller.record``)."""
+    if controller == "pid":
+        return (("z", None),)
+    if controller == "adrc":
+        return (("zhat", n + 1),)
+    if controller == "sta":
+        return (("v", None),)
+    return (("psi_hat", n), ("phi", n), ("chi_hat", None), ("theta_norm", n))
+
+
 class GoldenRun(NamedTuple):
     """One JAX sampled-data run, one row per control period j = 0..J (t_J = t1 included).
 
@@ -36,8 +48,10 @@ class GoldenRun(NamedTuple):
       x0: its initial state (n,).
       t: period start times (J+1,).
       y: measurements (J+1, n); u: applied controls (J+1,); saturated: |u| at the limit.
-      psi_hat, phi: (J+1, n); chi_hat: (J+1,); theta_norm: (J+1, n) (||theta_hat_i||): the
-        controller's state at the sample, before the period's update.
+      state: the controller's state at the sample, before the period's update, by name
+        (:func:`state_layout`; also readable as attributes): for the paper's laws psi_hat,
+        phi (J+1, n), chi_hat (J+1,), theta_norm (J+1, n) (||theta_hat_i||); for ``pid`` z,
+        for ``adrc`` zhat (J+1, n+1), for ``sta`` v.
       summary: the run's metrics (``summary_to_dict``: status, settling_time, ...).
     """
 
@@ -47,11 +61,14 @@ class GoldenRun(NamedTuple):
     y: np.ndarray
     u: np.ndarray
     saturated: np.ndarray
-    psi_hat: np.ndarray
-    phi: np.ndarray
-    chi_hat: np.ndarray
-    theta_norm: np.ndarray
+    state: dict
     summary: dict
+
+    def __getattr__(self, name):
+        state = tuple.__getitem__(self, 6)
+        if name in state:
+            return state[name]
+        raise AttributeError(f"GoldenRun has no field or state {name!r}")
 
 
 def scenario(control_period: float, u_max=None, anti_windup: bool = True) -> ScenarioSpec:
@@ -89,10 +106,7 @@ def _run(params, label, control_period, u_max, anti_windup, options) -> GoldenRu
         y=pick("x"),
         u=u,
         saturated=(np.abs(u) >= u_max) if u_max is not None else np.zeros(u.shape, bool),
-        psi_hat=pick("psi_hat"),
-        phi=pick("phi"),
-        chi_hat=pick("chi_hat"),
-        theta_norm=pick("theta_norm"),
+        state={name: pick(name) for name, _ in state_layout(params.controller, params.n)},
         summary=summary_to_dict(traj.summary),
     )
 
@@ -134,20 +148,21 @@ def golden_runs(
     return runs
 
 
-def columns(n: int) -> list[str]:
-    """The column names of a golden file for order n."""
-    per = lambda name: [f"{name}_{i + 1}" for i in range(n)]  # noqa: E731
-    return [
-        "run",
-        "t",
-        *per("y"),
-        "u",
-        "saturated",
-        *per("psi_hat"),
-        *per("phi"),
-        "chi_hat",
-        *per("theta_norm"),
-    ]
+def state_columns(state: dict) -> list[str]:
+    names = []
+    for name, values in state.items():
+        width = np.shape(values)[1] if np.ndim(values) == 2 else None
+        names += [name] if width is None else [f"{name}_{i + 1}" for i in range(width)]
+    return names
+
+
+def columns(n: int, controller: str = "fixed-time") -> list[str]:
+    """The column names of a golden file for order n and ``controller``: run, t, y_1..y_n, u,
+    saturated, then the state of :func:`state_layout`."""
+    state = []
+    for name, width in state_layout(controller, n):
+        state += [name] if width is None else [f"{name}_{i + 1}" for i in range(width)]
+    return ["run", "t", *(f"y_{i + 1}" for i in range(n)), "u", "saturated", *state]
 
 
 def to_text(runs: list[GoldenRun], header_lines=()) -> str:
@@ -162,25 +177,22 @@ def to_text(runs: list[GoldenRun], header_lines=()) -> str:
             f"{int(run.saturated.sum())} saturated; JAX: {s['status']}, settling time "
             f"{s['settling_time']:.6g} s, peak |u| {s['peak_u']:.6g}"
         )
-    lines.append("# columns: " + " ".join(columns(n)))
+    state_names = state_columns(runs[0].state)
+    y_names = [f"y_{i + 1}" for i in range(n)]
+    lines.append("# columns: " + " ".join(["run", "t", *y_names, "u", "saturated", *state_names]))
     for k, run in enumerate(runs):
+        state = np.concatenate(
+            [np.asarray(v, np.float64).reshape(len(run.t), -1) for v in run.state.values()], 1
+        )
         for j in range(len(run.t)):
-            values = [
-                run.t[j],
-                *run.y[j],
-                run.u[j],
-                float(run.saturated[j]),
-                *run.psi_hat[j],
-                *run.phi[j],
-                run.chi_hat[j],
-                *run.theta_norm[j],
-            ]
+            values = [run.t[j], *run.y[j], run.u[j], float(run.saturated[j]), *state[j]]
             lines.append(f"{k} " + " ".join(f"{float(v):.17g}" for v in values))
     return "\n".join(lines) + "\n"
 
 
 def read_text(path) -> dict:
-    """A golden file as arrays: {"run": (R,), "t": (R,), "y": (R, n), "u": (R,), ...}."""
+    """A golden file as arrays: {"run": (R,), "t": (R,), "y": (R, n), "u": (R,), "saturated":
+    (R,), then each state of the file by name: (R,) for a scalar, (R, k) for name_1..name_k}."""
     names, rows = None, []
     with open(path, encoding="utf-8") as fh:
         for line in fh:
@@ -188,18 +200,23 @@ def read_text(path) -> dict:
                 names = line.split(":", 1)[1].split()
             elif line.strip() and not line.startswith("#"):
                 rows.append([float(v) for v in line.split()])
-    if names is None or not rows or (len(names) - 5) % 4:
+    if names is None or not rows or "saturated" not in names or names[:2] != ["run", "t"]:
         raise ValueError(f"{path}: not a golden file (no '# columns:' line or no rows)")
     table = np.asarray(rows, np.float64)
-    n = (len(names) - 5) // 4
-    return {
+    n = names.index("u") - 2
+    out = {
         "run": table[:, 0].astype(int),
         "t": table[:, 1],
         "y": table[:, 2 : 2 + n],
         "u": table[:, 2 + n],
         "saturated": table[:, 3 + n] > 0,
-        "psi_hat": table[:, 4 + n : 4 + 2 * n],
-        "phi": table[:, 4 + 2 * n : 4 + 3 * n],
-        "chi_hat": table[:, 4 + 3 * n],
-        "theta_norm": table[:, 5 + 3 * n : 5 + 4 * n],
     }
+    groups: dict = {}
+    for k, name in enumerate(names[4 + n :], start=4 + n):
+        stem, _, index = name.rpartition("_")
+        key = stem if index.isdigit() and stem else name
+        groups.setdefault(key, []).append((k, key != name))
+    for key, cols in groups.items():
+        indexed = cols[0][1]
+        out[key] = table[:, [k for k, _ in cols]] if indexed else table[:, cols[0][0]]
+    return out

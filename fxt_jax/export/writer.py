@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 from fxt_jax.errors import InputError
 from fxt_jax.export import c_code, golden
-from fxt_jax.export.controller import gains
+from fxt_jax.export.controller import BASELINE_KINDS, gains
 from fxt_jax.io.files import staged_output, write_atomic, write_json
 from fxt_jax.params.schema import to_dict
 from fxt_jax.plants.registry import get_plant
@@ -108,22 +108,24 @@ def write_export(
         version=version,
     )
     runs = golden.golden_runs(params, control_period, u_max, anti_windup, options)
-    g = gains(params)
+    baseline = params.controller in BASELINE_KINDS
+    n, rules = (params.n, []) if baseline else (gains(params).n, list(gains(params).rules))
     manifest = {
         "tool": "fxt export",
         "version": version,
         "source": source,
         "prefix": prefix,
         "real": real,
-        "n": g.n,
-        "rules": list(g.rules),
+        "n": n,
+        "rules": rules,
         "controller": params.controller,
-        "fuzzy_rules": params.rules,
+        "fuzzy_rules": None if baseline else params.rules,
         "control_period": float(control_period),
         "u_max": None if u_max is None else float(u_max),
         "anti_windup": bool(anti_windup and u_max is not None),
         "golden_options": options.as_dict(),
         "tolerances": TOLERANCES,
+        "state_columns": golden.state_columns(runs[0].state),
         "files": names,
         "runs": [
             {
@@ -140,7 +142,7 @@ def write_export(
     text = {
         names["header"]: header,
         names["golden"]: golden.to_text(runs, [f"fxt export golden vectors: {source}"]),
-        names["test"]: c_code.golden_test_source(prefix),
+        names["test"]: c_code.golden_test_source(prefix, params.controller),
         names["timing"]: c_code.time_source(prefix),
         names["readme"]: readme(manifest, params),
     }
@@ -153,6 +155,10 @@ def write_export(
 
 def readme(manifest: dict, params) -> str:
     """``DIR/README.md`` of an export."""
+    if manifest["controller"] in BASELINE_KINDS:
+        from fxt_jax.export.readme_baselines import baseline_readme
+
+        return baseline_readme(manifest, params, golden_table(manifest))
     p, f, n = manifest["prefix"], manifest["files"], manifest["n"]
     up = p.upper()
     kind = "fixed-time (52)" if manifest["controller"] == "fixed-time" else "finite-time (Sec. 4)"
@@ -164,11 +170,7 @@ def readme(manifest: dict, params) -> str:
     plant = get_plant(params.plant)
     units = UNITS.get(params.plant, "y and u in the units of the plant model")
     flags = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
-    rows = "\n".join(
-        f"| {k} | {r['label']} = {r['x0']} | {r['periods']} | {r['saturated_periods']} | "
-        f"{r['jax']['status']} | {r['jax']['settling_time']:.4g} | {r['jax']['peak_u']:.4g} |"
-        for k, r in enumerate(manifest["runs"])
-    )
+    rows = golden_table(manifest)
     clip = f"clipped at +-{up}_U_MAX" if manifest["u_max"] is not None else "no limit"
     stack = (2 * n + sum(manifest["rules"]) + n * len(params.centers)) * 8
     dt = manifest["golden_options"]["dt"]
@@ -243,3 +245,12 @@ Golden runs (JAX, float64, noise 0):
 |---|---|---|---|---|---|---|
 {rows}
 """
+
+
+def golden_table(manifest: dict) -> str:
+    """The rows of the README's table of golden runs."""
+    return "\n".join(
+        f"| {k} | {r['label']} = {r['x0']} | {r['periods']} | {r['saturated_periods']} | "
+        f"{r['jax']['status']} | {r['jax']['settling_time']:.4g} | {r['jax']['peak_u']:.4g} |"
+        for k, r in enumerate(manifest["runs"])
+    )
