@@ -329,3 +329,231 @@ def test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written(tmp_pa
     rc, stdout, err = run_cli([*argv, "--u-max", "20", "--out", str(out)], capsys)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "diverges at" in err, err
     assert not out.exists()
+
+
+# --- the baselines: pid, adrc, sta ----------------------------------------------------------
+
+BASELINE_STATE = {"pid": "z", "adrc": "zhat", "sta": "v"}
+
+
+def baseline_set(preset, controller=None, x0=None, **gains):
+    """A baseline set: ``preset`` (converted to ``controller`` with its default gains), some
+    gains changed."""
+    from fxt_jax.params.baseline_sets import converted
+    from fxt_jax.params.schema import from_dict
+
+    raw = presets.as_dict(preset)
+    if controller:
+        raw = converted(raw, controller, 1.0)  # the plants used here have input gain 1
+    raw["gains"] = {**raw["gains"], **gains}
+    if x0 is not None:
+        raw["x0"] = list(x0)
+    return from_dict(raw)
+
+
+@pytest.fixture(scope="module")
+def baseline_runs():
+    """Each baseline preset from its x0 with |u| <= 5 over 2 s, run when first asked for: all
+    three saturate in the first periods."""
+
+    class Runs(dict):
+        def __missing__(self, name):
+            p = presets.get(name)
+            self[name] = (p, golden.golden_runs(p, TC, 5.0, options=SimOptions(t1=2.0)))
+            return self[name]
+
+        def items(self):
+            return [(name, self[name]) for name in ("pid", "adrc", "sta")]
+
+    return Runs()
+
+
+def _have_cc() -> bool:
+    from fxt_jax.export.check import NoCompiler, find_compiler
+
+    try:
+        return bool(find_compiler())
+    except NoCompiler:
+        return False
+
+
+needs_cc = pytest.mark.skipif(not _have_cc(), reason="no C compiler (cc, gcc, clang, $CC)")
+
+
+@pytest.mark.parametrize("name", ["pid", "adrc", "sta"])
+def test_baseline_numpy_controller_replays_the_jax_sampled_loop(name, baseline_runs):
+    p, (run,) = baseline_runs[name]
+    assert m_saturated(run) and run.summary["status"] == "settled"
+    controller = Controller(p, TC, u_max=5.0)
+    us, states, flags = replay(controller, run.y)
+    assert max_norm_rel(us, run.u) < 1e-9
+    np.testing.assert_allclose(us, run.u, rtol=1e-9, atol=1e-9 * np.max(np.abs(run.u)))
+    np.testing.assert_array_equal(flags, run.saturated)
+    key = BASELINE_STATE[name]
+    got = np.asarray([np.asarray(getattr(s, key)) for s in states])
+    assert max_norm_rel(got, run.state[key]) < 1e-9
+    f32, _, _ = replay(Controller(p, TC, u_max=5.0, dtype=np.float32), run.y)
+    assert max_norm_rel(f32, run.u) < 1e-4
+
+
+def test_baseline_golden_file_holds_the_controllers_own_state(baseline_runs, tmp_path):
+    for name, (p, runs) in baseline_runs.items():
+        path = tmp_path / f"{name}.txt"
+        path.write_text(golden.to_text(runs))
+        back = golden.read_text(path)
+        key = BASELINE_STATE[name]
+        assert set(back) == {"run", "t", "y", "u", "saturated", key}
+        np.testing.assert_array_equal(back[key], runs[0].state[key])
+        assert golden.columns(p.n, name)[4 + p.n :] == golden.state_columns(runs[0].state)
+
+
+def test_super_twisting_sign_and_root_of_zero_are_zero():
+    """sign(0) = 0 and |s|^(1/2) sign(s) = 0 at s = 0: on the surface u is v and v stays."""
+    p = presets.get("sta")
+    c1 = float(p.gains["c1"])
+    for dtype in (np.float64, np.float32):
+        ctl = Controller(p, TC, dtype=dtype)
+        ctl.reset([0.0, 0.0])
+        assert ctl.step([0.0, 0.0]) == 0.0 and ctl.state.v == 0.0
+        ctl.step([0.1, 0.0])  # s = c1 / 10 > 0: v = -Tc k2
+        v = float(ctl.state.v)
+        assert v == pytest.approx(-TC * float(p.gains["k2"]), rel=1e-6)
+        assert ctl.step([1.0, -c1]) == v and float(ctl.state.v) == v  # s = 0 exactly
+
+
+@pytest.mark.parametrize("name", ["pid", "adrc", "sta"])
+def test_baseline_header_is_plain_c99_with_its_constants_and_the_prefix_renames(name):
+    from fxt_jax.export.baselines import baseline_gains
+
+    p = presets.get(name)
+    text = c_code.header(p, TC, u_max=5.0, prefix="arm", source="/tmp/fxt_set.json")
+    assert re.findall(r"#include\s*\S+", text) == ["#include <math.h>"]
+    for word in ("malloc", "free(", "printf", "FILE", "extern"):
+        assert word not in text, word
+    assert all(line.startswith("    ") for line in text.splitlines() if "static const" in line)
+    code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    assert not re.search(r"\bfxt_|\bFXT_", code), "a symbol kept the default prefix"
+    assert "arm_step(" in code and "ARM_N 2" in code and f'ARM_CONTROLLER "{name}"' in code
+    assert "ARM_ANTI_WINDUP 1" in code and "ARM_U_MAX ARM_K(5.0)" in code
+    assert f"Controller `{name}`" in text and "/tmp/fxt_set.json" in text
+    g = baseline_gains(p, TC)
+    baked = [*g.k] + ([*g.ad.ravel(), *g.bd.ravel()] if name == "adrc" else [])
+    for value in baked:  # every constant as its shortest round-trip float64 literal
+        assert f"ARM_K({c_code.literal(value)})" in code, value
+
+
+# --- slow: the baselines' C headers -----------------------------------------------------------
+
+BASELINE_KINDS = {
+    "pid": ("pid", None, {}, None, 5.0, True),
+    "pid-back-calculation": ("pid", None, {"kb": 2.0}, None, 5.0, True),
+    "pid-no-anti-windup": ("pid", None, {}, None, 5.0, False),
+    "adrc": ("adrc", None, {}, None, 5.0, True),
+    "adrc-no-anti-windup": ("adrc", None, {}, None, 5.0, False),
+    "adrc-chain3": ("chain3", "adrc", {}, None, 20.0, True),
+    "sta": ("sta", None, {}, None, 5.0, True),
+    "sta-no-limit": ("sta", None, {}, None, None, True),
+    "sta-chain3": ("chain3", "sta", {}, None, 20.0, True),
+}
+
+
+@needs_cc
+@pytest.mark.parametrize("kind", sorted(BASELINE_KINDS))
+def test_baseline_c_header_reproduces_the_jax_run(kind, tmp_path):
+    from fxt_jax.export.check import CController, check_export
+
+    preset, controller, gains, x0, u_max, anti_windup = BASELINE_KINDS[kind]
+    p = baseline_set(preset, controller, x0, **gains)
+    done = write_export(tmp_path / kind, p, TC, u_max=u_max, anti_windup=anti_windup, options=SHORT)
+    first = done.runs[0]
+    if u_max is not None:
+        assert any(r.saturated.any() for r in done.runs), "the golden runs never saturate"
+    readme = (tmp_path / kind / "README.md").read_text()
+    assert f"baseline controller `{p.controller}`" in readme and "## Equations" in readme
+    assert all(f"{key} = {float(v):g}" in readme for key, v in p.gains.items())
+    traj, _ = golden.sampled_run(p, TC, u_max, anti_windup, options=SHORT)
+    numpy_u, _, _ = replay(Controller(p, TC, u_max, anti_windup), first.y)
+    assert max_norm_rel(numpy_u, first.u) < 1e-9
+    for real, tolerance in (("double", 1e-9), ("float", 1e-4)):
+        result = check_export(tmp_path / kind, real, timing=False)
+        assert result.test.passed and result.test.max_rel_u <= tolerance, result.test.line
+        assert result.test.flags_differ == 0 or real == "float", result.test.line
+        c = CController(tmp_path / kind, real)
+        loop = close_loop(c, p, TC, SHORT)
+        assert loop.status == first.summary["status"], (real, loop.status)
+        assert abs(loop.settling_time - first.summary["settling_time"]) <= TC
+        assert max_norm_rel(loop.u, np.asarray(traj.u)) <= tolerance, real
+        key = BASELINE_STATE[p.controller]
+        assert np.asarray(getattr(c.state, key)).shape == np.shape(first.state[key][0])
+
+
+@needs_cc
+def test_baseline_headers_compile_warning_free_beside_the_paper_law(tmp_path):
+    from fxt_jax.export.check import CFLAGS, CController
+
+    strict = ("-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wfloat-equal", "-Wundef")
+    sets = {"fxt": presets.get("tuned-case1")}
+    sets.update({name: presets.get(name) for name in ("pid", "adrc", "sta")})
+    for prefix, p in sets.items():
+        (tmp_path / f"{prefix}_controller.h").write_text(c_code.header(p, TC, 5.0, prefix=prefix))
+    calls = "\n".join(
+        f"    {{ {q}_controller c; {q.upper()}_REAL y[2] = {{0.5, -1.5}}; {q}_init(&c, y);\n"
+        f'      printf("%.17g\\n", (double){q}_step(&c, y)); }}'
+        for q in sets
+    )
+    includes = "".join(f'#include "{q}_controller.h"\n' for q in sets)
+    (tmp_path / "main.c").write_text(
+        f"#include <stdio.h>\n{includes}int main(void) {{\n{calls}\n    return 0;\n}}\n"
+    )
+    for compiler in compilers():
+        for use_float in (0, 1):
+            defines = [f"-D{q.upper()}_USE_FLOAT={use_float}" for q in sets]
+            exe = tmp_path / f"main{use_float}"
+            cmd = [
+                compiler,
+                *CFLAGS,
+                *strict,
+                *defines,
+                "-I",
+                str(tmp_path),
+                str(tmp_path / "main.c"),
+            ]
+            done = subprocess.run([*cmd, "-o", str(exe), "-lm"], capture_output=True, text=True)
+            assert done.returncode == 0 and done.stderr == "", done.stderr
+            values = [float(v) for v in subprocess.check_output([str(exe)], text=True).split()]
+            for value, p in zip(values, sets.values()):
+                ctl = Controller(p, TC, 5.0, dtype=np.float32 if use_float else np.float64)
+                ctl.reset([0.5, -1.5])
+                assert value == pytest.approx(
+                    ctl.step([0.5, -1.5]), rel=1e-5 if use_float else 1e-12
+                )
+    # sign(0) = 0 in C too: on the surface s = 0 the control is v and v stays
+    write_export(tmp_path / "sta", presets.get("sta"), TC, options=SimOptions(t1=1.0))
+    c = CController(tmp_path / "sta")
+    c.reset([0.0, 0.0])
+    assert c.step([0.0, 0.0]) == 0.0 and c.state.v == 0.0
+    c.step([0.1, 0.0])
+    v = c.state.v
+    assert c.step([1.0, -float(presets.get("sta").gains["c1"])]) == v and c.state.v == v
+
+
+@needs_cc
+def test_cli_export_and_check_a_baseline_double_and_float(tmp_path, capsys):
+    out = str(tmp_path / "adrc")
+    argv = ["export", "--preset", "adrc", "--control-period", "0.01", "--u-max", "5", "--t1", "5"]
+    rc, stdout, err = run_cli([*argv, "--prefix", "eso", "--out", out], capsys)
+    assert rc == 0, err
+    assert "eso_controller.h" in os.listdir(out)
+    manifest = json.loads(open(os.path.join(out, "export.json")).read())
+    assert manifest["controller"] == "adrc" and manifest["state_columns"] == [
+        "zhat_1",
+        "zhat_2",
+        "zhat_3",
+    ]
+    for real, tolerance in (("double", 1e-9), ("float", 1e-4)):
+        rc, stdout, err = run_cli(
+            ["export", "--check", out, "--real", real, "--steps", "2000"], capsys
+        )
+        assert rc == 0, err
+        found = re.search(r"max relative difference (\S+) \(u\), (\S+) \(state\)", stdout)
+        assert found and max(float(found[1]), float(found[2])) <= tolerance, stdout

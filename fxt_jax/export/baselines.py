@@ -24,6 +24,7 @@ The constants (:func:`baseline_gains`) are those the C export bakes in
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -52,12 +53,32 @@ class BaselineGains(NamedTuple):
     bd: np.ndarray | None
 
 
+@functools.cache
+def _adrc_jit():
+    import jax
+    import jax.numpy as jnp
+
+    from fxt_jax.model.baselines import eso_matrices, zoh_matrices
+
+    def constants(n, w_c, w_o, b0, tc):
+        # k as fxt_jax.model.baselines.ADRC.command computes it; Ad, Bd as ADRC.update does
+        k = jnp.stack([math.comb(n, i) * w_c ** (n - i) for i in range(n)])
+        return (k, *zoh_matrices(*eso_matrices(n, w_o, b0), tc))
+
+    return jax.jit(constants, static_argnums=0)
+
+
+def _adrc_constants(n, w_c, w_o, b0, tc):
+    """(k, Ad, Bd) of ADRC, one compiled function per order n."""
+    return _adrc_jit()(n, w_c, w_o, b0, tc)
+
+
 def baseline_gains(params, control_period) -> BaselineGains:
     """The :class:`BaselineGains` of a baseline :class:`~fxt_jax.params.ParamSet` at Tc."""
     import jax
     import jax.numpy as jnp
 
-    from fxt_jax.model.baselines import eso_matrices, pid_keys, sta_keys, zoh_matrices
+    from fxt_jax.model.baselines import pid_keys, sta_keys
 
     name, n = params.controller, params.n
     if name not in KINDS:
@@ -72,11 +93,9 @@ def baseline_gains(params, control_period) -> BaselineGains:
         k = np.asarray([values[key] for key in sta_keys(n)], np.float64).reshape(-1)
     else:
         with jax.enable_x64(True):  # the simulation's float64 arithmetic, whatever the caller's
-            w_c, w_o, b0 = (jnp.asarray(values[key], jnp.float64) for key in ("w_c", "w_o", "b0"))
-            # as fxt_jax.model.baselines.ADRC.command computes it
-            k = np.asarray(jnp.stack([math.comb(n, i) * w_c ** (n - i) for i in range(n)]))
-            m, g = eso_matrices(n, w_o, b0)
-            ad, bd = (np.asarray(a, np.float64) for a in zoh_matrices(m, g, float(control_period)))
+            args = [jnp.asarray(values[key], jnp.float64) for key in ("w_c", "w_o", "b0")]
+            tc = jnp.asarray(float(control_period), jnp.float64)
+            k, ad, bd = (np.asarray(a, np.float64) for a in _adrc_constants(n, *args, tc))
     return BaselineGains(name, n, values, np.asarray(k, np.float64), kb_over_ki, ad, bd)
 
 
