@@ -495,7 +495,9 @@ def test_baseline_headers_compile_warning_free_beside_the_paper_law(tmp_path):
     sets = {"fxt": presets.get("tuned-case1")}
     sets.update({name: presets.get(name) for name in ("pid", "adrc", "sta")})
     for prefix, p in sets.items():
-        (tmp_path / f"{prefix}_controller.h").write_text(c_code.header(p, TC, 5.0, prefix=prefix))
+        (tmp_path / f"{prefix}_controller.h").write_text(
+            c_code.header(p, TC, u_max=5.0, prefix=prefix)
+        )
     calls = "\n".join(
         f"    {{ {q}_controller c; {q.upper()}_REAL y[2] = {{0.5, -1.5}}; {q}_init(&c, y);\n"
         f'      printf("%.17g\\n", (double){q}_step(&c, y)); }}'

@@ -56,7 +56,9 @@ def register(sub) -> None:
     g.add_argument(
         "--no-anti-windup",
         action="store_true",
-        help="with --u-max, do not scale the adaptive laws' driving terms while saturated",
+        help="with --u-max, switch anti-windup off (the paper's law: no weight on its adaptive "
+        "laws; pid, sta: no conditional integration or back-calculation; adrc: the observer "
+        "is fed the commanded control)",
     )
     g.add_argument(
         "--real",

@@ -1,9 +1,11 @@
 """The tuned controller as code a real loop runs, checked against the simulation.
 
 * :class:`Controller` (:mod:`fxt_jax.export.controller`): the sampled-data law as a numpy
-  object, ``reset(y0)`` and ``step(y) -> u``, for a Python real-time loop.
-* :mod:`fxt_jax.export.c_code`, :mod:`fxt_jax.export.c_programs`: a header-only C99
-  controller and the programs that test and time it.
+  object, ``reset(y0)`` and ``step(y) -> u``, for a Python real-time loop; for the paper's
+  two laws and the baselines (PID, ADRC, super-twisting: :mod:`fxt_jax.export.baselines`).
+* :mod:`fxt_jax.export.c_code`, :mod:`fxt_jax.export.c_baselines`,
+  :mod:`fxt_jax.export.c_programs`: a header-only C99 controller and the programs that test
+  and time it.
 * :mod:`fxt_jax.export.golden`: golden vectors from the JAX sampled-data loop.
 """
 

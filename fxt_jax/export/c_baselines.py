@@ -250,7 +250,8 @@ AW_TEXT = {
 
 
 def _matrix(rows) -> str:
-    return ", ".join("{" + real_array(row) + "}" for row in rows)
+    """A C initializer of a matrix, one row per line."""
+    return "\n        " + ",\n        ".join("{" + real_array(row) + "}" for row in rows) + "\n    "
 
 
 def _define(name: str, value, note: str = "") -> str:

@@ -8,6 +8,9 @@ inside functions), only ``<math.h>``. ``FXT_REAL`` is double, or float with
 that in double it computes the same numbers as the JAX sampled-data loop up to the rounding
 of exp and log.
 
+A baseline set (``pid``, ``adrc``, ``sta``) gets its own header with the same API and
+conventions (:mod:`fxt_jax.export.c_baselines`).
+
 The templates are written with the default prefix (``fxt_``, ``FXT_``); :func:`renamed`
 substitutes another, so two exported controllers can live in one program.
 """

@@ -139,6 +139,10 @@ class ControllerState(NamedTuple):
 class Controller:
     """The sampled-data controller of a parameter set, for a real-time loop (numpy only).
 
+    For a baseline set (``controller`` ``pid``, ``adrc`` or ``sta``) it is that baseline's law
+    (:mod:`fxt_jax.export.baselines`, a subclass with the same arguments and interface; its
+    ``state`` is ``PIDState(z)``, ``ADRCState(zhat)`` or ``STAState(v)``).
+
     Every control period Tc: ``u = controller.step(y)`` with ``y`` the measured state (n,);
     apply ``u`` (already clipped at ``u_max`` when a limit is set) and hold it until the next
     period. ``reset(y0)`` starts it from the first measurement, as the simulation starts
