@@ -44,7 +44,7 @@ SLOW = {
     ),
     "test_baselines.py": (
         "test_actuator_limit_matches_the_reference",
-        "test_adrc_observer_starts_from_the_first_measurement",
+        "test_adrc_observer_starts_from_the_initial_state",
         "test_adrc_observer_step_with_noise_is_the_zero_order_hold",
         "test_adrc_sampled_loop_without_noise_is_the_exact_zero_order_hold",
         "test_adrc_zero_order_hold_is_stable_where_euler_is_not",

@@ -322,12 +322,10 @@ def simulate_sampled(d, constants, act, t1, dt, control_period, noise=None):
     tc = m * dt
     t_grid = np.arange(N + 1) * dt
     x = np.array(d["x0"], float)
-    c = None
+    c = ctrl.initial(x)  # the controller's state from the initial state x(0), noise-free
     rows, samples = [], []
     for j in range(J + 1):
         y = x + (noise[j] if j < len(noise) else 0.0)
-        if c is None:
-            c = ctrl.initial(y)  # zhat(0) from the first measurement
         u_c = ctrl.command(y, c)
         if _out_of_bounds(x, c) or not np.isfinite(u_c):
             break

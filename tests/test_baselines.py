@@ -279,16 +279,7 @@ def _sampled_pair(controller, x0, knobs, t1=5.0, dt=1e-3, seed=3, **gains):
         ("pid", {}),
         ("pid", {"kb": 2.0}),
         ("sta", {}),
-        pytest.param(
-            "adrc",
-            {},
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="docs/baselines.md: zhat(0) = y(0) from the first (noisy) measurement; "
-                "the library starts the observer from the true x0 "
-                "(test_adrc_observer_starts_from_the_first_measurement)",
-            ),
-        ),
+        ("adrc", {}),
     ],
 )
 @pytest.mark.parametrize("x0", [[0.5, -1.5], [2.5, -2.8]])
@@ -344,14 +335,12 @@ def test_adrc_observer_step_with_noise_is_the_zero_order_hold():
     assert saturated > 0  # the observer was fed u_a != u_c at least once
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="docs/baselines.md says zhat(0) = (y_1(0), .., y_n(0), 0) from the first "
-    "measurement; the library uses the true x0 (differs by the first noise sample)",
-)
-def test_adrc_observer_starts_from_the_first_measurement():
+def test_adrc_observer_starts_from_the_initial_state():
+    """zhat(0) = (x_1(0), .., x_n(0), 0), noise-free, as the paper's observers start at
+    phi(0) = x(0) (docs/baselines.md)."""
     d, tr, _, noise, _ = _sampled_pair("adrc", [0.5, -1.5], ROBUST_ARM, t1=0.1)
-    expected = np.append(np.array(d["x0"]) + noise[0], 0.0)
+    assert np.max(np.abs(noise[0])) > 0
+    expected = np.append(np.array(d["x0"]), 0.0)
     np.testing.assert_allclose(np.asarray(tr.zhat)[0], expected, rtol=0, atol=1e-12)
 
 

@@ -139,8 +139,8 @@ class ADRC(Controller):
     name = "adrc"
 
     def initial_state(self, p, dtype) -> ADRCState:
-        """zhat(0) = (y_1, ..., y_n, 0) from the first measurement (the derivatives of y_1 are
-        the measured states of the strict-feedback chain at rest from f, d)."""
+        """zhat(0) = (x_1(0), ..., x_n(0), 0): the initial state as the paper's observers take
+        it (phi(0) = x(0)); the derivatives of y_1 are the chain's states where f, d vanish."""
         x0 = jnp.asarray(p.x0, dtype)
         return ADRCState(x0, jnp.concatenate([x0, jnp.zeros((1,), dtype)]))
 
