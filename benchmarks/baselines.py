@@ -5,7 +5,8 @@
 
 Every controller (the paper's fixed-time law tuned nominally and under robust-arm, its
 finite-time law, PID, ADRC and super-twisting, each a shipped preset made by ``fxt tune``
-with its default budget) runs from the same ``--n`` initial states in [-3, 3]^2 and, under a
+with its default budget from its default start; ``tuned-robust-arm`` alone came from a
+hand-run recipe, docs/findings.md) runs from the same ``--n`` initial states in [-3, 3]^2 and, under a
 scenario, the same draws, under three conditions:
 
 * (a) ``nominal``: the paper's continuous loop, no actuator limit;
@@ -38,6 +39,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import machine, table, write_json  # noqa: E402
 
 from fxt_jax.analysis.compare import compare  # noqa: E402
+from fxt_jax.analysis.initial_states import Sampling, sample_initial_states  # noqa: E402
 from fxt_jax.io.files import save_figure  # noqa: E402
 from fxt_jax.params import presets  # noqa: E402
 from fxt_jax.search.falsify import FalsifyConfig, falsify  # noqa: E402
@@ -46,7 +48,8 @@ from fxt_jax.sim.scenario import ScenarioSpec, load_spec  # noqa: E402
 
 CONTROLLERS = {
     "fixed-time, tuned nominally": "tuned-case1",
-    "fixed-time, tuned under robust-arm": "tuned-robust-arm",
+    "fixed-time, tuned under robust-arm (recipe)": "tuned-robust-arm",
+    "fixed-time, tuned under robust-arm (defaults)": "tuned-robust-arm-defaults",
     "finite-time (Section 4), tuned": "tuned-finite-time",
     "PID, tuned": "tuned-pid",
     "PID, tuned under robust-arm": "tuned-pid-robust-arm",
@@ -117,17 +120,43 @@ def settling_curve(sets: dict, spec) -> dict:
     return curves
 
 
-def reproduce(label: str, preset: str, spec, x0s, seed: int) -> dict:
-    """Settled count of the independent numpy/scipy loop on ``x0s`` under ``spec``'s draws."""
+def reproduce(preset: str, spec, x0s, seed: int, count: int, t1=10.0, dt=1e-3) -> int:
+    """How many of ``x0s`` (the first of a batch of ``count``) the independent numpy/scipy
+    loop (tests/reference_baselines.py) settles under ``spec``, each state with the same draw
+    (constants, noise) as in the batch."""
+    import jax
+    import jax.numpy as jnp
     import reference_baselines as ref
 
     from fxt_jax.params.schema import to_dict
-    from fxt_jax.sim.scenario import batch_inputs
+    from fxt_jax.plants.registry import get_plant
+    from fxt_jax.sim.loop import initial_state
+    from fxt_jax.sim.sampled_data import measured
+    from fxt_jax.sim.scenario import draw, worlds
 
     p = presets.get(preset)
-    _, draws = batch_inputs(spec, p, len(x0s), seed, "float64")
-    settled = ref.settled_count(to_dict(p), spec.as_dict()["knobs"], x0s, draws, seed)
-    return {"controller": label, "settled": settled, "count": len(x0s)}
+    values = draw(spec, get_plant(p.plant), p.plant_constants, count, seed)
+    world_all = worlds(values, seed, jnp.float64)
+    knobs = spec.knobs
+    periods = int(round(t1 / knobs["control_period"]))
+    rest = initial_state(p.replace(x0=np.zeros(p.n)), jnp.float64)
+    settled = 0
+    for i, x0 in enumerate(x0s):
+        world = jax.tree_util.tree_map(lambda a, i=i: a[i], world_all)
+        noise = np.stack([np.asarray(measured(rest, world, j).x) for j in range(periods + 1)])
+        constants = {k: float(v[i]) for k, v in values["constants"].items()}
+        d = to_dict(p) | {"x0": [float(v) for v in x0], "plant_constants": constants}
+        run = ref.simulate(
+            d,
+            t1,
+            dt,
+            u_max=knobs.get("u_max"),
+            control_period=knobs["control_period"],
+            noise=noise,
+            constants=constants,
+        )
+        settled += ref.settling(run, t1)[0] == "settled"
+    return settled
 
 
 def figures(curves: dict, results: dict, out_dir: str) -> list:
@@ -234,15 +263,18 @@ def main() -> None:
         print(table(cells, ["controller", *(f"{r:.2g}" for r in NORMS)]))
     checks = []
     if args.reproduce:
-        x0s = compare(sets, count=args.n, seed=args.seed).x0[: args.reproduce]
+        x0s = sample_initial_states(Sampling("box", 3.0), 2, args.n, args.seed)[: args.reproduce]
         for label in ("PID, tuned under robust-arm", "ADRC, tuned under robust-arm"):
             for cond in ("limited", "robust-arm"):
-                check = reproduce(label, CONTROLLERS[label], CONDITIONS[cond], x0s, args.seed)
-                jax_settled = int(
-                    np.sum(np.asarray(results[cond][label].summary.status)[: args.reproduce] == 0)
+                spec = CONDITIONS[cond]
+                theirs = reproduce(CONTROLLERS[label], spec, x0s, args.seed, args.n)
+                status = np.asarray(results[cond][label].summary.status)[: args.reproduce]
+                ours = int(np.sum(status == Status.SETTLED))
+                checks.append(
+                    {"controller": label, "condition": cond, "count": len(x0s)}
+                    | {"independent_settled": theirs, "jax_settled": ours}
                 )
-                checks.append(check | {"condition": cond, "jax_settled": jax_settled})
-                print(f"independent loop, {label}, {cond}: {check['settled']} vs {jax_settled}")
+                print(f"independent loop, {label}, {cond}: {theirs} vs {ours} of {len(x0s)}")
     paths = figures(curves, results, args.figures)
     table_path = os.path.join(args.figures, "baselines_table.md")
     with open(table_path, "w", encoding="utf-8") as fh:

@@ -81,6 +81,13 @@ _TUNED_FILES = {
     "motor-arm": "motor-arm.json",
     "duffing": "duffing.json",
     "van-der-pol": "van-der-pol.json",
+    "tuned-robust-arm-defaults": "tuned-robust-arm-defaults.json",
+    "tuned-finite-time": "tuned-finite-time.json",
+    **{
+        f"tuned-{c}{w}": f"tuned-{c}{w}.json"
+        for c in ("pid", "adrc", "sta")
+        for w in ("", "-robust-arm")
+    },
 }
 
 
@@ -109,6 +116,14 @@ DESCRIPTIONS = {
     "motor-arm": "fxt tune for plant motor-arm (DC-motor-driven arm, n = 3) over [-1, 1]^3",
     "duffing": "fxt tune for plant duffing (forced double-well Duffing oscillator) over [-3, 3]^2",
     "van-der-pol": "fxt tune for plant van-der-pol (forced van der Pol oscillator) over [-3, 3]^2",
+    "tuned-robust-arm-defaults": "fxt tune --scenario robust-arm, from the defaults (no recipe)",
+    "tuned-finite-time": "fxt tune --preset paper-case1-damped --controller finite-time",
+    "tuned-pid": "fxt tune --preset pid (nominal arm, no actuator limit)",
+    "tuned-pid-robust-arm": "fxt tune --preset pid --scenario robust-arm",
+    "tuned-adrc": "fxt tune --preset adrc (nominal arm, no actuator limit)",
+    "tuned-adrc-robust-arm": "fxt tune --preset adrc --scenario robust-arm",
+    "tuned-sta": "fxt tune --preset sta (nominal arm, no actuator limit)",
+    "tuned-sta-robust-arm": "fxt tune --preset sta --scenario robust-arm",
 }
 
 
