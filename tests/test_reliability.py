@@ -908,3 +908,57 @@ def test_falsify_announces_its_budget_before_the_work(tmp_path, capsys):
     assert (
         rc == 0 and first.startswith("falsify: 16 trajectory evaluations") and "2 starts" in first
     )
+
+
+# --- the third pass ----------------------------------------------------------------------------
+
+
+def _fake_tune_result():
+    from types import SimpleNamespace
+
+    return SimpleNamespace(
+        params=presets.get("paper-case1"),
+        history=[{"step": 0}],
+        holdout_results={},
+        holdout=np.zeros((1, 2)),
+        config={"holdout": {"t1": 1.0}},
+    )
+
+
+@pytest.mark.parametrize("failure", [KeyboardInterrupt, OverflowError])
+def test_a_tuned_set_its_history_and_its_figure_are_written_as_one(tmp_path, monkeypatch, failure):
+    """Data loss: a write interrupted while the figure is drawn leaves the old three files;
+    a figure that cannot be drawn leaves no old figure beside the new set."""
+    from tuning import outputs
+
+    old = {name: f"old {name}" for name in ("t.json", "t.history.json", "t.png")}
+    for name, text in old.items():
+        (tmp_path / name).write_text(text)
+
+    def broken(*a, **k):
+        raise failure("while drawing")
+
+    monkeypatch.setattr(outputs, "provenance", lambda *a, **k: {})
+    monkeypatch.setattr(outputs.figures, "settling_vs_norm_figure", broken)
+    if failure is KeyboardInterrupt:
+        with pytest.raises(KeyboardInterrupt):
+            outputs.write_tuned(_fake_tune_result(), str(tmp_path / "t.json"), "preset x")
+        assert {p.name: p.read_text() for p in tmp_path.iterdir()} == old
+    else:
+        with pytest.warns(UserWarning, match="t.png not drawn"):
+            written = outputs.write_tuned(_fake_tune_result(), str(tmp_path / "t.json"), "x")
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["t.history.json", "t.json"]
+        assert len(written) == 2 and "old" not in (tmp_path / "t.json").read_text()
+
+
+def test_a_rejected_set_never_replaces_an_existing_file_without_force(tmp_path, capsys):
+    """Data loss: the rejected set's file is guarded like --out, before any work."""
+    rejected = tmp_path / "c.rejected.json"
+    rejected.write_text("an earlier rejected set\n")
+    start = time.perf_counter()
+    rc, _, err = call([*TUNE_FAILS, "--out", str(tmp_path / "c.json")], capsys)
+    assert rc == 2 and "c.rejected.json exists" in err and "--force" in err, err
+    assert time.perf_counter() - start < 20 and rejected.read_text() == "an earlier rejected set\n"
+    assert sorted(os.listdir(tmp_path)) == ["c.rejected.json"]
+    rc, _, err = call([*TUNE_FAILS, "--out", str(tmp_path / "c.json"), "--resume"], capsys)
+    assert rc == 2 and "no checkpoint" in err and "or --resume" not in err, err

@@ -206,9 +206,8 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-FINITE_TIME_HORIZON = (
-    10.0  # the finite-time law settles in 6-7 s: a 4 s horizon sees a flat surrogate
-)
+# the finite-time law settles in 6-7 s: a 4 s horizon sees a flat surrogate
+FINITE_TIME_HORIZON = 10.0
 
 
 def horizon_for(args, controller: str) -> float:
@@ -295,22 +294,23 @@ def run(args) -> None:
     weights = _weights(args)
     outs = _out_paths(args, weights)
     resumable = [side_paths(p)["checkpoint"] for p in outs]
-    protected = [q for p in outs for k, q in side_paths(p).items() if k != "checkpoint"]
+    # a rejected set goes beside --out (unless accepted): it replaces nothing without --force
+    kept = outs if args.accept_rejected else outs + [f"{p[:-5]}.rejected.json" for p in outs]
+    protected = [q for p in kept for k, q in side_paths(p).items() if k != "checkpoint"]
     if args.sweep:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
     resuming = args.resume and any(os.path.exists(c) for c in resumable)
-    guard_output_files(  # the cheap checks come before a plant file is imported
-        protected,
-        force=args.force or resuming,
-        hint=" (or --resume to continue an interrupted run)",
-    )
+    hint = (
+        f" (--resume: there is no checkpoint {resumable[0]} to continue)"
+        if args.resume
+        else " (or --resume to continue an interrupted run)"
+    )  # the cheap checks come before a plant file is imported
+    guard_output_files(protected, force=args.force or resuming, hint=hint)
     params = load_params(args)
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
     if configs[0].sampling.kind == "file":
-        sample_initial_states(
-            configs[0].sampling, params.n, 1, 0
-        )  # read and checked once, before any work
+        sample_initial_states(configs[0].sampling, params.n, 1, 0)  # read and checked once
     if args.resume and not resuming:
         warnings.warn(
             f"--resume: no checkpoint {resumable[0]} to continue; starting from step 1",
@@ -337,10 +337,8 @@ def run(args) -> None:
             result = tune_curriculum(params, cfg, checkpoint_path=ckpt, resume=args.resume)
         except KeyboardInterrupt:
             if os.path.exists(ckpt):
-                print(
-                    f"interrupted: the run so far is in {ckpt}; the same command with --resume "
-                    "continues it"
-                )
+                again = "the same command" + ("" if args.resume else " with --resume")
+                print(f"interrupted: the run so far is in {ckpt}; {again} continues it")
             raise
         judged = (
             (result.before_scenario, result.after_scenario)

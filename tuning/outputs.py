@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import optax
 
-from fxt_jax.io.files import save_all, write_atomic, write_json
+from fxt_jax.io.files import save_all, staged_files, write_atomic, write_json
 from fxt_jax.params.files import save_json
 from fxt_jax.report import figures
 from tuning.tuner import TuneResult
@@ -35,16 +35,12 @@ def side_paths(out_path: str) -> dict:
 def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None = None) -> list:
     """The tuned parameter set (with provenance), its history and its before/after figure.
 
-    Data first, the figure last (a figure failure is a warning). Returns the paths written.
+    The three are one unit: staged together and moved into place together, so an interrupted
+    write never leaves a new set beside an old history or figure (and a figure that could not
+    be drawn, a warning, leaves none). Returns the paths written.
     """
     paths = side_paths(out_path)
-    save_json(
-        result.params,
-        paths["params"],
-        provenance=provenance(result, origin, changes),
-        force=True,
-    )
-    write_json(paths["history"], result.history)
+    unit = [paths["params"], paths["history"], paths["figure"]]
 
     def figure():
         runs = {label: res.summary for label, res in result.holdout_results.items()}
@@ -52,9 +48,12 @@ def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None =
         fig.axes[0].set_title("held-out initial states: before (start) and after tuning")
         return fig
 
-    written = save_all(
-        {os.path.basename(paths["figure"]): figure}, os.path.dirname(os.path.abspath(out_path))
-    )
+    with staged_files(unit) as tmp:
+        staged = {k: os.path.join(tmp, os.path.basename(paths[k])) for k in paths}
+        provenance_ = provenance(result, origin, changes)
+        save_json(result.params, staged["params"], provenance=provenance_, force=True)
+        write_json(staged["history"], result.history)
+        written = save_all({os.path.basename(paths["figure"]): figure}, tmp)
     return [paths["params"], paths["history"]] + [paths["figure"]] * len(written)
 
 
@@ -72,15 +71,14 @@ def front_csv(front: list) -> str:
 
 
 def write_front(stem: str, front: list) -> list:
-    """``stem_front.csv`` and ``stem_front.png`` of a sweep; returns the paths written."""
-    write_atomic(f"{stem}_front.csv", front_csv(front))
-    figure = {
-        os.path.basename(f"{stem}_front.png"): lambda: figures.front_figure(
-            [(w, m) for w, m, _ in front]
-        )
-    }
-    written = save_all(figure, os.path.dirname(os.path.abspath(stem)) or ".")
-    return [f"{stem}_front.csv"] + [f"{stem}_front.png"] * len(written)
+    """``stem_front.csv`` and ``stem_front.png`` of a sweep, written together; returns the
+    paths written."""
+    csv, png = f"{stem}_front.csv", f"{stem}_front.png"
+    figure = {os.path.basename(png): lambda: figures.front_figure([(w, m) for w, m, _ in front])}
+    with staged_files([csv, png]) as tmp:
+        write_atomic(os.path.join(tmp, os.path.basename(csv)), front_csv(front))
+        written = save_all(figure, tmp)
+    return [csv] + [png] * len(written)
 
 
 def library_versions() -> dict:

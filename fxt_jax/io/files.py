@@ -4,6 +4,8 @@ and reading JSON as strictly (:func:`read_json_text`: no duplicate keys, no NaN 
 * :func:`write_atomic`: a file through a temporary file and a rename (never half-written).
 * :func:`staged_output`: a folder filled in a hidden temporary sibling and moved into place
   on success (a failed run leaves no partial output, and no temporary folder).
+* :func:`staged_files`: files that belong together (a parameter set, its history, its
+  figure) written in a hidden temporary folder and moved into place together on success.
 * :func:`is_writer`: under ``jax.distributed`` only process 0 writes; the others run the same
   checks and computations and their writers do nothing (every process sees the same result).
 * :func:`to_json`: strict JSON. Non-finite floats (NaN, +-inf) become ``null``; the statuses
@@ -17,6 +19,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
 import warnings
 
@@ -146,6 +149,42 @@ def staged_output(out_dir, force: bool = False):
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, out_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_files(paths):
+    """Yield a hidden temporary folder beside ``paths`` (files of one folder); on success each
+    file written there under a path's base name replaces that path, all in one go.
+
+    A path for which nothing was staged (a figure that could not be drawn) is removed, so no
+    stale file is left beside new ones; Ctrl-C is held off while the files move. On any
+    exception the temporary folder is removed and every path is untouched.
+    """
+    paths = [os.path.abspath(os.fspath(p)) for p in paths]
+    parent = os.path.dirname(paths[0])
+    if not is_writer():  # fill a scratch folder that is thrown away
+        scratch = tempfile.mkdtemp(prefix=".fxt-scratch-")
+        try:
+            yield scratch
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+        return
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".fxt-", dir=parent)
+    try:
+        yield tmp
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for path in paths:
+                staged = os.path.join(tmp, os.path.basename(path))
+                if os.path.exists(staged):
+                    os.replace(staged, path)
+                elif os.path.lexists(path) and not os.path.isdir(path):
+                    os.unlink(path)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
