@@ -91,6 +91,7 @@ SLOW = {
         "test_a_peer_that_never_comes_is_one_line_after_the_join_timeout",
         "test_ctrl_c_during_teardown_keeps_the_commands_status",
         "test_ctrl_c_exits_130_with_one_line_and_leaves_nothing",
+        "test_ctrl_c_from_the_first_line_exits_130_with_one_line",
         "test_ctrl_c_while_joining_exits_130_with_one_line",
         "test_existing_output_is_refused_and_force_replaces_it_whole",
         "test_montecarlo_of_a_huge_ball_reports_the_right_numbers",

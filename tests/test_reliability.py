@@ -962,3 +962,60 @@ def test_a_rejected_set_never_replaces_an_existing_file_without_force(tmp_path, 
     assert sorted(os.listdir(tmp_path)) == ["c.rejected.json"]
     rc, _, err = call([*TUNE_FAILS, "--out", str(tmp_path / "c.json"), "--resume"], capsys)
     assert rc == 2 and "no checkpoint" in err and "or --resume" not in err, err
+
+
+INTERRUPT_DURING_IMPORT = """
+import importlib.abc, os, signal, sys
+class Interrupt(importlib.abc.MetaPathFinder):  # Ctrl-C while JAX imports
+    def find_spec(self, name, path, target=None):
+        if name == "jax._src.xla_bridge":
+            os.kill(os.getpid(), signal.SIGINT)
+sys.meta_path.insert(0, Interrupt())
+sys.argv = ["fxt", "simulate", "--preset", "paper-case1", "--out", sys.argv[1]]
+import fxt_launch
+fxt_launch.main()
+"""
+INTERRUPT_IN_A_CALLBACK = """
+import gc, os, signal, sys, time
+import fxt_jax.cli as cli
+def command(argv=None):
+    def callback(phase, info):  # a Ctrl-C that lands in JAX's gc callback
+        if phase == "start":
+            gc.callbacks.remove(callback)
+            raise KeyboardInterrupt
+    gc.callbacks.append(callback)
+    gc.collect()
+    time.sleep(5)
+    return 0
+cli.main = command
+cli.console()
+"""
+INTERRUPT_AS_IMPORT_ERROR = """
+import os, signal
+import fxt_jax.cli as cli
+def command(argv=None):  # an import that a Ctrl-C cut short leaves a broken module behind
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):
+            pass
+    except KeyboardInterrupt:
+        raise ImportError("Encountered an error while initializing the extension.") from None
+cli.main = command
+cli.console()
+"""
+
+
+@pytest.mark.parametrize(
+    "script", [INTERRUPT_DURING_IMPORT, INTERRUPT_IN_A_CALLBACK, INTERRUPT_AS_IMPORT_ERROR]
+)
+def test_ctrl_c_from_the_first_line_exits_130_with_one_line(tmp_path, script):
+    """Tracebacks: a Ctrl-C while JAX imports, in a gc callback, or turned into an ImportError."""
+    r = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    )
+    assert r.returncode == 130 and r.stderr == "fxt: interrupted\n", r.stderr
+    assert not list(tmp_path.iterdir())

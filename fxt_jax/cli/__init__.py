@@ -14,10 +14,12 @@ Bad input gives one line on stderr, exit status 2, and nothing written; Ctrl-C e
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import os
 import signal
 import sys
+import threading
 import warnings
 from importlib.metadata import entry_points
 
@@ -166,9 +168,13 @@ def console() -> None:
 
     After Ctrl-C (status 130) the process ends with ``os._exit`` once output is flushed:
     staged outputs are already cleaned up by then, and skipping interpreter teardown avoids
-    tearing down XLA's threads mid-computation (which can crash at exit). A Ctrl-C after the
-    command has finished (during teardown) ends it at once with the command's status.
+    tearing down XLA's threads mid-computation (which can crash at exit). A Ctrl-C that lands
+    in a callback (JAX's garbage-collection callback), or that an import turned into another
+    exception, is still a Ctrl-C. A Ctrl-C after the command has finished (during teardown)
+    ends it at once with the command's status.
     """
+    signal.signal(signal.SIGINT, _on_sigint)
+    sys.unraisablehook = _unraisable(sys.unraisablehook)
     try:
         status = main()
     except KeyboardInterrupt:  # before the command started (parsing, importing JAX)
@@ -177,6 +183,11 @@ def console() -> None:
     except BrokenPipeError:  # `fxt ... | head`: the reader left, so the command stops there
         _quiet_stdout()  # as a program killed by SIGPIPE would, without a traceback
         status = EXIT_BROKEN_PIPE
+    except Exception:
+        if not _SIGINTS:
+            raise
+        print("fxt: interrupted", file=sys.stderr)  # an ImportError left by a Ctrl-C
+        status = EXIT_INTERRUPTED
     if status == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -186,6 +197,30 @@ def console() -> None:
     # with a KeyboardInterrupt traceback from an atexit callback and status 1
     signal.signal(signal.SIGINT, lambda signum, frame: _leave_now(status))
     sys.exit(status)
+
+
+_SIGINTS: list = []  # the Ctrl-Cs seen by console()
+
+
+def _on_sigint(signum, frame) -> None:
+    _SIGINTS.append(signum)
+    raise KeyboardInterrupt
+
+
+def _unraisable(hook):
+    """``hook``, except that a KeyboardInterrupt raised where it cannot propagate (a gc
+    callback) is raised again in the main thread, where the command handles it: from another
+    thread, a moment later, once the callback has returned."""
+
+    def handle(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            again = threading.Timer(0.05, _thread.interrupt_main)
+            again.daemon = True
+            again.start()
+        else:
+            hook(unraisable)
+
+    return handle
 
 
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: what a shell reports for a writer whose reader left
