@@ -1019,3 +1019,20 @@ def test_ctrl_c_from_the_first_line_exits_130_with_one_line(tmp_path, script):
     )
     assert r.returncode == 130 and r.stderr == "fxt: interrupted\n", r.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_an_unwritable_out_is_refused_up_front_and_a_failed_write_is_one_line(
+    tmp_path, capsys, monkeypatch
+):
+    """Tracebacks: os.access says yes to root in /proc; a disk that fills during the write."""
+    argv = ["simulate", "--preset", "paper-case1", "--t1", "0.2"]
+    rc, _, err = call([*argv, "--out", "/proc/fxt-out"], capsys)
+    assert rc == 2 and "--out '/proc/fxt-out'" in err and err.count("\n") == 1, err
+
+    def full(src, dst):
+        raise OSError(28, "No space left on device", dst)
+
+    monkeypatch.setattr(os, "replace", full)
+    rc, _, err = call([*argv, "--out", str(tmp_path / "o")], capsys)
+    assert rc == 1 and "failed:" in err and "No space left" in err and err.count("\n") == 1, err
+    assert not list(tmp_path.iterdir())

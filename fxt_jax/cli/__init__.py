@@ -157,6 +157,12 @@ def main(argv=None) -> int:
     except CommandFailed as exc:
         print(f"fxt {args.command}: failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except BrokenPipeError:
+        raise
+    except OSError as exc:  # a write that failed after the checks (a full disk, a lost mount)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"fxt {args.command}: failed: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"fxt {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -226,6 +226,13 @@ def check_writable_parent(path) -> None:
         raise NotADirectoryError(f"{ancestor} is a file, so {path} cannot be created under it")
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise PermissionError(f"{ancestor} is not writable, so {path} cannot be created")
+    try:  # os.access says yes to root everywhere, /proc and read-only mounts included: try it
+        os.rmdir(tempfile.mkdtemp(prefix=".fxt-probe-", dir=ancestor))
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise PermissionError(
+            f"{ancestor} is not writable ({reason}), so {path} cannot be created"
+        ) from None
 
 
 def save_figure(fig, path) -> None:
