@@ -134,6 +134,17 @@ BAD_FLAGS = [
     # no prefix matching: --set is not --settle, --bud is not --budget
     (["compare", "--set", "psi=1", "tuned-case1"], "unrecognized arguments: --set"),
     (["falsify", "--preset", "paper-case1", "--bud", "64", "--sta", "4"], "unrecognized"),
+    # the third pass
+    (
+        ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--set", "x0=1e39,0"],
+        "--set x0=1e39,0: x0 holds 1e+39, beyond float32's range",
+    ),
+    (["simulate", "--preset", "paper-case1", "--set", "psi=-1"], "--set psi=-1: psi = -1.0"),
+    (
+        ["simulate", "--preset", "paper-case1", "--set", "controller=finite-time"]
+        + ["--controller", "fixed-time"],
+        "--controller fixed-time with --set controller=finite-time: give one",
+    ),
 ]
 
 

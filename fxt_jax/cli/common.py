@@ -12,7 +12,14 @@ import argparse
 import copy
 import os
 
-from fxt_jax.cli.flags import KNOB_FLAGS, flag_for, flag_message  # noqa: F401 (re-exported)
+from fxt_jax.cli.flags import (  # noqa: F401 (re-exported)
+    FLOAT32_MAX,
+    KNOB_FLAGS,
+    beyond_float32,
+    flag_for,
+    flag_message,
+    set_blamed,
+)
 from fxt_jax.params import presets
 from fxt_jax.params.paramset import ParamError
 from fxt_jax.params.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
@@ -163,15 +170,35 @@ def load_params(args):
             raise CLIError(f"--preset {exc}") from None
         origin = f"preset {args.preset}"
     if getattr(args, "controller", None):
+        for item in args.overrides:
+            if item.split("=", 1)[0].strip() == "controller":
+                raise CLIError(
+                    f"--controller {args.controller} with --set {item.strip()}: give one "
+                    "(which controller was meant?)"
+                )
         raw["controller"] = args.controller
     try:
         changed = apply_overrides(raw, args.overrides)
         if changed.get("plant") != raw.get("plant"):
             # the set's constants belong to its old plant: start from the new plant's defaults
             changed = apply_overrides({**raw, "plant_constants": {}}, args.overrides)
+        _check_float32(args, changed, origin)
         return from_dict(changed)
     except ParamError as exc:
-        raise CLIError(f"{origin}: {exc}") from None
+        if str(exc).startswith("--set "):
+            raise CLIError(str(exc)) from None
+        raise CLIError(f"{set_blamed(str(exc), args.overrides) or origin}: {exc}") from None
+
+
+def _check_float32(args, d: dict, origin: str) -> None:
+    """Refuse a number float32 cannot hold before it becomes inf (and an error about the plant)."""
+    found = getattr(args, "dtype", None) == "float32" and beyond_float32(d)
+    if found:
+        key, value = found
+        raise CLIError(
+            f"{set_blamed(key, args.overrides) or origin}: {key} holds {value:g}, beyond "
+            f"float32's range (|v| <= {FLOAT32_MAX:.4g}); use --dtype float64 or a smaller value"
+        )
 
 
 def source_label(args) -> str:

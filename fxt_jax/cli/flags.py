@@ -9,8 +9,11 @@ rule that applies.
 from __future__ import annotations
 
 import json
+import math
 
 from fxt_jax.errors import InputError
+
+FLOAT32_MAX = 3.4028234663852886e38
 
 _FLAG_OF_FIELD = {
     "count": "--n",
@@ -73,3 +76,32 @@ def _short(value) -> str:
     except (TypeError, ValueError):
         text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def set_blamed(message: str, assignments) -> str | None:
+    """The ``--set KEY=VALUE`` that a parameter-set error ``message`` (which starts with the
+    key it is about) blames, or None when the key was not set on the command line."""
+    for item in assignments or ():
+        key = item.split("=", 1)[0].strip()
+        if message == key or message.startswith((f"{key} ", f"{key}:")):
+            return f"--set {item.strip()}"
+    return None
+
+
+def beyond_float32(d: dict, prefix: str = ""):
+    """``(key, value)`` of the first finite number of a parameter dict (nested objects and
+    lists included) that float32 cannot hold, or None."""
+    for key, value in d.items():
+        if isinstance(value, dict):
+            found = beyond_float32(value, f"{prefix}{key}.")
+            if found:
+                return found
+            continue
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                continue
+            if isinstance(v, float) and not math.isfinite(v):
+                continue  # the schema says "must be finite"
+            if abs(v) > FLOAT32_MAX:
+                return f"{prefix}{key}", v
+    return None
