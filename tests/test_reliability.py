@@ -181,6 +181,9 @@ def test_non_finite_control_is_divergence_at_t0_with_finite_metrics(tmp_path, ca
     m = strict_json(out / "metrics.json")["metrics"]
     assert m["status"] == "diverged" and m["diverged_at"] == 0.0
     assert all(np.isfinite(m[k]) for k in ("settling_time", "effort", "peak_u"))
+    # the last good state is the first one: |x0|, never 0 (which would read as settled)
+    x0 = [1e300, 0.0] if override.startswith("x0") else [0.5, 1.5]
+    assert m["final_abs"] == x0 and m["tail_max"] == x0, m
 
 
 def test_a_figure_that_cannot_be_drawn_loses_no_data(tmp_path, capsys, monkeypatch):

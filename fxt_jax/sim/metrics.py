@@ -8,7 +8,9 @@ Definitions (eps = 0.02 by default; samples at t_k = t0 + k dt, k = 0..N):
   instead where log max_i |x_i|, interpolated linearly between that last outside sample and
   the next, crosses log eps (so it does not move in steps of dt).
 * final_abs: |x_i(t1)| (the paper's "precision at 20 s"); tail_max: max |x_i| over the last
-  10% of the horizon.
+  10% of the horizon. For a diverged trajectory both are of its last good state (|x0| when
+  it is diverged at t0: its state is frozen at the start), and tail_max is never below
+  final_abs (the frozen state stands for the rest of the horizon).
 * effort: integral of u^2 dt, integrated by the same integrator as the state.
 * peak_u: max |u| over the samples.
 * status: ``settled`` | ``not_settled`` | ``diverged``; ``t_fail`` is the time of the first
@@ -120,7 +122,8 @@ def accumulate(acc: Accumulator, k, x_k, u_k, in_tail, eps, saturated=False) -> 
         m_after=jnp.where(just_after, m_k, acc.m_after),
         peak_u=jnp.where(alive, jnp.maximum(acc.peak_u, jnp.abs(u_k)), acc.peak_u),
         tail_max=jnp.where(alive & in_tail, jnp.maximum(acc.tail_max, abs_x), acc.tail_max),
-        final_abs=jnp.where(alive, abs_x, acc.final_abs),
+        # a trajectory diverged at t0 never folds a sample: its first (frozen) state stands
+        final_abs=jnp.where(alive | (acc.samples == 0), abs_x, acc.final_abs),
     )
 
 
@@ -154,7 +157,7 @@ def finalize(acc: Accumulator, effort, n_steps: int, growth, clk: Clock) -> Summ
         effort=effort,
         peak_u=acc.peak_u,
         final_abs=acc.final_abs,
-        tail_max=acc.tail_max,
+        tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
         t_fail=acc.t_fail,
         runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
         saturation_fraction=acc.saturated / jnp.maximum(acc.samples, 1).astype(effort.dtype),
