@@ -173,6 +173,11 @@ def test_statistics_and_verdict_use_only_settled_samples():
     assert verdict(x0s, flat, n_bins=3)["kind"] == "bounded and flat"
     grow = flat._replace(settling_time=np.array([1.0, 1.2, 6.0, 4.0, 2.0]))
     assert verdict(x0s, grow, n_bins=3)["kind"] == "growing"
+    # nothing diverged, some still outside the band at t1: the horizon was short, not unstable
+    short = res._replace(status=np.array([S, S, N, N, S]), t_fail=np.full(5, np.inf))
+    v = verdict(x0s, short, n_bins=3)
+    assert v["kind"] == "not settled within the horizon" and "not stable" not in v["text"]
+    assert v["failure_radius"] == 2.0 and "none diverged" in v["text"]
 
 
 def test_plant_factors_change_results_and_are_validated():

@@ -3,7 +3,9 @@
 The paper's claim (Theorem 1, Remark 3) is that the settling time does not depend on the
 initial state. :func:`verdict` bins the samples by ||x0|| and says, in plain words, whether
 the worst settling time is bounded and flat, growing, or whether the loop is not stable
-beyond a radius. Statistics are over the settled samples only, with counts beside them.
+beyond a radius (some sample diverged) or not settled within the horizon (none diverged, but
+some were still outside the band at t1). Statistics are over the settled samples only, with
+counts beside them.
 """
 
 from __future__ import annotations
@@ -67,7 +69,8 @@ def norm_bins(x0s, results, n_bins: int = 8) -> list:
 
 
 def verdict(x0s, results, n_bins: int = 8, flat_tolerance: float = 1.25) -> dict:
-    """Bounded and flat, growing, or not stable beyond a radius; in plain words.
+    """Bounded and flat, growing, not stable beyond a radius (a sample diverged), or not
+    settled within the horizon (nothing diverged); in plain words.
 
     growth = worst settling time in the largest-norm bin with settled samples over that in
     the smallest-norm one. ``flat`` means growth <= ``flat_tolerance`` and every sample
@@ -91,13 +94,19 @@ def verdict(x0s, results, n_bins: int = 8, flat_tolerance: float = 1.25) -> dict
     all_settled_radius = radius if failed.any() else float(norms.max())
     if failed.any() and not np.any(norms < radius):
         all_settled_radius = None
-    if failed.any():
+    n_div = int(np.sum(np.asarray(results.status) == Status.DIVERGED))
+    if failed.any() and n_div == 0:  # nothing ran away: the horizon was too short to tell
+        kind = "not settled within the horizon"
+        text = (
+            f"not settled within the horizon beyond ||x0|| = {radius:.3g}: {int(failed.sum())} "
+            f"of {failed.size} samples were still outside the band at t1 and none diverged "
+            "(a longer horizon may settle them)"
+        )
+    elif failed.any():
         kind = "not stable beyond a radius"
-        n_div = int(np.sum(np.asarray(results.status) == Status.DIVERGED))
         text = (
             f"not stable beyond ||x0|| = {radius:.3g}: {int(failed.sum())} of {failed.size} "
-            "samples did not "
-            f"settle ({n_div} diverged)"
+            f"samples did not settle ({n_div} diverged)"
         )
     elif growth is not None and growth <= flat_tolerance:
         kind, text = (

@@ -23,7 +23,8 @@ DESCRIPTION = (
     "statistics "
     "over the settled ones, and a verdict on settling time against ||x0||: bounded and flat, "
     "growing, "
-    "or not stable beyond a radius. Writes DIR/samples.npz, DIR/summary.json, "
+    "not stable beyond a radius, or (nothing diverged) not settled within the horizon. Writes "
+    "DIR/samples.npz, DIR/summary.json, "
     "DIR/settling_vs_norm.png "
     "and DIR/region.png (for n > 2 the projection on x_1, x_2)."
 )
