@@ -132,8 +132,21 @@ BAD_FLAGS = [
     (["compare", "tuned-case1", "tuned-case1"], "SET 'tuned-case1' is named twice"),
     (["compare", "tuned-case1", "duffing"], "SET duffing: is for plant 'duffing'"),
     # no prefix matching: --set is not --settle, --bud is not --budget
-    (["compare", "--set", "psi=1", "tuned-case1"], "unrecognized arguments: --set"),
-    (["falsify", "--preset", "paper-case1", "--bud", "64", "--sta", "4"], "unrecognized"),
+    (["compare", "--set", "psi=1", "tuned-case1"], "unknown flag --set"),
+    (
+        ["falsify", "--preset", "paper-case1", "--bud", "64"],
+        "unknown flag --bud; did you mean --budget?",
+    ),
+    # an unknown flag is named, also before the command and when a value follows it
+    (
+        ["montecarlo", "--preset", "paper-case1", "--pre", "x"],
+        "unknown flag --pre; did you mean --preset?",
+    ),
+    (["--coord", "x", "simulate"], "unknown flag --coord; did you mean --coordinator?"),
+    (["--vers"], "unknown flag --vers; did you mean --version?"),
+    # a single-valued flag given twice is refused (--set stays repeatable)
+    (["montecarlo", "--preset", "paper-case1", "--n", "5", "--n", "6"], "--n given twice"),
+    (["simulate", "--preset", "paper-case1", "--preset", "paper-case2"], "--preset given twice"),
     # the third pass
     (
         ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--set", "x0=1e39,0"],

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import _thread
 import argparse
+import difflib
 import os
 import signal
 import sys
@@ -77,17 +78,64 @@ def plugin_commands() -> list:
     ]
 
 
+class _StoreOnce(argparse._StoreAction):
+    """A flag that takes one value, given once: a second ``--n`` is refused, not a silent
+    override (``--set`` and ``--plant-file`` append, and stay repeatable). The flags given are
+    recorded in ``args._given`` (so that a flag that would do nothing can be refused)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = getattr(namespace, "_given", None)
+        if given is None:
+            given = set()
+            namespace._given = given
+        if option_string and self.dest in given:
+            parser.error(f"{'/'.join(self.option_strings)} given twice (which value was meant?)")
+        given.add(self.dest)
+        super().__call__(parser, namespace, values, option_string)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (the usage is one ``--help`` away), exit status 2, and no
-    guessing: a flag must be spelled out (``--set`` is never read as ``--settle``). Every
-    subcommand's parser is of this class too."""
+    guessing: a flag must be spelled out (``--set`` is never read as ``--settle``; an unknown
+    one is named, with the flags it may have meant), and a single-valued flag is given once.
+    Every subcommand's parser is of this class too."""
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
+        self.register("action", None, _StoreOnce)
+        self.register("action", "store", _StoreOnce)
 
     def error(self, message):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = sys.argv[1:] if args is None else list(args)
+        self._refuse_unknown_flags(args)
+        return super().parse_known_args(args, namespace)
+
+    def _refuse_unknown_flags(self, tokens) -> None:
+        """Name an unknown ``--flag`` (argparse would say "unrecognized arguments", or blame
+        the command for a mistyped flag before it), with the flags it may have meant."""
+        known = {s: a for a in self._actions for s in a.option_strings}
+        commands = any(isinstance(a, argparse._SubParsersAction) for a in self._actions)
+        value_next = False
+        for token in tokens:
+            if token == "--":
+                return
+            if value_next:
+                value_next = False
+                continue
+            if token.startswith("--"):
+                name = token.split("=", 1)[0]
+                if name not in known:
+                    close = [k for k in known if k.startswith(name)]
+                    close = close or difflib.get_close_matches(name, list(known), n=3)
+                    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+                    self.error(f"unknown flag {name}{hint} (flags are never abbreviated)")
+                value_next = "=" not in token and known[name].nargs != 0
+            elif commands and not token.startswith("-"):
+                return  # the command: its own parser checks the rest
 
 
 def build_parser() -> argparse.ArgumentParser:
