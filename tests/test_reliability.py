@@ -87,14 +87,15 @@ def test_any_bytes_as_a_parameter_file_give_one_line(tmp_path, capsys, name):
 BAD_FLAGS = [
     (["simulate", "--preset", "paper-case1", "--t1", "inf"], "--t1"),
     (["simulate", "--preset", "paper-case1", "--dt", "1e-300"], "--dt"),
-    (["simulate", "--preset", "paper-case1", "--t1", "1e9"], "--dt"),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e9"], "--t1 1000000000.0: must be in"),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e9", "--dt", "1e-3"], "--dt"),
     (["simulate", "--preset", "paper-case1", "--eps", "nan"], "--eps"),
     (["simulate", "--preset", "paper-case1", "--set", "x0=1,,2"], "x0"),
     (["simulate", "--preset", "paper-case1", "--set", "psi=1", "--set", "psi=2"], "twice"),
     (["simulate", "--preset", "paper-case1", "--set", "plant_constants.m=-1"], "m > 0"),
     (["simulate", "--preset", "paper-case1", "--set", "plant_constants.L=0"], "L > 0"),
     (["montecarlo", "--preset", "paper-case1", "--n", "1000000000"], "--n"),
-    (["montecarlo", "--preset", "paper-case1", "--grid", "3,100000"], "--n"),
+    (["montecarlo", "--preset", "paper-case1", "--grid", "3,100000"], "--grid 100000: N = "),
     (["montecarlo", "--preset", "paper-case1", "--box", "inf"], "--box"),
     (["montecarlo", "--preset", "paper-case1", "--bins", "-3"], "--bins"),
     (["montecarlo", "--preset", "paper-case1", "--chunk", "0"], "--chunk"),
@@ -148,6 +149,12 @@ BAD_FLAGS = [
     (["montecarlo", "--preset", "paper-case1", "--n", "5", "--n", "6"], "--n given twice"),
     (["simulate", "--preset", "paper-case1", "--preset", "paper-case2"], "--preset given twice"),
     # the third pass
+    (["simulate", "--preset", "paper-case1", "--t1", "1e300"], "--t1 1e+300: must be in (0, "),
+    (
+        ["simulate", "--preset", "paper-case1", "--control-period", "1e300"],
+        "--control-period 1e+300: must be in (0, t1 = 20] s",
+    ),
+    (["region", "--preset", "paper-case1", "--r-max", "1e300"], "--r-max 1e+300: must be in"),
     (
         ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--set", "x0=1e39,0"],
         "--set x0=1e39,0: x0 holds 1e+39, beyond float32's range",

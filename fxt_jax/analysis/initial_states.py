@@ -87,6 +87,15 @@ def check_request(sampling: Sampling, n: int, count: int, seed: int) -> None:
     if sampling.kind in ("box", "ball"):
         whole_number("count", count, 1)
     total = sampling.count(n, count)
+    if sampling.kind == "grid":  # N^n states: the grid's N is the number to change
+        require(
+            total <= MAX_SAMPLES,
+            "Sampling.per_axis",
+            sampling.per_axis,
+            f"N = {sampling.per_axis} points per axis gives {total} initial states in {n} "
+            f"dimensions; at most {MAX_SAMPLES:.0e} per run (N <= "
+            f"{math.floor(MAX_SAMPLES ** (1 / n) + 1e-9)})",
+        )
     require(
         total is None or total <= MAX_SAMPLES,
         "count",

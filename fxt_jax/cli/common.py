@@ -13,11 +13,12 @@ import copy
 import os
 
 from fxt_jax.cli.flags import (  # noqa: F401 (re-exported)
-    FLOAT32_MAX,
     KNOB_FLAGS,
     beyond_float32,
+    check_horizon,
     flag_for,
     flag_message,
+    float32_message,
     set_blamed,
 )
 from fxt_jax.params import presets
@@ -182,23 +183,13 @@ def load_params(args):
         if changed.get("plant") != raw.get("plant"):
             # the set's constants belong to its old plant: start from the new plant's defaults
             changed = apply_overrides({**raw, "plant_constants": {}}, args.overrides)
-        _check_float32(args, changed, origin)
+        if getattr(args, "dtype", None) == "float32" and beyond_float32(changed):
+            raise CLIError(float32_message(beyond_float32(changed), args.overrides, origin))
         return from_dict(changed)
     except ParamError as exc:
         if str(exc).startswith("--set "):
             raise CLIError(str(exc)) from None
         raise CLIError(f"{set_blamed(str(exc), args.overrides) or origin}: {exc}") from None
-
-
-def _check_float32(args, d: dict, origin: str) -> None:
-    """Refuse a number float32 cannot hold before it becomes inf (and an error about the plant)."""
-    found = getattr(args, "dtype", None) == "float32" and beyond_float32(d)
-    if found:
-        key, value = found
-        raise CLIError(
-            f"{set_blamed(key, args.overrides) or origin}: {key} holds {value:g}, beyond "
-            f"float32's range (|v| <= {FLOAT32_MAX:.4g}); use --dtype float64 or a smaller value"
-        )
 
 
 def source_label(args) -> str:
@@ -259,10 +250,20 @@ def add_sim_options(
     )
 
 
+def given(args, dest: str) -> bool:
+    """Whether the flag of ``dest`` was typed (not its default): ``args._given``, the parser's."""
+    return dest in getattr(args, "_given", ())
+
+
 def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
-    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad)."""
+    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad).
+
+    A horizon of too many steps names --t1 when --t1 was typed and --dt was not."""
+    t1 = base.t1 if args.t1 is None else args.t1
+    if given(args, "t1") and not given(args, "dt"):
+        check_horizon(t1, args.dt, base.t0)
     return base.replace(
-        t1=base.t1 if args.t1 is None else args.t1,
+        t1=t1,
         dt=args.dt,
         integrator=args.integrator,
         eps=args.eps,
@@ -374,5 +375,5 @@ def scenario_of(args, params):
     if spec is None and not knobs:
         return None
     spec = ScenarioSpec(spec.name if spec else "custom", knobs)
-    spec.check(get_plant(params.plant), args.dt)
+    spec.check(get_plant(params.plant), args.dt, getattr(args, "t1", None))
     return spec

@@ -9,6 +9,7 @@ from fxt_jax.cli.common import (
     add_param_source,
     add_scenario_flags,
     add_sim_options,
+    given,
     guard_output_dir,
     load_params,
     scenario_of,
@@ -154,7 +155,9 @@ def run_region(args) -> None:
     from fxt_jax.report.figures import region_search_figure
     from fxt_jax.search.region import check_bracket, region
 
-    check_bracket(args.r_max, args.tol)
+    # too long a bisection: blame --r-max when it is the one typed beside the default --tol
+    blame = "r_max" if given(args, "r_max") and not given(args, "tol") else "tol"
+    check_bracket(args.r_max, args.tol, blame)
     cfg = _config(args, Sampling("ball", args.r_max))
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     params = load_params(args)

@@ -105,3 +105,27 @@ def beyond_float32(d: dict, prefix: str = ""):
             if abs(v) > FLOAT32_MAX:
                 return f"{prefix}{key}", v
     return None
+
+
+def float32_message(found, assignments, origin: str) -> str:
+    """One line for a number (``found`` = (key, value)) that float32 cannot hold."""
+    key, value = found
+    return (
+        f"{set_blamed(key, assignments) or origin}: {key} holds {value:g}, beyond float32's "
+        f"range (|v| <= {FLOAT32_MAX:.4g}); use --dtype float64 or a smaller value"
+    )
+
+
+def check_horizon(t1, dt, t0: float = 0.0) -> None:
+    """InputError naming ``SimOptions.t1`` (``--t1``) and its range when the horizon at step
+    ``dt`` is more steps than one scan takes (for a --t1 typed beside the default --dt)."""
+    from fxt_jax.sim.options import MAX_STEPS
+
+    steps = (t1 - t0) / dt if math.isfinite(t1) and math.isfinite(dt) and dt > 0 else 0.0
+    if steps > MAX_STEPS:
+        raise InputError(
+            "SimOptions.t1",
+            t1,
+            f"must be in ({t0:g}, {t0 + MAX_STEPS * dt:g}] s at dt = {dt:g} (at most "
+            f"{MAX_STEPS:.0e} steps; a larger --dt allows a longer horizon)",
+        )

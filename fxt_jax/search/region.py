@@ -55,20 +55,29 @@ class RegionCertificate:
 MAX_BISECTIONS = 40  # a bracket of 1e12 tolerances: more would run for hours
 
 
-def check_bracket(r_max, tol) -> tuple[float, float]:
+def check_bracket(r_max, tol, blame: str = "tol") -> tuple[float, float]:
     """(r_max, tol) if both are finite and > 0 and the bisection from r_max down to tol
-    takes at most ``MAX_BISECTIONS`` searches; InputError naming the field otherwise."""
+    takes at most ``MAX_BISECTIONS`` searches; InputError naming the field otherwise (for too
+    long a bisection ``blame``: ``"tol"``, or ``"r_max"`` when tol is the one given)."""
     r_max = finite_number("Region.r_max", r_max)
     require(r_max > 0, "Region.r_max", r_max, "must be > 0")
     tol = finite_number("Region.tol", tol)
     require(tol > 0, "Region.tol", tol, "must be > 0")
     steps = math.ceil(max(0.0, math.log2(r_max) - math.log2(tol)))
+    why = f"at most {MAX_BISECTIONS} bisection steps, each a search; this would take {steps}"
+    if blame == "r_max":
+        require(
+            steps <= MAX_BISECTIONS,
+            "Region.r_max",
+            r_max,
+            f"must be in (0, tol * 2^{MAX_BISECTIONS} = {tol * 2**MAX_BISECTIONS:.3g}] at tol = "
+            f"{tol:g} ({why})",
+        )
     require(
         steps <= MAX_BISECTIONS,
         "Region.tol",
         tol,
-        f"must be >= r_max / 2^{MAX_BISECTIONS} = {r_max / 2**MAX_BISECTIONS:.3g} (at most "
-        f"{MAX_BISECTIONS} bisection steps, each a search; this would take {steps})",
+        f"must be >= r_max / 2^{MAX_BISECTIONS} = {r_max / 2**MAX_BISECTIONS:.3g} ({why})",
     )
     return r_max, tol
 

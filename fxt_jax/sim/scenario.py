@@ -23,6 +23,7 @@ from fxt_jax.errors import InputError, finite_number, require
 from fxt_jax.io.files import read_json_text
 from fxt_jax.plants.plant import SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.options import MAX_STEPS
 
 STRUCTURAL = SCENARIO_STRUCTURAL  # fixed values only
 WORLD_KNOBS = SCENARIO_WORLD_KNOBS
@@ -101,11 +102,12 @@ class ScenarioSpec:
     name: str = "nominal"
     knobs: dict = dataclasses.field(default_factory=dict)
 
-    def check(self, plant, dt: float) -> None:
+    def check(self, plant, dt: float, t1: float | None = None) -> None:
         """Refuse, before any work, knobs this plant does not have, bad ranges, values a
         constant cannot take (a mass <= 0: the plant's ``positive`` and ``nonnegative``
         names), a period that is not > 0 or not a whole multiple of ``dt``, and
-        ``anti_windup`` without ``u_max`` (it would do nothing): InputError naming the knob."""
+        ``anti_windup`` without ``u_max`` (it would do nothing): InputError naming the knob.
+        With ``t1`` (and t0 = 0) a period longer than the horizon is refused too."""
         allowed = set(plant.constants) | set(WORLD_KNOBS) | set(STRUCTURAL)
         for knob, spec in self.knobs.items():
             field = f"scenario.{knob}"
@@ -153,6 +155,15 @@ class ScenarioSpec:
             value = finite_number(field, spec)
             if knob == "control_period":
                 require(value > 0, field, value, "must be > 0")
+                horizon = t1 is not None and t1 <= MAX_STEPS * dt
+                longest = t1 if horizon else MAX_STEPS * dt
+                span = f"t1 = {t1:g}" if horizon else f"{longest:g} ({MAX_STEPS:.0e} steps)"
+                require(
+                    value <= longest * (1 + 1e-12),
+                    field,
+                    value,
+                    f"must be in (0, {span}] s, a whole multiple of dt = {dt:g}",
+                )
                 m = round(value / dt)
                 require(
                     m >= 1 and abs(m * dt - value) <= 1e-9 * max(1.0, value),
