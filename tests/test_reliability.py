@@ -149,6 +149,29 @@ BAD_FLAGS = [
     (["montecarlo", "--preset", "paper-case1", "--n", "5", "--n", "6"], "--n given twice"),
     (["simulate", "--preset", "paper-case1", "--preset", "paper-case2"], "--preset given twice"),
     # the third pass
+    (["tune", "--sweep", ""], "--sweep '': expected comma-separated effort weights"),
+    (["tune", "--temperature", "0.5"], "--temperature: only with --aggregate softmax"),
+    (["tune", "--aggregate", "softmax", "--cvar-alpha", "0.5"], "--cvar-alpha: only with"),
+    (["tune", "--free-damping", "--tune", "psi,ell"], "--free-damping: only when delta is"),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--controller", "finite-time"]
+        + ["--compare-finite-time"],
+        "--compare-finite-time: --controller finite-time is already",
+    ),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--set", "controller=finite-time"]
+        + ["--compare-finite-time"],
+        "--compare-finite-time: the controller is already finite-time",
+    ),
+    (["montecarlo", "--preset", "paper-case1", "--grid", "1,3", "--n", "5"], "--n with --grid"),
+    (
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--prefix", ""],
+        "--prefix ''",
+    ),
+    (
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--steps", "5"],
+        "--steps: only",
+    ),
     (["simulate", "--preset", "paper-case1", "--t1", "1e300"], "--t1 1e+300: must be in (0, "),
     (
         ["simulate", "--preset", "paper-case1", "--control-period", "1e300"],
@@ -718,6 +741,13 @@ def test_plant_files_are_guarded_and_imported_after_the_cheap_checks(tmp_path, c
         ["compare", "tuned-case1", "--n", "0", "--out", str(tmp_path / "o")],
         ["falsify", "--preset", "paper-case1", "--budget", "1", "--out", str(tmp_path / "o")],
         ["tune", "--out", "x.png"],
+        # the checks that need no plant: sample counts, tuner steps, knobs, the export's flags
+        ["montecarlo", "--preset", "paper-case1", "--n", "0", "--out", str(tmp_path / "o")],
+        ["tune", "--steps", "0", "--out", str(tmp_path / "t.json")],
+        ["simulate", "--preset", "paper-case1", "--u-max", "-1", "--out", str(tmp_path / "o")],
+        ["export", "--preset", "tuned-case1", "--control-period", "0", "--out", str(taken)],
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--out", str(taken)],
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--prefix", "A"],
     ):
         rc, _, err = call([*argv, "--plant-file", str(exits)], capsys)
         assert rc == 2 and err.count("\n") == 1 and not marker.exists(), (argv, err)

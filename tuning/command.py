@@ -17,6 +17,7 @@ from fxt_jax.cli.common import (
     add_param_source,
     add_scenario_flags,
     add_sim_options,
+    given,
     guard_output_files,
     load_params,
     scenario_of,
@@ -49,11 +50,8 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help=HELP, description=DESCRIPTION)
     o = D.objective
     add_param_source(p, default_preset="paper-case1-damped")
-    add_sim_options(
-        p,
-        o.sim,
-        t1_help="training horizon in seconds (default 4 for fixed-time, 10 for finite-time)",
-    )
+    t1_help = "training horizon in seconds (default 4 for fixed-time, 10 for finite-time)"
+    add_sim_options(p, o.sim, t1_help=t1_help)
     p.set_defaults(t1=None)  # the training horizon follows the controller (horizon_for)
     add_scenario_flags(p)
     add_sampling_flags(
@@ -121,19 +119,16 @@ def register(sub) -> None:
         default=D.adversarial,
         metavar="K",
         help="add K states to every batch that the falsifier moves uphill each step (a min-max: "
-        "the tuned "
-        "worst case holds between sampled points; default 0, off)",
+        "the tuned worst case holds between sampled points; default 0, off)",
     )
     p.add_argument(
         "--gradient",
         choices=GRADIENT_MODES,
         default=D.gradient,
         help="how the gradient is taken: forward (one tangent per tuned scalar, memory "
-        "independent of "
-        "the horizon), reverse (one backward pass through the checkpointed scan), or auto: "
-        "forward for "
-        f"at most {FORWARD_MAX_SCALARS} tuned scalars without --adversarial, else reverse (default "
-        f"{D.gradient}); both give the same gradient to rounding",
+        "independent of the horizon), reverse (one backward pass through the checkpointed scan), "
+        f"or auto: forward for at most {FORWARD_MAX_SCALARS} tuned scalars without --adversarial, "
+        f"else reverse (default {D.gradient}); both give the same gradient to rounding",
     )
     p.add_argument(
         "--population",
@@ -161,8 +156,7 @@ def register(sub) -> None:
         "--free-damping",
         action="store_true",
         help="keep observer_damping at its starting value while delta is tuned (default: it "
-        "follows "
-        "delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))",
+        "follows delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))",
     )
     p.add_argument(
         "--patience",
@@ -252,7 +246,7 @@ def config_of(
 
 
 def _weights(args) -> list:
-    if not args.sweep:
+    if args.sweep is None:  # (an empty --sweep is refused below, not ignored)
         return [D.objective.effort_weight if args.effort_weight is None else args.effort_weight]
     if args.effort_weight is not None:
         raise CLIError(
@@ -262,7 +256,9 @@ def _weights(args) -> list:
     try:
         weights = [float(w) for w in args.sweep.split(",")]
     except ValueError:
-        raise CLIError(f"--sweep {args.sweep}: expected comma-separated effort weights") from None
+        raise CLIError(
+            f"--sweep {args.sweep or repr('')}: expected comma-separated effort weights"
+        ) from None
     for w in weights:
         if not (math.isfinite(w) and w >= 0):
             raise CLIError(f"--sweep {args.sweep}: weight {w:g} must be a finite number >= 0")
@@ -271,13 +267,25 @@ def _weights(args) -> list:
     return weights
 
 
+def _refuse_no_ops(args) -> None:
+    """Flags that would change nothing are refused: which effect was expected?"""
+    for dest, aggregate in (("temperature", "softmax"), ("cvar_alpha", "cvar")):
+        if given(args, dest) and args.aggregate != aggregate:
+            raise CLIError(
+                f"--{dest.replace('_', '-')}: only with --aggregate {aggregate} (it does nothing "
+                f"with --aggregate {args.aggregate})"
+            )
+    if args.free_damping and "delta" not in (t.strip() for t in args.tune.split(",")):
+        raise CLIError("--free-damping: only when delta is tuned (the damping follows delta)")
+
+
 def _out_paths(args, weights) -> list:
     if not args.out.endswith(".json") or not os.path.basename(args.out)[:-5]:
         raise CLIError(
             f"--out {args.out!r}: expected a file name ending in .json (the figure and history go "
             "beside it)"
         )
-    if not args.sweep:
+    if args.sweep is None:
         return [args.out]
     stem = args.out[:-5]
     paths = [f"{stem}_w{w:g}.json" for w in weights]
@@ -297,15 +305,13 @@ def run(args) -> None:
     # a rejected set goes beside --out (unless accepted): it replaces nothing without --force
     kept = outs if args.accept_rejected else outs + [f"{p[:-5]}.rejected.json" for p in outs]
     protected = [q for p in kept for k, q in side_paths(p).items() if k != "checkpoint"]
-    if args.sweep:
+    if args.sweep is not None:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
     resuming = args.resume and any(os.path.exists(c) for c in resumable)
-    hint = (
-        f" (--resume: there is no checkpoint {resumable[0]} to continue)"
-        if args.resume
-        else " (or --resume to continue an interrupted run)"
-    )  # the cheap checks come before a plant file is imported
+    hint = f" (--resume: no checkpoint {resumable[0]})" if args.resume else " (or --resume)"
     guard_output_files(protected, force=args.force or resuming, hint=hint)
+    config_of(args, weights[0], None, args.controller or "fixed-time")  # before a plant file
+    _refuse_no_ops(args)
     params = load_params(args)
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
@@ -322,8 +328,7 @@ def run(args) -> None:
         ckpt = side_paths(path)["checkpoint"]
         print(
             f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, "
-            f"batch {cfg.n} from "
-            f"{cfg.sampling.kind} "
+            f"batch {cfg.n} from {cfg.sampling.kind} "
             f"{cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
             f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
             f"aggregate {cfg.objective.aggregate}"
@@ -367,8 +372,7 @@ def run(args) -> None:
             num = lambda v, unit="": "none" if v is None else f"{v:.4g}{unit}"  # noqa: E731
             print(
                 f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled "
-                f"{m['settled']}/{m['count']} "
-                f"(diverged {m['diverged']}), worst settling "
+                f"{m['settled']}/{m['count']} (diverged {m['diverged']}), worst settling "
                 f"{num(m['worst_settling_time'], ' s')}, p95 "
                 f"{num(m['p95_settling_time'], ' s')}, median effort {num(m['median_effort'])}"
             )

@@ -130,7 +130,7 @@ class Parser(argparse.ArgumentParser):
                 name = token.split("=", 1)[0]
                 if name not in known:
                     close = [k for k in known if k.startswith(name)]
-                    close = close or difflib.get_close_matches(name, list(known), n=3)
+                    close = close or difflib.get_close_matches(name, list(known), n=3, cutoff=0.75)
                     hint = f"; did you mean {' or '.join(close)}?" if close else ""
                     self.error(f"unknown flag {name}{hint} (flags are never abbreviated)")
                 value_next = "=" not in token and known[name].nargs != 0

@@ -159,6 +159,7 @@ def load_params(args):
     """The validated ParamSet named by ``--preset``/``--params`` with ``--set`` applied."""
     from fxt_jax.params.files import load_json
 
+    check_knob_flags(args)  # the cheap checks come before a plant file is imported
     register_plant_files(args)
     if getattr(args, "params", None):
         _, raw = load_json(args.params)
@@ -347,6 +348,18 @@ def add_scenario_flags(p: argparse.ArgumentParser) -> None:
         metavar="S|S1,S2,...",
         help="Gaussian measurement noise sigma (one, or one per state)",
     )
+
+
+def check_knob_flags(args) -> None:
+    """--u-max and --control-period must be finite and > 0 (InputError naming the flag); what
+    needs the plant (its knobs, a period in whole steps) is :func:`scenario_of`'s."""
+    from fxt_jax.errors import finite_number, require
+
+    for knob in ("u_max", "control_period"):
+        if getattr(args, knob, None) is not None:
+            args.knob_flags = getattr(args, "knob_flags", set()) | {knob}
+            value = finite_number(f"scenario.{knob}", getattr(args, knob))
+            require(value > 0, f"scenario.{knob}", value, "must be > 0")
 
 
 def scenario_of(args, params):

@@ -9,6 +9,8 @@ from fxt_jax.cli.common import (
     CLIError,
     CommandFailed,
     add_param_source,
+    check_knob_flags,
+    given,
     guard_output_dir,
     load_params,
     source_label,
@@ -23,6 +25,7 @@ DESCRIPTION = (
     "-pedantic, runs them and prints the largest relative difference and ns per step."
 )
 DEFAULT_OUT = "out/export"
+MAX_TIMED_STEPS = 10_000_000  # the timing program keeps every step's time (8 bytes each)
 _EXPORT_ONLY = (
     ("preset", "--preset"),
     ("params", "--params"),
@@ -88,25 +91,34 @@ def register(sub) -> None:
         "--cc", metavar="COMPILER", help="C compiler for --check (default $CC, else cc, gcc, clang)"
     )
     c.add_argument(
-        "--steps", type=int, default=100_000, help="timed steps for --check (default 100000)"
+        "--steps",
+        type=int,
+        default=100_000,
+        help=f"timed steps for --check, at most {MAX_TIMED_STEPS:.0e} (default 100000)",
     )
     p.set_defaults(func=run)
 
 
 def run(args) -> None:
     if args.check is not None:
-        given = [flag for name, flag in _EXPORT_ONLY if getattr(args, name, None)]
-        if given:
-            raise CLIError(f"--check DIR checks an existing export: it takes no {given[0]}")
+        typed = [
+            flag
+            for name, flag in _EXPORT_ONLY
+            if getattr(args, name, None) not in (None, False, [])
+        ]
+        if typed:
+            raise CLIError(f"--check DIR checks an existing export: it takes no {typed[0]}")
         check(args)
     else:
-        if args.cc is not None:
-            raise CLIError("--cc: only with --check DIR")
+        if args.cc is not None or given(args, "steps"):
+            flag = "--cc" if args.cc is not None else "--steps"
+            raise CLIError(f"{flag}: only with --check DIR")
         export(args)
 
 
 def export(args) -> None:
     import fxt_jax
+    from fxt_jax.export.c_code import check_prefix
     from fxt_jax.export.writer import validate, write_export
     from fxt_jax.sim.options import SimOptions
 
@@ -116,16 +128,18 @@ def export(args) -> None:
         raise CLIError("--control-period TC is required: the period [s] fxt_step is called at")
     if args.no_anti_windup and args.u_max is None:
         raise CLIError("--no-anti-windup: needs --u-max (without a limit nothing winds up)")
-    params = load_params(args)
-    args.out = args.out or DEFAULT_OUT
+    args.out = DEFAULT_OUT if args.out is None else args.out
     options = SimOptions(
         t1=10.0 if args.t1 is None else args.t1, dt=1e-3 if args.dt is None else args.dt
     )
-    real, prefix, anti_windup = args.real or "double", args.prefix or "fxt", not args.no_anti_windup
+    real, anti_windup = args.real or "double", not args.no_anti_windup
+    prefix = check_prefix("fxt" if args.prefix is None else args.prefix)  # '' is no C name
     # every knob of the export's world comes from its own flag: errors name that flag
     args.knob_flags = {"control_period", "u_max", "anti_windup"}
-    validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
+    check_knob_flags(args)  # the cheap checks come before a plant file is imported
     guard_output_dir(args)
+    params = load_params(args)
+    validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
     done = write_export(
         args.out,
         params,
@@ -151,10 +165,10 @@ def export(args) -> None:
 
 
 def check(args) -> None:
+    from fxt_jax.errors import whole_number
     from fxt_jax.export.check import CFLAGS, CheckFailed, NoCompiler, check_export
 
-    if args.steps < 1:
-        raise CLIError(f"--steps {args.steps}: must be >= 1")
+    whole_number("steps", args.steps, 1, MAX_TIMED_STEPS)  # bad input: exit 2, naming --steps
     if not os.path.isdir(args.check):
         raise CLIError(f"--check {args.check!r}: no such folder")
     try:

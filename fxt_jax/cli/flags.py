@@ -66,7 +66,7 @@ def flag_message(exc: InputError, args=None) -> str:
     if head == "scenario" and knob and flag == "--scenario":
         source = getattr(args, "scenario", None) or "(the scenario)"
         return f"--scenario {source}: key {json.dumps(knob)} = {_short(exc.value)}: {exc.allowed}"
-    return f"{flag} {exc.value}: {exc.allowed}"
+    return f"{flag} {exc.value if exc.value != '' else repr('')}: {exc.allowed}"
 
 
 def _short(value) -> str:

@@ -9,6 +9,7 @@ from fxt_jax.cli.common import (
     add_param_source,
     add_scenario_flags,
     add_sim_options,
+    given,
     guard_output_dir,
     load_params,
     scenario_of,
@@ -140,16 +141,30 @@ def parse_spreads(text: str | None) -> dict | None:
 
 
 def run(args) -> None:
+    from fxt_jax.analysis.initial_states import MAX_SAMPLES
     from fxt_jax.analysis.montecarlo import check_request, montecarlo, with_perturbation
     from fxt_jax.errors import whole_number
     from fxt_jax.report.writers import write_montecarlo
 
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
+    if given(args, "n") and sampling.kind in ("file", "grid"):
+        what = "the file's rows" if sampling.kind == "file" else "N^n points"
+        raise CLIError(f"--n with {args.sampling_flag}: give one ({what} are the samples)")
     spreads = parse_spreads(args.perturb)
     whole_number("chunk", args.chunk, 1)
+    whole_number("n_bins", args.bins, 1)
+    whole_number("seed", args.seed, 0, 2**63 - 1)
+    if sampling.kind in ("box", "ball"):
+        whole_number("count", args.n, 1, MAX_SAMPLES)
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    if args.compare_finite_time and args.controller == "finite-time":
+        raise CLIError("--compare-finite-time: --controller finite-time is already that law")
     params = load_params(args)
+    if args.compare_finite_time and params.controller == "finite-time":
+        raise CLIError(
+            "--compare-finite-time: the controller is already finite-time (nothing to compare)"
+        )
     spec = with_perturbation(scenario_of(args, params), spreads, params)
     check_request(params, sampling, args.n, args.seed, args.bins, spec, options)
     out = montecarlo(
