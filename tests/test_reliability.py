@@ -1100,3 +1100,13 @@ def test_an_unwritable_out_is_refused_up_front_and_a_failed_write_is_one_line(
     rc, _, err = call([*argv, "--out", str(tmp_path / "o")], capsys)
     assert rc == 1 and "failed:" in err and "No space left" in err and err.count("\n") == 1, err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("key,value", [("mu", "1e-300"), ("psi", "1e-300"), ("beta", "1e300")])
+def test_a_bound_beyond_the_float_range_names_the_gain_and_a_fix(capsys, key, value):
+    """Wrong blame: a tiny mu (c_1) is named, not beta and psi, and the fixes say what to do."""
+    argv = ["bound", "--preset", "paper-case1-damped", "--set", "gamma=6,6", "--set"]
+    rc, out, err = call([*argv, f"{key}={value}"], capsys)
+    assert rc == 0 and f"{key} = {float(value):g}" in out, out
+    fixes = out.split("what would fix it:")[1]
+    assert (f"raise {key}" if key != "beta" else "move beta into") in fixes, out

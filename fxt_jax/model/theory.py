@@ -223,14 +223,20 @@ def theorem1(
         T = np.where((om1 > 0) & (om2b > 0), settling_bound(om1, om2b, alpha, beta, eta0), np.inf)
     i = np.unravel_index(np.argmin(T), T.shape)
     if not np.isfinite(T[i]):  # every rho > 0, so T is finite, but not as a float
+        # the gain that sinks omega: beta far from 1..1e100, else the smaller of c_1 (mu), psi
+        logs = {"mu": np.log(np.max(c1)), "psi": np.log(psi / 2)}
+        key = "beta" if not 1 + 1e-12 < beta < 1e100 else min(logs, key=logs.get)
+        value = {"mu": mu, "psi": psi, "beta": beta}[key]
+        why = f" (c_1 <= {np.max(c1):.3g})" if key == "mu" else ""
         conds.append(
             Condition(
                 "T within the float range",
                 False,
-                f"T exceeds {np.finfo(np.float64).max:.3g} s for these gains (beta = {beta:.6g}, "
-                f"psi = {psi:.6g}): no usable bound",
+                f"T exceeds {np.finfo(np.float64).max:.3g} s for these gains: {key} = "
+                f"{value:.6g}{why} makes omega_1 or omega_2 underflow; no usable bound",
             )
         )
+        fixes.append("move beta into 1 < beta <= 2" if key == "beta" else f"raise {key}")
         return report
     report.T = float(T[i])
     report.T_limit = float(T[i] * eta0)
