@@ -247,6 +247,9 @@ def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
         (["--grid", "2,1"], "--grid"),
         (["--ball", "3,1"], "--ball"),
         (["--x0-file", "/nope.csv"], "cannot read"),
+        (["--x0-file", "/dev/zero"], "--x0-file /dev/zero: larger than 256 MiB"),  # no end
+        (["--x0-file", os.devnull], "is empty: expected one initial state per row"),
+        (["--x0-file", "comments.csv"], "holds no initial states"),  # one line, no warning
         (["--n", "0"], "--n"),
         (["--perturb", "q=0.1"], "--perturb"),
         (["--perturb", "m=1.5"], "spread"),
@@ -254,6 +257,8 @@ def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
 )
 def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
     out = tmp_path / "never"
+    (tmp_path / "comments.csv").write_text("# a header, and no rows\n")
+    argv = [str(tmp_path / a) if a == "comments.csv" else a for a in argv]
     rc = main(["montecarlo", "--preset", "paper-case1-damped", *argv, "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and message in err and err.count("\n") == 1 and not out.exists()

@@ -3,6 +3,7 @@ x0), the built-in benchmark plants against the independent reference, and a user
 file through the commands."""
 
 import json
+import os
 import textwrap
 from pathlib import Path
 
@@ -186,6 +187,11 @@ PLANT_FILE = textwrap.dedent(
 def test_load_plant_file_errors(tmp_path, registry):
     with pytest.raises(PlantError, match="no such file"):
         fxt_jax.load_plant_file(str(tmp_path / "none.py"))
+    # a device or a folder exists: it is no Python file, not "no such file"
+    with pytest.raises(PlantError, match="not a regular file .*expected a Python file"):
+        fxt_jax.load_plant_file(os.devnull)
+    with pytest.raises(PlantError, match="a folder; expected a Python file"):
+        fxt_jax.load_plant_file(str(tmp_path))
     empty = tmp_path / "empty.py"
     empty.write_text("x = 1\n")
     with pytest.raises(PlantError, match="defines no fxt_jax.Plant"):

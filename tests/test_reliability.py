@@ -636,7 +636,7 @@ SCENARIO_FILES = [  # (file text, what the one line must say)
     ('{"control_period": 0.0015}', "whole multiple of dt"),
     ('{"m": 1.1, "m": 1.2}', 'key "m" appears twice'),
     ('{"noise": [0.1, 0.1, 0.1]}', "one sigma or one per state"),
-    ("[1, 2]", "expected a JSON object"),
+    ("[1, 2]", "s.json: expected a JSON object with knob names as keys, got an array"),
     ('{"m": 1', "not a scenario JSON file"),
 ]
 

@@ -7,7 +7,9 @@ so the same seed gives the same samples whatever the chunk size or device count.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
+import warnings
 
 import numpy as np
 
@@ -15,6 +17,7 @@ from fxt_jax.errors import InputError, choice, finite_number, require, whole_num
 
 KINDS = ("box", "ball", "grid", "file")
 MAX_SAMPLES = 10_000_000  # more initial states than this in one request is refused
+MAX_X0_FILE_BYTES = 256 * 2**20  # 10^7 states of 3 values in .npy; a CSV of 10^6 rows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,11 +146,29 @@ def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> 
 
 def load_x0_file(path: str, n: int) -> np.ndarray:
     """Initial states from a CSV (comma-separated, '#' comments) or .npy file, one per row."""
+    npy = str(path).endswith(".npy")
+    try:  # read at most the cap: /dev/zero or a wrong file must not be read without end
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_X0_FILE_BYTES + 1)
+    except OSError as exc:
+        raise InputError(
+            "Sampling.path", str(path), f"cannot read ({exc.strerror or exc})"
+        ) from None
+    require(
+        len(raw) <= MAX_X0_FILE_BYTES,
+        "Sampling.path",
+        str(path),
+        f"larger than {MAX_X0_FILE_BYTES // 2**20} MiB: not a table of initial states",
+    )
+    if not npy and not raw.strip(b" \t\r\n"):  # one line, not numpy's warning and an error
+        raise InputError("Sampling.path", str(path), "is empty: expected one initial state per row")
     try:
-        if str(path).endswith(".npy"):
-            data = np.load(path, allow_pickle=False)
+        if npy:
+            data = np.load(io.BytesIO(raw), allow_pickle=False)
         else:
-            data = np.loadtxt(path, delimiter=",", ndmin=2, encoding="utf-8")
+            with warnings.catch_warnings():  # a file of comments only: "no data", said once
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(io.StringIO(raw.decode("utf-8")), delimiter=",", ndmin=2)
     except OSError as exc:
         raise InputError(
             "Sampling.path", str(path), f"cannot read ({exc.strerror or exc})"
@@ -162,6 +183,7 @@ def load_x0_file(path: str, n: int) -> np.ndarray:
         raise InputError("Sampling.path", str(path), "not a table of numbers") from None
     if data.ndim == 1:
         data = data[None, :]
+    require(data.size > 0, "Sampling.path", str(path), "holds no initial states (no rows)")
     require(
         data.ndim == 2 and data.shape[1] == n and data.shape[0] > 0,
         "Sampling.path",

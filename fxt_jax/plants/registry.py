@@ -69,8 +69,16 @@ def load_plant_file(path: str) -> list[Plant]:
     PlantError when the file is missing, fails to import, or defines no Plant.
     """
     file = Path(path)
-    if not file.is_file():
-        raise PlantError(f"--plant-file {path}: no such file (or it is a folder)")
+    if not file.is_file():  # a device (/dev/null), a pipe or a folder is no plant file
+        what = (
+            "no such file"
+            if not file.exists()
+            else ("a folder" if file.is_dir() else "not a regular file (a device or a pipe)")
+        )
+        raise PlantError(
+            f"--plant-file {path}: {what}; expected a Python file that defines fxt_jax.Plant "
+            "objects (see docs/user-plant.py)"
+        )
     module_name = f"fxt_user_plants_{abs(hash(str(file.resolve())))}"
     before = dict(PLANTS)
     if module_name in sys.modules:

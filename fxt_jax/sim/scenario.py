@@ -223,6 +223,11 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
         else:  # a duplicate key, a NaN literal, an integer with too many digits
             why = str(exc).splitlines()[0][:120]
         raise InputError("scenario", name_or_path, f"not a scenario JSON file: {why}") from None
+    if not isinstance(raw, dict):  # name the file and what JSON has, not a Python type
+        kinds = {list: "an array", str: "a string", bool: "true or false", type(None): "null"}
+        got = kinds.get(type(raw), "a number")
+        allowed = f"expected a JSON object with knob names as keys, got {got}"
+        raise InputError("scenario", name_or_path, allowed)
     return spec_from_dict(raw)
 
 
