@@ -351,6 +351,7 @@ def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
     assert (
         summary["scenario"]["m"] == {"scale": [0.8, 1.2]} and summary["sampling"]["kind"] == "ball"
     )
+    assert summary["scenario"]["name"] == "perturbed (m=0.2,L=0.1)"
     csv = tmp_path / "x0.csv"
     csv.write_text("# x1, x2\n0.1, 0.2\n-0.3, 0.4\n0.5, -1.5\n")
     out2 = tmp_path / "file"
@@ -374,3 +375,14 @@ def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
     data = np.load(out2 / "samples.npz")
     np.testing.assert_array_equal(data["x0"], [[0.1, 0.2], [-0.3, 0.4], [0.5, -1.5]])
     assert list(data["status"]) == ["settled"] * 3
+
+
+def test_a_perturbed_scenario_is_named_as_perturbed():
+    """Outputs must not present a perturbed world under the scenario's own name."""
+    from fxt_jax.analysis.montecarlo import with_perturbation
+    from fxt_jax.sim.scenario import load_spec
+
+    spec = with_perturbation(load_spec("robust-arm"), {"m": 0.2}, P)
+    assert spec.name == "robust-arm perturbed (m=0.2)" and spec.knobs["m"] == {"scale": [0.8, 1.2]}
+    assert with_perturbation(None, {"m": 0.2, "L": 0.1}, P).name == "perturbed (m=0.2,L=0.1)"
+    assert with_perturbation(load_spec("robust-arm"), None, P).name == "robust-arm"

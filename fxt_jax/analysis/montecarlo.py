@@ -29,7 +29,8 @@ from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs
 def with_perturbation(
     scenario: ScenarioSpec | None, spreads: dict | None, params
 ) -> ScenarioSpec | None:
-    """``scenario`` plus ``--perturb``'s shorthand: each named constant times U(1 - s, 1 + s)."""
+    """``scenario`` plus ``--perturb``'s shorthand: each named constant times U(1 - s, 1 + s),
+    named as perturbed (``robust-arm perturbed (m=0.2)``)."""
     if not spreads:
         return scenario
     knobs = dict(scenario.knobs) if scenario else {}
@@ -43,7 +44,10 @@ def with_perturbation(
         s = finite_number(f"perturb.{key}", spread)
         require(0 <= s < 1, f"perturb.{key}", s, "spread must be in [0, 1)")
         knobs[key] = {"scale": [1 - s, 1 + s]}
-    return ScenarioSpec(scenario.name if scenario else "perturb", knobs)
+    # the world is no longer the named scenario: say so wherever the name is shown
+    shorthand = ",".join(f"{k}={v:g}" for k, v in spreads.items())
+    name = f"{scenario.name} perturbed ({shorthand})" if scenario else f"perturbed ({shorthand})"
+    return ScenarioSpec(name, knobs)
 
 
 def check_request(
