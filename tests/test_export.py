@@ -171,6 +171,9 @@ def test_export_refuses_a_full_folder_and_check_refuses_what_is_not_an_export(tm
         (["--check", str(tmp_path / "none")], "no such folder"),
         (["--check", str(full), "--preset", "tuned-case1"], "takes no --preset"),
         (["--check", str(full), "--steps", "0"], "--steps"),
+        # more timed steps than the timing program can hold is bad input naming --steps
+        (["--check", str(full), "--steps", str(10**12)], "--steps 1000000000000: must be in [1,"),
+        (["--check", str(full), "--prefix", ""], "takes no --prefix"),
     ):
         rc, _, err = run_cli(["export", *argv], capsys)
         assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err

@@ -165,6 +165,10 @@ BAD_FLAGS = [
     ),
     (["montecarlo", "--preset", "paper-case1", "--grid", "1,3", "--n", "5"], "--n with --grid"),
     (
+        ["montecarlo", "--preset", "paper-case1", "--x0-file", "x.csv", "--n", "5"],
+        "--n with --x0-file: give one",
+    ),
+    (
         ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--prefix", ""],
         "--prefix ''",
     ),
