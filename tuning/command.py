@@ -215,7 +215,8 @@ def horizon_for(args, controller: str) -> float:
 def config_of(
     args, effort_weight: float, scenario=None, controller: str = "fixed-time"
 ) -> TuneConfig:
-    """The validated TuneConfig of the flags (InputError naming the field if bad)."""
+    """The validated TuneConfig of the flags (InputError naming a bad field; CLIError a no-op)."""
+    _refuse_no_ops(args)
     objective = Objective(
         sim=sim_options(args, D.objective.sim.replace(t1=horizon_for(args, controller))),
         effort_weight=effort_weight,
@@ -271,10 +272,8 @@ def _refuse_no_ops(args) -> None:
     """Flags that would change nothing are refused: which effect was expected?"""
     for dest, aggregate in (("temperature", "softmax"), ("cvar_alpha", "cvar")):
         if given(args, dest) and args.aggregate != aggregate:
-            raise CLIError(
-                f"--{dest.replace('_', '-')}: only with --aggregate {aggregate} (it does nothing "
-                f"with --aggregate {args.aggregate})"
-            )
+            flag, used = f"--{dest.replace('_', '-')}", f"--aggregate {args.aggregate}"
+            raise CLIError(f"{flag}: only with --aggregate {aggregate} (a no-op with {used})")
     if args.free_damping and "delta" not in (t.strip() for t in args.tune.split(",")):
         raise CLIError("--free-damping: only when delta is tuned (the damping follows delta)")
 
@@ -308,10 +307,10 @@ def run(args) -> None:
     if args.sweep is not None:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
     resuming = args.resume and any(os.path.exists(c) for c in resumable)
-    hint = f" (--resume: no checkpoint {resumable[0]})" if args.resume else " (or --resume)"
+    again = "or --resume to continue an interrupted run"
+    hint = f" (--resume: no checkpoint {resumable[0]})" if args.resume else f" ({again})"
     guard_output_files(protected, force=args.force or resuming, hint=hint)
     config_of(args, weights[0], None, args.controller or "fixed-time")  # before a plant file
-    _refuse_no_ops(args)
     params = load_params(args)
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
