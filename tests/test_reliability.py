@@ -188,6 +188,10 @@ BAD_FLAGS = [
     ),
     (["simulate", "--preset", "paper-case1", "--set", "psi=-1"], "--set psi=-1: psi = -1.0"),
     (
+        ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--u-max", "1e39"],
+        "--u-max 1e+39: beyond float32's range",
+    ),
+    (
         ["simulate", "--preset", "paper-case1", "--set", "controller=finite-time"]
         + ["--controller", "fixed-time"],
         "--controller fixed-time with --set controller=finite-time: give one",

@@ -13,6 +13,7 @@ import copy
 import os
 
 from fxt_jax.cli.flags import (  # noqa: F401 (re-exported)
+    FLOAT32_MAX,
     KNOB_FLAGS,
     beyond_float32,
     check_horizon,
@@ -360,6 +361,9 @@ def check_knob_flags(args) -> None:
             args.knob_flags = getattr(args, "knob_flags", set()) | {knob}
             value = finite_number(f"scenario.{knob}", getattr(args, knob))
             require(value > 0, f"scenario.{knob}", value, "must be > 0")
+            beyond = getattr(args, "dtype", None) == "float32" and value > FLOAT32_MAX
+            why = f"beyond float32's range (<= {FLOAT32_MAX:.4g}); use --dtype float64"
+            require(not beyond, f"scenario.{knob}", value, why)
 
 
 def scenario_of(args, params):
