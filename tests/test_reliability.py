@@ -1097,7 +1097,7 @@ def test_an_unwritable_out_is_refused_up_front_and_a_failed_write_is_one_line(
     tmp_path, capsys, monkeypatch
 ):
     """Tracebacks: os.access says yes to root in /proc; a disk that fills during the write."""
-    argv = ["simulate", "--preset", "paper-case1", "--t1", "0.2"]
+    argv = ["simulate", "--preset", "paper-case1", "--t1", "0.5"]  # compiled above
     rc, _, err = call([*argv, "--out", "/proc/fxt-out"], capsys)
     assert rc == 2 and "--out '/proc/fxt-out'" in err and err.count("\n") == 1, err
 
