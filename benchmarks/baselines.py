@@ -6,8 +6,8 @@
 Every controller (the paper's fixed-time law tuned nominally and under robust-arm, its
 finite-time law, PID, ADRC and super-twisting, each a shipped preset made by ``fxt tune``
 with its default budget from its default start; ``tuned-robust-arm`` alone came from a
-hand-run recipe, docs/findings.md) runs from the same ``--n`` initial states in [-3, 3]^2 and, under a
-scenario, the same draws, under three conditions:
+hand-run recipe, docs/findings.md) runs from the same ``--n`` initial states in [-3, 3]^2
+and, under a scenario, the same draws, under three conditions:
 
 * (a) ``nominal``: the paper's continuous loop, no actuator limit;
 * (b) ``limited``: the nominal plant with |u| <= 20, Tc = 10 ms, noise sigma 1e-3;

@@ -173,6 +173,11 @@ def test_statistics_and_verdict_use_only_settled_samples():
     assert verdict(x0s, flat, n_bins=3)["kind"] == "bounded and flat"
     grow = flat._replace(settling_time=np.array([1.0, 1.2, 6.0, 4.0, 2.0]))
     assert verdict(x0s, grow, n_bins=3)["kind"] == "growing"
+    # nothing diverged, some still outside the band at t1: the horizon was short, not unstable
+    short = res._replace(status=np.array([S, S, N, N, S]), t_fail=np.full(5, np.inf))
+    v = verdict(x0s, short, n_bins=3)
+    assert v["kind"] == "not settled within the horizon" and "not stable" not in v["text"]
+    assert v["failure_radius"] == 2.0 and "none diverged" in v["text"]
 
 
 def test_plant_factors_change_results_and_are_validated():
@@ -242,6 +247,9 @@ def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
         (["--grid", "2,1"], "--grid"),
         (["--ball", "3,1"], "--ball"),
         (["--x0-file", "/nope.csv"], "cannot read"),
+        (["--x0-file", "/dev/zero"], "--x0-file /dev/zero: larger than 256 MiB"),  # no end
+        (["--x0-file", os.devnull], "is empty: expected one initial state per row"),
+        (["--x0-file", "comments.csv"], "holds no initial states"),  # one line, no warning
         (["--n", "0"], "--n"),
         (["--perturb", "q=0.1"], "--perturb"),
         (["--perturb", "m=1.5"], "spread"),
@@ -249,6 +257,8 @@ def test_cli_montecarlo_writes_samples_summary_and_figures(tmp_path, capsys):
 )
 def test_cli_montecarlo_bad_input(tmp_path, capsys, argv, message):
     out = tmp_path / "never"
+    (tmp_path / "comments.csv").write_text("# a header, and no rows\n")
+    argv = [str(tmp_path / a) if a == "comments.csv" else a for a in argv]
     rc = main(["montecarlo", "--preset", "paper-case1-damped", *argv, "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and message in err and err.count("\n") == 1 and not out.exists()
@@ -341,6 +351,7 @@ def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
     assert (
         summary["scenario"]["m"] == {"scale": [0.8, 1.2]} and summary["sampling"]["kind"] == "ball"
     )
+    assert summary["scenario"]["name"] == "perturbed (m=0.2,L=0.1)"
     csv = tmp_path / "x0.csv"
     csv.write_text("# x1, x2\n0.1, 0.2\n-0.3, 0.4\n0.5, -1.5\n")
     out2 = tmp_path / "file"
@@ -364,3 +375,14 @@ def test_cli_montecarlo_ball_file_and_perturb_succeed(tmp_path, capsys):
     data = np.load(out2 / "samples.npz")
     np.testing.assert_array_equal(data["x0"], [[0.1, 0.2], [-0.3, 0.4], [0.5, -1.5]])
     assert list(data["status"]) == ["settled"] * 3
+
+
+def test_a_perturbed_scenario_is_named_as_perturbed():
+    """Outputs must not present a perturbed world under the scenario's own name."""
+    from fxt_jax.analysis.montecarlo import with_perturbation
+    from fxt_jax.sim.scenario import load_spec
+
+    spec = with_perturbation(load_spec("robust-arm"), {"m": 0.2}, P)
+    assert spec.name == "robust-arm perturbed (m=0.2)" and spec.knobs["m"] == {"scale": [0.8, 1.2]}
+    assert with_perturbation(None, {"m": 0.2, "L": 0.1}, P).name == "perturbed (m=0.2,L=0.1)"
+    assert with_perturbation(load_spec("robust-arm"), None, P).name == "robust-arm"

@@ -87,14 +87,15 @@ def test_any_bytes_as_a_parameter_file_give_one_line(tmp_path, capsys, name):
 BAD_FLAGS = [
     (["simulate", "--preset", "paper-case1", "--t1", "inf"], "--t1"),
     (["simulate", "--preset", "paper-case1", "--dt", "1e-300"], "--dt"),
-    (["simulate", "--preset", "paper-case1", "--t1", "1e9"], "--dt"),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e9"], "--t1 1000000000.0: must be in"),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e9", "--dt", "1e-3"], "--dt"),
     (["simulate", "--preset", "paper-case1", "--eps", "nan"], "--eps"),
     (["simulate", "--preset", "paper-case1", "--set", "x0=1,,2"], "x0"),
     (["simulate", "--preset", "paper-case1", "--set", "psi=1", "--set", "psi=2"], "twice"),
     (["simulate", "--preset", "paper-case1", "--set", "plant_constants.m=-1"], "m > 0"),
     (["simulate", "--preset", "paper-case1", "--set", "plant_constants.L=0"], "L > 0"),
     (["montecarlo", "--preset", "paper-case1", "--n", "1000000000"], "--n"),
-    (["montecarlo", "--preset", "paper-case1", "--grid", "3,100000"], "--n"),
+    (["montecarlo", "--preset", "paper-case1", "--grid", "3,100000"], "--grid 100000: N = "),
     (["montecarlo", "--preset", "paper-case1", "--box", "inf"], "--box"),
     (["montecarlo", "--preset", "paper-case1", "--bins", "-3"], "--bins"),
     (["montecarlo", "--preset", "paper-case1", "--chunk", "0"], "--chunk"),
@@ -132,8 +133,69 @@ BAD_FLAGS = [
     (["compare", "tuned-case1", "tuned-case1"], "SET 'tuned-case1' is named twice"),
     (["compare", "tuned-case1", "duffing"], "SET duffing: is for plant 'duffing'"),
     # no prefix matching: --set is not --settle, --bud is not --budget
-    (["compare", "--set", "psi=1", "tuned-case1"], "unrecognized arguments: --set"),
-    (["falsify", "--preset", "paper-case1", "--bud", "64", "--sta", "4"], "unrecognized"),
+    (["compare", "--set", "psi=1", "tuned-case1"], "unknown flag --set"),
+    (
+        ["falsify", "--preset", "paper-case1", "--bud", "64"],
+        "unknown flag --bud; did you mean --budget?",
+    ),
+    # an unknown flag is named, also before the command and when a value follows it
+    (
+        ["montecarlo", "--preset", "paper-case1", "--pre", "x"],
+        "unknown flag --pre; did you mean --preset?",
+    ),
+    (["--coord", "x", "simulate"], "unknown flag --coord; did you mean --coordinator?"),
+    (["--vers"], "unknown flag --vers; did you mean --version?"),
+    # a single-valued flag given twice is refused (--set stays repeatable)
+    (["montecarlo", "--preset", "paper-case1", "--n", "5", "--n", "6"], "--n given twice"),
+    (["simulate", "--preset", "paper-case1", "--preset", "paper-case2"], "--preset given twice"),
+    # the third pass
+    (["tune", "--sweep", ""], "--sweep '': expected comma-separated effort weights"),
+    (["tune", "--temperature", "0.5"], "--temperature: only with --aggregate softmax"),
+    (["tune", "--aggregate", "softmax", "--cvar-alpha", "0.5"], "--cvar-alpha: only with"),
+    (["tune", "--free-damping", "--tune", "psi,ell"], "--free-damping: only when delta is"),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--controller", "finite-time"]
+        + ["--compare-finite-time"],
+        "--compare-finite-time: --controller finite-time is already",
+    ),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--set", "controller=finite-time"]
+        + ["--compare-finite-time"],
+        "--compare-finite-time: the controller is already finite-time",
+    ),
+    (["montecarlo", "--preset", "paper-case1", "--grid", "1,3", "--n", "5"], "--n with --grid"),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--x0-file", "x.csv", "--n", "5"],
+        "--n with --x0-file: give one",
+    ),
+    (
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--prefix", ""],
+        "--prefix ''",
+    ),
+    (
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--steps", "5"],
+        "--steps: only",
+    ),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e300"], "--t1 1e+300: must be in (0, "),
+    (
+        ["simulate", "--preset", "paper-case1", "--control-period", "1e300"],
+        "--control-period 1e+300: must be in (0, t1 = 20] s",
+    ),
+    (["region", "--preset", "paper-case1", "--r-max", "1e300"], "--r-max 1e+300: must be in"),
+    (
+        ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--set", "x0=1e39,0"],
+        "--set x0=1e39,0: x0 holds 1e+39, beyond float32's range",
+    ),
+    (["simulate", "--preset", "paper-case1", "--set", "psi=-1"], "--set psi=-1: psi = -1.0"),
+    (
+        ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--u-max", "1e39"],
+        "--u-max 1e+39: beyond float32's range",
+    ),
+    (
+        ["simulate", "--preset", "paper-case1", "--set", "controller=finite-time"]
+        + ["--controller", "fixed-time"],
+        "--controller fixed-time with --set controller=finite-time: give one",
+    ),
 ]
 
 
@@ -170,6 +232,9 @@ def test_non_finite_control_is_divergence_at_t0_with_finite_metrics(tmp_path, ca
     m = strict_json(out / "metrics.json")["metrics"]
     assert m["status"] == "diverged" and m["diverged_at"] == 0.0
     assert all(np.isfinite(m[k]) for k in ("settling_time", "effort", "peak_u"))
+    # the last good state is the first one: |x0|, never 0 (which would read as settled)
+    x0 = [1e300, 0.0] if override.startswith("x0") else [0.5, 1.5]
+    assert m["final_abs"] == x0 and m["tail_max"] == x0, m
 
 
 def test_a_figure_that_cannot_be_drawn_loses_no_data(tmp_path, capsys, monkeypatch):
@@ -579,7 +644,7 @@ SCENARIO_FILES = [  # (file text, what the one line must say)
     ('{"control_period": 0.0015}', "whole multiple of dt"),
     ('{"m": 1.1, "m": 1.2}', 'key "m" appears twice'),
     ('{"noise": [0.1, 0.1, 0.1]}', "one sigma or one per state"),
-    ("[1, 2]", "expected a JSON object"),
+    ("[1, 2]", "s.json: expected a JSON object with knob names as keys, got an array"),
     ('{"m": 1', "not a scenario JSON file"),
 ]
 
@@ -684,6 +749,13 @@ def test_plant_files_are_guarded_and_imported_after_the_cheap_checks(tmp_path, c
         ["compare", "tuned-case1", "--n", "0", "--out", str(tmp_path / "o")],
         ["falsify", "--preset", "paper-case1", "--budget", "1", "--out", str(tmp_path / "o")],
         ["tune", "--out", "x.png"],
+        # the checks that need no plant: sample counts, tuner steps, knobs, the export's flags
+        ["montecarlo", "--preset", "paper-case1", "--n", "0", "--out", str(tmp_path / "o")],
+        ["tune", "--steps", "0", "--out", str(tmp_path / "t.json")],
+        ["simulate", "--preset", "paper-case1", "--u-max", "-1", "--out", str(tmp_path / "o")],
+        ["export", "--preset", "tuned-case1", "--control-period", "0", "--out", str(taken)],
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--out", str(taken)],
+        ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--prefix", "A"],
     ):
         rc, _, err = call([*argv, "--plant-file", str(exits)], capsys)
         assert rc == 2 and err.count("\n") == 1 and not marker.exists(), (argv, err)
@@ -908,3 +980,141 @@ def test_falsify_announces_its_budget_before_the_work(tmp_path, capsys):
     assert (
         rc == 0 and first.startswith("falsify: 16 trajectory evaluations") and "2 starts" in first
     )
+
+
+# --- the third pass ----------------------------------------------------------------------------
+
+
+def _fake_tune_result():
+    from types import SimpleNamespace
+
+    return SimpleNamespace(
+        params=presets.get("paper-case1"),
+        history=[{"step": 0}],
+        holdout_results={},
+        holdout=np.zeros((1, 2)),
+        config={"holdout": {"t1": 1.0}},
+    )
+
+
+@pytest.mark.parametrize("failure", [KeyboardInterrupt, OverflowError])
+def test_a_tuned_set_its_history_and_its_figure_are_written_as_one(tmp_path, monkeypatch, failure):
+    """Data loss: a write interrupted while the figure is drawn leaves the old three files;
+    a figure that cannot be drawn leaves no old figure beside the new set."""
+    from tuning import outputs
+
+    old = {name: f"old {name}" for name in ("t.json", "t.history.json", "t.png")}
+    for name, text in old.items():
+        (tmp_path / name).write_text(text)
+
+    def broken(*a, **k):
+        raise failure("while drawing")
+
+    monkeypatch.setattr(outputs, "provenance", lambda *a, **k: {})
+    monkeypatch.setattr(outputs.figures, "settling_vs_norm_figure", broken)
+    if failure is KeyboardInterrupt:
+        with pytest.raises(KeyboardInterrupt):
+            outputs.write_tuned(_fake_tune_result(), str(tmp_path / "t.json"), "preset x")
+        assert {p.name: p.read_text() for p in tmp_path.iterdir()} == old
+    else:
+        with pytest.warns(UserWarning, match="t.png not drawn"):
+            written = outputs.write_tuned(_fake_tune_result(), str(tmp_path / "t.json"), "x")
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["t.history.json", "t.json"]
+        assert len(written) == 2 and "old" not in (tmp_path / "t.json").read_text()
+
+
+def test_a_rejected_set_never_replaces_an_existing_file_without_force(tmp_path, capsys):
+    """Data loss: the rejected set's file is guarded like --out, before any work."""
+    rejected = tmp_path / "c.rejected.json"
+    rejected.write_text("an earlier rejected set\n")
+    start = time.perf_counter()
+    rc, _, err = call([*TUNE_FAILS, "--out", str(tmp_path / "c.json")], capsys)
+    assert rc == 2 and "c.rejected.json exists" in err and "--force" in err, err
+    assert time.perf_counter() - start < 20 and rejected.read_text() == "an earlier rejected set\n"
+    assert sorted(os.listdir(tmp_path)) == ["c.rejected.json"]
+    rc, _, err = call([*TUNE_FAILS, "--out", str(tmp_path / "c.json"), "--resume"], capsys)
+    assert rc == 2 and "no checkpoint" in err and "or --resume" not in err, err
+
+
+INTERRUPT_DURING_IMPORT = """
+import importlib.abc, os, signal, sys
+class Interrupt(importlib.abc.MetaPathFinder):  # Ctrl-C while JAX imports
+    def find_spec(self, name, path, target=None):
+        if name == "jax._src.xla_bridge":
+            os.kill(os.getpid(), signal.SIGINT)
+sys.meta_path.insert(0, Interrupt())
+sys.argv = ["fxt", "simulate", "--preset", "paper-case1", "--out", sys.argv[1]]
+import fxt_launch
+fxt_launch.main()
+"""
+INTERRUPT_IN_A_CALLBACK = """
+import gc, os, signal, sys, time
+import fxt_jax.cli as cli
+def command(argv=None):
+    def callback(phase, info):  # a Ctrl-C that lands in JAX's gc callback
+        if phase == "start":
+            gc.callbacks.remove(callback)
+            raise KeyboardInterrupt
+    gc.callbacks.append(callback)
+    gc.collect()
+    time.sleep(5)
+    return 0
+cli.main = command
+cli.console()
+"""
+INTERRUPT_AS_IMPORT_ERROR = """
+import os, signal
+import fxt_jax.cli as cli
+def command(argv=None):  # an import that a Ctrl-C cut short leaves a broken module behind
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):
+            pass
+    except KeyboardInterrupt:
+        raise ImportError("Encountered an error while initializing the extension.") from None
+cli.main = command
+cli.console()
+"""
+
+
+@pytest.mark.parametrize(
+    "script", [INTERRUPT_DURING_IMPORT, INTERRUPT_IN_A_CALLBACK, INTERRUPT_AS_IMPORT_ERROR]
+)
+def test_ctrl_c_from_the_first_line_exits_130_with_one_line(tmp_path, script):
+    """Tracebacks: a Ctrl-C while JAX imports, in a gc callback, or turned into an ImportError."""
+    r = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    )
+    assert r.returncode == 130 and r.stderr == "fxt: interrupted\n", r.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_unwritable_out_is_refused_up_front_and_a_failed_write_is_one_line(
+    tmp_path, capsys, monkeypatch
+):
+    """Tracebacks: os.access says yes to root in /proc; a disk that fills during the write."""
+    argv = ["simulate", "--preset", "paper-case1", "--t1", "0.5"]  # compiled above
+    rc, _, err = call([*argv, "--out", "/proc/fxt-out"], capsys)
+    assert rc == 2 and "--out '/proc/fxt-out'" in err and err.count("\n") == 1, err
+
+    def full(src, dst):
+        raise OSError(28, "No space left on device", dst)
+
+    monkeypatch.setattr(os, "replace", full)
+    rc, _, err = call([*argv, "--out", str(tmp_path / "o")], capsys)
+    assert rc == 1 and "failed:" in err and "No space left" in err and err.count("\n") == 1, err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("key,value", [("mu", "1e-300"), ("psi", "1e-300"), ("beta", "1e300")])
+def test_a_bound_beyond_the_float_range_names_the_gain_and_a_fix(capsys, key, value):
+    """Wrong blame: a tiny mu (c_1) is named, not beta and psi, and the fixes say what to do."""
+    argv = ["bound", "--preset", "paper-case1-damped", "--set", "gamma=6,6", "--set"]
+    rc, out, err = call([*argv, f"{key}={value}"], capsys)
+    assert rc == 0 and f"{key} = {float(value):g}" in out, out
+    fixes = out.split("what would fix it:")[1]
+    assert (f"raise {key}" if key != "beta" else "move beta into") in fixes, out

@@ -17,6 +17,7 @@ from fxt_jax.cli.common import (
     add_param_source,
     add_scenario_flags,
     add_sim_options,
+    given,
     guard_output_files,
     load_params,
     scenario_of,
@@ -49,11 +50,8 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help=HELP, description=DESCRIPTION)
     o = D.objective
     add_param_source(p, default_preset="paper-case1-damped")
-    add_sim_options(
-        p,
-        o.sim,
-        t1_help="training horizon in seconds (default 4 for fixed-time, 10 for finite-time)",
-    )
+    t1_help = "training horizon in seconds (default 4 for fixed-time, 10 for finite-time)"
+    add_sim_options(p, o.sim, t1_help=t1_help)
     p.set_defaults(t1=None)  # the training horizon follows the controller (horizon_for)
     add_scenario_flags(p)
     add_sampling_flags(
@@ -105,9 +103,8 @@ def register(sub) -> None:
     p.add_argument(
         "--tune",
         default=None,
-        help=f"keys to tune: for the paper's laws from {','.join(TUNABLE)} (default "
-        f"{','.join(DEFAULT_TUNE)}); for a baseline its gains (default: all but kb; "
-        "docs/baselines.md)",
+        help=f"keys to tune: of the paper's laws {','.join(TUNABLE)} (default "
+        f"{','.join(DEFAULT_TUNE)}); of a baseline its gains (default all but kb)",
     )
     p.add_argument(
         "--seed",
@@ -124,19 +121,16 @@ def register(sub) -> None:
         default=D.adversarial,
         metavar="K",
         help="add K states to every batch that the falsifier moves uphill each step (a min-max: "
-        "the tuned "
-        "worst case holds between sampled points; default 0, off)",
+        "the tuned worst case holds between sampled points; default 0, off)",
     )
     p.add_argument(
         "--gradient",
         choices=GRADIENT_MODES,
         default=D.gradient,
         help="how the gradient is taken: forward (one tangent per tuned scalar, memory "
-        "independent of "
-        "the horizon), reverse (one backward pass through the checkpointed scan), or auto: "
-        "forward for "
-        f"at most {FORWARD_MAX_SCALARS} tuned scalars without --adversarial, else reverse (default "
-        f"{D.gradient}); both give the same gradient to rounding",
+        "independent of the horizon), reverse (one backward pass through the checkpointed scan), "
+        f"or auto: forward for at most {FORWARD_MAX_SCALARS} tuned scalars without --adversarial, "
+        f"else reverse (default {D.gradient}); both give the same gradient to rounding",
     )
     p.add_argument(
         "--population",
@@ -164,8 +158,7 @@ def register(sub) -> None:
         "--free-damping",
         action="store_true",
         help="keep observer_damping at its starting value while delta is tuned (default: it "
-        "follows "
-        "delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))",
+        "follows delta at the starting damping ratio, k_i = k_i0 sqrt(delta_i / delta_i0))",
     )
     p.add_argument(
         "--patience",
@@ -213,8 +206,7 @@ FINITE_TIME_HORIZON = 10.0  # the finite-time law settles in 6-7 s: 4 s sees a f
 
 
 def horizon_for(args, controller: str) -> float:
-    """The training horizon: --t1 if given, else 4 s for the fixed-time controller and 10 s for
-    the finite-time one, whose settling times (6-7 s) a 4 s horizon would never see."""
+    """The training horizon: --t1 if given, else 10 s for the finite-time law, else 4 s."""
     if args.t1 is not None:
         return args.t1
     return FINITE_TIME_HORIZON if controller == "finite-time" else D.objective.sim.t1
@@ -223,7 +215,8 @@ def horizon_for(args, controller: str) -> float:
 def config_of(
     args, effort_weight: float, scenario=None, controller: str = "fixed-time"
 ) -> TuneConfig:
-    """The validated TuneConfig of the flags (InputError naming the field if bad)."""
+    """The validated TuneConfig of the flags (InputError naming a bad field; CLIError a no-op)."""
+    _refuse_no_ops(args)
     objective = Objective(
         sim=sim_options(args, D.objective.sim.replace(t1=horizon_for(args, controller))),
         effort_weight=effort_weight,
@@ -254,7 +247,7 @@ def config_of(
 
 
 def _weights(args) -> list:
-    if not args.sweep:
+    if args.sweep is None:  # (an empty --sweep is refused below, not ignored)
         return [D.objective.effort_weight if args.effort_weight is None else args.effort_weight]
     if args.effort_weight is not None:
         raise CLIError(
@@ -264,7 +257,9 @@ def _weights(args) -> list:
     try:
         weights = [float(w) for w in args.sweep.split(",")]
     except ValueError:
-        raise CLIError(f"--sweep {args.sweep}: expected comma-separated effort weights") from None
+        raise CLIError(
+            f"--sweep {args.sweep or repr('')}: expected comma-separated effort weights"
+        ) from None
     for w in weights:
         if not (math.isfinite(w) and w >= 0):
             raise CLIError(f"--sweep {args.sweep}: weight {w:g} must be a finite number >= 0")
@@ -273,13 +268,23 @@ def _weights(args) -> list:
     return weights
 
 
+def _refuse_no_ops(args) -> None:
+    """Flags that would change nothing are refused: which effect was expected?"""
+    for dest, aggregate in (("temperature", "softmax"), ("cvar_alpha", "cvar")):
+        if given(args, dest) and args.aggregate != aggregate:
+            flag, used = f"--{dest.replace('_', '-')}", f"--aggregate {args.aggregate}"
+            raise CLIError(f"{flag}: only with --aggregate {aggregate} (a no-op with {used})")
+    if args.free_damping and "delta" not in (t.strip() for t in args.tune.split(",")):
+        raise CLIError("--free-damping: only when delta is tuned (the damping follows delta)")
+
+
 def _out_paths(args, weights) -> list:
     if not args.out.endswith(".json") or not os.path.basename(args.out)[:-5]:
         raise CLIError(
             f"--out {args.out!r}: expected a file name ending in .json (the figure and history go "
             "beside it)"
         )
-    if not args.sweep:
+    if args.sweep is None:
         return [args.out]
     stem = args.out[:-5]
     paths = [f"{stem}_w{w:g}.json" for w in weights]
@@ -296,23 +301,22 @@ def run(args) -> None:
     weights = _weights(args)
     outs = _out_paths(args, weights)
     resumable = [side_paths(p)["checkpoint"] for p in outs]
-    protected = [q for p in outs for k, q in side_paths(p).items() if k != "checkpoint"]
-    if args.sweep:
+    # a rejected set goes beside --out (unless accepted): it replaces nothing without --force
+    kept = outs if args.accept_rejected else outs + [f"{p[:-5]}.rejected.json" for p in outs]
+    protected = [q for p in kept for k, q in side_paths(p).items() if k != "checkpoint"]
+    if args.sweep is not None:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
     resuming = args.resume and any(os.path.exists(c) for c in resumable)
-    guard_output_files(  # the cheap checks come before a plant file is imported
-        protected,
-        force=args.force or resuming,
-        hint=" (or --resume to continue an interrupted run)",
-    )
+    again = "or --resume to continue an interrupted run"
+    hint = f" (--resume: no checkpoint {resumable[0]})" if args.resume else f" ({again})"
+    guard_output_files(protected, force=args.force or resuming, hint=hint)
+    config_of(args, weights[0], None, args.controller or "fixed-time")  # before a plant file
     params = load_params(args)
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
     configs = [c.resolved(params) for c in configs]
     if configs[0].sampling.kind == "file":
-        sample_initial_states(
-            configs[0].sampling, params.n, 1, 0
-        )  # read and checked once, before any work
+        sample_initial_states(configs[0].sampling, params.n, 1, 0)  # read and checked once
     if args.resume and not resuming:
         warnings.warn(
             f"--resume: no checkpoint {resumable[0]} to continue; starting from step 1",
@@ -324,8 +328,7 @@ def run(args) -> None:
         ckpt = side_paths(path)["checkpoint"]
         print(
             f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, "
-            f"batch {cfg.n} from "
-            f"{cfg.sampling.kind} "
+            f"batch {cfg.n} from {cfg.sampling.kind} "
             f"{cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
             f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
             f"aggregate {cfg.objective.aggregate}"
@@ -339,10 +342,8 @@ def run(args) -> None:
             result = tune_curriculum(params, cfg, checkpoint_path=ckpt, resume=args.resume)
         except KeyboardInterrupt:
             if os.path.exists(ckpt):
-                print(
-                    f"interrupted: the run so far is in {ckpt}; the same command with --resume "
-                    "continues it"
-                )
+                again = "the same command" + ("" if args.resume else " with --resume")
+                print(f"interrupted: the run so far is in {ckpt}; {again} continues it")
             raise
         judged = (
             (result.before_scenario, result.after_scenario)
@@ -371,8 +372,7 @@ def run(args) -> None:
             num = lambda v, unit="": "none" if v is None else f"{v:.4g}{unit}"  # noqa: E731
             print(
                 f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled "
-                f"{m['settled']}/{m['count']} "
-                f"(diverged {m['diverged']}), worst settling "
+                f"{m['settled']}/{m['count']} (diverged {m['diverged']}), worst settling "
                 f"{num(m['worst_settling_time'], ' s')}, p95 "
                 f"{num(m['p95_settling_time'], ' s')}, median effort {num(m['median_effort'])}"
             )

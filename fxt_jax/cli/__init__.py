@@ -14,10 +14,13 @@ Bad input gives one line on stderr, exit status 2, and nothing written; Ctrl-C e
 
 from __future__ import annotations
 
+import _thread
 import argparse
+import difflib
 import os
 import signal
 import sys
+import threading
 import warnings
 from importlib.metadata import entry_points
 
@@ -75,17 +78,64 @@ def plugin_commands() -> list:
     ]
 
 
+class _StoreOnce(argparse._StoreAction):
+    """A flag that takes one value, given once: a second ``--n`` is refused, not a silent
+    override (``--set`` and ``--plant-file`` append, and stay repeatable). The flags given are
+    recorded in ``args._given`` (so that a flag that would do nothing can be refused)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = getattr(namespace, "_given", None)
+        if given is None:
+            given = set()
+            namespace._given = given
+        if option_string and self.dest in given:
+            parser.error(f"{'/'.join(self.option_strings)} given twice (which value was meant?)")
+        given.add(self.dest)
+        super().__call__(parser, namespace, values, option_string)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (the usage is one ``--help`` away), exit status 2, and no
-    guessing: a flag must be spelled out (``--set`` is never read as ``--settle``). Every
-    subcommand's parser is of this class too."""
+    guessing: a flag must be spelled out (``--set`` is never read as ``--settle``; an unknown
+    one is named, with the flags it may have meant), and a single-valued flag is given once.
+    Every subcommand's parser is of this class too."""
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
+        self.register("action", None, _StoreOnce)
+        self.register("action", "store", _StoreOnce)
 
     def error(self, message):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = sys.argv[1:] if args is None else list(args)
+        self._refuse_unknown_flags(args)
+        return super().parse_known_args(args, namespace)
+
+    def _refuse_unknown_flags(self, tokens) -> None:
+        """Name an unknown ``--flag`` (argparse would say "unrecognized arguments", or blame
+        the command for a mistyped flag before it), with the flags it may have meant."""
+        known = {s: a for a in self._actions for s in a.option_strings}
+        commands = any(isinstance(a, argparse._SubParsersAction) for a in self._actions)
+        value_next = False
+        for token in tokens:
+            if token == "--":
+                return
+            if value_next:
+                value_next = False
+                continue
+            if token.startswith("--"):
+                name = token.split("=", 1)[0]
+                if name not in known:
+                    close = [k for k in known if k.startswith(name)]
+                    close = close or difflib.get_close_matches(name, list(known), n=3, cutoff=0.75)
+                    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+                    self.error(f"unknown flag {name}{hint} (flags are never abbreviated)")
+                value_next = "=" not in token and known[name].nargs != 0
+            elif commands and not token.startswith("-"):
+                return  # the command: its own parser checks the rest
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -155,6 +205,12 @@ def main(argv=None) -> int:
     except CommandFailed as exc:
         print(f"fxt {args.command}: failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except BrokenPipeError:
+        raise
+    except OSError as exc:  # a write that failed after the checks (a full disk, a lost mount)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"fxt {args.command}: failed: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"fxt {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -166,9 +222,13 @@ def console() -> None:
 
     After Ctrl-C (status 130) the process ends with ``os._exit`` once output is flushed:
     staged outputs are already cleaned up by then, and skipping interpreter teardown avoids
-    tearing down XLA's threads mid-computation (which can crash at exit). A Ctrl-C after the
-    command has finished (during teardown) ends it at once with the command's status.
+    tearing down XLA's threads mid-computation (which can crash at exit). A Ctrl-C that lands
+    in a callback (JAX's garbage-collection callback), or that an import turned into another
+    exception, is still a Ctrl-C. A Ctrl-C after the command has finished (during teardown)
+    ends it at once with the command's status.
     """
+    signal.signal(signal.SIGINT, _on_sigint)
+    sys.unraisablehook = _unraisable(sys.unraisablehook)
     try:
         status = main()
     except KeyboardInterrupt:  # before the command started (parsing, importing JAX)
@@ -177,6 +237,11 @@ def console() -> None:
     except BrokenPipeError:  # `fxt ... | head`: the reader left, so the command stops there
         _quiet_stdout()  # as a program killed by SIGPIPE would, without a traceback
         status = EXIT_BROKEN_PIPE
+    except Exception:
+        if not _SIGINTS:
+            raise
+        print("fxt: interrupted", file=sys.stderr)  # an ImportError left by a Ctrl-C
+        status = EXIT_INTERRUPTED
     if status == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -186,6 +251,30 @@ def console() -> None:
     # with a KeyboardInterrupt traceback from an atexit callback and status 1
     signal.signal(signal.SIGINT, lambda signum, frame: _leave_now(status))
     sys.exit(status)
+
+
+_SIGINTS: list = []  # the Ctrl-Cs seen by console()
+
+
+def _on_sigint(signum, frame) -> None:
+    _SIGINTS.append(signum)
+    raise KeyboardInterrupt
+
+
+def _unraisable(hook):
+    """``hook``, except that a KeyboardInterrupt raised where it cannot propagate (a gc
+    callback) is raised again in the main thread, where the command handles it: from another
+    thread, a moment later, once the callback has returned."""
+
+    def handle(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            again = threading.Timer(0.05, _thread.interrupt_main)
+            again.daemon = True
+            again.start()
+        else:
+            hook(unraisable)
+
+    return handle
 
 
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: what a shell reports for a writer whose reader left

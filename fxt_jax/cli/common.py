@@ -9,22 +9,29 @@ a library :class:`~fxt_jax.errors.InputError` names a field, and
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 
-from fxt_jax.cli.flags import KNOB_FLAGS, flag_for, flag_message  # noqa: F401 (re-exported)
+from fxt_jax.cli.flags import (  # noqa: F401 (re-exported)
+    FLOAT32_MAX,
+    KNOB_FLAGS,
+    beyond_float32,
+    check_horizon,
+    flag_for,
+    flag_message,
+    float32_message,
+    set_blamed,
+)
 from fxt_jax.params import presets
-from fxt_jax.params.baseline_sets import converted
+from fxt_jax.params.baseline_sets import converted, input_gain_of
+from fxt_jax.params.overrides import SETTABLE, apply_overrides  # noqa: F401 (re-exported)
 from fxt_jax.params.paramset import ParamError
-from fxt_jax.params.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
+from fxt_jax.params.schema import CONTROLLERS, from_dict
 from fxt_jax.sim.integrators import INTEGRATORS
 from fxt_jax.sim.options import DTYPES, SETTLE_MODES, SimOptions
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-_NESTED = ("fuzzy", "plant_constants", "gains")
-SETTABLE = tuple(k for k in REQUIRED + OPTIONAL if k not in ("provenance", "name", *_NESTED))
 
 
 class CLIError(Exception):
@@ -101,61 +108,11 @@ def register_plant_files(args) -> None:
             raise CLIError(str(exc)) from None
 
 
-def _parse_value(key: str, text: str):
-    if key in STRING_KEYS:
-        return text
-    try:
-        if key in LIST_KEYS:
-            items = [t.strip() for t in text.split(",")]
-            if any(t == "" for t in items):
-                raise ValueError
-            return [float(t) for t in items]
-        return float(text)
-    except ValueError:
-        kind = "comma-separated numbers (no empty items)" if key in LIST_KEYS else "a number"
-        raise ParamError(f"--set {key}={text}: expected {kind}") from None
-
-
-def apply_overrides(d: dict, assignments) -> dict:
-    """Apply ``KEY=VALUE`` strings to a parameter dict (a new dict; nested keys with dots).
-
-    List values are comma-separated (``observer_damping=2,2``); ``fuzzy.width=1.5`` and
-    ``plant_constants.m=1.2`` reach nested keys. The result still has to pass
-    :func:`fxt_jax.params.schema.from_dict`. A key set twice is refused (which one was meant?).
-    """
-    out = copy.deepcopy(d)
-    seen = set()
-    for item in assignments or ():
-        if "=" not in item:
-            raise ParamError(f"--set {item!r}: expected KEY=VALUE")
-        key, text = (s.strip() for s in item.split("=", 1))
-        if key in seen:
-            raise ParamError(f"--set {key}: given twice")
-        seen.add(key)
-        value = _parse_value(key, text)
-        head, _, tail = key.partition(".")
-        if tail:
-            if head not in _NESTED or not tail:
-                raise ParamError(
-                    f"--set {key}: only fuzzy.*, plant_constants.* and gains.* are nested keys"
-                )
-            if not isinstance(out.get(head, {}), dict):
-                raise ParamError(f"--set {key}: {head} is not an object in this parameter set")
-            out.setdefault(head, {})[tail] = value
-        elif key not in SETTABLE:
-            raise ParamError(
-                f"--set {key}: unknown key; settable: {', '.join(SETTABLE)}, fuzzy.*, "
-                "plant_constants.*, gains.*"
-            )
-        else:
-            out[key] = value
-    return out
-
-
 def load_params(args):
     """The validated ParamSet named by ``--preset``/``--params`` with ``--set`` applied."""
     from fxt_jax.params.files import load_json
 
+    check_knob_flags(args)  # the cheap checks come before a plant file is imported
     register_plant_files(args)
     if getattr(args, "params", None):
         _, raw = load_json(args.params)
@@ -167,6 +124,13 @@ def load_params(args):
         except ValueError as exc:
             raise CLIError(f"--preset {exc}") from None
         origin = f"preset {args.preset}"
+    if getattr(args, "controller", None):
+        for item in args.overrides:
+            if item.split("=", 1)[0].strip() == "controller":
+                raise CLIError(
+                    f"--controller {args.controller} with --set {item.strip()}: give one "
+                    "(which controller was meant?)"
+                )
     overrides = [o for o in args.overrides if not o.strip().startswith("gains.")]
     gain_overrides = [o for o in args.overrides if o.strip().startswith("gains.")]
     try:
@@ -176,25 +140,15 @@ def load_params(args):
             changed = apply_overrides({**raw, "plant_constants": {}}, overrides)
         target = getattr(args, "controller", None) or changed.get("controller")
         if isinstance(target, str) and target in CONTROLLERS:
-            changed = converted(changed, target, _input_gain(changed))
-        return from_dict(apply_overrides(changed, gain_overrides))
+            changed = converted(changed, target, input_gain_of(changed))
+        changed = apply_overrides(changed, gain_overrides)
+        if getattr(args, "dtype", None) == "float32" and beyond_float32(changed):
+            raise CLIError(float32_message(beyond_float32(changed), args.overrides, origin))
+        return from_dict(changed)
     except ParamError as exc:
-        raise CLIError(f"{origin}: {exc}") from None
-
-
-def _input_gain(raw: dict) -> float:
-    """The input gain of ``raw``'s plant at its constants (1 where the plant is unknown: the
-    set's validation reports that)."""
-    from fxt_jax.plants.registry import PLANTS
-
-    plant = PLANTS.get(raw.get("plant")) if isinstance(raw.get("plant"), str) else None
-    if plant is None:
-        return 1.0
-    given = raw.get("plant_constants") if isinstance(raw.get("plant_constants"), dict) else {}
-    try:
-        return float(plant.input_gain({**plant.constants, **given}))
-    except (TypeError, ValueError, ArithmeticError):
-        return 1.0
+        if str(exc).startswith("--set "):
+            raise CLIError(str(exc)) from None
+        raise CLIError(f"{set_blamed(str(exc), args.overrides) or origin}: {exc}") from None
 
 
 def source_label(args) -> str:
@@ -255,10 +209,20 @@ def add_sim_options(
     )
 
 
+def given(args, dest: str) -> bool:
+    """Whether the flag of ``dest`` was typed (not its default): ``args._given``, the parser's."""
+    return dest in getattr(args, "_given", ())
+
+
 def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
-    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad)."""
+    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad).
+
+    A horizon of too many steps names --t1 when --t1 was typed and --dt was not."""
+    t1 = base.t1 if args.t1 is None else args.t1
+    if given(args, "t1") and not given(args, "dt"):
+        check_horizon(t1, args.dt, base.t0)
     return base.replace(
-        t1=base.t1 if args.t1 is None else args.t1,
+        t1=t1,
         dt=args.dt,
         integrator=args.integrator,
         eps=args.eps,
@@ -344,6 +308,21 @@ def add_scenario_flags(p: argparse.ArgumentParser) -> None:
     )
 
 
+def check_knob_flags(args) -> None:
+    """--u-max and --control-period must be finite and > 0 (InputError naming the flag); what
+    needs the plant (its knobs, a period in whole steps) is :func:`scenario_of`'s."""
+    from fxt_jax.errors import finite_number, require
+
+    for knob in ("u_max", "control_period"):
+        if getattr(args, knob, None) is not None:
+            args.knob_flags = getattr(args, "knob_flags", set()) | {knob}
+            value = finite_number(f"scenario.{knob}", getattr(args, knob))
+            require(value > 0, f"scenario.{knob}", value, "must be > 0")
+            beyond = getattr(args, "dtype", None) == "float32" and value > FLOAT32_MAX
+            why = f"beyond float32's range (<= {FLOAT32_MAX:.4g}); use --dtype float64"
+            require(not beyond, f"scenario.{knob}", value, why)
+
+
 def scenario_of(args, params):
     """The validated ScenarioSpec of --scenario and the knob flags, or None (the nominal world)."""
     from fxt_jax.plants.registry import get_plant
@@ -370,5 +349,5 @@ def scenario_of(args, params):
     if spec is None and not knobs:
         return None
     spec = ScenarioSpec(spec.name if spec else "custom", knobs)
-    spec.check(get_plant(params.plant), args.dt)
+    spec.check(get_plant(params.plant), args.dt, getattr(args, "t1", None))
     return spec

@@ -9,6 +9,7 @@
 * :mod:`fxt_jax.export.golden`: golden vectors from the JAX sampled-data loop.
 """
 
+from fxt_jax.export import baselines as _baselines  # noqa: F401 (registers the baselines' laws)
 from fxt_jax.export.controller import Controller, ControllerState, Gains, gains
 
 __all__ = ["Controller", "ControllerState", "Gains", "gains"]

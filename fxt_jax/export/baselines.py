@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fxt_jax.export.controller import BASELINE_KINDS, Controller, sig
+from fxt_jax.export.controller import BASELINE_KINDS, BASELINE_LAWS, Controller, sig
 
 KINDS = BASELINE_KINDS
 
@@ -222,3 +222,4 @@ class STAController(BaselineController):
 
 
 CLASSES = {"pid": PIDController, "adrc": ADRCController, "sta": STAController}
+BASELINE_LAWS.update(CLASSES)

@@ -11,7 +11,7 @@ float64 literals. Written with the default prefix (``fxt_``, ``FXT_``) and renam
 from __future__ import annotations
 
 from fxt_jax.export.baselines import baseline_gains
-from fxt_jax.export.c_code import literal, real_array, renamed
+from fxt_jax.export.c_text import literal, real_array, renamed
 
 TITLE = {
     "pid": "PID with anti-windup",

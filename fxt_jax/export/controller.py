@@ -136,6 +136,11 @@ class ControllerState(NamedTuple):
     chi_hat: float
 
 
+#: {controller: its Controller subclass}, filled by fxt_jax.export.baselines (which the package
+#: imports) so that this module does not import it back
+BASELINE_LAWS: dict = {}
+
+
 class Controller:
     """The sampled-data controller of a parameter set, for a real-time loop (numpy only).
 
@@ -165,9 +170,7 @@ class Controller:
     def __new__(cls, params=None, *args, **kwargs):
         # a baseline's set (pid, adrc, sta) gets its own law (fxt_jax.export.baselines)
         if cls is Controller and getattr(params, "controller", None) in BASELINE_KINDS:
-            from fxt_jax.export.baselines import CLASSES
-
-            cls = CLASSES[params.controller]
+            cls = BASELINE_LAWS[params.controller]
         return super().__new__(cls)
 
     def __init__(self, params, control_period, u_max=None, anti_windup=True, dtype=np.float64):

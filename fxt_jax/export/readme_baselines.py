@@ -6,6 +6,13 @@ from __future__ import annotations
 
 from fxt_jax.plants.registry import get_plant
 
+UNITS = {
+    "one-link-arm": "y = (q [rad], q' [rad/s]), the joint angle and rate; u = F [N m], the "
+    "joint torque",
+}
+#: the largest relative difference a check accepts, per arithmetic
+TOLERANCES = {"double": 1e-9, "float": 1e-4}
+
 EQUATIONS = {
     "pid": """PID on the measured state, anti-windup by {aw}; state z (the integral of y_1),
 z = 0 at `{p}_init`:
@@ -43,7 +50,6 @@ NAME = {"pid": "PID", "adrc": "linear ADRC", "sta": "super-twisting"}
 
 def baseline_readme(manifest: dict, params, golden_rows: str) -> str:
     """The README of a baseline export (``golden_rows``: the golden runs' table rows)."""
-    from fxt_jax.export.writer import TOLERANCES, UNITS
 
     kind, p, f, n = manifest["controller"], manifest["prefix"], manifest["files"], manifest["n"]
     up = p.upper()

@@ -15,17 +15,13 @@ from typing import NamedTuple
 from fxt_jax.errors import InputError
 from fxt_jax.export import c_code, golden
 from fxt_jax.export.controller import BASELINE_KINDS, gains
+from fxt_jax.export.readme_baselines import TOLERANCES, UNITS, baseline_readme
 from fxt_jax.io.files import staged_output, write_atomic, write_json
 from fxt_jax.params.schema import to_dict
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.options import SimOptions
 
 #: the state and input of the built-in plants, for the README's units
-UNITS = {
-    "one-link-arm": "y = (q [rad], q' [rad/s]), the joint angle and rate; u = F [N m], the "
-    "joint torque",
-}
-TOLERANCES = {"double": 1e-9, "float": 1e-4}
 
 
 class Export(NamedTuple):
@@ -156,8 +152,6 @@ def write_export(
 def readme(manifest: dict, params) -> str:
     """``DIR/README.md`` of an export."""
     if manifest["controller"] in BASELINE_KINDS:
-        from fxt_jax.export.readme_baselines import baseline_readme
-
         return baseline_readme(manifest, params, golden_table(manifest))
     p, f, n = manifest["prefix"], manifest["files"], manifest["n"]
     up = p.upper()

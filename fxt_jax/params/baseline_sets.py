@@ -135,3 +135,18 @@ def converted(raw: dict, controller: str, input_gain: float) -> dict:
     n = len(raw.get("x0", ())) if isinstance(raw.get("x0"), list) else 0
     keep = {k: raw[k] for k in ("schema", "plant", "plant_constants", "x0", "name") if k in raw}
     return {**keep, "controller": controller, "gains": default_gains(controller, n, input_gain)}
+
+
+def input_gain_of(raw: dict) -> float:
+    """The input gain of ``raw``'s plant at its constants (1 where the plant is unknown: the
+    set's validation reports that)."""
+    from fxt_jax.plants.registry import PLANTS
+
+    plant = PLANTS.get(raw.get("plant")) if isinstance(raw.get("plant"), str) else None
+    if plant is None:
+        return 1.0
+    given = raw.get("plant_constants") if isinstance(raw.get("plant_constants"), dict) else {}
+    try:
+        return float(plant.input_gain({**plant.constants, **given}))
+    except (TypeError, ValueError, ArithmeticError):
+        return 1.0
