@@ -50,6 +50,7 @@ CONTROLLERS = {
     "fixed-time, tuned nominally": "tuned-case1",
     "fixed-time, tuned under robust-arm (recipe)": "tuned-robust-arm",
     "fixed-time, tuned under robust-arm (defaults)": "tuned-robust-arm-defaults",
+    "fixed-time, tuned under robust-arm, 8 keys": "tuned-robust-arm-more-keys",
     "finite-time (Section 4), tuned": "tuned-finite-time",
     "PID, tuned": "tuned-pid",
     "PID, tuned under robust-arm": "tuned-pid-robust-arm",

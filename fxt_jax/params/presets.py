@@ -82,6 +82,7 @@ _TUNED_FILES = {
     "duffing": "duffing.json",
     "van-der-pol": "van-der-pol.json",
     "tuned-robust-arm-defaults": "tuned-robust-arm-defaults.json",
+    "tuned-robust-arm-more-keys": "tuned-robust-arm-more-keys.json",
     "tuned-finite-time": "tuned-finite-time.json",
     **{
         f"tuned-{c}{w}": f"tuned-{c}{w}.json"
@@ -117,6 +118,8 @@ DESCRIPTIONS = {
     "duffing": "fxt tune for plant duffing (forced double-well Duffing oscillator) over [-3, 3]^2",
     "van-der-pol": "fxt tune for plant van-der-pol (forced van der Pol oscillator) over [-3, 3]^2",
     "tuned-robust-arm-defaults": "fxt tune --scenario robust-arm, from the defaults (no recipe)",
+    "tuned-robust-arm-more-keys": "fxt tune --scenario robust-arm --tune "
+    "psi,ell,b,delta,gamma,mu,beta,kappa: the paper's law under robust-arm, eight keys",
     "tuned-finite-time": "fxt tune --preset paper-case1-damped --controller finite-time",
     "tuned-pid": "fxt tune --preset pid (nominal arm, no actuator limit)",
     "tuned-pid-robust-arm": "fxt tune --preset pid --scenario robust-arm",
