@@ -156,12 +156,18 @@ BAD_FLAGS = [
     (
         ["montecarlo", "--preset", "paper-case1", "--controller", "finite-time"]
         + ["--compare-finite-time"],
-        "--compare-finite-time: --controller finite-time is already",
+        "--compare-finite-time: runs the finite-time law beside the fixed-time one; with "
+        "--controller finite-time",
+    ),
+    (
+        ["montecarlo", "--preset", "pid", "--compare-finite-time"],
+        "--compare-finite-time: runs the finite-time law beside the fixed-time one; this set "
+        "is pid",
     ),
     (
         ["montecarlo", "--preset", "paper-case1", "--set", "controller=finite-time"]
         + ["--compare-finite-time"],
-        "--compare-finite-time: the controller is already finite-time",
+        "this set is finite-time",
     ),
     (["montecarlo", "--preset", "paper-case1", "--grid", "1,3", "--n", "5"], "--n with --grid"),
     (

@@ -158,12 +158,16 @@ def run(args) -> None:
     if sampling.kind in ("box", "ball"):
         whole_number("count", args.n, 1, MAX_SAMPLES)
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
-    if args.compare_finite_time and args.controller == "finite-time":
-        raise CLIError("--compare-finite-time: --controller finite-time is already that law")
-    params = load_params(args)
-    if args.compare_finite_time and params.controller == "finite-time":
+    if args.compare_finite_time and args.controller not in (None, "fixed-time"):
         raise CLIError(
-            "--compare-finite-time: the controller is already finite-time (nothing to compare)"
+            f"--compare-finite-time: runs the finite-time law beside the fixed-time one; with "
+            f"--controller {args.controller} use fxt compare"
+        )
+    params = load_params(args)
+    if args.compare_finite_time and params.controller != "fixed-time":
+        raise CLIError(
+            f"--compare-finite-time: runs the finite-time law beside the fixed-time one; this set "
+            f"is {params.controller} (fxt compare runs any sets side by side)"
         )
     spec = with_perturbation(scenario_of(args, params), spreads, params)
     check_request(params, sampling, args.n, args.seed, args.bins, spec, options)
