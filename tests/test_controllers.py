@@ -138,3 +138,24 @@ def test_every_registered_controller_names_its_components():
             p = p.replace(controller=name)
         y = c.initial_state(p, jnp.float64)
         assert len(c.component_names(p.n)) == c.component_magnitudes(y).shape[0]
+
+
+@pytest.mark.parametrize("w_o", [25.0, 700.0, 3000.0])
+def test_adrc_zero_order_hold_keeps_its_fixed_point_at_high_observer_bandwidth(w_o):
+    """With y_1 = c and u = 0 held, zhat = (c, 0, .., 0) is the observer's equilibrium, so the
+    exact one-period map must keep it: Ad zhat + Bd (0, c) = zhat. Computed in the raw
+    coordinates the exponential of the non-normal [[M, G], [0, 0]] is NaN at w_o = 700 (an
+    observer that diverges in its first period)."""
+    from fxt_jax.model.baselines import eso_matrices, eso_zoh, zoh_matrices
+
+    for n in (1, 2, 3):
+        ad, bd = (np.asarray(a) for a in eso_zoh(n, jnp.float64(w_o), jnp.float64(1.3), 0.01))
+        rest, scale = np.eye(n + 1)[0] * 0.7, w_o ** np.arange(n + 1)  # zhat_i ~ w_o^(i-1)
+        miss = (ad @ rest + bd @ np.array([0.0, 0.7]) - rest) / scale
+        assert np.max(np.abs(miss)) < 1e-12
+        assert np.all(np.abs(np.linalg.eigvals(ad)) < 1)  # every pole at exp(-w_o Tc)
+    if w_o >= 700:
+        raw_ad, raw_bd = zoh_matrices(*eso_matrices(2, jnp.float64(w_o), 1.3), 0.01)
+        miss = np.asarray(raw_ad) @ np.eye(3)[0] + np.asarray(raw_bd)[:, 1] - np.eye(3)[0]
+        # what the balance avoids: raw, the map misses its fixed point or is NaN altogether
+        assert not np.all(np.abs(miss / w_o ** np.arange(3)) < 1e-6)

@@ -13,7 +13,7 @@ otherwise):
   -y_1 u_c > 0 (kb = 0), or y_1 - (kb / k_i)(u_a - u_c) (kb > 0);
 * ``adrc``: u_c = (-sum_i k_i zhat_i - zhat_(n+1)) / b0; zhat = Ad zhat + Bd (u_o, y_1) with
   u_o = u_a under anti-windup, u_c otherwise; Ad, Bd are computed once, in float64, by the
-  library's own :func:`fxt_jax.model.baselines.zoh_matrices` (JAX's matrix exponential), the
+  library's own :func:`fxt_jax.model.baselines.eso_zoh` (JAX's matrix exponential), the
   numbers the simulation uses;
 * ``sta``: s = y_n + sum_i c_i y_i, u_c = -k_1 sig^(1/2)(s) + v (sig(0) = 0); v += Tc v' with
   v' = -k_2 sign(s) (sign(0) = 0), or 0 while saturated and v' u_c > 0.
@@ -58,12 +58,12 @@ def _adrc_jit():
     import jax
     import jax.numpy as jnp
 
-    from fxt_jax.model.baselines import eso_matrices, zoh_matrices
+    from fxt_jax.model.baselines import eso_zoh
 
     def constants(n, w_c, w_o, b0, tc):
         # k as fxt_jax.model.baselines.ADRC.command computes it; Ad, Bd as ADRC.update does
         k = jnp.stack([math.comb(n, i) * w_c ** (n - i) for i in range(n)])
-        return (k, *zoh_matrices(*eso_matrices(n, w_o, b0), tc))
+        return (k, *eso_zoh(n, w_o, b0, tc))
 
     return jax.jit(constants, static_argnums=0)
 

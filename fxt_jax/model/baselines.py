@@ -133,6 +133,18 @@ def zoh_matrices(m, g, tc):
     return e[:size, :size], e[:size, size:]
 
 
+def eso_zoh(n: int, w_o, b0, tc):
+    """(Ad, Bd) of the observer (:func:`eso_matrices`) over one period ``tc``, computed in the
+    balanced coordinates zhat_i / w_o^(i-1), where every entry of M is O(w_o): in the raw
+    coordinates L grows as w_o^(n+1) and the exponential of so non-normal a matrix loses every
+    digit to scaling and squaring (w_o = 700, Tc = 10 ms: NaN, an observer that diverges in
+    its first period); the similarity transform is exact, so the result is the same map."""
+    m, g = eso_matrices(n, w_o, b0)
+    d = w_o ** jnp.arange(n + 1, dtype=m.dtype)
+    ad, bd = zoh_matrices(m * d[None, :] / d[:, None], g / d[:, None], tc)
+    return ad * d[:, None] / d[None, :], bd * d[:, None]
+
+
 class ADRC(Controller):
     """Linear ADRC (module docstring)."""
 
@@ -158,8 +170,7 @@ class ADRC(Controller):
         return ADRCState(None, m @ y.zhat + g @ jnp.stack([self._fed(act), y.x[0]]))
 
     def update(self, t, y: ADRCState, signals, act: Actuation, p, tc) -> ADRCState:
-        m, g = eso_matrices(p.n, p.gains["w_o"], p.gains["b0"])
-        ad, bd = zoh_matrices(m, g, tc)
+        ad, bd = eso_zoh(p.n, p.gains["w_o"], p.gains["b0"], tc)
         return ADRCState(y.x, ad @ y.zhat + bd @ jnp.stack([self._fed(act), y.x[0]]))
 
     def component_names(self, n: int) -> tuple:
