@@ -75,17 +75,18 @@ def row_of(res, count: int) -> dict:
     status = np.asarray(s.status)
     settled = status == Status.SETTLED
     times = np.asarray(s.settling_time)[settled]
+    diverged = status == Status.DIVERGED
     return {
         "settled": int(settled.sum()),
         "count": count,
-        "diverged": int(np.sum(status == Status.DIVERGED)),
+        "diverged": int(diverged.sum()),
         "worst_settling_time": float(times.max()) if times.size else None,
         "p95_settling_time": float(np.quantile(times, 0.95)) if times.size else None,
         "median_effort": float(np.median(np.asarray(s.effort)[settled])) if times.size else None,
         "median_chattering": float(np.median(np.asarray(s.chattering)[settled]))
         if times.size
         else None,
-        "max_peak_u": float(np.max(np.asarray(s.peak_u)[status != Status.DIVERGED], initial=0)),
+        "max_peak_u": float(np.max(np.asarray(s.peak_u)[~diverged])) if np.any(~diverged) else None,
     }
 
 
@@ -96,6 +97,7 @@ def worst_case(p, spec, budget: int) -> dict:
     return {
         "status": w["status"],
         "settling_time": w["settling_time"],
+        "diverged_at": w["diverged_at"],
         "x0": [round(float(v), 4) for v in w["x0"]],
         "evaluations": found.evaluations,
     }
@@ -197,6 +199,16 @@ def figures(curves: dict, results: dict, out_dir: str) -> list:
     return paths
 
 
+def describe_case(w: dict) -> str:
+    """``settled in 2.1 s at [x0]``, ``not settled at [x0]`` or ``diverged at 0.04 s at [x0]``."""
+    where = f"x0 = {w['x0']}"
+    if w["status"] == "diverged":
+        return f"diverged at {w['diverged_at']:.3g} s, {where}"
+    if w["status"] == "settled":
+        return f"settled in {w['settling_time']:.3g} s, {where}"
+    return f"not settled in {w['settling_time']:.3g} s, {where}"
+
+
 def markdown(rows: dict, n: int, budget: int) -> str:
     head = (
         "| controller | condition | settled | diverged | worst | p95 | median effort | "
@@ -205,8 +217,7 @@ def markdown(rows: dict, n: int, budget: int) -> str:
     )
     lines = []
     for (label, cond), r in rows.items():
-        w = r["falsifier"]
-        found = f"{w['status']}, {w['settling_time']:.3g} s at {w['x0']}"
+        found = describe_case(r["falsifier"])
         lines.append(
             f"| {label} | {cond} | {r['settled']} / {n} | {r['diverged']} | "
             f"{_fmt(r['worst_settling_time'])} | {_fmt(r['p95_settling_time'])} | "
@@ -249,7 +260,7 @@ def main() -> None:
             _fmt(r["median_effort"]),
             _fmt(r["median_chattering"]),
             _fmt(r["max_peak_u"]),
-            f"{r['falsifier']['status']} {r['falsifier']['settling_time']:.3g}",
+            describe_case(r["falsifier"]).split(", x0")[0],
         ]
         for (label, cond), r in rows.items()
     ]
