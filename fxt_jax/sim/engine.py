@@ -23,12 +23,12 @@ from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
 from fxt_jax.params.paramset import cast_params
-from fxt_jax.sim import metrics
+from fxt_jax.sim import adaptive, metrics
 from fxt_jax.sim import sampled_data as sampled
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
 from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
 from fxt_jax.sim.loop import dynamics, initial_state
-from fxt_jax.sim.options import Clock, SimOptions, clock
+from fxt_jax.sim.options import ADAPTIVE, Clock, SimOptions, clock
 from fxt_jax.sim.resources import check_trajectory
 from fxt_jax.sim.results import Rollout, Trajectory
 from fxt_jax.sim.results import record as _record
@@ -115,7 +115,11 @@ def engine(plan: Plan) -> Engine:
 
     ``p`` and ``clock`` must already be in the plan's dtype (``cast_params``, :func:`clock`).
     ``soft`` is a :class:`metrics.SoftSettings` or None, and the same in all three calls.
+    An :class:`fxt_jax.sim.adaptive.AdaptivePlan` gives the error-controlled engine (one
+    ``advance`` iteration is one attempted step per trajectory, ``clock`` is its own).
     """
+    if isinstance(plan, adaptive.AdaptivePlan):
+        return Engine(*adaptive.make(plan)[:3])
     dtype = jnp.dtype(plan.dtype)
     step = INTEGRATORS[plan.integrator]
 
@@ -231,6 +235,21 @@ def _rollout(p, clk: Clock, soft, world, *, plan: Plan, n_steps: int) -> Rollout
 
 def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) -> Plan:
     """The Plan of ``options`` under ``scenario``'s structure (limit, anti-windup, period)."""
+    if options.integrator == ADAPTIVE:
+        require(
+            scenario is None or not (scenario.limited or scenario.substeps(options.dt)),
+            "SimOptions.integrator",
+            ADAPTIVE,
+            "error-controlled steps are for continuous, unlimited control only: this "
+            "scenario has an actuator limit, a control period or measurement noise; use rk4",
+        )
+        require(
+            kw.get("checkpoint", "none") == "none",
+            "SimOptions.integrator",
+            ADAPTIVE,
+            "gradients (tuning, falsification) run on fixed steps; use rk4",
+        )
+        return adaptive.plan_for(options, save=kw.get("save", False))
     if scenario is None:
         return Plan(options.integrator, options.resolved_dtype, **kw)
     substeps = scenario.substeps(options.dt)
@@ -281,6 +300,9 @@ def rollout(
     if save:
         check_trajectory(options, params.n)
     plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
+    if options.integrator == ADAPTIVE:
+        require(soft is None, "SimOptions.integrator", ADAPTIVE, "no smooth surrogates; use rk4")
+        return adaptive.rollout(params, options, save=save)
     if world is None:
         world = nominal_world(params.n, options.resolved_dtype)
     return _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from fxt_jax.errors import choice, finite_number, require
+from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.sim.integrators import INTEGRATORS
 
 DTYPES = ("float64", "float32")
@@ -49,6 +49,9 @@ def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
 
 
 SETTLE_MODES = ("sample", "crossing")
+ADAPTIVE = "adaptive"  # error-controlled steps per trajectory (fxt_jax.sim.adaptive)
+INTEGRATOR_CHOICES = (*INTEGRATORS, ADAPTIVE)
+PAIRS = ("tsit5", "bs3", "dopri5")  # the embedded pairs of fxt_jax.sim.embedded
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,13 +63,21 @@ class SimOptions:
       dt: fixed integration step [s].
       t0: start time [s].
       eps: settling band: settled once max_i |x_i| <= eps for the rest of the horizon.
-      integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.sim.integrators``).
+      integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.sim.integrators``), or ``"adaptive"``:
+        error-controlled steps per trajectory (``fxt_jax.sim.adaptive``, docs/numerics.md),
+        continuous control only; ``dt`` is then only the spacing of a stored trajectory.
       dtype: ``"float64"``, ``"float32"`` or None (float64 when x64 is enabled).
       blowup: a state component beyond this magnitude counts as divergence.
       settle: how the settling time is read off the samples: ``"sample"`` (the first sample
         after the last one outside the band) or ``"crossing"`` (the band crossing located
         between those two samples by log-linear interpolation of max_i |x_i|, so that a
         larger dt does not quantise it; :func:`fxt_jax.sim.metrics.finalize`).
+      rtol, atol: with ``integrator="adaptive"``, the relative and absolute tolerance of the
+        local error (scaled RMS norm over the loop state and the effort integral).
+      pair: with ``"adaptive"``, the embedded Runge-Kutta pair (``"tsit5"``, ``"bs3"``,
+        ``"dopri5"``).
+      max_steps: with ``"adaptive"``, the most attempted steps of one stored or single
+        trajectory (and the rows kept to interpolate a stored one).
     """
 
     t1: float = 20.0
@@ -77,13 +88,23 @@ class SimOptions:
     dtype: str | None = None
     blowup: float = 1e6
     settle: str = "sample"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    pair: str = "tsit5"
+    max_steps: int = 10_000
 
     def __post_init__(self):
         for name in ("t1", "dt", "t0", "eps", "blowup"):
             object.__setattr__(self, name, finite_number(f"SimOptions.{name}", getattr(self, name)))
         require(self.eps > 0, "SimOptions.eps", self.eps, "must be > 0")
         require(self.blowup > 0, "SimOptions.blowup", self.blowup, "must be > 0")
-        choice("SimOptions.integrator", self.integrator, INTEGRATORS)
+        choice("SimOptions.integrator", self.integrator, INTEGRATOR_CHOICES)
+        for name in ("rtol", "atol"):
+            value = finite_number(f"SimOptions.{name}", getattr(self, name))
+            require(value > 0, f"SimOptions.{name}", value, "must be > 0")
+            object.__setattr__(self, name, value)
+        choice("SimOptions.pair", self.pair, PAIRS)
+        whole_number("SimOptions.max_steps", self.max_steps, 16, MAX_STEPS)
         choice("SimOptions.settle", self.settle, SETTLE_MODES)
         if self.dtype is not None:
             object.__setattr__(
@@ -106,8 +127,12 @@ class SimOptions:
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict:
-        """JSON-ready fields (dtype resolved)."""
-        return dataclasses.asdict(self) | {"dtype": self.resolved_dtype}
+        """JSON-ready fields (dtype resolved; the adaptive-step fields only when adaptive)."""
+        d = dataclasses.asdict(self) | {"dtype": self.resolved_dtype}
+        if self.integrator != ADAPTIVE:
+            for name in ("rtol", "atol", "pair", "max_steps"):
+                d.pop(name)
+        return d
 
 
 # the horizon of every command that judges many trajectories (montecarlo, falsify, region,

@@ -41,11 +41,14 @@ class Rollout(NamedTuple):
       soft: smooth surrogates (:class:`metrics.SoftAccumulator`) when a
         :class:`metrics.SoftSettings` was given, else None.
       trajectory: the stored :class:`Trajectory` when the plan saves, else None.
+      steps: with error-controlled steps (``integrator="adaptive"``), the accepted and
+        rejected step counts ``{"accepted": ..., "rejected": ...}``; else None.
     """
 
     summary: metrics.Summary
     soft: metrics.SoftAccumulator | None = None
     trajectory: Trajectory | None = None
+    steps: dict | None = None
 
 
 def record(y: LoopState, signals, effort, alive) -> dict:

@@ -1,0 +1,390 @@
+"""Error-controlled steps per trajectory: an embedded pair, a PI controller, grid-free metrics.
+
+``engine(plan)`` returns the same ``Engine(start, advance, finish)`` as
+:func:`fxt_jax.sim.engine.engine`, so the batch driver vmaps and segments it unchanged, but
+one ``advance`` iteration is one *attempted* step: each trajectory (each vmapped lane) has
+its own t and h and accepts or rejects on its own (``where``); a lane that reached t1 or
+failed is ``done`` and its later iterations change nothing. ``rollout`` runs one trajectory
+under a ``while_loop`` until it is done.
+
+Metrics without a fixed grid (:class:`Acc`): the settling time is the last time max_i |x_i|
+is above eps, located inside the accepted step where it happens by the cubic Hermite
+interpolant of the step's end values and derivatives (``grid`` points per step, then
+bisection); tail_max takes the same dense points; effort is the state's quadrature entry;
+peak |u| and chattering (total variation of u per second) are over the accepted steps' ends.
+Divergence is as for fixed steps (a state beyond the blow-up bound or non-finite, or a
+control that is not finite, at an accepted step's end), plus a step size below ``h_min``.
+
+The loop state stays an opaque pytree: it is ravelled with the effort into one flat vector
+and only ``y.x`` is read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from fxt_jax.errors import InputError, choice, require
+from fxt_jax.model.numerics import is_exploded
+from fxt_jax.params.paramset import cast_params
+from fxt_jax.sim import embedded, metrics
+from fxt_jax.sim.diagnostics import component_magnitudes
+from fxt_jax.sim.loop import dynamics, initial_state
+from fxt_jax.sim.options import TAIL_FRACTION, SimOptions
+from fxt_jax.sim.results import Rollout, Trajectory
+from fxt_jax.sim.results import record as _record
+
+BISECTIONS = 14  # halvings of a dense interval when locating the band crossing
+
+
+@dataclasses.dataclass(frozen=True)
+class AdaptivePlan:
+    """Static structure of an adaptive solve (a hashable jit argument).
+
+    Attributes:
+      pair: key of ``fxt_jax.sim.embedded.PAIRS`` (``"tsit5"``, ``"bs3"``, ``"dopri5"``).
+      dtype: ``"float64"`` or ``"float32"``.
+      save: store the trajectory on the grid t0 + k dt (``rollout`` only).
+      grid: dense-output points per accepted step for the band crossing and the tail.
+      max_steps: most attempted steps of one trajectory (``rollout``; the batch driver
+        counts segments); also the rows of the stored accepted steps.
+    """
+
+    pair: str = "tsit5"
+    dtype: str = "float64"
+    save: bool = False
+    grid: int = 8
+    max_steps: int = 10_000
+    substeps = 0  # never sampled-data (the batch driver asks)
+    adaptive = True
+
+    def __post_init__(self):
+        choice("AdaptivePlan.pair", self.pair, embedded.PAIRS)
+        require(self.grid >= 1, "AdaptivePlan.grid", self.grid, "must be >= 1")
+
+
+class AdaptiveClock(NamedTuple):
+    """The traced numbers of an adaptive solve, in its dtype."""
+
+    t0: jnp.ndarray
+    t1: jnp.ndarray
+    eps: jnp.ndarray
+    blowup: jnp.ndarray
+    tail_start: jnp.ndarray
+    rtol: jnp.ndarray
+    atol: jnp.ndarray
+    dt: jnp.ndarray  # the stored trajectory's sample spacing
+
+
+def clock(options: SimOptions, dtype=None) -> AdaptiveClock:
+    """The :class:`AdaptiveClock` of ``options``."""
+    dtype = jnp.dtype(dtype or options.resolved_dtype)
+    o = options
+    t0, t1, eps, blowup, rtol, atol, dt = (
+        jnp.asarray(v, dtype) for v in (o.t0, o.t1, o.eps, o.blowup, o.rtol, o.atol, o.dt)
+    )
+    return AdaptiveClock(t0, t1, eps, blowup, t0 + TAIL_FRACTION * (t1 - t0), rtol, atol, dt)
+
+
+def plan_for(options: SimOptions, **kw) -> AdaptivePlan:
+    return AdaptivePlan(options.pair, options.resolved_dtype, max_steps=options.max_steps, **kw)
+
+
+class Acc(NamedTuple):
+    """Running metrics of one adaptive trajectory."""
+
+    alive: jnp.ndarray
+    t_fail: jnp.ndarray
+    t_out: jnp.ndarray  # last time max|x| > eps so far (-inf: never)
+    peak_u: jnp.ndarray
+    tail_max: jnp.ndarray  # (n,)
+    final_abs: jnp.ndarray  # (n,)
+    variation_u: jnp.ndarray
+    accepted: jnp.ndarray  # int32
+    rejected: jnp.ndarray  # int32
+
+
+class Lane(NamedTuple):
+    """What one trajectory carries between attempts: the flat state z = (loop state, effort)
+    at t, f(t, z) (first-same-as-last), the applied control at t, the next step h, the
+    previous accepted error (PI memory), whether it started and whether it is done."""
+
+    z: jnp.ndarray
+    t: jnp.ndarray
+    h: jnp.ndarray
+    k: jnp.ndarray
+    u: jnp.ndarray
+    err_prev: jnp.ndarray
+    started: jnp.ndarray
+    done: jnp.ndarray
+    acc: Acc
+
+
+def _field(p, blowup, unravel):
+    """f(t, z) -> (z', applied u) on the flat state; stage inputs clipped at the bound."""
+
+    def f(t, z):
+        y = unravel(jnp.clip(z, -blowup, blowup))[0]
+        dy, signals = dynamics(t, y, p)
+        return ravel_pytree((dy, jnp.square(signals.u)))[0], signals.u
+
+    return f
+
+
+def _flat(p, dtype):
+    y0 = initial_state(p, dtype)
+    z0, unravel = ravel_pytree((y0, jnp.zeros((), dtype)))
+    return z0, unravel, y0
+
+
+def _x(unravel, v):
+    return unravel(v)[0].x
+
+
+def make(plan: AdaptivePlan):
+    """(start, advance, finish, solve) of one trajectory; see :func:`fxt_jax.sim.engine.engine`
+    for the first three's contract (``advance``'s ``n_steps`` counts attempts, ``k0`` is
+    ignored); ``solve(p, clk)`` runs to the end under a while_loop (metrics only)."""
+    dtype = jnp.dtype(plan.dtype)
+    tab = embedded.PAIRS[plan.pair]
+    ctrl = embedded.Controller()
+    frac = jnp.arange(plan.grid + 1, dtype=dtype) / plan.grid
+
+    def start(p, soft=None) -> Lane:
+        z0, _, y0 = _flat(p, dtype)
+        zero = jnp.zeros((), dtype)
+        n = y0.x.shape[0]
+        acc = Acc(
+            jnp.asarray(True), jnp.asarray(jnp.inf, dtype), jnp.asarray(-jnp.inf, dtype), zero,
+            jnp.zeros((n,), dtype), jnp.abs(y0.x), zero, jnp.asarray(0, jnp.int32),
+            jnp.asarray(0, jnp.int32),
+        )  # fmt: skip
+        return Lane(z0, zero, zero, jnp.zeros_like(z0), zero, jnp.ones((), dtype),
+                    jnp.asarray(False), jnp.asarray(False), acc)  # fmt: skip
+
+    def first(f, c: Lane, clk) -> Lane:
+        """The state at t0 observed and the first step chosen (where not yet started)."""
+        k0, u0 = f(clk.t0, c.z)
+        h0 = embedded.initial_step(
+            f, clk.t0, c.z, k0, tab.order, clk.rtol, clk.atol, clk.t1 - clk.t0
+        )
+        x0 = c.acc.final_abs
+        failed = metrics.failed_at(c.z, u0, clk)
+        acc = c.acc._replace(
+            alive=~failed,
+            t_fail=jnp.where(failed, clk.t0, jnp.inf).astype(dtype),
+            t_out=jnp.where(jnp.max(x0) > clk.eps, clk.t0, -jnp.inf).astype(dtype),
+            peak_u=jnp.where(failed, 0.0, jnp.abs(u0)),
+        )
+        new = Lane(c.z, clk.t0, h0, k0, u0, c.err_prev, jnp.asarray(True), failed, acc)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(c.started, a, b), c, new)
+
+    def band(unravel, c: Lane, z1, k1, h, t_new, clk):
+        """(t_out, tail max) after the accepted step (t, z) -> (t_new, z1): the last dense
+        point outside the band, refined by bisection on the Hermite interpolant."""
+        x0, x1 = _x(unravel, c.z), _x(unravel, z1)
+        d0, d1 = _x(unravel, c.k), _x(unravel, k1)
+
+        def at(s):
+            return embedded.hermite(x0, x1, d0, d1, h, s)
+
+        xs = jax.vmap(at)(frac)  # (grid + 1, n)
+        m = jnp.max(jnp.abs(xs), axis=1)
+        outside = m > clk.eps
+        j = jnp.max(jnp.where(outside, jnp.arange(plan.grid + 1), -1))
+        lo = jnp.maximum(j, 0).astype(dtype) / plan.grid
+        hi = jnp.minimum(lo + 1.0 / plan.grid, 1.0)
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            out = jnp.max(jnp.abs(at(mid))) > clk.eps
+            lo, hi = jnp.where(out, mid, lo), jnp.where(out, hi, mid)
+        t_cross = jnp.where(j == plan.grid, t_new, c.t + h * 0.5 * (lo + hi))
+        t_out = jnp.where(j >= 0, t_cross, c.acc.t_out)
+        in_tail = (c.t + h * frac >= clk.tail_start)[:, None]
+        tail = jnp.max(jnp.where(in_tail, jnp.abs(xs), 0.0), axis=0)
+        return t_out, jnp.maximum(c.acc.tail_max, tail)
+
+    def attempt(f, unravel, c: Lane, clk) -> Lane:
+        active = ~c.done
+        room = clk.t1 - c.t
+        last = c.h >= room
+        h = jnp.where(last, room, c.h)
+        h = jnp.where(active, h, 1.0)  # a done lane steps from its frozen state, discarded
+        t_new = jnp.where(last, clk.t1, c.t + h)
+        z1, err, k1, u1 = embedded.attempt(tab, f, c.t, c.z, c.k, h)
+        r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
+        accept = active & (r <= 1.0)
+        reject = active & ~(r <= 1.0)
+        failed = is_exploded(z1[:-1], clk.blowup) | ~jnp.isfinite(z1[-1]) | ~jnp.isfinite(u1)
+        take = accept & ~failed
+        t_out, tail = band(unravel, c, z1, k1, h, t_new, clk)
+        a = c.acc
+        acc = a._replace(
+            alive=a.alive & ~(accept & failed),
+            t_fail=jnp.where(accept & failed, t_new, a.t_fail),
+            t_out=jnp.where(take, t_out, a.t_out),
+            tail_max=jnp.where(take, tail, a.tail_max),
+            final_abs=jnp.where(take, jnp.abs(_x(unravel, z1)), a.final_abs),
+            peak_u=jnp.where(take, jnp.maximum(a.peak_u, jnp.abs(u1)), a.peak_u),
+            variation_u=a.variation_u + jnp.where(take, jnp.abs(u1 - c.u), 0.0),
+            accepted=a.accepted + accept.astype(jnp.int32),
+            rejected=a.rejected + reject.astype(jnp.int32),
+        )
+        h_next = h * embedded.step_factor(ctrl, tab.order, r, c.err_prev)
+        # a step that cannot be made small enough to meet the tolerance: the field is
+        # unbounded there (a blow-up in progress); counted as a divergence at t
+        tiny = active & ~take & (h_next < 1e-12 * (clk.t1 - clk.t0))
+        acc = acc._replace(
+            alive=acc.alive & ~tiny, t_fail=jnp.where(tiny & acc.alive, c.t, acc.t_fail)
+        )
+        t = jnp.where(take, t_new, c.t)
+        return Lane(
+            z=jnp.where(take, z1, c.z),
+            t=t,
+            h=jnp.where(active, jnp.where(last & take, c.h, h_next), c.h),
+            k=jnp.where(take, k1, c.k),
+            u=jnp.where(take, u1, c.u),
+            err_prev=jnp.where(take, jnp.maximum(r, 1e-4), c.err_prev),
+            started=c.started,
+            done=c.done | ~acc.alive | (take & last),
+            acc=acc,
+        )
+
+    def advance(p, carry: Lane, k0, clk, soft=None, *, n_steps: int, world=None):
+        require(soft is None, "soft", soft, "adaptive steps have no smooth surrogates")
+        _, unravel, _ = _flat(p, dtype)
+        f = _field(p, clk.blowup, unravel)
+        carry = first(f, carry, clk)
+        carry = jax.lax.scan(lambda c, _: (attempt(f, unravel, c, clk), None), carry, None,
+                             length=n_steps)[0]  # fmt: skip
+        return carry, None
+
+    def solve(p, clk, buffer=None):
+        """Run to the end (while_loop); with ``buffer`` (T, Z, K) also record every accepted
+        step's end (rows from 1; row 0 is t0)."""
+        _, unravel, _ = _flat(p, dtype)
+        f = _field(p, clk.blowup, unravel)
+        c = first(f, start(p), clk)
+
+        def cond(state):
+            c = state[0]
+            return ~c.done & (c.acc.accepted + c.acc.rejected < plan.max_steps)
+
+        def body(state):
+            c, buf = state
+            n = c.acc.accepted
+            new = attempt(f, unravel, c, clk)
+            if buf is not None:
+                moved = new.t > c.t
+                i = jnp.minimum(n + 1, plan.max_steps)
+                buf = tuple(
+                    b.at[i].set(jnp.where(moved, v, b[i]))
+                    for b, v in zip(buf, (new.t, new.z, new.k))
+                )
+            return new, buf
+
+        if buffer is not None:
+            buffer = tuple(b.at[0].set(v) for b, v in zip(buffer, (c.t, c.z, c.k)))
+        return jax.lax.while_loop(cond, body, (c, buffer))
+
+    def finish(p, carry: Lane, clk, soft=None, *, n_steps: int = 0, records=None, world=None):
+        _, unravel, y0 = _flat(p, dtype)
+        acc = carry.acc
+        y_n, effort = unravel(carry.z)
+        # not at t1 and not failed: the step budget ran out (rollout refuses the result)
+        stopped = acc.alive & (carry.t < clk.t1)
+        status = jnp.where(
+            ~acc.alive,
+            int(metrics.Status.DIVERGED),
+            jnp.where(
+                acc.t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)
+            ),
+        ).astype(jnp.int32)
+        status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
+        settled = status == int(metrics.Status.SETTLED)
+        growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
+        summary = metrics.Summary(
+            status=status,
+            settling_time=jnp.where(settled, jnp.maximum(acc.t_out, clk.t0), clk.t1),
+            effort=effort,
+            peak_u=acc.peak_u,
+            final_abs=acc.final_abs,
+            tail_max=acc.tail_max,
+            t_fail=acc.t_fail,
+            runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
+            saturation_fraction=jnp.zeros((), dtype),
+            chattering=acc.variation_u / (clk.t1 - clk.t0),
+        )
+        return Rollout(summary, None, records)
+
+    return start, advance, finish, solve
+
+
+def stored(plan: AdaptivePlan, p, clk, buffer, carry: Lane, n_samples: int) -> dict:
+    """The trajectory at t0 + k dt (k < n_samples) from the recorded accepted steps (T, Z, K):
+    each sample is the Hermite interpolant of the step that holds it, and the controller's
+    signals are evaluated there (one vectorised call, not a scan)."""
+    dtype = jnp.dtype(plan.dtype)
+    _, unravel, _ = _flat(p, dtype)
+    T, Z, K = buffer
+    T = jnp.where(jnp.arange(T.shape[0]) <= carry.acc.accepted, T, jnp.inf)
+    ts = clk.t0 + jnp.arange(n_samples, dtype=dtype) * clk.dt
+    ts = jnp.minimum(ts, clk.t1)
+
+    def sample(t):
+        i = jnp.clip(jnp.searchsorted(T, t, side="right") - 1, 0, T.shape[0] - 2)
+        ok = jnp.isfinite(T[i + 1])
+        h = jnp.where(ok, T[i + 1] - T[i], 1.0)
+        s = jnp.where(ok, jnp.clip((t - T[i]) / h, 0.0, 1.0), 0.0)
+        z = jnp.where(ok, embedded.hermite(Z[i], Z[i + 1], K[i], K[i + 1], h, s), Z[i])
+        y, effort = unravel(z)
+        signals = dynamics(t, y, p)[1]
+        return _record(y, signals, effort, t < carry.acc.t_fail)
+
+    return ts, jax.vmap(sample)(ts)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "n_samples"))
+def _rollout(p, clk: AdaptiveClock, *, plan: AdaptivePlan, n_samples: int):
+    p = cast_params(p, jnp.dtype(plan.dtype))
+    start, _, finish, solve = make(plan)
+    buffer = None
+    if plan.save:
+        z0 = start(p).z
+        rows = plan.max_steps + 1
+        buffer = (
+            jnp.full((rows,), jnp.inf, z0.dtype),
+            jnp.zeros((rows,) + z0.shape, z0.dtype),
+            jnp.zeros((rows,) + z0.shape, z0.dtype),
+        )
+    carry, buffer = solve(p, clk, buffer)
+    out = finish(p, carry, clk)
+    trajectory = None
+    if plan.save:
+        ts, recs = stored(plan, p, clk, buffer, carry, n_samples)
+        trajectory = Trajectory(t=ts, summary=out.summary, **recs)
+    steps = {"accepted": carry.acc.accepted, "rejected": carry.acc.rejected}
+    return out._replace(trajectory=trajectory), steps, carry.done
+
+
+def rollout(params, options: SimOptions, *, save: bool = False) -> Rollout:
+    """One trajectory with error-controlled steps (``SimOptions.integrator = "adaptive"``):
+    the metrics, the accepted and rejected step counts (``Rollout.steps``) and, with ``save``,
+    the trajectory on the grid t0 + k dt, interpolated from the accepted steps."""
+    plan = plan_for(options, save=save)
+    out, steps, done = _rollout(
+        params, clock(options), plan=plan, n_samples=options.n_steps + 1 if save else 0
+    )
+    if not isinstance(done, jax.core.Tracer) and not bool(done):
+        raise InputError(
+            "SimOptions.max_steps",
+            options.max_steps,
+            f"the trajectory did not reach t1 = {options.t1:g} within this many attempted "
+            "steps; raise it or loosen rtol/atol",
+        )
+    return out._replace(steps=steps)

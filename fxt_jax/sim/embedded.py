@@ -1,0 +1,162 @@
+"""Embedded Runge-Kutta pairs with a PI step-size controller, on one flat state vector.
+
+The pieces of an error-controlled step, as pure functions that vmap over lanes: the
+tableaus (Bogacki-Shampine 3(2), Tsitouras 5(4), Dormand-Prince 5(4); all first-same-as-last,
+so an accepted step's last stage is the next step's first), one attempted step with its error
+estimate, the scaled RMS error norm, the PI controller's step factor, the initial step guess
+and the cubic Hermite dense output between an accepted step's ends.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+
+class Tableau(NamedTuple):
+    """An explicit FSAL pair: stages ``c``, rows ``a`` (stage j from stages < j; the last row
+    is the solution weights), ``e`` = b - b_hat (the error weights, one per stage) and
+    ``order`` the lower order of the pair (the error estimate's)."""
+
+    c: tuple
+    a: tuple
+    e: tuple
+    order: int
+
+
+BS3 = Tableau(
+    c=(0.0, 1 / 2, 3 / 4, 1.0),
+    a=((1 / 2,), (0.0, 3 / 4), (2 / 9, 1 / 3, 4 / 9)),
+    e=(2 / 9 - 7 / 24, 1 / 3 - 1 / 4, 4 / 9 - 1 / 3, -1 / 8),
+    order=2,
+)
+
+TSIT5 = Tableau(
+    c=(0.0, 0.161, 0.327, 0.9, 0.9800255409045097, 1.0, 1.0),
+    a=(
+        (0.161,),
+        (-0.008480655492356989, 0.335480655492357),
+        (2.897153057105493, -6.359448489975075, 4.3622954328695815),
+        (5.325864828439257, -11.748883564062828, 7.4955393428898365, -0.09249506636175525),
+        (
+            5.86145544294642,
+            -12.92096931784711,
+            8.159367898576159,
+            -0.071584973281401,
+            -0.028269050394068383,
+        ),
+        (
+            0.09646076681806523,
+            0.01,
+            0.4798896504144996,
+            1.379008574103742,
+            -3.290069515436081,
+            2.324710524099774,
+        ),
+    ),
+    e=(
+        -0.00178001105222577714,
+        -0.0008164344596567469,
+        0.007880878010261995,
+        -0.1447110071732629,
+        0.5823571654525552,
+        -0.45808210592918697,
+        1 / 66,
+    ),
+    order=4,
+)
+
+_DP5_B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
+_DP5_BHAT = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
+DP5 = Tableau(
+    c=(0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0),
+    a=(
+        (1 / 5,),
+        (3 / 40, 9 / 40),
+        (44 / 45, -56 / 15, 32 / 9),
+        (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+        (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+        _DP5_B[:6],
+    ),
+    e=tuple(b - bh for b, bh in zip(_DP5_B, _DP5_BHAT)),
+    order=4,
+)
+
+PAIRS = {"tsit5": TSIT5, "bs3": BS3, "dopri5": DP5}
+
+
+def attempt(tableau: Tableau, f, t, z, k1, h):
+    """One attempted step of ``tableau`` from (t, z) with f(t, z) = ``k1`` known (FSAL).
+
+    Returns (z_new, err, k_last, aux_last): the solution, the local error estimate (a vector
+    like z), f at (t + h, z_new) and what f reported there (the controller's signals)."""
+    ks = [k1]
+    aux = None
+    for c, row in zip(tableau.c[1:], tableau.a):
+        zi = z + h * sum(w * k for w, k in zip(row, ks) if w != 0.0)
+        k, aux = f(t + c * h, zi)
+        ks.append(k)
+    z_new = zi  # FSAL: the last stage is evaluated at the solution
+    err = h * sum(w * k for w, k in zip(tableau.e, ks) if w != 0.0)
+    return z_new, err, ks[-1], aux
+
+
+def error_norm(err, z, z_new, rtol, atol):
+    """RMS of err / (atol + rtol max(|z|, |z_new|)); inf when anything is not finite."""
+    scale = atol + rtol * jnp.maximum(jnp.abs(z), jnp.abs(z_new))
+    r = jnp.sqrt(jnp.mean(jnp.square(err / scale)))
+    ok = jnp.isfinite(r) & jnp.all(jnp.isfinite(z_new))
+    return jnp.where(ok, r, jnp.inf)
+
+
+class Controller(NamedTuple):
+    """PI step-size control (Hairer & Wanner's, Soderlind's coefficients 0.7 / k and 0.4 / k
+    with k the error estimate's order + 1): factors clipped to [fmin, fmax], safety 0.9."""
+
+    safety: float = 0.9
+    fmin: float = 0.2
+    fmax: float = 10.0
+    alpha: float = 0.7
+    beta: float = 0.4
+
+
+def step_factor(ctrl: Controller, order: int, err, err_prev):
+    """The factor h_next / h: the PI law when the step is accepted (err <= 1), an integral
+    shrink (never below fmin) when it is rejected."""
+    k = order + 1.0
+    safe = jnp.where(jnp.isfinite(err) & (err > 0), err, jnp.where(err > 0, 1e300, 1e-10))
+    pi = ctrl.safety * safe ** (-ctrl.alpha / k) * err_prev ** (ctrl.beta / k)
+    shrink = ctrl.safety * safe ** (-1.0 / k)
+    factor = jnp.where(err <= 1.0, pi, shrink)
+    return jnp.clip(factor, ctrl.fmin, ctrl.fmax)
+
+
+def initial_step(f, t0, z0, k0, order: int, rtol, atol, h_max):
+    """Hairer, Norsett & Wanner's starting step (II.4): one extra evaluation of f."""
+    scale = atol + rtol * jnp.abs(z0)
+    d0 = jnp.sqrt(jnp.mean(jnp.square(z0 / scale)))
+    d1 = jnp.sqrt(jnp.mean(jnp.square(k0 / scale)))
+    h0 = jnp.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / jnp.maximum(d1, 1e-300))
+    h0 = jnp.minimum(h0, h_max)
+    k1, _ = f(t0 + h0, z0 + h0 * k0)
+    d2 = jnp.sqrt(jnp.mean(jnp.square((k1 - k0) / scale))) / h0
+    big = jnp.maximum(d1, d2)
+    h1 = jnp.where(
+        big <= 1e-15,
+        jnp.maximum(1e-6, h0 * 1e-3),
+        (0.01 / jnp.maximum(big, 1e-300)) ** (1.0 / (order + 1)),
+    )
+    h = jnp.minimum(jnp.minimum(100 * h0, h1), h_max)
+    return jnp.where(jnp.isfinite(h) & (h > 0), h, 1e-6 * h_max)
+
+
+def hermite(z0, z1, f0, f1, h, s):
+    """The cubic Hermite interpolant of a step at fraction ``s`` in [0, 1] (broadcasts over a
+    leading axis of ``s`` when the endpoint values have one more axis on the right)."""
+    s2, s3 = s * s, s * s * s
+    h00 = 2 * s3 - 3 * s2 + 1
+    h10 = s3 - 2 * s2 + s
+    h01 = -2 * s3 + 3 * s2
+    h11 = s3 - s2
+    return h00 * z0 + h10 * h * f0 + h01 * z1 + h11 * h * f1
