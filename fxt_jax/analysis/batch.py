@@ -18,9 +18,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from fxt_jax.errors import InputError, require, whole_number
 from fxt_jax.params.paramset import cast_params, for_sample
+from fxt_jax.sim.adaptive import clock as adaptive_clock
 from fxt_jax.sim.engine import Plan, engine, plan_for
 from fxt_jax.sim.metrics import Summary
-from fxt_jax.sim.options import ANALYSIS_OPTIONS, Clock, SimOptions, clock
+from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, Clock, SimOptions, clock
 from fxt_jax.sim.resources import check_batch
 from fxt_jax.sim.scenario import nominal_world
 
@@ -36,6 +37,8 @@ class BatchResult(NamedTuple):
       steps_simulated: sample-steps actually run (padding and diverged samples excluded).
       seconds: wall time of the run.
       devices: the devices the sample axis was sharded over.
+      steps: with ``integrator="adaptive"``, per-sample ``{"accepted": (N,), "rejected":
+        (N,)}`` step counts (``steps_simulated`` is then their total); else None.
     """
 
     summary: Summary
@@ -43,16 +46,21 @@ class BatchResult(NamedTuple):
     steps_simulated: int
     seconds: float
     devices: tuple
+    steps: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready run information and per-sample arrays (as lists)."""
         return {
             **{k: np.asarray(v).tolist() for k, v in self.summary._asdict().items()},
+            **{f"{k}_steps": np.asarray(v).tolist() for k, v in (self.steps or {}).items()},
             "n_steps": self.n_steps,
             "steps_simulated": self.steps_simulated,
             "seconds": self.seconds,
             "devices": list(self.devices),
         }
+
+
+ADAPTIVE_SEGMENT = 48  # attempted steps per segment with integrator="adaptive"
 
 
 def _sample_params(params, x0, values, value_keys, dtype):
@@ -102,6 +110,17 @@ def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
     calls = -(-count // max(1, chunk))
     per_call = -(-count // calls)
     return -(-per_call // n_devices) * n_devices
+
+
+def straggler_chunk(alive: int, chunk: int, n_devices: int) -> int:
+    """The chunk of an adaptive segment: ``chunk``, or chunk / 8 or chunk / 64 (at least 8
+    per device) once that few samples are still running, so that the last, slowest samples
+    do not step a full chunk of padding (one more compilation per size used)."""
+    for size in (chunk // 64, chunk // 8):
+        size = -(-max(size, 8 * n_devices) // n_devices) * n_devices
+        if alive <= size < chunk:
+            return size
+    return chunk
 
 
 def segments(n_steps: int, segment: int) -> list:
@@ -212,7 +231,8 @@ def run_batch(
     if plan.substeps:  # segments of whole control periods
         segment = max(plan.substeps, segment // plan.substeps * plan.substeps)
     n_steps = options.n_steps
-    clk = clock(options)
+    adaptive = options.integrator == ADAPTIVE
+    clk = adaptive_clock(options) if adaptive else clock(options)
     chunk = balanced_chunk(count, chunk, len(devices))
     keys, values = _value_table(params, plant_values, count)
     if worlds is None:
@@ -228,10 +248,10 @@ def run_batch(
     put = functools.partial(jax.device_put, device=sample_sharding)
     static = dict(plan=plan, value_keys=keys)
 
-    def chunks(index):
-        for lo in range(0, index.size, chunk):
-            part = index[lo : lo + chunk]
-            yield part, _padded(part, chunk)
+    def chunks(index, size=chunk):
+        for lo in range(0, index.size, size):
+            part = index[lo : lo + size]
+            yield part, _padded(part, size)
 
     def gathered(tree, idx):
         return jax.tree_util.tree_map(lambda a: put(a[idx]), tree)
@@ -250,18 +270,27 @@ def run_batch(
         _scatter(carry, part, out)
     simulated = 0
     plan_segments = segments(n_steps, segment)
+    if adaptive:  # segments of attempted steps until every sample is done
+        plan_segments = [(0, ADAPTIVE_SEGMENT)] * -(-options.max_steps // ADAPTIVE_SEGMENT)
     report_every = -(-len(plan_segments) // 10)  # at most about ten progress lines
     for j, (k0, length) in enumerate(plan_segments):
-        alive = np.flatnonzero(carry.acc.alive)
+        alive = np.flatnonzero(~carry.done if adaptive else carry.acc.alive)
         if alive.size == 0:
             break
-        for part, idx in chunks(alive):
+        if adaptive and progress and j % 10 == 0:
+            progress(f"  {j * length} attempted steps: {alive.size} of {count} samples running")
+        size = straggler_chunk(alive.size, chunk, len(devices)) if adaptive else chunk
+        for part, idx in chunks(alive, size):
             out = _batch_advance(
                 *inputs(idx), gathered(carry, idx), k0, clk, n_steps=length, **static
             )
             _scatter(carry, part, out)
         simulated += alive.size * length
-        if progress and ((j + 1) % report_every == 0 or j + 1 == len(plan_segments)):
+        if (
+            not adaptive
+            and progress
+            and ((j + 1) % report_every == 0 or j + 1 == len(plan_segments))
+        ):
             elapsed = time.perf_counter() - start_time
             progress(
                 f"  t = {(k0 + length) * options.dt:g}/{options.t1:g} s: "
@@ -274,12 +303,25 @@ def run_batch(
         out = _batch_finish(*inputs(idx), gathered(carry, idx), clk, n_steps=n_steps, **static)
         parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
     joined = Summary(*(np.concatenate([getattr(p, f) for p in parts]) for f in Summary._fields))
+    steps = None
+    if adaptive:
+        stuck = int(np.sum(~carry.done))
+        require(
+            stuck == 0,
+            "SimOptions.max_steps",
+            options.max_steps,
+            f"{stuck} of {count} samples did not reach t1 within this many attempted steps; "
+            "raise it or loosen rtol/atol",
+        )
+        steps = {"accepted": carry.acc.accepted.copy(), "rejected": carry.acc.rejected.copy()}
+        simulated = int(steps["accepted"].sum() + steps["rejected"].sum())
     return BatchResult(
         summary=joined,
         n_steps=n_steps,
         steps_simulated=simulated,
         seconds=time.perf_counter() - start_time,
         devices=tuple(str(d) for d in devices),
+        steps=steps,
     )
 
 

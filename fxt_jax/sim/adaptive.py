@@ -79,16 +79,18 @@ class AdaptiveClock(NamedTuple):
     rtol: jnp.ndarray
     atol: jnp.ndarray
     dt: jnp.ndarray  # the stored trajectory's sample spacing
+    h_min: jnp.ndarray  # step floor: a step this small is taken whatever its error
 
 
 def clock(options: SimOptions, dtype=None) -> AdaptiveClock:
     """The :class:`AdaptiveClock` of ``options``."""
     dtype = jnp.dtype(dtype or options.resolved_dtype)
     o = options
-    t0, t1, eps, blowup, rtol, atol, dt = (
-        jnp.asarray(v, dtype) for v in (o.t0, o.t1, o.eps, o.blowup, o.rtol, o.atol, o.dt)
+    t0, t1, eps, blowup, rtol, atol, dt, h_min = (
+        jnp.asarray(v, dtype) for v in (o.t0, o.t1, o.eps, o.blowup, o.rtol, o.atol, o.dt, o.h_min)
     )
-    return AdaptiveClock(t0, t1, eps, blowup, t0 + TAIL_FRACTION * (t1 - t0), rtol, atol, dt)
+    tail = t0 + TAIL_FRACTION * (t1 - t0)
+    return AdaptiveClock(t0, t1, eps, blowup, tail, rtol, atol, dt, h_min)
 
 
 def plan_for(options: SimOptions, **kw) -> AdaptivePlan:
@@ -218,8 +220,11 @@ def make(plan: AdaptivePlan):
         t_new = jnp.where(last, clk.t1, c.t + h)
         z1, err, k1, u1 = embedded.attempt(tab, f, c.t, c.z, c.k, h)
         r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
-        accept = active & (r <= 1.0)
-        reject = active & ~(r <= 1.0)
+        # at the step floor a step is taken whatever its error estimate: where a fractional
+        # power makes the field non-Lipschitz the estimate cannot be met at any step
+        floor = h <= clk.h_min * (1.0 + 1e-9)
+        accept = active & ((r <= 1.0) | floor)
+        reject = active & ~accept
         failed = is_exploded(z1[:-1], clk.blowup) | ~jnp.isfinite(z1[-1]) | ~jnp.isfinite(u1)
         take = accept & ~failed
         t_out, tail = band(unravel, c, z1, k1, h, t_new, clk)
@@ -235,13 +240,7 @@ def make(plan: AdaptivePlan):
             accepted=a.accepted + accept.astype(jnp.int32),
             rejected=a.rejected + reject.astype(jnp.int32),
         )
-        h_next = h * embedded.step_factor(ctrl, tab.order, r, c.err_prev)
-        # a step that cannot be made small enough to meet the tolerance: the field is
-        # unbounded there (a blow-up in progress); counted as a divergence at t
-        tiny = active & ~take & (h_next < 1e-12 * (clk.t1 - clk.t0))
-        acc = acc._replace(
-            alive=acc.alive & ~tiny, t_fail=jnp.where(tiny & acc.alive, c.t, acc.t_fail)
-        )
+        h_next = jnp.maximum(h * embedded.step_factor(ctrl, tab.order, r, c.err_prev), clk.h_min)
         t = jnp.where(take, t_new, c.t)
         return Lane(
             z=jnp.where(take, z1, c.z),
@@ -249,7 +248,7 @@ def make(plan: AdaptivePlan):
             h=jnp.where(active, jnp.where(last & take, c.h, h_next), c.h),
             k=jnp.where(take, k1, c.k),
             u=jnp.where(take, u1, c.u),
-            err_prev=jnp.where(take, jnp.maximum(r, 1e-4), c.err_prev),
+            err_prev=jnp.where(take, jnp.clip(r, 1e-4, 1.0), c.err_prev),
             started=c.started,
             done=c.done | ~acc.alive | (take & last),
             acc=acc,

@@ -76,6 +76,10 @@ class SimOptions:
         local error (scaled RMS norm over the loop state and the effort integral).
       pair: with ``"adaptive"``, the embedded Runge-Kutta pair (``"tsit5"``, ``"bs3"``,
         ``"dopri5"``).
+      h_min: with ``"adaptive"``, the step floor [s]: a step this small is taken whatever its
+        error estimate (where a fractional power makes the field non-Lipschitz, near an error
+        variable's zero, no step meets the tolerance; the fixed step is an upper bound on what
+        that costs).
       max_steps: with ``"adaptive"``, the most attempted steps of one stored or single
         trajectory (and the rows kept to interpolate a stored one).
     """
@@ -92,6 +96,7 @@ class SimOptions:
     atol: float = 1e-8
     pair: str = "tsit5"
     max_steps: int = 10_000
+    h_min: float = 1e-4
 
     def __post_init__(self):
         for name in ("t1", "dt", "t0", "eps", "blowup"):
@@ -99,7 +104,7 @@ class SimOptions:
         require(self.eps > 0, "SimOptions.eps", self.eps, "must be > 0")
         require(self.blowup > 0, "SimOptions.blowup", self.blowup, "must be > 0")
         choice("SimOptions.integrator", self.integrator, INTEGRATOR_CHOICES)
-        for name in ("rtol", "atol"):
+        for name in ("rtol", "atol", "h_min"):
             value = finite_number(f"SimOptions.{name}", getattr(self, name))
             require(value > 0, f"SimOptions.{name}", value, "must be > 0")
             object.__setattr__(self, name, value)
@@ -130,7 +135,7 @@ class SimOptions:
         """JSON-ready fields (dtype resolved; the adaptive-step fields only when adaptive)."""
         d = dataclasses.asdict(self) | {"dtype": self.resolved_dtype}
         if self.integrator != ADAPTIVE:
-            for name in ("rtol", "atol", "pair", "max_steps"):
+            for name in ("rtol", "atol", "pair", "max_steps", "h_min"):
                 d.pop(name)
         return d
 
