@@ -22,22 +22,19 @@ and only ``y.x`` is read.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from fxt_jax.errors import InputError, choice, require
+from fxt_jax.errors import choice, require
 from fxt_jax.model.numerics import is_exploded
-from fxt_jax.params.paramset import cast_params
 from fxt_jax.sim import embedded, metrics
 from fxt_jax.sim.diagnostics import component_magnitudes
 from fxt_jax.sim.loop import dynamics, initial_state
 from fxt_jax.sim.options import TAIL_FRACTION, SimOptions
-from fxt_jax.sim.results import Rollout, Trajectory
-from fxt_jax.sim.results import record as _record
+from fxt_jax.sim.results import Rollout
 
 BISECTIONS = 14  # halvings of a dense interval when locating the band crossing
 
@@ -97,12 +94,39 @@ def plan_for(options: SimOptions, **kw) -> AdaptivePlan:
     return AdaptivePlan(options.pair, options.resolved_dtype, max_steps=options.max_steps, **kw)
 
 
+class Cross(NamedTuple):
+    """The accepted step [t, t + h] in which max_i |x_i| was last seen above eps, its end
+    values and derivatives of x, and ``lo``, the last dense fraction of it outside the band
+    (1: outside at its end; t = -inf: never outside)."""
+
+    t: jnp.ndarray
+    h: jnp.ndarray
+    x0: jnp.ndarray
+    x1: jnp.ndarray
+    d0: jnp.ndarray
+    d1: jnp.ndarray
+    lo: jnp.ndarray
+
+
+def crossing_time(cross: Cross, eps, grid: int):
+    """The last time max_i |x_i| > eps: the end of the step when it is outside there, else
+    the band crossing after the last outside dense point, by bisection on the Hermite
+    interpolant (to 2^-BISECTIONS of a dense interval)."""
+    lo, hi = cross.lo, jnp.minimum(cross.lo + 1.0 / grid, 1.0)
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        x = embedded.hermite(cross.x0, cross.x1, cross.d0, cross.d1, cross.h, mid)
+        out = jnp.max(jnp.abs(x)) > eps
+        lo, hi = jnp.where(out, mid, lo), jnp.where(out, hi, mid)
+    return jnp.where(cross.lo >= 1.0, cross.t + cross.h, cross.t + cross.h * 0.5 * (lo + hi))
+
+
 class Acc(NamedTuple):
     """Running metrics of one adaptive trajectory."""
 
     alive: jnp.ndarray
     t_fail: jnp.ndarray
-    t_out: jnp.ndarray  # last time max|x| > eps so far (-inf: never)
+    cross: Cross  # the accepted step in which max|x| was last above eps
     peak_u: jnp.ndarray
     tail_max: jnp.ndarray  # (n,)
     final_abs: jnp.ndarray  # (n,)
@@ -161,8 +185,10 @@ def make(plan: AdaptivePlan):
         z0, _, y0 = _flat(p, dtype)
         zero = jnp.zeros((), dtype)
         n = y0.x.shape[0]
+        x = jnp.zeros_like(y0.x)
+        cross = Cross(jnp.asarray(-jnp.inf, dtype), zero, x, x, x, x, jnp.ones((), dtype))
         acc = Acc(
-            jnp.asarray(True), jnp.asarray(jnp.inf, dtype), jnp.asarray(-jnp.inf, dtype), zero,
+            jnp.asarray(True), jnp.asarray(jnp.inf, dtype), cross, zero,
             jnp.zeros((n,), dtype), jnp.abs(y0.x), zero, jnp.asarray(0, jnp.int32),
             jnp.asarray(0, jnp.int32),
         )  # fmt: skip
@@ -180,36 +206,28 @@ def make(plan: AdaptivePlan):
         acc = c.acc._replace(
             alive=~failed,
             t_fail=jnp.where(failed, clk.t0, jnp.inf).astype(dtype),
-            t_out=jnp.where(jnp.max(x0) > clk.eps, clk.t0, -jnp.inf).astype(dtype),
+            cross=c.acc.cross._replace(
+                t=jnp.where(jnp.max(x0) > clk.eps, clk.t0, -jnp.inf).astype(dtype)
+            ),
             peak_u=jnp.where(failed, 0.0, jnp.abs(u0)),
         )
         new = Lane(c.z, clk.t0, h0, k0, u0, c.err_prev, jnp.asarray(True), failed, acc)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(c.started, a, b), c, new)
 
-    def band(unravel, c: Lane, z1, k1, h, t_new, clk):
-        """(t_out, tail max) after the accepted step (t, z) -> (t_new, z1): the last dense
-        point outside the band, refined by bisection on the Hermite interpolant."""
+    def band(unravel, c: Lane, z1, k1, h, clk):
+        """(last-outside record, tail max) after the accepted step (t, z) -> (t + h, z1):
+        the step and the last of its dense points outside the band, if any (the crossing is
+        located in :func:`crossing_time` once, at the end), and the tail maximum."""
         x0, x1 = _x(unravel, c.z), _x(unravel, z1)
         d0, d1 = _x(unravel, c.k), _x(unravel, k1)
-
-        def at(s):
-            return embedded.hermite(x0, x1, d0, d1, h, s)
-
-        xs = jax.vmap(at)(frac)  # (grid + 1, n)
-        m = jnp.max(jnp.abs(xs), axis=1)
-        outside = m > clk.eps
+        xs = jax.vmap(lambda s: embedded.hermite(x0, x1, d0, d1, h, s))(frac)  # (grid + 1, n)
+        outside = jnp.max(jnp.abs(xs), axis=1) > clk.eps
         j = jnp.max(jnp.where(outside, jnp.arange(plan.grid + 1), -1))
-        lo = jnp.maximum(j, 0).astype(dtype) / plan.grid
-        hi = jnp.minimum(lo + 1.0 / plan.grid, 1.0)
-        for _ in range(BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            out = jnp.max(jnp.abs(at(mid))) > clk.eps
-            lo, hi = jnp.where(out, mid, lo), jnp.where(out, hi, mid)
-        t_cross = jnp.where(j == plan.grid, t_new, c.t + h * 0.5 * (lo + hi))
-        t_out = jnp.where(j >= 0, t_cross, c.acc.t_out)
+        here = Cross(c.t, h, x0, x1, d0, d1, j.astype(dtype) / plan.grid)
+        cross = jax.tree_util.tree_map(lambda a, b: jnp.where(j >= 0, a, b), here, c.acc.cross)
         in_tail = (c.t + h * frac >= clk.tail_start)[:, None]
         tail = jnp.max(jnp.where(in_tail, jnp.abs(xs), 0.0), axis=0)
-        return t_out, jnp.maximum(c.acc.tail_max, tail)
+        return cross, jnp.maximum(c.acc.tail_max, tail)
 
     def attempt(f, unravel, c: Lane, clk) -> Lane:
         active = ~c.done
@@ -218,6 +236,7 @@ def make(plan: AdaptivePlan):
         h = jnp.where(last, room, c.h)
         h = jnp.where(active, h, 1.0)  # a done lane steps from its frozen state, discarded
         t_new = jnp.where(last, clk.t1, c.t + h)
+        h = t_new - c.t  # the step the clock really takes
         z1, err, k1, u1 = embedded.attempt(tab, f, c.t, c.z, c.k, h)
         r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
         # at the step floor a step is taken whatever its error estimate: where a fractional
@@ -227,12 +246,12 @@ def make(plan: AdaptivePlan):
         reject = active & ~accept
         failed = is_exploded(z1[:-1], clk.blowup) | ~jnp.isfinite(z1[-1]) | ~jnp.isfinite(u1)
         take = accept & ~failed
-        t_out, tail = band(unravel, c, z1, k1, h, t_new, clk)
+        cross, tail = band(unravel, c, z1, k1, h, clk)
         a = c.acc
         acc = a._replace(
             alive=a.alive & ~(accept & failed),
             t_fail=jnp.where(accept & failed, t_new, a.t_fail),
-            t_out=jnp.where(take, t_out, a.t_out),
+            cross=jax.tree_util.tree_map(lambda n, o: jnp.where(take, n, o), cross, a.cross),
             tail_max=jnp.where(take, tail, a.tail_max),
             final_abs=jnp.where(take, jnp.abs(_x(unravel, z1)), a.final_abs),
             peak_u=jnp.where(take, jnp.maximum(a.peak_u, jnp.abs(u1)), a.peak_u),
@@ -297,19 +316,18 @@ def make(plan: AdaptivePlan):
         y_n, effort = unravel(carry.z)
         # not at t1 and not failed: the step budget ran out (rollout refuses the result)
         stopped = acc.alive & (carry.t < clk.t1)
+        t_out = crossing_time(acc.cross, clk.eps, plan.grid)
         status = jnp.where(
             ~acc.alive,
             int(metrics.Status.DIVERGED),
-            jnp.where(
-                acc.t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)
-            ),
+            jnp.where(t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)),
         ).astype(jnp.int32)
         status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
         settled = status == int(metrics.Status.SETTLED)
         growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
         summary = metrics.Summary(
             status=status,
-            settling_time=jnp.where(settled, jnp.maximum(acc.t_out, clk.t0), clk.t1),
+            settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
             effort=effort,
             peak_u=acc.peak_u,
             final_abs=acc.final_abs,
@@ -322,68 +340,3 @@ def make(plan: AdaptivePlan):
         return Rollout(summary, None, records)
 
     return start, advance, finish, solve
-
-
-def stored(plan: AdaptivePlan, p, clk, buffer, carry: Lane, n_samples: int) -> dict:
-    """The trajectory at t0 + k dt (k < n_samples) from the recorded accepted steps (T, Z, K):
-    each sample is the Hermite interpolant of the step that holds it, and the controller's
-    signals are evaluated there (one vectorised call, not a scan)."""
-    dtype = jnp.dtype(plan.dtype)
-    _, unravel, _ = _flat(p, dtype)
-    T, Z, K = buffer
-    T = jnp.where(jnp.arange(T.shape[0]) <= carry.acc.accepted, T, jnp.inf)
-    ts = clk.t0 + jnp.arange(n_samples, dtype=dtype) * clk.dt
-    ts = jnp.minimum(ts, clk.t1)
-
-    def sample(t):
-        i = jnp.clip(jnp.searchsorted(T, t, side="right") - 1, 0, T.shape[0] - 2)
-        ok = jnp.isfinite(T[i + 1])
-        h = jnp.where(ok, T[i + 1] - T[i], 1.0)
-        s = jnp.where(ok, jnp.clip((t - T[i]) / h, 0.0, 1.0), 0.0)
-        z = jnp.where(ok, embedded.hermite(Z[i], Z[i + 1], K[i], K[i + 1], h, s), Z[i])
-        y, effort = unravel(z)
-        signals = dynamics(t, y, p)[1]
-        return _record(y, signals, effort, t < carry.acc.t_fail)
-
-    return ts, jax.vmap(sample)(ts)
-
-
-@functools.partial(jax.jit, static_argnames=("plan", "n_samples"))
-def _rollout(p, clk: AdaptiveClock, *, plan: AdaptivePlan, n_samples: int):
-    p = cast_params(p, jnp.dtype(plan.dtype))
-    start, _, finish, solve = make(plan)
-    buffer = None
-    if plan.save:
-        z0 = start(p).z
-        rows = plan.max_steps + 1
-        buffer = (
-            jnp.full((rows,), jnp.inf, z0.dtype),
-            jnp.zeros((rows,) + z0.shape, z0.dtype),
-            jnp.zeros((rows,) + z0.shape, z0.dtype),
-        )
-    carry, buffer = solve(p, clk, buffer)
-    out = finish(p, carry, clk)
-    trajectory = None
-    if plan.save:
-        ts, recs = stored(plan, p, clk, buffer, carry, n_samples)
-        trajectory = Trajectory(t=ts, summary=out.summary, **recs)
-    steps = {"accepted": carry.acc.accepted, "rejected": carry.acc.rejected}
-    return out._replace(trajectory=trajectory), steps, carry.done
-
-
-def rollout(params, options: SimOptions, *, save: bool = False) -> Rollout:
-    """One trajectory with error-controlled steps (``SimOptions.integrator = "adaptive"``):
-    the metrics, the accepted and rejected step counts (``Rollout.steps``) and, with ``save``,
-    the trajectory on the grid t0 + k dt, interpolated from the accepted steps."""
-    plan = plan_for(options, save=save)
-    out, steps, done = _rollout(
-        params, clock(options), plan=plan, n_samples=options.n_steps + 1 if save else 0
-    )
-    if not isinstance(done, jax.core.Tracer) and not bool(done):
-        raise InputError(
-            "SimOptions.max_steps",
-            options.max_steps,
-            f"the trajectory did not reach t1 = {options.t1:g} within this many attempted "
-            "steps; raise it or loosen rtol/atol",
-        )
-    return out._replace(steps=steps)

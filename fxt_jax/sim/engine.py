@@ -23,7 +23,7 @@ from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
 from fxt_jax.params.paramset import cast_params
-from fxt_jax.sim import adaptive, metrics
+from fxt_jax.sim import adaptive, adaptive_solve, metrics
 from fxt_jax.sim import sampled_data as sampled
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
 from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
@@ -302,7 +302,7 @@ def rollout(
     plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
     if options.integrator == ADAPTIVE:
         require(soft is None, "SimOptions.integrator", ADAPTIVE, "no smooth surrogates; use rk4")
-        return adaptive.rollout(params, options, save=save)
+        return adaptive_solve.rollout(params, options, save=save)
     if world is None:
         world = nominal_world(params.n, options.resolved_dtype)
     return _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)
