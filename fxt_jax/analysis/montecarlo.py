@@ -92,6 +92,20 @@ def knob_breakdown(draws: dict, status) -> dict:
     return out
 
 
+def step_counts(steps: dict) -> dict:
+    """Accepted and rejected steps per sample (adaptive steps): mean, median, p99, max."""
+    return {
+        kind: {
+            "mean": float(np.mean(v)),
+            "median": float(np.median(v)),
+            "p99": float(np.percentile(v, 99)),
+            "max": int(np.max(v)),
+            "total": int(np.sum(v)),
+        }
+        for kind, v in ((k, np.asarray(v)) for k, v in steps.items())
+    }
+
+
 class ControllerRun(NamedTuple):
     """One controller's share of a Monte-Carlo run.
 
@@ -194,6 +208,8 @@ def montecarlo(
         summary["devices"] = list(res.devices)
         summary["seconds"] = res.seconds
         summary["trajectory_steps_per_second"] = len(x0s) * res.n_steps / res.seconds
+        if res.steps is not None:
+            summary["steps"] = step_counts(res.steps)
         runs[label] = ControllerRun(res, summary)
     bound = theorem1(params)
     return MonteCarlo(

@@ -17,7 +17,7 @@ from fxt_jax.params import presets
 from fxt_jax.params.paramset import ParamError
 from fxt_jax.params.schema import CONTROLLERS, LIST_KEYS, OPTIONAL, REQUIRED, STRING_KEYS, from_dict
 from fxt_jax.sim.integrators import INTEGRATORS
-from fxt_jax.sim.options import DTYPES, SETTLE_MODES, SimOptions
+from fxt_jax.sim.options import ADAPTIVE, DTYPES, SETTLE_MODES, SimOptions
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -193,9 +193,13 @@ def source_changes(args) -> dict:
 
 
 def add_sim_options(
-    p: argparse.ArgumentParser, defaults: SimOptions = SimOptions(), t1_help: str | None = None
+    p: argparse.ArgumentParser,
+    defaults: SimOptions = SimOptions(),
+    t1_help: str | None = None,
+    adaptive: bool = False,
 ) -> None:
-    """--t1, --dt, --integrator, --eps, --dtype, --settle with the defaults of ``defaults``."""
+    """--t1, --dt, --integrator, --eps, --dtype, --settle with the defaults of ``defaults``;
+    with ``adaptive`` also ``--integrator adaptive`` and its --rtol, --atol."""
     p.add_argument(
         "--t1",
         type=float,
@@ -210,10 +214,29 @@ def add_sim_options(
     )
     p.add_argument(
         "--integrator",
-        choices=tuple(INTEGRATORS),
+        choices=(*INTEGRATORS, ADAPTIVE) if adaptive else tuple(INTEGRATORS),
         default=defaults.integrator,
-        help=f"default {defaults.integrator}",
+        help=f"default {defaults.integrator}"
+        + (
+            "; adaptive: error-controlled steps per trajectory (continuous control only; "
+            "--dt is then the spacing of a stored trajectory)"
+            if adaptive
+            else ""
+        ),
     )
+    if adaptive:
+        p.add_argument(
+            "--rtol",
+            type=float,
+            default=defaults.rtol,
+            help=f"relative tolerance of --integrator adaptive (default {defaults.rtol:g})",
+        )
+        p.add_argument(
+            "--atol",
+            type=float,
+            default=defaults.atol,
+            help=f"absolute tolerance of --integrator adaptive (default {defaults.atol:g})",
+        )
     p.add_argument(
         "--eps",
         type=float,
@@ -235,6 +258,8 @@ def add_sim_options(
 def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
     """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad)."""
     return base.replace(
+        rtol=getattr(args, "rtol", base.rtol),
+        atol=getattr(args, "atol", base.atol),
         t1=base.t1 if args.t1 is None else args.t1,
         dt=args.dt,
         integrator=args.integrator,

@@ -32,7 +32,7 @@ DESCRIPTION = (
 def register(sub) -> None:
     p = sub.add_parser("compare", help=HELP, description=DESCRIPTION)
     p.add_argument("sets", nargs="+", metavar="SET", help="preset names or parameter-set files")
-    add_sim_options(p, DEFAULTS)
+    add_sim_options(p, DEFAULTS, adaptive=True)
     add_scenario_flags(p)
     add_plant_file(p)
     p.add_argument(

@@ -33,7 +33,7 @@ DEFAULTS = ANALYSIS_OPTIONS
 def register(sub) -> None:
     p = sub.add_parser("montecarlo", help=HELP, description=DESCRIPTION)
     add_param_source(p)
-    add_sim_options(p, DEFAULTS)
+    add_sim_options(p, DEFAULTS, adaptive=True)
     add_scenario_flags(p)
     add_sampling_flags(p, box_help="uniform in [-R, R]^n (the default, R = 1)")
     p.add_argument(
@@ -178,10 +178,18 @@ def run(args) -> None:
         print(f"  verdict: {s['verdict']['text']}")
         if s["runaway"]:
             print(f"  runaway component of diverged samples: {s['runaway']}")
-        print(
-            f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on {len(s['devices'])} "
-            "device(s)"
-        )
+        if "steps" in s:
+            a, r = s["steps"]["accepted"], s["steps"]["rejected"]
+            print(
+                f"  adaptive steps per sample: accepted mean {a['mean']:.0f}, p99 {a['p99']:.0f}, "
+                f"max {a['max']}; rejected mean {r['mean']:.1f}; {s['seconds']:.1f} s on "
+                f"{len(s['devices'])} device(s)"
+            )
+        else:
+            print(
+                f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on "
+                f"{len(s['devices'])} device(s)"
+            )
     t_bound = out.theory["T"]
     print(
         f"Theorem 1 bound: {t_bound:.4g} s"

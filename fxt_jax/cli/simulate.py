@@ -27,7 +27,7 @@ DESCRIPTION = (
 def register(sub) -> None:
     p = sub.add_parser("simulate", help=HELP, description=DESCRIPTION)
     add_param_source(p)
-    add_sim_options(p)
+    add_sim_options(p, adaptive=True)
     add_scenario_flags(p)
     p.add_argument(
         "--seed",
@@ -57,7 +57,8 @@ def run(args) -> None:
     world = None
     if spec is not None:
         params, world = fixed(spec, params, args.seed, options.resolved_dtype)
-    traj = rollout(params, options, save=True, scenario=spec, world=world).trajectory
+    out = rollout(params, options, save=True, scenario=spec, world=world)
+    traj = out.trajectory
     m = summary_to_dict(traj.summary)
     record = {
         "metrics": m,
@@ -65,6 +66,8 @@ def run(args) -> None:
         "params": to_dict(params),
         "scenario": None if spec is None else spec.as_dict() | {"seed": args.seed},
     }
+    if out.steps is not None:
+        record["steps"] = {k: int(v) for k, v in out.steps.items()}
     title = f"{args.preset or os.path.basename(args.params)} ({params.controller})"
     written = write_simulation(args.out, traj, record, title, force=args.force)
     fa = ", ".join(f"{v:.3e}" for v in m["final_abs"])
@@ -72,5 +75,11 @@ def run(args) -> None:
         f"{m['status']}: settling time {m['settling_time']:.3f} s, |x(t1)| = [{fa}], "
         f"effort {m['effort']:.4g}, peak |u| {m['peak_u']:.4g}"
         + (f", diverged at {m['diverged_at']:.4f} s" if m["diverged_at"] is not None else "")
+        + (
+            f"; steps: {record['steps']['accepted']} accepted, {record['steps']['rejected']} "
+            "rejected"
+            if out.steps is not None
+            else ""
+        )
     )
     print(f"wrote {args.out}/{', '.join(written)}")
