@@ -37,6 +37,15 @@ sys.path.insert(0, os.path.dirname(__file__))
 # fxt compare, and the export's numpy Controller against the JAX sampled-data loop (its
 # module fixture compiles one saturated sampled rollout). Compiling C is always slow tier.
 SLOW = {
+    "test_adaptive.py": (
+        "test_accepted_and_rejected_steps_are_reported_per_sample",
+        "test_divergence_is_detected_per_lane",
+        "test_no_retracing_for_other_numbers",
+        "test_refused_where_it_does_not_apply",
+        "test_statuses_and_settling_times_match_a_fine_fixed_step",
+        "test_stored_trajectory_is_on_the_grid_and_close_to_fixed_steps",
+        "test_vmapped_lanes_equal_single_trajectories",
+    ),
     "test_cli.py": (
         "test_reproduce_writes_report_and_figures",
         "test_simulate_float32_in_a_subprocess",

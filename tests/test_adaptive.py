@@ -1,0 +1,142 @@
+"""Error-controlled steps per trajectory (``integrator="adaptive"``): against a fine fixed
+step, per lane in a batch, without retracing, and refused where it does not apply."""
+
+import numpy as np
+import pytest
+
+from fxt_jax.analysis import batch
+from fxt_jax.errors import InputError
+from fxt_jax.params import presets
+from fxt_jax.sim import adaptive_solve, embedded
+from fxt_jax.sim.engine import rollout, simulate
+from fxt_jax.sim.metrics import SoftSettings, Status
+from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.scenario import ScenarioSpec
+
+P = presets.get("paper-case1-damped")
+ADAPTIVE = SimOptions(t1=4.0, integrator="adaptive", rtol=1e-7, atol=1e-7, h_min=1e-3)
+# a few dozen states of the [-3, 3]^2 box: settled ones and ones that diverge
+STATES = np.random.default_rng(7).uniform(-3, 3, (24, 2))
+
+
+@pytest.fixture(scope="module")
+def runs():
+    fine = batch.run_batch(P, STATES, SimOptions(t1=4.0, dt=2e-4))
+    return fine, batch.run_batch(P, STATES, ADAPTIVE)
+
+
+def test_statuses_and_settling_times_match_a_fine_fixed_step(runs):
+    fine, ad = runs
+    f, a = fine.summary, ad.summary
+    np.testing.assert_array_equal(a.status, f.status)
+    settled = f.status == Status.SETTLED
+    assert 5 <= settled.sum() < len(STATES)  # both kinds are there
+    # the fixed step reads the first sample after the crossing: up to 2e-4 late
+    np.testing.assert_allclose(a.settling_time[settled], f.settling_time[settled], atol=1e-3)
+    np.testing.assert_allclose(a.effort[settled], f.effort[settled], rtol=2e-3)
+    # the residual chattering of x_2 near 0, where the powers are non-Lipschitz, depends on
+    # the step (here at the step floor): its tail maximum agrees to a few 1e-4, eps = 0.02
+    np.testing.assert_allclose(a.tail_max[settled], f.tail_max[settled], atol=5e-4)
+    diverged = f.status == Status.DIVERGED
+    np.testing.assert_allclose(a.t_fail[diverged], f.t_fail[diverged], atol=2e-3)
+    np.testing.assert_array_equal(a.runaway, f.runaway)
+
+
+def test_accepted_and_rejected_steps_are_reported_per_sample(runs):
+    _, ad = runs
+    acc, rej = ad.steps["accepted"], ad.steps["rejected"]
+    assert acc.shape == rej.shape == (len(STATES),)
+    assert np.all(acc >= 1) and np.all(rej >= 0) and rej.sum() > 0
+    assert ad.steps_simulated == int(acc.sum() + rej.sum())
+    # a settled 4 s trajectory takes far fewer steps than 4000 fixed ones of 1e-3
+    assert np.median(acc[ad.summary.status == Status.SETTLED]) < 500
+    assert "accepted_steps" in ad.to_dict()
+
+
+def test_vmapped_lanes_equal_single_trajectories(runs):
+    """A lane of a batch is the trajectory alone: to rounding when it is alone in its chunk;
+    beside other lanes the last bits of a vectorised power differ, a step can be accepted
+    on one side of the tolerance and not the other, and the two agree to the tolerance."""
+    _, ad = runs
+    for i in (0, 5, 11):
+        one = rollout(P.replace(x0=STATES[i]), ADAPTIVE)
+        alone = batch.run_batch(P, STATES[i : i + 1], ADAPTIVE)
+        for key in ("status", "settling_time", "effort", "t_fail"):
+            np.testing.assert_allclose(
+                float(getattr(one.summary, key)), getattr(alone.summary, key)[0], rtol=1e-12
+            )
+        assert int(one.steps["accepted"]) == alone.steps["accepted"][0]
+        assert int(one.steps["rejected"]) == alone.steps["rejected"][0]
+        assert int(one.summary.status) == ad.summary.status[i]
+        np.testing.assert_allclose(
+            float(one.summary.settling_time), ad.summary.settling_time[i], atol=2e-4
+        )
+        np.testing.assert_allclose(float(one.summary.effort), ad.summary.effort[i], rtol=1e-4)
+
+
+def test_divergence_is_detected_per_lane():
+    x0s = np.array([[0.5, -1.5], [3.0, 3.0], [-0.2, 0.4], [-3.0, -2.5]])
+    ad = batch.run_batch(P, x0s, SimOptions(t1=2.0, integrator="adaptive"))
+    fixed = batch.run_batch(P, x0s, SimOptions(t1=2.0))
+    np.testing.assert_array_equal(ad.summary.status, fixed.summary.status)
+    bad = fixed.summary.status == Status.DIVERGED
+    assert bad.tolist() == [False, True, False, True]
+    assert np.all(np.isfinite(ad.summary.t_fail[bad])) and np.all(np.isinf(ad.summary.t_fail[~bad]))
+    np.testing.assert_allclose(ad.summary.t_fail[bad], fixed.summary.t_fail[bad], atol=2e-3)
+
+
+def test_no_retracing_for_other_numbers():
+    options = SimOptions(t1=1.0, integrator="adaptive")
+    rollout(P, options)
+    before = adaptive_solve._rollout._cache_size()
+    other = P.replace(x0=np.array([1.0, 0.3]), psi=np.float64(2.0))
+    rollout(other, options.replace(rtol=1e-5, atol=1e-6, t1=1.5, eps=0.03))
+    rollout(presets.get("paper-case2-damped"), options)
+    assert adaptive_solve._rollout._cache_size() == before
+    sizes = [f._cache_size() for f in (batch._batch_start, batch._batch_advance)]
+    batch.run_batch(P, STATES[:4], options)
+    batch.run_batch(P, STATES[4:8] * 0.5, options.replace(atol=1e-6, eps=0.03))
+    assert [f._cache_size() for f in (batch._batch_start, batch._batch_advance)][0] == sizes[0] + 1
+    assert batch._batch_advance._cache_size() == sizes[1] + 1  # one shape, compiled once
+
+
+def test_stored_trajectory_is_on_the_grid_and_close_to_fixed_steps():
+    ad = simulate(P, 4.0, 1e-2, integrator="adaptive", rtol=1e-8, atol=1e-9)
+    rk = simulate(P, 4.0, 1e-3)
+    assert ad.t.shape == (401,) and ad.x.shape == (401, 2)
+    np.testing.assert_allclose(ad.t, np.arange(401) * 1e-2, atol=1e-12)
+    np.testing.assert_allclose(ad.x, rk.x[::10], atol=2e-5)
+    np.testing.assert_allclose(ad.u, rk.u[::10], atol=1e-3, rtol=1e-3)
+    np.testing.assert_allclose(ad.effort, rk.effort[::10], rtol=1e-4, atol=1e-6)
+    assert bool(np.all(ad.alive)) and int(ad.summary.status) == Status.SETTLED
+
+
+def test_every_pair_converges_on_a_smooth_problem():
+    """The tableaus: the error estimate falls at the lower order of each pair."""
+    import jax.numpy as jnp
+
+    f = lambda t, z: (jnp.stack([z[1], -z[0]]), None)  # noqa: E731
+    for tab in embedded.PAIRS.values():
+        errs = []
+        for h in (0.1, 0.05):
+            z1, err, _, _ = embedded.attempt(
+                tab, f, 0.0, jnp.array([1.0, 0.0]), f(0, jnp.array([1.0, 0.0]))[0], h
+            )
+            assert abs(float(z1[0]) - np.cos(h)) < 10 * h ** (tab.order + 2)
+            errs.append(float(jnp.max(jnp.abs(err))))
+        assert 2 ** (tab.order + 1) * 0.7 < errs[0] / errs[1] < 2 ** (tab.order + 1) * 1.4
+
+
+def test_refused_where_it_does_not_apply():
+    options = SimOptions(t1=1.0, integrator="adaptive")
+    with pytest.raises(InputError, match="SimOptions.integrator"):
+        rollout(P, options, scenario=ScenarioSpec("limit", {"u_max": 5.0}))
+    with pytest.raises(InputError, match="SimOptions.integrator"):
+        rollout(P, options, soft=SoftSettings())
+    with pytest.raises(InputError, match="SimOptions.integrator"):
+        rollout(P, options, checkpoint="step")
+    with pytest.raises(InputError, match="SimOptions.rtol"):
+        SimOptions(integrator="adaptive", rtol=0.0)
+    with pytest.raises(InputError, match="SimOptions.max_steps"):
+        rollout(P, options.replace(max_steps=20, rtol=1e-10, atol=1e-12))
+    assert "rtol" not in SimOptions().as_dict() and "rtol" in options.as_dict()
