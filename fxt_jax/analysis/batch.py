@@ -113,14 +113,11 @@ def balanced_chunk(count: int, chunk: int, n_devices: int) -> int:
 
 
 def straggler_chunk(alive: int, chunk: int, n_devices: int) -> int:
-    """The chunk of an adaptive segment: ``chunk``, or chunk / 8 or chunk / 64 (at least 8
-    per device) once that few samples are still running, so that the last, slowest samples
-    do not step a full chunk of padding (one more compilation per size used)."""
-    for size in (chunk // 64, chunk // 8):
-        size = -(-max(size, 8 * n_devices) // n_devices) * n_devices
-        if alive <= size < chunk:
-            return size
-    return chunk
+    """The chunk of an adaptive segment: ``chunk``, or chunk / 16 (at least 8 per device)
+    once that few samples are still running, so that the last, slowest samples do not step
+    a full chunk of padding (one more compilation when it is used)."""
+    size = -(-max(chunk // 16, 8 * n_devices) // n_devices) * n_devices
+    return size if alive <= size < chunk else chunk
 
 
 def segments(n_steps: int, segment: int) -> list:

@@ -50,6 +50,9 @@ class AdaptivePlan:
       grid: dense-output points per accepted step for the band crossing and the tail.
       max_steps: most attempted steps of one trajectory (``rollout``; the batch driver
         counts segments); also the rows of the stored accepted steps.
+      looped: the Runge-Kutta stages in a ``fori_loop``: one copy of the vector field to
+        compile instead of one per stage (4.7 s against 8.6 s for Tsit5 on 4096 lanes), but
+        twice the time per attempt, so off by default.
     """
 
     pair: str = "tsit5"
@@ -57,6 +60,7 @@ class AdaptivePlan:
     save: bool = False
     grid: int = 8
     max_steps: int = 10_000
+    looped: bool = False
     substeps = 0  # never sampled-data (the batch driver asks)
     adaptive = True
 
@@ -198,9 +202,7 @@ def make(plan: AdaptivePlan):
     def first(f, c: Lane, clk) -> Lane:
         """The state at t0 observed and the first step chosen (where not yet started)."""
         k0, u0 = f(clk.t0, c.z)
-        h0 = embedded.initial_step(
-            f, clk.t0, c.z, k0, tab.order, clk.rtol, clk.atol, clk.t1 - clk.t0
-        )
+        h0 = embedded.initial_step(c.z, k0, clk.rtol, clk.atol, clk.t1 - clk.t0)
         x0 = c.acc.final_abs
         failed = metrics.failed_at(c.z, u0, clk)
         acc = c.acc._replace(
@@ -217,7 +219,8 @@ def make(plan: AdaptivePlan):
     def band(unravel, c: Lane, z1, k1, h, clk):
         """(last-outside record, tail max) after the accepted step (t, z) -> (t + h, z1):
         the step and the last of its dense points outside the band, if any (the crossing is
-        located in :func:`crossing_time` once, at the end), and the tail maximum."""
+        located in :func:`crossing_time` once, at the end), and the tail maximum (the
+        interpolant's exact maximum over the step's part in the tail)."""
         x0, x1 = _x(unravel, c.z), _x(unravel, z1)
         d0, d1 = _x(unravel, c.k), _x(unravel, k1)
         xs = jax.vmap(lambda s: embedded.hermite(x0, x1, d0, d1, h, s))(frac)  # (grid + 1, n)
@@ -225,8 +228,9 @@ def make(plan: AdaptivePlan):
         j = jnp.max(jnp.where(outside, jnp.arange(plan.grid + 1), -1))
         here = Cross(c.t, h, x0, x1, d0, d1, j.astype(dtype) / plan.grid)
         cross = jax.tree_util.tree_map(lambda a, b: jnp.where(j >= 0, a, b), here, c.acc.cross)
-        in_tail = (c.t + h * frac >= clk.tail_start)[:, None]
-        tail = jnp.max(jnp.where(in_tail, jnp.abs(xs), 0.0), axis=0)
+        s_lo = jnp.clip((clk.tail_start - c.t) / h, 0.0, 1.0)
+        tail = embedded.hermite_max(x0, x1, d0, d1, h, s_lo)
+        tail = jnp.where(c.t + h >= clk.tail_start, tail, 0.0)
         return cross, jnp.maximum(c.acc.tail_max, tail)
 
     def attempt(f, unravel, c: Lane, clk) -> Lane:
@@ -237,7 +241,8 @@ def make(plan: AdaptivePlan):
         h = jnp.where(active, h, 1.0)  # a done lane steps from its frozen state, discarded
         t_new = jnp.where(last, clk.t1, c.t + h)
         h = t_new - c.t  # the step the clock really takes
-        z1, err, k1, u1 = embedded.attempt(tab, f, c.t, c.z, c.k, h)
+        step = embedded.attempt_looped if plan.looped else embedded.attempt
+        z1, err, k1, u1 = step(tab, f, c.t, c.z, c.k, h)
         r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
         # at the step floor a step is taken whatever its error estimate: where a fractional
         # power makes the field non-Lipschitz the estimate cannot be met at any step

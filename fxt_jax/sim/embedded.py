@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 
@@ -102,6 +103,30 @@ def attempt(tableau: Tableau, f, t, z, k1, h):
     return z_new, err, ks[-1], aux
 
 
+def attempt_looped(tableau: Tableau, f, t, z, k1, h):
+    """:func:`attempt` with the stages in a ``fori_loop``: one copy of f in the compiled
+    program instead of one per stage (compiles several times faster; same numbers up to the
+    order of the sums)."""
+    s = len(tableau.c)
+    a = jnp.zeros((s, s), z.dtype)
+    for i, row in enumerate(tableau.a):
+        a = a.at[i + 1, : len(row)].set(jnp.asarray(row, z.dtype))
+    c = jnp.asarray(tableau.c, z.dtype)
+    ks = jnp.zeros((s,) + z.shape, z.dtype).at[0].set(k1)
+    _, aux0 = jax.eval_shape(f, t, z)
+
+    def stage(i, state):
+        ks, zi, _ = state
+        zi = z + h * (a[i] @ ks)
+        k, aux = f(t + c[i] * h, zi)
+        return ks.at[i].set(k), zi, aux
+
+    aux0 = jnp.zeros(aux0.shape, aux0.dtype)
+    ks, z_new, aux = jax.lax.fori_loop(1, s, stage, (ks, z, aux0))
+    err = h * (jnp.asarray(tableau.e, z.dtype) @ ks)
+    return z_new, err, ks[-1], aux
+
+
 def error_norm(err, z, z_new, rtol, atol):
     """RMS of err / (atol + rtol max(|z|, |z_new|)); inf when anything is not finite."""
     scale = atol + rtol * jnp.maximum(jnp.abs(z), jnp.abs(z_new))
@@ -132,23 +157,15 @@ def step_factor(ctrl: Controller, order: int, err, err_prev):
     return jnp.clip(factor, ctrl.fmin, ctrl.fmax)
 
 
-def initial_step(f, t0, z0, k0, order: int, rtol, atol, h_max):
-    """Hairer, Norsett & Wanner's starting step (II.4): one extra evaluation of f."""
+def initial_step(z0, k0, rtol, atol, h_max):
+    """The first step: Hairer, Norsett & Wanner's first estimate (II.4) 0.01 ||z0|| / ||f0||
+    in the scaled norm, without their second evaluation of f (the controller corrects a poor
+    guess within a few attempts; one copy of f fewer to compile)."""
     scale = atol + rtol * jnp.abs(z0)
     d0 = jnp.sqrt(jnp.mean(jnp.square(z0 / scale)))
     d1 = jnp.sqrt(jnp.mean(jnp.square(k0 / scale)))
     h0 = jnp.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / jnp.maximum(d1, 1e-300))
-    h0 = jnp.minimum(h0, h_max)
-    k1, _ = f(t0 + h0, z0 + h0 * k0)
-    d2 = jnp.sqrt(jnp.mean(jnp.square((k1 - k0) / scale))) / h0
-    big = jnp.maximum(d1, d2)
-    h1 = jnp.where(
-        big <= 1e-15,
-        jnp.maximum(1e-6, h0 * 1e-3),
-        (0.01 / jnp.maximum(big, 1e-300)) ** (1.0 / (order + 1)),
-    )
-    h = jnp.minimum(jnp.minimum(100 * h0, h1), h_max)
-    return jnp.where(jnp.isfinite(h) & (h > 0), h, 1e-6 * h_max)
+    return jnp.where(jnp.isfinite(h0) & (h0 > 0), jnp.minimum(h0, h_max), 1e-6 * h_max)
 
 
 def hermite(z0, z1, f0, f1, h, s):
@@ -160,3 +177,27 @@ def hermite(z0, z1, f0, f1, h, s):
     h01 = -2 * s3 + 3 * s2
     h11 = s3 - s2
     return h00 * z0 + h10 * h * f0 + h01 * z1 + h11 * h * f1
+
+
+def hermite_max(z0, z1, f0, f1, h, s_lo):
+    """max over s in [s_lo, 1] of |the Hermite interpolant|, per component, exactly: the
+    cubic's values at both ends and at the roots of its derivative that fall between."""
+    a = 2 * z0 + h * f0 - 2 * z1 + h * f1
+    b = -3 * z0 - 2 * h * f0 + 3 * z1 - h * f1
+    c = h * f0
+    disc = b * b - 3 * a * c
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    quadratic = jnp.abs(a) > 1e-12 * (jnp.abs(b) + jnp.abs(c) + 1e-300)
+    safe_a = jnp.where(quadratic, a, 1.0)
+    safe_b = jnp.where(b != 0, b, 1.0)
+    cands = [
+        jnp.where(quadratic, (-b + root) / (3 * safe_a), -c / (2 * safe_b)),
+        jnp.where(quadratic, (-b - root) / (3 * safe_a), -c / (2 * safe_b)),
+    ]
+    best = jnp.maximum(
+        jnp.abs(hermite(z0, z1, f0, f1, h, s_lo)), jnp.abs(hermite(z0, z1, f0, f1, h, 1.0))
+    )
+    for s in cands:
+        s = jnp.clip(jnp.where(jnp.isfinite(s), s, 1.0), s_lo, 1.0)
+        best = jnp.maximum(best, jnp.abs(hermite(z0, z1, f0, f1, h, s)))
+    return best

@@ -92,11 +92,11 @@ class SimOptions:
     dtype: str | None = None
     blowup: float = 1e6
     settle: str = "sample"
-    rtol: float = 1e-6
-    atol: float = 1e-8
+    rtol: float = 1e-7
+    atol: float = 1e-7
     pair: str = "tsit5"
     max_steps: int = 10_000
-    h_min: float = 1e-4
+    h_min: float = 1e-3
 
     def __post_init__(self):
         for name in ("t1", "dt", "t0", "eps", "blowup"):
