@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
@@ -84,13 +85,14 @@ class AdaptiveClock(NamedTuple):
 
 
 def clock(options: SimOptions, dtype=None) -> AdaptiveClock:
-    """The :class:`AdaptiveClock` of ``options``."""
-    dtype = jnp.dtype(dtype or options.resolved_dtype)
+    """The :class:`AdaptiveClock` of ``options`` (numpy scalars: placing nine jax scalars
+    one by one cost half a millisecond per call, as much as a short solve)."""
+    dtype = np.dtype(dtype or options.resolved_dtype)
     o = options
     t0, t1, eps, blowup, rtol, atol, dt, h_min = (
-        jnp.asarray(v, dtype) for v in (o.t0, o.t1, o.eps, o.blowup, o.rtol, o.atol, o.dt, o.h_min)
+        np.asarray(v, dtype) for v in (o.t0, o.t1, o.eps, o.blowup, o.rtol, o.atol, o.dt, o.h_min)
     )
-    tail = t0 + TAIL_FRACTION * (t1 - t0)
+    tail = np.asarray(t0 + TAIL_FRACTION * (t1 - t0), dtype)
     return AdaptiveClock(t0, t1, eps, blowup, tail, rtol, atol, dt, h_min)
 
 
