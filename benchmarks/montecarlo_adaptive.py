@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         "steps": steps,
     }
     rows = [
-        ["adaptive (Tsit5, PI)", f"{args.n}", f"{sec_a:.1f}", "-", "-", "-"],
+        ["adaptive (DP5, PI)", f"{args.n}", f"{sec_a:.1f}", "-", "-", "-"],
         [
             "RK4 dt = 1e-3",
             f"{m}" + (f" (x{args.n // m} scaled)" if m < args.n else ""),

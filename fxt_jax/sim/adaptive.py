@@ -56,7 +56,7 @@ class AdaptivePlan:
         twice the time per attempt, so off by default.
     """
 
-    pair: str = "tsit5"
+    pair: str = "dopri5"
     dtype: str = "float64"
     save: bool = False
     grid: int = 8

@@ -94,7 +94,7 @@ class SimOptions:
     settle: str = "sample"
     rtol: float = 1e-7
     atol: float = 1e-7
-    pair: str = "tsit5"
+    pair: str = "dopri5"
     max_steps: int = 10_000
     h_min: float = 1e-3
 
