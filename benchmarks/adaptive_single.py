@@ -8,7 +8,8 @@ Error is max |x - x_ref| over the 10 ms grid, x_ref from scipy DOP853 at rtol 1e
 independent numpy implementation (tests/reference.py), as in ``work_precision.py``. Each
 time is the median of repeated calls on this machine's CPU (compile apart), float64:
 
-* fxt adaptive, call: ``simulate(p, t1, 1e-2, integrator="adaptive", rtol=r, atol=r / 100)``
+* fxt adaptive, call: ``simulate(p, t1, 1e-2, integrator="adaptive", rtol=r, atol=r / 100,
+  pair=...)`` (DP5 and Tsit5)
   exactly as a user calls it (the stored trajectory on the 10 ms grid, metrics, step
   counts), Python overhead included;
 * fxt adaptive, jit: the same call inside ``jax.jit`` (what a user gets by jitting it);
@@ -55,6 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--t1", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--rtols", default="1e-5,1e-6,1e-7,1e-8")
+    ap.add_argument("--pairs", default="dopri5,tsit5")
     ap.add_argument("--json", default="benchmarks/results/bench_adaptive_single.json")
     args = ap.parse_args(argv)
     p = presets.get(args.preset)
@@ -72,9 +74,10 @@ def main(argv=None) -> int:
         print(f"  {method:26s} {setting:18s} error {r['error']:.2e} {r['ms']:8.2f} ms {steps}")
 
     t1 = args.t1
-    for rtol in map(float, args.rtols.split(",")):
-        kw = dict(integrator="adaptive", rtol=rtol, atol=rtol / 100)
-        setting = f"rtol={rtol:g}"
+    cases = [(pair, float(r)) for pair in args.pairs.split(",") for r in args.rtols.split(",")]
+    for pair, rtol in cases:
+        kw = dict(integrator="adaptive", rtol=rtol, atol=rtol / 100, pair=pair)
+        setting = f"{pair} rtol={rtol:g}"
         out = simulate(p, t1, GRID, **kw)
         steps = None
         from fxt_jax.sim.engine import rollout
