@@ -302,15 +302,13 @@ def make(plan: AdaptivePlan):
 
         def body(state):
             c, buf = state
-            n = c.acc.accepted
             new = attempt(f, unravel, c, clk)
             if buf is not None:
-                moved = new.t > c.t
-                i = jnp.minimum(n + 1, plan.max_steps)
-                buf = tuple(
-                    b.at[i].set(jnp.where(moved, v, b[i]))
-                    for b, v in zip(buf, (new.t, new.z, new.k))
-                )
+                # row `accepted` holds the latest state: a rejected attempt rewrites the same
+                # values, a step that diverged repeats the frozen state at the same t (an
+                # empty interval the interpolation never selects); no read of the buffer
+                i = jnp.minimum(new.acc.accepted, plan.max_steps)
+                buf = tuple(b.at[i].set(v) for b, v in zip(buf, (new.t, new.z, new.k)))
             return new, buf
 
         if buffer is not None:
