@@ -93,11 +93,11 @@ def test_no_retracing_for_other_numbers():
     rollout(other, options.replace(rtol=1e-5, atol=1e-6, t1=1.5, eps=0.03))
     rollout(presets.get("paper-case2-damped"), options)
     assert adaptive_solve._rollout._cache_size() == before
-    sizes = [f._cache_size() for f in (batch._batch_start, batch._batch_advance)]
-    batch.run_batch(P, STATES[:4], options)
-    batch.run_batch(P, STATES[4:8] * 0.5, options.replace(atol=1e-6, eps=0.03))
-    assert [f._cache_size() for f in (batch._batch_start, batch._batch_advance)][0] == sizes[0] + 1
-    assert batch._batch_advance._cache_size() == sizes[1] + 1  # one shape, compiled once
+    funcs = (batch._batch_start, batch._batch_advance, batch._batch_finish)
+    batch.run_batch(P, STATES[:3], options)
+    sizes = [f._cache_size() for f in funcs]
+    batch.run_batch(P, STATES[3:6] * 0.5, options.replace(atol=1e-6, eps=0.03, t1=1.2))
+    assert [f._cache_size() for f in funcs] == sizes
 
 
 def test_stored_trajectory_is_on_the_grid_and_close_to_fixed_steps():

@@ -297,7 +297,9 @@ def run_batch(
             )
     parts = []
     for part, idx in chunks(everyone):
-        out = _batch_finish(*inputs(idx), gathered(carry, idx), clk, n_steps=n_steps, **static)
+        # the adaptive finish reads t1 from its clock: no static step count to recompile on
+        last = 0 if adaptive else n_steps
+        out = _batch_finish(*inputs(idx), gathered(carry, idx), clk, n_steps=last, **static)
         parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
     joined = Summary(*(np.concatenate([getattr(p, f) for p in parts]) for f in Summary._fields))
     steps = None
