@@ -184,7 +184,10 @@ def run_batch(
     sample stops costing work at the end of the segment in which it failed. Each sample's
     statuses, settling and divergence times are those of one uninterrupted scan (the carry
     passes through unchanged), whatever the chunk, segment or device count; other floats agree
-    to rounding (~1e-13: a repacked sample may sit in another SIMD lane).
+    to rounding (~1e-13: a repacked sample may sit in another SIMD lane). With
+    ``integrator="adaptive"`` a segment is that many attempted steps of every sample, samples
+    that reached t1 are dropped too, and such a rounding difference can move an accept or
+    reject decision, so a sample agrees with itself run elsewhere to the tolerance.
 
     Args:
       params: the ParamSet (its x0 is replaced by each sample).

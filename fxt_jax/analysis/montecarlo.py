@@ -197,7 +197,12 @@ def montecarlo(
     for label, p in controllers.items():
         if progress:
             progress(
-                f"{label}: {len(x0s)} initial states, {options.t1:g} s at dt = {options.dt:g}"
+                f"{label}: {len(x0s)} initial states, {options.t1:g} s "
+                + (
+                    f"with adaptive steps (rtol {options.rtol:g}, atol {options.atol:g})"
+                    if options.integrator == "adaptive"
+                    else f"at dt = {options.dt:g}"
+                )
                 + (f", scenario {spec.name}" if spec else "")
             )
         res = run_batch(p, x0s, options, chunk=chunk, devices=devices, progress=progress, **kw)

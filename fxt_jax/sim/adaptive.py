@@ -241,14 +241,15 @@ def make(plan: AdaptivePlan):
         last = c.h >= room
         h = jnp.where(last, room, c.h)
         h = jnp.where(active, h, 1.0)  # a done lane steps from its frozen state, discarded
+        # at the step floor a step is taken whatever its error estimate: where a fractional
+        # power makes the field non-Lipschitz the estimate cannot be met at any step (judged
+        # on the step asked for: t + h - t rounds, by 1e-5 of h at t = 10 in float32)
+        floor = h <= clk.h_min * (1.0 + 1e-6)
         t_new = jnp.where(last, clk.t1, c.t + h)
         h = t_new - c.t  # the step the clock really takes
         step = embedded.attempt_looped if plan.looped else embedded.attempt
         z1, err, k1, u1 = step(tab, f, c.t, c.z, c.k, h)
         r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
-        # at the step floor a step is taken whatever its error estimate: where a fractional
-        # power makes the field non-Lipschitz the estimate cannot be met at any step
-        floor = h <= clk.h_min * (1.0 + 1e-9)
         accept = active & ((r <= 1.0) | floor)
         reject = active & ~accept
         failed = is_exploded(z1[:-1], clk.blowup) | ~jnp.isfinite(z1[-1]) | ~jnp.isfinite(u1)

@@ -109,6 +109,14 @@ class SimOptions:
             require(value > 0, f"SimOptions.{name}", value, "must be > 0")
             object.__setattr__(self, name, value)
         choice("SimOptions.pair", self.pair, PAIRS)
+        if self.integrator == ADAPTIVE:  # a tolerance below the rounding cannot be met
+            floor = 50 * float(jnp.finfo(self.resolved_dtype).eps)
+            require(
+                self.rtol >= floor,
+                "SimOptions.rtol",
+                self.rtol,
+                f"must be >= {floor:.1e} in {self.resolved_dtype} (50 times its rounding)",
+            )
         whole_number("SimOptions.max_steps", self.max_steps, 16, MAX_STEPS)
         choice("SimOptions.settle", self.settle, SETTLE_MODES)
         if self.dtype is not None:
