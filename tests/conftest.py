@@ -40,6 +40,7 @@ SLOW = {
     "test_adaptive.py": (
         "test_accepted_and_rejected_steps_are_reported_per_sample",
         "test_divergence_is_detected_per_lane",
+        "test_float32_takes_floor_steps_to_t1",
         "test_no_retracing_for_other_numbers",
         "test_refused_where_it_does_not_apply",
         "test_statuses_and_settling_times_match_a_fine_fixed_step",

@@ -140,3 +140,27 @@ def test_refused_where_it_does_not_apply():
     with pytest.raises(InputError, match="SimOptions.max_steps"):
         rollout(P, options.replace(max_steps=20, rtol=1e-10, atol=1e-12))
     assert "rtol" not in SimOptions().as_dict() and "rtol" in options.as_dict()
+
+
+def test_float32_takes_floor_steps_to_t1():
+    """A high-gain state that rests on the step floor (t + h - t rounds in float32)."""
+    options = SimOptions(t1=2.0, integrator="adaptive", dtype="float32", rtol=1e-5, atol=1e-6)
+    out = rollout(P.replace(x0=np.array([-1.77383765, 1.45752894])), options)
+    assert int(out.summary.status) == Status.SETTLED and int(out.steps["accepted"]) > 100
+    with pytest.raises(InputError, match="SimOptions.rtol"):
+        options.replace(rtol=1e-7)
+
+
+def test_command_line_flags():
+    from fxt_jax.cli import build_parser
+    from fxt_jax.cli.common import sim_options
+
+    parser = build_parser()
+    args = parser.parse_args(
+        ["montecarlo", "--preset", "paper-case1-damped", "--integrator", "adaptive"]
+        + ["--rtol", "1e-6", "--atol", "1e-8"]
+    )
+    options = sim_options(args)
+    assert (options.integrator, options.rtol, options.atol) == ("adaptive", 1e-6, 1e-8)
+    with pytest.raises(SystemExit):  # gradients stay on fixed steps: no such choice there
+        parser.parse_args(["falsify", "--preset", "paper-case1-damped", "--integrator", "adaptive"])
