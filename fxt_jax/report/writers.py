@@ -48,6 +48,8 @@ def sample_arrays(out, n: int) -> dict:
         for key in ("settling_time", "effort", "peak_u", "t_fail", "final_abs", "tail_max"):
             arrays[prefix + key] = getattr(s, key)
         arrays[prefix + "runaway"] = np.array([names[k] if k >= 0 else "" for k in s.runaway])
+        for kind, counts in (run.result.steps or {}).items():  # adaptive steps per sample
+            arrays[f"{prefix}{kind}_steps"] = np.asarray(counts)
     for key, val in (out.draws or {}).items():
         arrays[f"knob_{key}"] = val
     return arrays
