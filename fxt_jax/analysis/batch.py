@@ -197,7 +197,8 @@ def run_batch(
         up to a multiple of the device count, see :func:`balanced_chunk`); the last chunk
         is padded, so every call has one shape and compiles once (twice when ``segment``
         does not divide the number of steps: the last segment is shorter).
-      segment: steps per time segment (compaction interval).
+      segment: steps per time segment (compaction interval; adaptive segments are
+        ``ADAPTIVE_SEGMENT`` attempted steps).
       devices: the devices to shard the sample axis over (default ``jax.devices()``).
       plant_values: optional {constant name: (N,) values}, each sample's own plant and
         disturbance constants (a scenario draw, ``fxt_jax.sim.scenario.draw``).
