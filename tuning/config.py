@@ -10,7 +10,7 @@ from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
 from tuning.objective import Objective
-from tuning.space import DEFAULT_TUNE, check_names
+from tuning.space import check_names, keys_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -18,7 +18,8 @@ class TuneConfig:
     """Everything that defines a tuning run (and goes into provenance); validated on construction.
 
     Attributes:
-      tune: keys to tune (``tuning.space.TUNABLE``).
+      tune: keys to tune (``tuning.space.TUNABLE`` for the paper's laws, a baseline's gains);
+        None: the controller's defaults (``tuning.space.keys_for``).
       sampling: where training and held-out initial states come from.
       n: initial states per step (>= 1).
       steps: optimiser steps (>= 1).
@@ -48,7 +49,7 @@ class TuneConfig:
         ``FORWARD_MAX_SCALARS`` scalars are tuned and ``adversarial`` is 0, else reverse.
     """
 
-    tune: tuple = DEFAULT_TUNE
+    tune: tuple | None = None
     sampling: Sampling = Sampling("box", 3.0)
     n: int = 48
     steps: int = 150
@@ -97,11 +98,21 @@ class TuneConfig:
     def replace(self, **changes) -> TuneConfig:
         return dataclasses.replace(self, **changes)
 
+    def resolved(self, base) -> TuneConfig:
+        """This config with its choices made for start ``base``: the keys to tune (the
+        controller's defaults when None, ``tuning.space.keys_for``) and the ``auto``
+        aggregate (CVaR under a scenario with ranged knobs, else the mean)."""
+        objective = self.objective
+        if objective.aggregate == "auto":
+            ranged = self.scenario is not None and self.scenario.ranged
+            objective = objective.replace(aggregate="cvar" if ranged else "mean")
+        return self.replace(tune=keys_for(base, self.tune), objective=objective)
+
     def record(self) -> dict:
         """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         return d | {
-            "tune": list(self.tune),
+            "tune": None if self.tune is None else list(self.tune),
             "sampling": dataclasses.asdict(self.sampling),
             "holdout": self.holdout.as_dict(),
             "objective": self.objective.describe(),

@@ -64,9 +64,7 @@ def radii(target: float) -> list:
 
 
 def _ranged(spec: ScenarioSpec | None) -> bool:
-    return spec is not None and any(
-        isinstance(v, dict) and k not in STRUCTURAL for k, v in spec.knobs.items()
-    )
+    return spec is not None and spec.ranged
 
 
 def stages(cfg: TuneConfig) -> list:
@@ -148,6 +146,7 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
     """Run the curriculum of ``cfg`` from ``base``; returns the last stage's
     :class:`~tuning.tuner.TuneResult` (judged against ``base``) with every stage in
     ``result.stages``."""
+    cfg = cfg.resolved(base)
     plan = stages(cfg)
     if len(plan) == 1:
         return tune(base, cfg, checkpoint_path=checkpoint_path, resume=resume, progress=progress)

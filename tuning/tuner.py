@@ -162,6 +162,7 @@ def tune(
     Returns:
       :class:`TuneResult`.
     """
+    cfg = cfg.resolved(base)
     obj = cfg.objective
     dtype = jnp.dtype(obj.sim.resolved_dtype)
     spec = cfg.scenario

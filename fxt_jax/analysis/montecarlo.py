@@ -18,7 +18,7 @@ from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.analysis.initial_states import check_request as check_sampling
 from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.errors import finite_number, require, whole_number
-from fxt_jax.model.theory import theorem1
+from fxt_jax.model.theory import bound_summary
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
@@ -29,7 +29,8 @@ from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs
 def with_perturbation(
     scenario: ScenarioSpec | None, spreads: dict | None, params
 ) -> ScenarioSpec | None:
-    """``scenario`` plus ``--perturb``'s shorthand: each named constant times U(1 - s, 1 + s)."""
+    """``scenario`` plus ``--perturb``'s shorthand: each named constant times U(1 - s, 1 + s),
+    named as perturbed (``robust-arm perturbed (m=0.2)``)."""
     if not spreads:
         return scenario
     knobs = dict(scenario.knobs) if scenario else {}
@@ -43,7 +44,10 @@ def with_perturbation(
         s = finite_number(f"perturb.{key}", spread)
         require(0 <= s < 1, f"perturb.{key}", s, "spread must be in [0, 1)")
         knobs[key] = {"scale": [1 - s, 1 + s]}
-    return ScenarioSpec(scenario.name if scenario else "perturb", knobs)
+    # the world is no longer the named scenario: say so wherever the name is shown
+    shorthand = ",".join(f"{k}={v:g}" for k, v in spreads.items())
+    name = f"{scenario.name} perturbed ({shorthand})" if scenario else f"perturbed ({shorthand})"
+    return ScenarioSpec(name, knobs)
 
 
 def check_request(
@@ -191,7 +195,7 @@ def montecarlo(
     x0s = sample_initial_states(sampling, params.n, count, seed)
     kw, draws = batch_inputs(spec, params, len(x0s), seed, options.resolved_dtype)
     controllers = {params.controller: params}
-    if compare_finite_time and params.controller != "finite-time":
+    if compare_finite_time and params.controller == "fixed-time":
         controllers["finite-time"] = params.replace(controller="finite-time")
     runs = {}
     for label, p in controllers.items():
@@ -206,7 +210,7 @@ def montecarlo(
                 + (f", scenario {spec.name}" if spec else "")
             )
         res = run_batch(p, x0s, options, chunk=chunk, devices=devices, progress=progress, **kw)
-        summary = statistics(res.summary)
+        summary = statistics(res.summary, label)
         summary["verdict"] = verdict(x0s, res.summary, n_bins)
         if draws:
             summary["failure_by_knob"] = knob_breakdown(draws, res.summary.status)
@@ -216,11 +220,10 @@ def montecarlo(
         if res.steps is not None:
             summary["steps"] = step_counts(res.steps)
         runs[label] = ControllerRun(res, summary)
-    bound = theorem1(params)
     return MonteCarlo(
         x0=x0s,
         runs=runs,
-        theory={"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]},
+        theory=bound_summary(params),
         sampling=dataclasses.asdict(sampling)
         | {"count": len(x0s), "seed": seed}
         | options.as_dict(),

@@ -9,8 +9,11 @@ rule that applies.
 from __future__ import annotations
 
 import json
+import math
 
 from fxt_jax.errors import InputError
+
+FLOAT32_MAX = 3.4028234663852886e38
 
 _FLAG_OF_FIELD = {
     "count": "--n",
@@ -63,7 +66,7 @@ def flag_message(exc: InputError, args=None) -> str:
     if head == "scenario" and knob and flag == "--scenario":
         source = getattr(args, "scenario", None) or "(the scenario)"
         return f"--scenario {source}: key {json.dumps(knob)} = {_short(exc.value)}: {exc.allowed}"
-    return f"{flag} {exc.value}: {exc.allowed}"
+    return f"{flag} {exc.value if exc.value != '' else repr('')}: {exc.allowed}"
 
 
 def _short(value) -> str:
@@ -73,3 +76,56 @@ def _short(value) -> str:
     except (TypeError, ValueError):
         text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def set_blamed(message: str, assignments) -> str | None:
+    """The ``--set KEY=VALUE`` that a parameter-set error ``message`` (which starts with the
+    key it is about) blames, or None when the key was not set on the command line."""
+    for item in assignments or ():
+        key = item.split("=", 1)[0].strip()
+        if message == key or message.startswith((f"{key} ", f"{key}:")):
+            return f"--set {item.strip()}"
+    return None
+
+
+def beyond_float32(d: dict, prefix: str = ""):
+    """``(key, value)`` of the first finite number of a parameter dict (nested objects and
+    lists included) that float32 cannot hold, or None."""
+    for key, value in d.items():
+        if isinstance(value, dict):
+            found = beyond_float32(value, f"{prefix}{key}.")
+            if found:
+                return found
+            continue
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                continue
+            if isinstance(v, float) and not math.isfinite(v):
+                continue  # the schema says "must be finite"
+            if abs(v) > FLOAT32_MAX:
+                return f"{prefix}{key}", v
+    return None
+
+
+def float32_message(found, assignments, origin: str) -> str:
+    """One line for a number (``found`` = (key, value)) that float32 cannot hold."""
+    key, value = found
+    return (
+        f"{set_blamed(key, assignments) or origin}: {key} holds {value:g}, beyond float32's "
+        f"range (|v| <= {FLOAT32_MAX:.4g}); use --dtype float64 or a smaller value"
+    )
+
+
+def check_horizon(t1, dt, t0: float = 0.0) -> None:
+    """InputError naming ``SimOptions.t1`` (``--t1``) and its range when the horizon at step
+    ``dt`` is more steps than one scan takes (for a --t1 typed beside the default --dt)."""
+    from fxt_jax.sim.options import MAX_STEPS
+
+    steps = (t1 - t0) / dt if math.isfinite(t1) and math.isfinite(dt) and dt > 0 else 0.0
+    if steps > MAX_STEPS:
+        raise InputError(
+            "SimOptions.t1",
+            t1,
+            f"must be in ({t0:g}, {t0 + MAX_STEPS * dt:g}] s at dt = {dt:g} (at most "
+            f"{MAX_STEPS:.0e} steps; a larger --dt allows a longer horizon)",
+        )

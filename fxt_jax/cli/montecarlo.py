@@ -9,6 +9,7 @@ from fxt_jax.cli.common import (
     add_param_source,
     add_scenario_flags,
     add_sim_options,
+    given,
     guard_output_dir,
     load_params,
     scenario_of,
@@ -23,7 +24,8 @@ DESCRIPTION = (
     "statistics "
     "over the settled ones, and a verdict on settling time against ||x0||: bounded and flat, "
     "growing, "
-    "or not stable beyond a radius. Writes DIR/samples.npz, DIR/summary.json, "
+    "not stable beyond a radius, or (nothing diverged) not settled within the horizon. Writes "
+    "DIR/samples.npz, DIR/summary.json, "
     "DIR/settling_vs_norm.png "
     "and DIR/region.png (for n > 2 the projection on x_1, x_2)."
 )
@@ -139,16 +141,34 @@ def parse_spreads(text: str | None) -> dict | None:
 
 
 def run(args) -> None:
+    from fxt_jax.analysis.initial_states import MAX_SAMPLES
     from fxt_jax.analysis.montecarlo import check_request, montecarlo, with_perturbation
     from fxt_jax.errors import whole_number
     from fxt_jax.report.writers import write_montecarlo
 
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
+    if given(args, "n") and sampling.kind in ("file", "grid"):
+        what = "the file's rows" if sampling.kind == "file" else "N^n points"
+        raise CLIError(f"--n with {args.sampling_flag}: give one ({what} are the samples)")
     spreads = parse_spreads(args.perturb)
     whole_number("chunk", args.chunk, 1)
+    whole_number("n_bins", args.bins, 1)
+    whole_number("seed", args.seed, 0, 2**63 - 1)
+    if sampling.kind in ("box", "ball"):
+        whole_number("count", args.n, 1, MAX_SAMPLES)
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
+    if args.compare_finite_time and args.controller not in (None, "fixed-time"):
+        raise CLIError(
+            f"--compare-finite-time: runs the finite-time law beside the fixed-time one; with "
+            f"--controller {args.controller} use fxt compare"
+        )
     params = load_params(args)
+    if args.compare_finite_time and params.controller != "fixed-time":
+        raise CLIError(
+            f"--compare-finite-time: runs the finite-time law beside the fixed-time one; this set "
+            f"is {params.controller} (fxt compare runs any sets side by side)"
+        )
     spec = with_perturbation(scenario_of(args, params), spreads, params)
     check_request(params, sampling, args.n, args.seed, args.bins, spec, options)
     out = montecarlo(
@@ -190,10 +210,11 @@ def run(args) -> None:
                 f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on "
                 f"{len(s['devices'])} device(s)"
             )
-    t_bound = out.theory["T"]
-    print(
-        f"Theorem 1 bound: {t_bound:.4g} s"
-        if t_bound
-        else f"Theorem 1 bound: none (fails: {'; '.join(out.theory['failing'])})"
-    )
+    if out.theory is not None:
+        t_bound = out.theory["T"]
+        print(
+            f"Theorem 1 bound: {t_bound:.4g} s"
+            if t_bound
+            else f"Theorem 1 bound: none (fails: {'; '.join(out.theory['failing'])})"
+        )
     print(f"wrote {args.out}/{', '.join(written)}")

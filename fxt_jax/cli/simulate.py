@@ -59,7 +59,7 @@ def run(args) -> None:
         params, world = fixed(spec, params, args.seed, options.resolved_dtype)
     out = rollout(params, options, save=True, scenario=spec, world=world)
     traj = out.trajectory
-    m = summary_to_dict(traj.summary)
+    m = summary_to_dict(traj.summary, params.controller)
     record = {
         "metrics": m,
         "options": options.as_dict(),

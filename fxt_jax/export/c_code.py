@@ -8,50 +8,30 @@ inside functions), only ``<math.h>``. ``FXT_REAL`` is double, or float with
 that in double it computes the same numbers as the JAX sampled-data loop up to the rounding
 of exp and log.
 
+A baseline set (``pid``, ``adrc``, ``sta``) gets its own header with the same API and
+conventions (:mod:`fxt_jax.export.c_baselines`).
+
 The templates are written with the default prefix (``fxt_``, ``FXT_``); :func:`renamed`
 substitutes another, so two exported controllers can live in one program.
 """
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
 from fxt_jax.errors import InputError
 from fxt_jax.export.c_header import HEADER
-from fxt_jax.export.c_programs import TEST_SOURCE, TIME_SOURCE
-from fxt_jax.export.controller import gains
+from fxt_jax.export.c_programs import STATE_READERS, TEST_SOURCE, TIME_SOURCE
+from fxt_jax.export.c_text import (  # noqa: F401 (re-exported)
+    PREFIX_RULE,
+    check_prefix,
+    literal,
+    real_array,
+    renamed,
+)
+from fxt_jax.export.controller import BASELINE_KINDS, gains
 
 REALS = ("double", "float")
-PREFIX_RULE = "a C identifier: a lowercase letter, then lowercase letters, digits or _ (<= 32)"
-
-
-def check_prefix(prefix: str) -> str:
-    """``prefix`` if it is a valid symbol prefix, else InputError on ``prefix``."""
-    if not isinstance(prefix, str) or not re.fullmatch(r"[a-z][a-z0-9_]{0,31}", prefix):
-        raise InputError("prefix", prefix, PREFIX_RULE)
-    return prefix
-
-
-def renamed(text: str, prefix: str) -> str:
-    """``text`` with the default symbols fxt_* / FXT_* renamed to prefix_* / PREFIX_*."""
-    check_prefix(prefix)
-    text = re.sub(r"\bfxt_", f"{prefix}_", text)
-    return re.sub(r"\bFXT_", f"{prefix.upper()}_", text)
-
-
-def literal(value) -> str:
-    """A float64 as a C double literal that reads back exactly (shortest round trip)."""
-    value = float(value)
-    if not np.isfinite(value):
-        raise ValueError(f"cannot export the non-finite constant {value!r}")
-    text = repr(value)
-    return text if any(c in text for c in ".e") else text + ".0"
-
-
-def real_array(values) -> str:
-    return ", ".join(f"FXT_K({literal(v)})" for v in np.asarray(values, np.float64).reshape(-1))
 
 
 def int_array(values) -> str:
@@ -97,6 +77,19 @@ def header(
     if real not in REALS:
         raise InputError("real", real, f"must be one of {', '.join(REALS)}")
     check_prefix(prefix)
+    if params.controller in BASELINE_KINDS:
+        from fxt_jax.export import c_baselines
+
+        return c_baselines.header(
+            params,
+            control_period,
+            u_max=u_max,
+            anti_windup=anti_windup,
+            real=real,
+            prefix=prefix,
+            source=source,
+            version=version,
+        )
     g = gains(params)
     offsets = np.concatenate([[0], np.cumsum(g.rules)[:-1]])
     limited = u_max is not None
@@ -148,9 +141,12 @@ def header(
     return text
 
 
-def golden_test_source(prefix: str = "fxt") -> str:
-    """``test_<prefix>_controller.c`` (:mod:`fxt_jax.export.c_programs`)."""
-    return renamed(TEST_SOURCE, prefix)
+def golden_test_source(prefix: str = "fxt", controller: str = "fixed-time") -> str:
+    """``test_<prefix>_controller.c`` (:mod:`fxt_jax.export.c_programs`) for ``controller``'s
+    state columns."""
+    count, names, body = STATE_READERS.get(controller, STATE_READERS["paper"])
+    text = TEST_SOURCE.replace("@STATES@", count).replace("@STATE_NAMES@", names)
+    return renamed(text.replace("@STATE_BODY@", body), prefix)
 
 
 def time_source(prefix: str = "fxt") -> str:

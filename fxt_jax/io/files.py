@@ -4,6 +4,8 @@ and reading JSON as strictly (:func:`read_json_text`: no duplicate keys, no NaN 
 * :func:`write_atomic`: a file through a temporary file and a rename (never half-written).
 * :func:`staged_output`: a folder filled in a hidden temporary sibling and moved into place
   on success (a failed run leaves no partial output, and no temporary folder).
+* :func:`staged_files`: files that belong together (a parameter set, its history, its
+  figure) written in a hidden temporary folder and moved into place together on success.
 * :func:`is_writer`: under ``jax.distributed`` only process 0 writes; the others run the same
   checks and computations and their writers do nothing (every process sees the same result).
 * :func:`to_json`: strict JSON. Non-finite floats (NaN, +-inf) become ``null``; the statuses
@@ -17,6 +19,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
 import warnings
 
@@ -150,6 +153,42 @@ def staged_output(out_dir, force: bool = False):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def staged_files(paths):
+    """Yield a hidden temporary folder beside ``paths`` (files of one folder); on success each
+    file written there under a path's base name replaces that path, all in one go.
+
+    A path for which nothing was staged (a figure that could not be drawn) is removed, so no
+    stale file is left beside new ones; Ctrl-C is held off while the files move. On any
+    exception the temporary folder is removed and every path is untouched.
+    """
+    paths = [os.path.abspath(os.fspath(p)) for p in paths]
+    parent = os.path.dirname(paths[0])
+    if not is_writer():  # fill a scratch folder that is thrown away
+        scratch = tempfile.mkdtemp(prefix=".fxt-scratch-")
+        try:
+            yield scratch
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+        return
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".fxt-", dir=parent)
+    try:
+        yield tmp
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for path in paths:
+                staged = os.path.join(tmp, os.path.basename(path))
+                if os.path.exists(staged):
+                    os.replace(staged, path)
+                elif os.path.lexists(path) and not os.path.isdir(path):
+                    os.unlink(path)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def check_output_dir(out_dir, force: bool = False) -> None:
     """Refuse an output folder that cannot be written, before any work is done.
 
@@ -187,6 +226,13 @@ def check_writable_parent(path) -> None:
         raise NotADirectoryError(f"{ancestor} is a file, so {path} cannot be created under it")
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise PermissionError(f"{ancestor} is not writable, so {path} cannot be created")
+    try:  # os.access says yes to root everywhere, /proc and read-only mounts included: try it
+        os.rmdir(tempfile.mkdtemp(prefix=".fxt-probe-", dir=ancestor))
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise PermissionError(
+            f"{ancestor} is not writable ({reason}), so {path} cannot be created"
+        ) from None
 
 
 def save_figure(fig, path) -> None:

@@ -22,6 +22,7 @@ import math
 from importlib import resources
 
 from fxt_jax.io.files import read_json_text
+from fxt_jax.params.baseline_sets import converted
 from fxt_jax.params.paramset import ParamSet
 from fxt_jax.params.schema import from_dict
 
@@ -68,6 +69,9 @@ PRESETS = {
     "paper-case1-damped": {**_CASE1, **_DAMPED},
     "paper-case2-damped": {**_CASE2, **_DAMPED},
     "chain3": _CHAIN3,
+    **{
+        name: converted(_CASE1, name, 1.0) | {"x0": _CASE1["x0"]} for name in ("pid", "adrc", "sta")
+    },
 }
 
 _TUNED_FILES = {
@@ -77,6 +81,14 @@ _TUNED_FILES = {
     "motor-arm": "motor-arm.json",
     "duffing": "duffing.json",
     "van-der-pol": "van-der-pol.json",
+    "tuned-robust-arm-defaults": "tuned-robust-arm-defaults.json",
+    "tuned-robust-arm-more-keys": "tuned-robust-arm-more-keys.json",
+    "tuned-finite-time": "tuned-finite-time.json",
+    **{
+        f"tuned-{c}{w}": f"tuned-{c}{w}.json"
+        for c in ("pid", "adrc", "sta")
+        for w in ("", "-robust-arm")
+    },
 }
 
 
@@ -96,12 +108,25 @@ DESCRIPTIONS = {
     "paper-case1-damped": "case 1 with observer damping k_i = 2 sqrt(delta_i)",
     "paper-case2-damped": "case 2 with observer damping k_i = 2 sqrt(delta_i)",
     "chain3": "third-order chain (n = 3), b = -0.1, damped observers, step gains kappa = 1, 2, 4",
+    "pid": "PID on the one-link arm, default gains: closed-loop poles at -5 (docs/baselines.md)",
+    "adrc": "linear ADRC on the one-link arm, default gains: w_c = 5, w_o = 25, b0 = 1",
+    "sta": "super-twisting on the one-link arm, default gains: c_1 = 5, k_1 = 15, k_2 = 110",
     "tuned-case1": "fxt tune (defaults) from paper-case1-damped over [-3, 3]^2: the headline set",
     "tuned-robust-arm": "fxt tune --scenario robust-arm from tuned-case1 (domain randomisation)",
     "tuned-box10": "fxt tune --box 10 --adversarial 16 from tuned-case1: certified to norm 100",
     "motor-arm": "fxt tune for plant motor-arm (DC-motor-driven arm, n = 3) over [-1, 1]^3",
     "duffing": "fxt tune for plant duffing (forced double-well Duffing oscillator) over [-3, 3]^2",
     "van-der-pol": "fxt tune for plant van-der-pol (forced van der Pol oscillator) over [-3, 3]^2",
+    "tuned-robust-arm-defaults": "fxt tune --scenario robust-arm, from the defaults (no recipe)",
+    "tuned-robust-arm-more-keys": "fxt tune --scenario robust-arm --tune "
+    "psi,ell,b,delta,gamma,mu,beta,kappa: the paper's law under robust-arm, eight keys",
+    "tuned-finite-time": "fxt tune --preset paper-case1-damped --controller finite-time",
+    "tuned-pid": "fxt tune --preset pid (nominal arm, no actuator limit)",
+    "tuned-pid-robust-arm": "fxt tune --preset pid --scenario robust-arm",
+    "tuned-adrc": "fxt tune --preset adrc (nominal arm, no actuator limit)",
+    "tuned-adrc-robust-arm": "fxt tune --preset adrc --scenario robust-arm",
+    "tuned-sta": "fxt tune --preset sta (nominal arm, no actuator limit)",
+    "tuned-sta-robust-arm": "fxt tune --preset sta --scenario robust-arm",
 }
 
 

@@ -330,14 +330,15 @@ def make(plan: AdaptivePlan):
         ).astype(jnp.int32)
         status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
         settled = status == int(metrics.Status.SETTLED)
-        growth = component_magnitudes(y_n) / (1.0 + component_magnitudes(y0))
+        growth = component_magnitudes(y_n, p) / (1.0 + component_magnitudes(y0, p))
         summary = metrics.Summary(
             status=status,
             settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
             effort=effort,
             peak_u=acc.peak_u,
             final_abs=acc.final_abs,
-            tail_max=acc.tail_max,
+            # a diverged trajectory's frozen state stands for the rest of the horizon
+            tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
             t_fail=acc.t_fail,
             runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
             saturation_fraction=jnp.zeros((), dtype),

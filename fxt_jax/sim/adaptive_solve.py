@@ -39,7 +39,7 @@ def stored(plan: AdaptivePlan, p, clk, buffer, carry: Lane, n_samples: int) -> d
         z = jnp.where(ok, embedded.hermite(Z[i], Z[i + 1], K[i], K[i + 1], h, s), Z[i])
         y, effort = unravel(z)
         signals = dynamics(t, y, p)[1]
-        return _record(y, signals, effort, t < carry.acc.t_fail)
+        return _record(p, y, signals, effort, t < carry.acc.t_fail)
 
     return ts, jax.vmap(sample)(ts)
 
