@@ -96,6 +96,20 @@ def knob_breakdown(draws: dict, status) -> dict:
     return out
 
 
+def step_counts(steps: dict) -> dict:
+    """Accepted and rejected steps per sample (adaptive steps): mean, median, p99, max."""
+    return {
+        kind: {
+            "mean": float(np.mean(v)),
+            "median": float(np.median(v)),
+            "p99": float(np.percentile(v, 99)),
+            "max": int(np.max(v)),
+            "total": int(np.sum(v)),
+        }
+        for kind, v in ((k, np.asarray(v)) for k, v in steps.items())
+    }
+
+
 class ControllerRun(NamedTuple):
     """One controller's share of a Monte-Carlo run.
 
@@ -187,7 +201,12 @@ def montecarlo(
     for label, p in controllers.items():
         if progress:
             progress(
-                f"{label}: {len(x0s)} initial states, {options.t1:g} s at dt = {options.dt:g}"
+                f"{label}: {len(x0s)} initial states, {options.t1:g} s "
+                + (
+                    f"with adaptive steps (rtol {options.rtol:g}, atol {options.atol:g})"
+                    if options.integrator == "adaptive"
+                    else f"at dt = {options.dt:g}"
+                )
                 + (f", scenario {spec.name}" if spec else "")
             )
         res = run_batch(p, x0s, options, chunk=chunk, devices=devices, progress=progress, **kw)
@@ -198,6 +217,8 @@ def montecarlo(
         summary["devices"] = list(res.devices)
         summary["seconds"] = res.seconds
         summary["trajectory_steps_per_second"] = len(x0s) * res.n_steps / res.seconds
+        if res.steps is not None:
+            summary["steps"] = step_counts(res.steps)
         runs[label] = ControllerRun(res, summary)
     return MonteCarlo(
         x0=x0s,
