@@ -22,8 +22,8 @@ the fixed-time claim is about. With ``--reproduce K`` the PID and ADRC rows unde
 are re-run on the first K states by the independent numpy/scipy loop of
 tests/reference_baselines.py and the settled counts compared.
 
-Prints the tables, writes JSON and docs/baselines_table.md (the table the docs include),
-docs/baselines_settling_vs_norm.png and docs/baselines_cdf.png.
+Prints the tables, writes JSON, benchmarks/results/baselines_table.md (the table
+docs/baselines.md includes), docs/baselines_settling_vs_norm.png and docs/baselines_cdf.png.
 """
 
 from __future__ import annotations
@@ -288,7 +288,7 @@ def main() -> None:
                 )
                 print(f"independent loop, {label}, {cond}: {theirs} vs {ours} of {len(x0s)}")
     paths = figures(curves, results, args.figures)
-    table_path = os.path.join(args.figures, "baselines_table.md")
+    table_path = os.path.join(os.path.dirname(args.json), "baselines_table.md")
     with open(table_path, "w", encoding="utf-8") as fh:
         fh.write(markdown(rows, args.n, args.budget))
     print(f"wrote {', '.join(paths)}, {table_path}")

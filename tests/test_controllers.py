@@ -95,6 +95,8 @@ def test_a_paper_set_converts_to_a_baseline_keeping_plant_constants_and_x0():
         ({"gains": {"kp": 1.0, "kd": 1.0, "ki": 1.0, "kb": -0.5}}, "kb >= 0"),
         ({"psi": 0.1}, "unknown key(s): psi"),
         ({"gains": [1, 2]}, "gains: expected an object"),
+        ({"controller": "lqr"}, "controller = 'lqr': must be one of"),
+        ({"controller": "fixed-time"}, "gains: the fixed-time law has none"),
     ],
 )
 def test_bad_baseline_sets_name_the_key(change, needle):

@@ -111,7 +111,7 @@ def test_the_library_never_imports_tuning_or_the_cli():
 
 def test_tuning_never_imports_the_cli_but_in_its_command():
     for path in (ROOT / "tuning").glob("*.py"):
-        if path.name == "command.py":  # the command module is the CLI layer of tuning
+        if path.name.startswith("command"):  # command*.py: the CLI layer of tuning
             continue
         assert not any(t.startswith("fxt_jax.cli") for t in _imported(path)), path
 

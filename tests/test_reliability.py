@@ -202,6 +202,17 @@ BAD_FLAGS = [
         + ["--controller", "fixed-time"],
         "--controller fixed-time with --set controller=finite-time: give one",
     ),
+    (["tune", "--preset", "pid", "--tune", "kb"], "kb (back-calculation) acts only with"),
+    (["tune", "--preset", "pid", "--free-damping"], "--free-damping: only when delta is tuned"),
+    (
+        ["tune", "--scenario", "robust-arm", "--temperature", "0.3"],
+        "--temperature: only with --aggregate softmax (a no-op with --aggregate auto, here cvar)",
+    ),
+    (["bound", "--preset", "tuned-finite-time"], "bounds the paper's fixed-time law only"),
+    (
+        ["simulate", "--preset", "paper-case1", "--set", "controller=pid", "--set", "gains.kq=1"],
+        "gains: unknown key(s) kq for pid",
+    ),
 ]
 
 

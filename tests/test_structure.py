@@ -15,7 +15,7 @@ from fxt_jax.params import presets
 from fxt_jax.sim.engine import Plan, Rollout, rollout
 from fxt_jax.sim.metrics import STATUS_NAMES, Status
 from fxt_jax.sim.options import SimOptions
-from tuning.command import _weights
+from tuning.command_checks import effort_weights
 from tuning.objective import Objective
 from tuning.tuner import TuneConfig
 
@@ -38,7 +38,7 @@ def test_core_never_imports_tuning_and_library_never_imports_the_cli():
         if "cli" not in path.parts:
             assert not any(m.startswith("fxt_jax.cli") for m in mods), path
     for path in (ROOT / "tuning").glob("*.py"):
-        if path.name != "command.py":  # the command module is the CLI layer of tuning
+        if not path.name.startswith("command"):  # command*.py: the CLI layer of tuning
             assert not any(m.startswith("fxt_jax.cli") for m in _imports(path)), path
 
 
@@ -140,7 +140,7 @@ def test_cli_defaults_are_the_configs_defaults():
     # --effort-weight defaults to "not given" (so that --sweep can refuse it) and then
     # means the config's default
     assert tune["effort_weight"] is None
-    assert _weights(argparse.Namespace(sweep=None, effort_weight=None)) == [o.effort_weight]
+    assert effort_weights(argparse.Namespace(sweep=None, effort_weight=None)) == [o.effort_weight]
     assert (
         tune["n"],
         tune["steps"],

@@ -7,7 +7,6 @@ offers the command without importing this package. Defaults and choices come fro
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 
@@ -17,7 +16,6 @@ from fxt_jax.cli.common import (
     add_param_source,
     add_scenario_flags,
     add_sim_options,
-    given,
     guard_output_files,
     load_params,
     scenario_of,
@@ -26,6 +24,7 @@ from fxt_jax.cli.common import (
     source_label,
 )
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
+from tuning.command_checks import effort_weights, refuse_no_ops
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, Objective
 from tuning.space import DEFAULT_TUNE, TUNABLE
@@ -216,7 +215,7 @@ def config_of(
     args, effort_weight: float, scenario=None, controller: str = "fixed-time"
 ) -> TuneConfig:
     """The validated TuneConfig of the flags (InputError naming a bad field; CLIError a no-op)."""
-    _refuse_no_ops(args)
+    refuse_no_ops(args, scenario)
     objective = Objective(
         sim=sim_options(args, D.objective.sim.replace(t1=horizon_for(args, controller))),
         effort_weight=effort_weight,
@@ -246,38 +245,6 @@ def config_of(
     )
 
 
-def _weights(args) -> list:
-    if args.sweep is None:  # (an empty --sweep is refused below, not ignored)
-        return [D.objective.effort_weight if args.effort_weight is None else args.effort_weight]
-    if args.effort_weight is not None:
-        raise CLIError(
-            f"--effort-weight {args.effort_weight:g} with --sweep {args.sweep}: give one "
-            "(--sweep sets the effort weight of each run)"
-        )
-    try:
-        weights = [float(w) for w in args.sweep.split(",")]
-    except ValueError:
-        raise CLIError(
-            f"--sweep {args.sweep or repr('')}: expected comma-separated effort weights"
-        ) from None
-    for w in weights:
-        if not (math.isfinite(w) and w >= 0):
-            raise CLIError(f"--sweep {args.sweep}: weight {w:g} must be a finite number >= 0")
-    if len(set(weights)) != len(weights):
-        raise CLIError(f"--sweep {args.sweep}: a weight is repeated")
-    return weights
-
-
-def _refuse_no_ops(args) -> None:
-    """Flags that would change nothing are refused: which effect was expected?"""
-    for dest, aggregate in (("temperature", "softmax"), ("cvar_alpha", "cvar")):
-        if given(args, dest) and args.aggregate != aggregate:
-            flag, used = f"--{dest.replace('_', '-')}", f"--aggregate {args.aggregate}"
-            raise CLIError(f"{flag}: only with --aggregate {aggregate} (a no-op with {used})")
-    if args.free_damping and "delta" not in (t.strip() for t in args.tune.split(",")):
-        raise CLIError("--free-damping: only when delta is tuned (the damping follows delta)")
-
-
 def _out_paths(args, weights) -> list:
     if not args.out.endswith(".json") or not os.path.basename(args.out)[:-5]:
         raise CLIError(
@@ -298,7 +265,7 @@ def run(args) -> None:
     from tuning.curriculum import stage_files, tune_curriculum
     from tuning.outputs import side_paths, tried, write_front, write_tuned
 
-    weights = _weights(args)
+    weights = effort_weights(args)
     outs = _out_paths(args, weights)
     resumable = [side_paths(p)["checkpoint"] for p in outs]
     # a rejected set goes beside --out (unless accepted): it replaces nothing without --force

@@ -106,7 +106,22 @@ class TuneConfig:
         if objective.aggregate == "auto":
             ranged = self.scenario is not None and self.scenario.ranged
             objective = objective.replace(aggregate="cvar" if ranged else "mean")
-        return self.replace(tune=keys_for(base, self.tune), objective=objective)
+        tune = keys_for(base, self.tune)
+        acting = self.scenario is not None and self.scenario.limited and self.scenario.anti_windup
+        require(
+            "kb" not in tune or acting,
+            "TuneConfig.tune",
+            ",".join(tune),
+            "kb (back-calculation) acts only with an actuator limit and anti-windup: its "
+            "gradient would be 0 (give --u-max or a --scenario with one)",
+        )
+        require(
+            self.keep_damping_ratio or "delta" in tune,
+            "TuneConfig.keep_damping_ratio",
+            self.keep_damping_ratio,
+            "--free-damping: only when delta is tuned (the damping follows delta)",
+        )
+        return self.replace(tune=tune, objective=objective)
 
     def record(self) -> dict:
         """JSON-ready fields (provenance; also what a checkpoint must match to be resumed)."""

@@ -230,7 +230,7 @@ def tune(
             f"{r['evaluations']} trajectories in {r['seconds']:.1f} s"
         )
     z = {k: jnp.asarray(v) for k, v in to_unconstrained(start_set, cfg.tune).items()}
-    mesh = batch_mesh(cfg.n + cfg.adversarial)
+    mesh = batch_mesh(len(_batch(cfg, base.n, 0)) + cfg.adversarial)  # a file has its own rows
     z = placed(z, mesh)
     optimiser = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
     opt_state = placed(optimiser.init(z), mesh)
@@ -271,15 +271,16 @@ def tune(
             )
         gnorm = float(optax.tree.norm(grads))
         value = float(value)
-        if not np.isfinite(value) or not np.isfinite(gnorm):
-            raise FloatingPointError(
-                f"step {step}: non-finite loss {value} or gradient norm {gnorm}"
-            )
+        if not np.isfinite(value):
+            raise FloatingPointError(f"step {step + 1}: the loss is not finite ({value})")
         if value < best["loss"] - 1e-9:
             best, stale = {"loss": value, "step": step, "z": z}, 0
         else:
             stale += 1
-        z, opt_state = apply(z, opt_state, grads)
+        if np.isfinite(gnorm):  # an overflowing gradient (a sliding mode's) is a step skipped
+            z, opt_state = apply(z, opt_state, grads)
+        else:
+            progress(f"step {step + 1}: gradient norm {gnorm}: step skipped, gains kept")
         record = _step_record(
             step, value, gnorm, summary, soft, obj.sim.dt, time.perf_counter() - t_start
         )

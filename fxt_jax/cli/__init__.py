@@ -202,7 +202,7 @@ def main(argv=None) -> int:
     except (CLIError, FileExistsError) as exc:
         print(f"fxt {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except CommandFailed as exc:
+    except (CommandFailed, FloatingPointError) as exc:  # ran, and did not achieve its purpose
         print(f"fxt {args.command}: failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except BrokenPipeError:

@@ -37,10 +37,10 @@ def run(args) -> None:
     if not 0 < args.eta0 < 1:
         raise CLIError(f"--eta0 {args.eta0!r}: must be in (0, 1)")
     params = load_params(args)
-    if params.controller not in ("fixed-time", "finite-time"):
+    if params.controller != "fixed-time":
         raise CLIError(
-            f"controller {params.controller}: Theorem 1 bounds the paper's fixed-time law; a "
-            "baseline controller has no such bound (fxt region measures any controller)"
+            f"controller {params.controller}: Theorem 1 bounds the paper's fixed-time law only; "
+            "fxt region measures any controller"
         )
     report = theorem1(params, eta0=args.eta0, c1_formula=args.c1)
     print(to_json(report.as_dict()).rstrip() if args.json else format_report(report))

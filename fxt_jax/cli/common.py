@@ -139,8 +139,9 @@ def load_params(args):
             # the set's constants belong to its old plant: start from the new plant's defaults
             changed = apply_overrides({**raw, "plant_constants": {}}, overrides)
         target = getattr(args, "controller", None) or changed.get("controller")
-        if isinstance(target, str) and target in CONTROLLERS:
-            changed = converted(changed, target, input_gain_of(changed))
+        if isinstance(target, str) and target in CONTROLLERS:  # --set controller= converts too
+            source = {**changed, "controller": raw.get("controller")}
+            changed = converted(source, target, input_gain_of(changed))
         changed = apply_overrides(changed, gain_overrides)
         if getattr(args, "dtype", None) == "float32" and beyond_float32(changed):
             raise CLIError(float32_message(beyond_float32(changed), args.overrides, origin))

@@ -286,11 +286,9 @@ def format_report(r: BoundReport) -> str:
 
 
 def bound_summary(params) -> dict | None:
-    """{T, failing} of :func:`theorem1` for a set of the paper's laws; None for a baseline
-    controller, which the theorem says nothing about."""
-    from fxt_jax.model.registry import get_controller
-
-    if not get_controller(params.controller).paper:
+    """{T, failing} of :func:`theorem1` for a set of the fixed-time law; None for any other
+    controller (the finite-time law, a baseline), which the theorem says nothing about."""
+    if params.controller != "fixed-time":
         return None
     bound = theorem1(params)
     return {"T": bound.T, "failing": [c.name for c in bound.conditions if not c.holds]}

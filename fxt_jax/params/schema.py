@@ -122,6 +122,12 @@ def from_dict(d: dict) -> ParamSet:
     if not isinstance(d, dict):
         raise ParamError(f"parameter set: expected a JSON object, got {type(d).__name__}")
     kind = d.get("controller")
+    if "gains" in d and kind not in BASELINES:  # a baseline's set: its controller is wrong
+        _choice("controller", kind, CONTROLLERS)
+        raise ParamError(
+            f"gains: the {kind} law has none (its keys are psi, ell, ...); a set with gains is "
+            f"a baseline's: controller one of {', '.join(map(repr, BASELINES))}"
+        )
     if isinstance(kind, str) and kind in BASELINES:
         required, optional = baseline_sets.REQUIRED, baseline_sets.OPTIONAL
     else:

@@ -1,0 +1,57 @@
+"""Checks of ``fxt tune``'s flags that need no plant: effort weights and no-op flags."""
+
+from __future__ import annotations
+
+import math
+
+from fxt_jax.cli.common import CLIError, given
+from fxt_jax.errors import InputError
+from fxt_jax.sim.scenario import load_spec
+from tuning.objective import Objective
+
+D_EFFORT = Objective().effort_weight
+
+
+def effort_weights(args) -> list:
+    """The effort weight of each run: --effort-weight, or the --sweep list (checked)."""
+    if args.sweep is None:  # (an empty --sweep is refused below, not ignored)
+        return [D_EFFORT if args.effort_weight is None else args.effort_weight]
+    if args.effort_weight is not None:
+        raise CLIError(
+            f"--effort-weight {args.effort_weight:g} with --sweep {args.sweep}: give one "
+            "(--sweep sets the effort weight of each run)"
+        )
+    try:
+        weights = [float(w) for w in args.sweep.split(",")]
+    except ValueError:
+        raise CLIError(
+            f"--sweep {args.sweep or repr('')}: expected comma-separated effort weights"
+        ) from None
+    for w in weights:
+        if not (math.isfinite(w) and w >= 0):
+            raise CLIError(f"--sweep {args.sweep}: weight {w:g} must be a finite number >= 0")
+    if len(set(weights)) != len(weights):
+        raise CLIError(f"--sweep {args.sweep}: a weight is repeated")
+    return weights
+
+
+def refuse_no_ops(args, scenario=None) -> None:
+    """Flags that would change nothing are refused: which effect was expected?"""
+    used = args.aggregate
+    if scenario is None and getattr(args, "scenario", None):
+        try:  # before the plant is known: the scenario's ranges are all that matters here
+            scenario = load_spec(args.scenario)
+        except InputError:
+            scenario = None  # reported where the scenario is read for the run
+    if used == "auto":  # as TuneConfig.resolved makes it
+        ranged = scenario is not None and scenario.ranged
+        used = f"auto, here {'cvar' if ranged else 'mean'}"
+    for dest, aggregate in (("temperature", "softmax"), ("cvar_alpha", "cvar")):
+        if given(args, dest) and aggregate not in (args.aggregate, used.split()[-1]):
+            flag, used = f"--{dest.replace('_', '-')}", f"--aggregate {used}"
+            raise CLIError(f"{flag}: only with --aggregate {aggregate} (a no-op with {used})")
+    if given(args, "n") and getattr(args, "x0_file", None):
+        raise CLIError("--n with --x0-file: give one (the file's rows are the batch)")
+    tuned = [t.strip() for t in args.tune.split(",")] if args.tune else None
+    if args.free_damping and tuned is not None and "delta" not in tuned:
+        raise CLIError("--free-damping: only when delta is tuned (the damping follows delta)")
