@@ -21,8 +21,8 @@ HELP = "several parameter sets on the same held-out initial states: one table, o
 DESCRIPTION = (
     "Run every SET (a preset name or a parameter-set file) from the same initial states and, with "
     "--scenario, the "
-    "same draws; print and write a table (settled, diverged, worst/median/p95 settling, median "
-    "effort, peak |u|, "
+    "same draws; print and write a table (settled, diverged, and over the settled samples "
+    "worst/median/p95 settling, median effort, peak |u|; "
     "the radius within which every sample settled) and a figure of settling time against ||x0||. "
     "Writes "
     "DIR/compare.json, DIR/compare.csv and DIR/compare.png."

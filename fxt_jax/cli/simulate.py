@@ -71,8 +71,9 @@ def run(args) -> None:
     title = f"{args.preset or os.path.basename(args.params)} ({params.controller})"
     written = write_simulation(args.out, traj, record, title, force=args.force)
     fa = ", ".join(f"{v:.3e}" for v in m["final_abs"])
+    where = "|x(t1)|" if m["diverged_at"] is None else "|x| at the last good state"
     print(
-        f"{m['status']}: settling time {m['settling_time']:.3f} s, |x(t1)| = [{fa}], "
+        f"{m['status']}: settling time {m['settling_time']:.3f} s, {where} = [{fa}], "
         f"effort {m['effort']:.4g}, peak |u| {m['peak_u']:.4g}"
         + (f", diverged at {m['diverged_at']:.4f} s" if m["diverged_at"] is not None else "")
         + (
