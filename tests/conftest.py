@@ -22,6 +22,10 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
+# this process only reads that folder (its command-line tests would otherwise turn on writing
+# every program the rest of the suite compiles, hundreds; one such write aborted jaxlib once)
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
 
 sys.path.insert(0, os.path.dirname(__file__))
 
