@@ -162,6 +162,15 @@ def reproduce(preset: str, spec, x0s, seed: int, count: int, t1=10.0, dt=1e-3) -
     return settled
 
 
+def _style(i: int, label: str) -> dict:
+    """One colour per controller (tab20 has enough), solid for the paper's laws, dashed for
+    the baselines."""
+    import matplotlib
+
+    paper = label.startswith(("fixed-time", "finite-time"))
+    return {"color": matplotlib.colormaps["tab20"](i), "ls": "-" if paper else "--"}
+
+
 def figures(curves: dict, results: dict, out_dir: str) -> list:
     from matplotlib.figure import Figure
 
@@ -170,7 +179,7 @@ def figures(curves: dict, results: dict, out_dir: str) -> list:
     for ax, (cond, per) in zip(axes, curves.items()):
         for i, (label, ys) in enumerate(per.items()):
             ys = np.array([np.nan if y is None else y for y in ys])
-            ax.semilogx(NORMS, ys, marker="o", ms=3, label=label, color=f"C{i}")
+            ax.semilogx(NORMS, ys, marker="o", ms=3, label=label, **_style(i, label))
         ax.set_title(f"{cond}: worst settling over {DIRECTIONS} directions")
         ax.set_xlabel("||x0||")
         ax.grid(alpha=0.3)
