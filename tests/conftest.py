@@ -189,3 +189,12 @@ def pytest_collection_modifyitems(config, items):
         stale = {f: names for f, names in stale.items() if names}
         if stale:
             raise pytest.UsageError(f"tests/conftest.py SLOW names no such test: {stale}")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop every compiled program after each test module: a tier keeps hundreds alive
+    otherwise, and late in the slow tier XLA's compiler crashed (a segfault, an abort) with
+    that much of the process's memory held."""
+    yield
+    jax.clear_caches()
