@@ -137,7 +137,8 @@ def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
 
 
 def _aggregate(costs, obj: Objective):
-    if obj.aggregate == "mean":
+    """As :func:`tuning.objective.aggregate`, over the last axis (``auto`` unresolved: mean)."""
+    if obj.aggregate in ("mean", "auto"):
         return jnp.mean(costs, axis=-1)
     if obj.aggregate == "softmax":
         n = costs.shape[-1]
