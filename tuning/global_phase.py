@@ -26,7 +26,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from fxt_jax.model.registry import get_controller
 from fxt_jax.sim.metrics import Status
-from tuning.objective import Objective, per_sample
+from tuning.objective import Objective, aggregate, per_sample
 from tuning.space import assign, from_unconstrained, to_unconstrained
 
 # (scale, lo, hi) of each key in the constrained space: "log" draws log-uniformly, "b" draws
@@ -136,17 +136,6 @@ def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
     )
 
 
-def _aggregate(costs, obj: Objective):
-    """As :func:`tuning.objective.aggregate`, over the last axis (``auto`` unresolved: mean)."""
-    if obj.aggregate in ("mean", "auto"):
-        return jnp.mean(costs, axis=-1)
-    if obj.aggregate == "softmax":
-        n = costs.shape[-1]
-        return obj.temperature * (jax.nn.logsumexp(costs / obj.temperature, axis=-1) - jnp.log(n))
-    k = max(1, int(round(obj.cvar_alpha * costs.shape[-1])))
-    return jnp.mean(jax.lax.top_k(costs, k)[0], axis=-1)
-
-
 def _scores(base, names, obj, zs, x0s, world, keep_ratio):
     """(scores (P,), settled counts (P,)) of the candidates ``zs`` on the states ``x0s``."""
     count = next(iter(zs.values())).shape[0]
@@ -164,7 +153,7 @@ def _scores(base, names, obj, zs, x0s, world, keep_ratio):
             params = from_unconstrained(base, z, keep_ratio)
             _, summary, soft = per_sample(params, states, obj, w)
             costs = exact_costs(summary, soft, obj)
-            return _aggregate(costs, obj), jnp.sum(summary.status == int(Status.SETTLED))
+            return aggregate(costs, obj), jnp.sum(summary.status == int(Status.SETTLED))
 
         return jax.vmap(one)(z_chunk)
 

@@ -134,16 +134,15 @@ def per_sample(params, x0s, obj: Objective, world=None):
 
 
 def aggregate(costs, obj: Objective):
-    """Mean, soft worst case, or CVaR of the per-sample costs (``auto`` outside a
-    ``TuneConfig``, which knows no scenario, is the mean)."""
+    """Mean, soft worst case, or CVaR of the per-sample costs, over the last axis (``auto``
+    outside a ``TuneConfig``, which knows no scenario, is the mean)."""
+    n = costs.shape[-1]
     if obj.aggregate in ("mean", "auto"):
-        return jnp.mean(costs)
+        return jnp.mean(costs, axis=-1)
     if obj.aggregate == "softmax":
-        return obj.temperature * (
-            jax.nn.logsumexp(costs / obj.temperature) - jnp.log(costs.shape[0])
-        )
-    k = max(1, int(round(obj.cvar_alpha * costs.shape[0])))
-    return jnp.mean(jax.lax.top_k(costs, k)[0])
+        return obj.temperature * (jax.nn.logsumexp(costs / obj.temperature, axis=-1) - jnp.log(n))
+    k = max(1, int(round(obj.cvar_alpha * n)))
+    return jnp.mean(jax.lax.top_k(costs, k)[0], axis=-1)
 
 
 def loss(z, base, x0s, obj: Objective, keep_damping_ratio: bool = True, world=None):
