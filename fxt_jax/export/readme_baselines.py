@@ -48,6 +48,31 @@ STATE = {"pid": "`c.z`", "adrc": "`c.zhat[0..n]`", "sta": "`c.v` (and the last s
 NAME = {"pid": "PID", "adrc": "linear ADRC", "sta": "super-twisting"}
 
 
+def files_and_api(f: dict, p: str, up: str) -> str:
+    """The files table and the API section every export's README shares (``f``: the file
+    names, ``p``/``up``: the symbol prefix in lower and upper case)."""
+    return f"""| file | what |
+|---|---|
+| `{f["header"]}` | the controller: no allocation, no I/O, no globals, only `<math.h>` |
+| `{f["golden"]}` | golden vectors of the JAX sampled-data loop: per period y, u, the state |
+| `{f["test"]}` | drives the header with the golden measurements and compares |
+| `{f["timing"]}` | ns per step (min / median / max over 10^5 steps), fraction of Tc |
+| `export.json` | what was exported, how, and the JAX runs' metrics |
+
+## API
+
+```c
+#include "{f["header"]}"
+{p}_controller c;                                  /* the controller's state */
+void {p}_init({p}_controller *c, const {up}_REAL y0[{up}_N]);  /* from the first measurement */
+{up}_REAL {p}_step({p}_controller *c, const {up}_REAL y[{up}_N]);  /* once per period */
+```
+
+Call `{p}_init` with the first measurement y0, then every Tc: `u = {p}_step(&c, y)` with
+the measurement y taken at the start of the period (the first call takes y0 again), and
+hold u until the next call."""
+
+
 def baseline_readme(manifest: dict, params, golden_rows: str) -> str:
     """The README of a baseline export (``golden_rows``: the golden runs' table rows)."""
 
@@ -85,26 +110,7 @@ only with a limit that is not switched off.
 
 {equations}
 
-| file | what |
-|---|---|
-| `{f["header"]}` | the controller: no allocation, no I/O, no globals, only `<math.h>` |
-| `{f["golden"]}` | golden vectors of the JAX sampled-data loop: per period y, u, the state |
-| `{f["test"]}` | drives the header with the golden measurements and compares |
-| `{f["timing"]}` | ns per step (min / median / max over 10^5 steps), fraction of Tc |
-| `export.json` | what was exported, how, and the JAX runs' metrics |
-
-## API
-
-```c
-#include "{f["header"]}"
-{p}_controller c;                                  /* the controller's state */
-void {p}_init({p}_controller *c, const {up}_REAL y0[{up}_N]);  /* from the first measurement */
-{up}_REAL {p}_step({p}_controller *c, const {up}_REAL y[{up}_N]);  /* once per period */
-```
-
-Call `{p}_init` with the first measurement y0, then every Tc: `u = {p}_step(&c, y)` with
-the measurement y taken at the start of the period (the first call takes y0 again), and
-hold u until the next call. `{p}_step` returns the control for the period starting now
+{files_and_api(f, p, up)} `{p}_step` returns the control for the period starting now
 ({clip}) and advances the state ({STATE[kind]}) by {update}: the sampled-data law of
 docs/baselines.md, the one `fxt simulate --control-period` simulates.
 `c.u_command` is the commanded control before the limit, `c.saturated` whether it exceeded

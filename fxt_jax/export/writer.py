@@ -15,7 +15,7 @@ from typing import NamedTuple
 from fxt_jax.errors import InputError
 from fxt_jax.export import c_code, golden
 from fxt_jax.export.controller import BASELINE_KINDS, gains
-from fxt_jax.export.readme_baselines import TOLERANCES, UNITS, baseline_readme
+from fxt_jax.export.readme_baselines import TOLERANCES, UNITS, baseline_readme, files_and_api
 from fxt_jax.io.files import staged_output, write_atomic, write_json
 from fxt_jax.params.schema import to_dict
 from fxt_jax.plants.registry import get_plant
@@ -178,26 +178,7 @@ parameter set as a header-only C99 file:
 * control period Tc = {manifest["control_period"]:g} s, {limit};
 * `{up}_REAL` is {manifest["real"]} by default.
 
-| file | what |
-|---|---|
-| `{f["header"]}` | the controller: no allocation, no I/O, no globals, only `<math.h>` |
-| `{f["golden"]}` | golden vectors of the JAX sampled-data loop: per period y, u, the state |
-| `{f["test"]}` | drives the header with the golden measurements and compares |
-| `{f["timing"]}` | ns per step (min / median / max over 10^5 steps), fraction of Tc |
-| `export.json` | what was exported, how, and the JAX runs' metrics |
-
-## API
-
-```c
-#include "{f["header"]}"
-{p}_controller c;                                  /* the controller's state */
-void {p}_init({p}_controller *c, const {up}_REAL y0[{up}_N]);  /* from the first measurement */
-{up}_REAL {p}_step({p}_controller *c, const {up}_REAL y[{up}_N]);  /* once per period */
-```
-
-Call `{p}_init` with the first measurement y0, then every Tc: `u = {p}_step(&c, y)` with
-the measurement y taken at the start of the period (the first call takes y0 again), and
-hold u until the next call. `{p}_step` returns the control for the period starting now
+{files_and_api(f, p, up)} `{p}_step` returns the control for the period starting now
 ({clip}) and advances the state by one explicit Euler step of Tc
 from y and the applied u: the sampled-data law of docs/scenarios.md, the one
 `fxt simulate --control-period` simulates.
