@@ -26,7 +26,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import table, write_json  # noqa: E402
+from common import print_fastest, table, write_json  # noqa: E402
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -129,13 +129,7 @@ def main(argv=None) -> int:
     ]
     print()
     print(table(rows, ["method", "setting", "max|x-x_ref|", "ms", "steps"]))
-    best = {}
-    for r in records:
-        if r["error"] <= TARGET and r["ms"] < best.get(r["method"], {"ms": np.inf})["ms"]:
-            best[r["method"]] = r
-    print(f"\nfastest at error <= {TARGET:g}:")
-    for m, r in best.items():
-        print(f"  {m:26s} {r['ms']:.2f} ms ({r['setting']}, error {r['error']:.2e})")
+    best = print_fastest(records, TARGET, 26)
     write_json(
         args.json,
         {

@@ -48,3 +48,16 @@ def table(rows: list, headers: list) -> str:
     widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(headers)]
     line = lambda cells: "  ".join(str(c).rjust(w) for c, w in zip(cells, widths))  # noqa: E731
     return "\n".join([line(headers), line(["-" * w for w in widths])] + [line(r) for r in rows])
+
+
+def print_fastest(records: list, target: float, width: int = 26) -> dict:
+    """Print and return the fastest record of each method whose error is within ``target``
+    (records: dicts with method, setting, error, ms), for the work-precision tables."""
+    best = {}
+    for r in records:
+        if r["error"] <= target and r["ms"] < best.get(r["method"], {"ms": float("inf")})["ms"]:
+            best[r["method"]] = r
+    print(f"\nfastest at error <= {target:g}:")
+    for m, r in best.items():
+        print(f"  {m:{width}s} {r['ms']:.2f} ms ({r['setting']}, error {r['error']:.2e})")
+    return best

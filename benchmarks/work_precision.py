@@ -29,7 +29,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import table, write_json  # noqa: E402
+from common import print_fastest, table, write_json  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -238,13 +238,7 @@ def main() -> int:
     print()
     print(table(rows, ["method", "setting", "max|x-x_ref|", "ms", "steps"]))
     target = 2e-5
-    best = {}
-    for r in records:
-        if r["error"] <= target and r["ms"] < best.get(r["method"], {"ms": np.inf})["ms"]:
-            best[r["method"]] = r
-    print(f"\nfastest at error <= {target:g}:")
-    for m, r in best.items():
-        print(f"  {m:22s} {r['ms']:.2f} ms ({r['setting']}, error {r['error']:.2e})")
+    best = print_fastest(records, target, 22)
     write_json(
         args.json,
         {
