@@ -91,7 +91,7 @@ def test_soft_settling_tracks_exact_settling_at_the_shipped_band():
     expected = (
         np.asarray(soft.last_outside)
         + obj.sim.dt
-        + obj.effort_weight * np.asarray(summary.effort)
+        + obj.w_effort * np.asarray(summary.effort)
         + (6.0 - alive)
         + obj.distance_weight * (np.asarray(soft.distance) + (6.0 - alive) * far) / 6.0
     )

@@ -11,7 +11,7 @@ from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from fxt_jax.sim.scenario import load_spec
-from tuning import curriculum, global_phase
+from tuning import curriculum, global_phase, selection
 from tuning.config import TuneConfig
 from tuning.gradient import value_and_forward_grad
 from tuning.objective import Objective, loss
@@ -100,9 +100,9 @@ def test_the_global_phase_finds_a_settling_start_where_the_default_settles_nothi
     phase = global_phase.search(base, DEFAULT_TUNE, obj, STATES, None, 16, seed=0)
     record = phase.record(len(STATES))
     assert record["start_settled"] == "0/8"  # the paper's gains settle none of them
-    best = int(np.argmin(phase.scores))
-    assert phase.best_index != 0 and phase.settled[best] >= 6
-    assert phase.scores[best] < phase.scores[0]
+    best = phase.final_index
+    assert phase.best_index != 0 and phase.settled[best] == phase.settled.max() >= 6
+    assert record["best_settled"] == f"{phase.settled[best]}/8"
     # 3 rounds of 16 candidates on 4 states (at least 4) over half the horizon, then 4
     # finalists on all 8, in whole-horizon equivalents
     assert phase.evaluations == round(3 * 16 * 4 * 0.5) + 4 * 8
@@ -134,6 +134,9 @@ def test_a_curriculum_is_reproducible_resumes_by_stage_and_adds_up_its_budget(tm
         s["budget"]["gradient_phase"] for s in straight.stages
     )
     assert straight.stages[1]["budget"]["gradient_phase"] == 2 * TINY.steps * TINY.n
+    # the selection phase in every stage: its candidates on as many states as are held out
+    assert straight.budget["selection_phase"] == 2 * TINY.selection * TINY.holdout_n
+    assert straight.selection == straight.stages[1]["selection"]
 
     ckpt = str(tmp_path / "t.json.ckpt.npz")
     lines = []
@@ -173,3 +176,23 @@ def test_the_global_phase_scores_candidates_under_a_scenario():
     assert phase.scores[0] == pytest.approx(
         global_phase.search(base, DEFAULT_TUNE, obj, STATES, world, 1, seed=1).scores[0]
     )
+
+
+def test_the_selection_phase_ranks_by_settled_states_first_and_keeps_the_gradient_best_on_ties():
+    base = presets.get("adrc")  # the default gains settle the arm's states in about 1.5 s
+    names = ("w_c", "w_o", "b0")
+    start = to_unconstrained(base, names)
+    slow = dict(start, w_c=start["w_c"] - np.log(10.0))  # a tenth of the bandwidth: too slow
+    zs, labels = selection.candidates(slow, slow, start, 5, seed=0)
+    assert labels == (*selection.FIXED, "perturbation 1", "perturbation 2")
+    np.testing.assert_array_equal(zs["w_c"][2], start["w_c"])
+    assert np.all(np.abs(zs["w_c"][3:] - slow["w_c"]) < 5 * selection.SPREAD)
+    obj = Objective(sim=SimOptions(t1=3.0, dt=2e-3))
+    out = selection.select(base, names, obj, zs, labels, STATES / 3, None, True)
+    assert out.labels[out.index] == "the start" and out.settled[out.index] == len(STATES)
+    assert out.settled[0] < len(STATES) and out.evaluations == 5 * len(STATES)
+    assert out.record()["chosen_settled"] == f"{len(STATES)}/{len(STATES)}"
+    # identical candidates: the gradient phase's best (index 0) is kept
+    same = {k: np.repeat(np.asarray(v)[None], 3, axis=0) for k, v in start.items()}
+    tie = selection.select(base, names, obj, same, selection.FIXED, STATES / 3, None, True)
+    assert tie.index == 0

@@ -26,7 +26,7 @@ from fxt_jax.cli.common import (
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
 from tuning.command_checks import effort_weights, refuse_no_ops
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
-from tuning.objective import AGGREGATES, Objective
+from tuning.objective import AGGREGATES, EFFORT_WEIGHTS, Objective
 from tuning.space import DEFAULT_TUNE, TUNABLE
 from tuning.tuner import TuneConfig
 
@@ -72,7 +72,9 @@ def register(sub) -> None:
     p.add_argument(
         "--effort-weight",
         type=float,
-        help=f"weight of the effort integral (default {o.effort_weight:g}; --sweep runs several)",
+        help="weight of the effort integral (default auto: "
+        f"{EFFORT_WEIGHTS['nominal']:g}, or {EFFORT_WEIGHTS['ranged']:g} under a scenario with "
+        "ranged knobs, where the worst draws need their effort; --sweep runs several)",
     )
     p.add_argument(
         "--peak-weight",
@@ -139,6 +141,16 @@ def register(sub) -> None:
         help="candidates of the global phase before gradient descent: a Latin hypercube over "
         "wide ranges of the tuned keys, the start among them, scored by the exact metric on the "
         f"first batch; 0 starts gradient descent from the start itself (default {D.population})",
+    )
+    p.add_argument(
+        "--selection",
+        type=int,
+        default=D.selection,
+        metavar="S",
+        help="candidates of the selection phase after gradient descent: its best and last "
+        "steps, the start and perturbations of the best, ranked on a validation batch of "
+        "their own by settled states, then the exact cost; 0 keeps the gradient phase's best "
+        f"step (default {D.selection})",
     )
     p.add_argument(
         "--distance-weight",
@@ -241,6 +253,7 @@ def config_of(
         adversarial=args.adversarial,
         gradient=args.gradient,
         population=args.population,
+        selection=args.selection,
         curriculum=not args.no_curriculum,
     )
 
@@ -297,7 +310,8 @@ def run(args) -> None:
             f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, "
             f"batch {cfg.n} from {cfg.sampling.kind} "
             f"{cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
-            f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight {w:g}, "
+            f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight "
+            f"{cfg.objective.effort_weight:g}, "
             f"aggregate {cfg.objective.aggregate}"
         )
         if not front:  # later weights reuse the compiled step

@@ -9,7 +9,7 @@ from fxt_jax.errors import InputError
 from fxt_jax.sim.scenario import load_spec
 from tuning.objective import Objective
 
-D_EFFORT = Objective().effort_weight
+D_EFFORT = Objective().effort_weight  # "auto"
 
 
 def effort_weights(args) -> list:

@@ -9,7 +9,7 @@ from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
-from tuning.objective import Objective
+from tuning.objective import EFFORT_WEIGHTS, Objective
 from tuning.space import check_names, keys_for
 
 
@@ -44,6 +44,9 @@ class TuneConfig:
       population: candidates of the global phase (``tuning.global_phase``) scored on the
         first training batch before gradient descent, the start among them; 0 or 1 skips it
         (gradient descent from the start itself).
+      selection: candidates of the selection phase (``tuning.selection``): the gradient
+        phase's best step, its last step, the start and perturbations of the best, ranked on
+        a validation batch of their own by the exact metric; 0 or 1 skips it.
       gradient: ``"forward"`` (one tangent per tuned scalar), ``"reverse"`` (one backward
         pass through the checkpointed scan) or ``"auto"``: forward when at most
         ``FORWARD_MAX_SCALARS`` scalars are tuned and ``adversarial`` is 0, else reverse.
@@ -67,6 +70,7 @@ class TuneConfig:
     gradient: str = "auto"
     population: int = 64
     curriculum: bool = True
+    selection: int = 16
 
     def __post_init__(self):
         object.__setattr__(self, "tune", check_names(self.tune))
@@ -77,6 +81,7 @@ class TuneConfig:
         whole_number("TuneConfig.holdout_n", self.holdout_n, 1, 1_000_000)
         whole_number("TuneConfig.adversarial", self.adversarial, 0, 100_000)
         whole_number("TuneConfig.population", self.population, 0, 100_000)
+        whole_number("TuneConfig.selection", self.selection, 0, 100_000)
         require(
             not self.adversarial or self.sampling.kind in ("box", "ball"),
             "TuneConfig.adversarial",
@@ -100,12 +105,16 @@ class TuneConfig:
 
     def resolved(self, base) -> TuneConfig:
         """This config with its choices made for start ``base``: the keys to tune (the
-        controller's defaults when None, ``tuning.space.keys_for``) and the ``auto``
-        aggregate (CVaR under a scenario with ranged knobs, else the mean)."""
+        controller's defaults when None, ``tuning.space.keys_for``), the ``auto``
+        aggregate (CVaR under a scenario with ranged knobs, else the mean) and the ``auto``
+        effort weight (``tuning.objective.EFFORT_WEIGHTS``)."""
         objective = self.objective
+        ranged = self.scenario is not None and self.scenario.ranged
         if objective.aggregate == "auto":
-            ranged = self.scenario is not None and self.scenario.ranged
             objective = objective.replace(aggregate="cvar" if ranged else "mean")
+        if objective.effort_weight == "auto":
+            weight = EFFORT_WEIGHTS["ranged" if ranged else "nominal"]
+            objective = objective.replace(effort_weight=weight)
         tune = keys_for(base, self.tune)
         acting = self.scenario is not None and self.scenario.limited and self.scenario.anti_windup
         require(

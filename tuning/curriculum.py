@@ -195,6 +195,7 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
             "worst_settling_time": judged["worst_settling_time"],
             "accepted": grows,
             "global_phase": result.global_phase,
+            "selection": result.selection,
             "budget": result.budget,
         }
         record.append(summary)
@@ -222,7 +223,7 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
             )
     budget = {
         key: int(sum((s["budget"] or {}).get(key, 0) for s in record if s.get("budget")))
-        for key in ("global_phase", "gradient_phase", "held_out_checks")
+        for key in ("global_phase", "gradient_phase", "selection_phase", "held_out_checks")
     }
     phase = next((s["global_phase"] for s in record if s.get("global_phase")), None)
     return dataclasses.replace(result, stages=record, budget=budget, global_phase=phase)

@@ -61,6 +61,7 @@ class GlobalPhase(NamedTuple):
       best: the unconstrained parameters of the best candidate (dict of arrays).
       candidates: how many were drawn (the start included).
       best_index: its index among the candidates (0 is the start itself).
+      final_index: its index among the finalists (``scores``, ``settled``).
       scores: the exact score of each finalist on the whole batch (the first is the start).
       settled: how many batch states each finalist settled.
       evaluations: trajectories simulated, in whole-horizon equivalents.
@@ -70,6 +71,7 @@ class GlobalPhase(NamedTuple):
     best: dict
     candidates: int
     best_index: int
+    final_index: int
     scores: np.ndarray
     settled: np.ndarray
     evaluations: int
@@ -82,9 +84,9 @@ class GlobalPhase(NamedTuple):
             "finalists": int(self.scores.size),
             "best_index": self.best_index,
             "chosen": "the start" if self.best_index == 0 else f"candidate {self.best_index}",
-            "best_score": float(np.min(self.scores)),
+            "best_score": float(self.scores[self.final_index]),
             "start_score": float(self.scores[0]),
-            "best_settled": f"{int(self.settled[np.argmin(self.scores)])}/{batch}",
+            "best_settled": f"{int(self.settled[self.final_index])}/{batch}",
             "start_settled": f"{int(self.settled[0])}/{batch}",
             "evaluations": self.evaluations,
             "seconds": round(self.seconds, 1),
@@ -128,7 +130,7 @@ def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
     """The exact cost of each trajectory (module docstring)."""
     t1 = obj.sim.t1
     far = jnp.log1p(obj.soft.alive_level / obj.sim.eps)
-    settled = summary.settling_time + obj.effort_weight * summary.effort
+    settled = summary.settling_time + obj.w_effort * summary.effort
     return jnp.where(
         summary.status == int(Status.SETTLED),
         settled,
@@ -136,7 +138,7 @@ def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
     )
 
 
-def _scores(base, names, obj, zs, x0s, world, keep_ratio):
+def scores(base, names, obj, zs, x0s, world, keep_ratio):
     """(scores (P,), settled counts (P,)) of the candidates ``zs`` on the states ``x0s``."""
     count = next(iter(zs.values())).shape[0]
     devices = jax.local_devices() if jax.process_count() == 1 else jax.local_devices()[:1]
@@ -157,7 +159,7 @@ def _scores(base, names, obj, zs, x0s, world, keep_ratio):
 
         return jax.vmap(one)(z_chunk)
 
-    scores, settled = [], []
+    costs, settled = [], []
     for lo in range(0, count, CHUNK):
         part = {k: v[lo : lo + CHUNK] for k, v in zs.items()}
         size = next(iter(part.values())).shape[0]
@@ -166,10 +168,10 @@ def _scores(base, names, obj, zs, x0s, world, keep_ratio):
         }
         arrays = None if world is None else world[1:]
         s, m = scores_of(jax.device_put(padded, spread), jnp.asarray(x0s), arrays)
-        scores.append(np.asarray(s)[:size])
+        costs.append(np.asarray(s)[:size])
         settled.append(np.asarray(m)[:size])
-    scores = np.concatenate(scores)
-    return np.where(np.isfinite(scores), scores, np.inf), np.concatenate(settled)
+    costs = np.concatenate(costs)
+    return np.where(np.isfinite(costs), costs, np.inf), np.concatenate(settled)
 
 
 def _subset(world, index):
@@ -205,7 +207,9 @@ def search(
     settle nothing by their log-distance); each of the ``rounds - 1`` further rounds draws
     ``count`` more around the best eighth so far (a cross-entropy step) and screens them
     too. Final: the best quarter of ``count`` screened candidates, the start always among them,
-    meet the whole batch over the whole horizon, and the best of those wins.
+    meet the whole batch over the whole horizon; the one that settles most of it wins, the
+    lowest score among those (with an effort weight, a set that settles can score worse than
+    one that only comes close).
     """
     started = time.perf_counter()
     obj = obj.replace(checkpoint="none")
@@ -220,7 +224,7 @@ def search(
         rng = np.random.default_rng([seed, 4])
 
         def screened(z):
-            return _scores(base, names, short, z, states[few], _subset(world, few), keep_ratio)[0]
+            return scores(base, names, short, z, states[few], _subset(world, few), keep_ratio)[0]
 
         screen = screened(zs)
         for _ in range(rounds - 1):
@@ -233,14 +237,16 @@ def search(
     else:
         chosen = np.arange(count)
     finalists = {k: v[chosen] for k, v in zs.items()}
-    scores, settled = _scores(base, names, obj, finalists, states, world, keep_ratio)
+    final, settled = scores(base, names, obj, finalists, states, world, keep_ratio)
     evaluations += chosen.size * len(states)
-    best = int(np.argmin(scores))  # ties go to the lowest index: the start first
+    # most states settled first, then the lowest score; ties go to the lowest index (the start)
+    best = int(np.lexsort((np.arange(final.size), final, -settled))[0])
     return GlobalPhase(
         best={k: np.asarray(v[best]) for k, v in finalists.items()},
         candidates=int(next(iter(zs.values())).shape[0]),
         best_index=int(chosen[best]),
-        scores=scores,
+        final_index=best,
+        scores=final,
         settled=settled,
         evaluations=int(round(evaluations)),
         seconds=time.perf_counter() - started,

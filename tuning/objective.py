@@ -24,6 +24,9 @@ from fxt_jax.sim.options import SimOptions
 from tuning.space import from_unconstrained
 
 AGGREGATES = ("auto", "mean", "softmax", "cvar")
+# the ``auto`` effort weight: on the nominal plant (the default run: median effort 54.8 at a
+# worst settling time of 2.02 s, against 84.1 at 1.75 s with 6e-3), and under ranged draws
+EFFORT_WEIGHTS = {"nominal": 1e-2, "ranged": 6e-3}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,7 +35,12 @@ class Objective:
 
     Attributes:
       sim: horizon, step, band, integrator and dtype of the training rollouts.
-      effort_weight: w_e >= 0, weight of the effort integral.
+      effort_weight: w_e >= 0, weight of the effort integral, or ``auto``:
+        :data:`EFFORT_WEIGHTS` ``["ranged"]`` under a scenario with ranged knobs (the worst
+        draws need their effort to settle at all; measured: the fixed-time law under
+        robust-arm from the defaults settles 396 / 400 held-out draws at 6e-3 and 305 / 400
+        at 1e-2), ``["nominal"]`` otherwise (``TuneConfig`` resolves it; outside one,
+        :attr:`w_effort` is the nominal weight).
       peak_weight: w_u >= 0, weight of the soft peak |u|.
       distance_weight: w_d >= 0, weight of the mean log-distance to the band
         (:func:`fxt_jax.sim.metrics.surrogate_cost`): the direction from a start that settles
@@ -48,7 +56,7 @@ class Objective:
     """
 
     sim: SimOptions = SimOptions(t1=4.0, dt=2e-3)
-    effort_weight: float = 6e-3
+    effort_weight: float | str = "auto"
     peak_weight: float = 0.0
     distance_weight: float = 0.1
     aggregate: str = "auto"
@@ -58,17 +66,17 @@ class Objective:
     checkpoint: str = "step"
 
     def __post_init__(self):
+        if self.effort_weight != "auto":
+            w = finite_number("Objective.effort_weight", self.effort_weight)
+            require(w >= 0, "Objective.effort_weight", w, "must be >= 0 (or auto)")
+            object.__setattr__(self, "effort_weight", w)
         for name in (
-            "effort_weight",
             "peak_weight",
             "distance_weight",
             "temperature",
             "cvar_alpha",
         ):
             object.__setattr__(self, name, finite_number(f"Objective.{name}", getattr(self, name)))
-        require(
-            self.effort_weight >= 0, "Objective.effort_weight", self.effort_weight, "must be >= 0"
-        )
         require(self.peak_weight >= 0, "Objective.peak_weight", self.peak_weight, "must be >= 0")
         require(
             self.distance_weight >= 0,
@@ -85,6 +93,11 @@ class Objective:
 
     def replace(self, **changes) -> Objective:
         return dataclasses.replace(self, **changes)
+
+    @property
+    def w_effort(self) -> float:
+        """The effort weight as a number (``auto`` unresolved: the nominal weight)."""
+        return EFFORT_WEIGHTS["nominal"] if self.effort_weight == "auto" else self.effort_weight
 
     def describe(self) -> dict:
         """JSON-ready fields (for provenance)."""
@@ -124,7 +137,7 @@ def per_sample(params, x0s, obj: Objective, world=None):
         soft,
         t1,
         dt,
-        obj.effort_weight,
+        obj.w_effort,
         obj.peak_weight,
         obj.soft,
         distance_weight=obj.distance_weight,

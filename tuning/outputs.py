@@ -113,6 +113,7 @@ def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> 
         "config": cfg,
         "gradient_mode": result.gradient_mode,
         "global_phase": result.global_phase,
+        "selection": result.selection,
         "budget": result.budget,
         "stages": result.stages,
         "best_step": result.best_step + 1,
@@ -145,4 +146,10 @@ def tried(result) -> str:
         where = f"box {s['radius']:g}" if s["radius"] else "the given states"
         parts.append(f"stage {s['stage']} ({where}): {s['settled']}/{s['count']} held out settled")
     parts.append(f"{len(result.history)} gradient steps")
+    if result.selection:
+        c = result.selection
+        parts.append(
+            f"a selection phase of {c['candidates']} candidates ({c['chosen']} chosen, settling "
+            f"{c['chosen_settled']} validation states)"
+        )
     return "; ".join(parts)

@@ -27,7 +27,7 @@ from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.resources import gradient_bytes, require_memory
 from fxt_jax.sim.scenario import batch_inputs, draw, worlds
-from tuning import global_phase
+from tuning import global_phase, selection
 from tuning.checkpoint import fingerprint as _fingerprint
 from tuning.checkpoint import load as _load_checkpoint
 from tuning.checkpoint import save as _save_checkpoint
@@ -66,6 +66,7 @@ class TuneResult:
       config: the TuneConfig as recorded in provenance.
       gradient_mode: ``forward`` or ``reverse``, as used.
       global_phase: what the global phase did (``GlobalPhase.record``), None when skipped.
+      selection: what the selection phase chose (``Selection.record``), None when skipped.
       stages: the curriculum's stages (``tuning.curriculum``), None for a single run.
       budget: trajectories simulated by each phase (a gradient step counts its batch twice,
         as the falsifier counts a gradient), and the held-out checks'.
@@ -83,6 +84,7 @@ class TuneResult:
     before_scenario: dict | None = None
     after_scenario: dict | None = None
     global_phase: dict | None = None
+    selection: dict | None = None
     budget: dict | None = None
     stages: list | None = None
 
@@ -142,6 +144,32 @@ def _progress_line(record, steps, batch) -> str:
     )
 
 
+def _selection(start_set, cfg: TuneConfig, obj, best_z, last_z, drawn, progress):
+    """The selection phase (``tuning.selection``) on its own validation batch."""
+    count = min(cfg.holdout_n, selection.VALIDATION_STATES)
+    x0s, world = drawn(
+        sample_initial_states(cfg.sampling, start_set.n, count, cfg.seed + 30_000),
+        cfg.seed + 30_000,
+    )
+    zs, labels = selection.candidates(
+        jax.device_get(best_z),
+        jax.device_get(last_z),
+        to_unconstrained(start_set, cfg.tune),
+        cfg.selection,
+        cfg.seed,
+    )
+    world = None if world is None else (cfg.scenario, *world)
+    out = selection.select(start_set, cfg.tune, obj, zs, labels, x0s, world, cfg.keep_damping_ratio)
+    r = out.record()
+    progress(
+        f"selection: {r['chosen']} of {r['candidates']} candidates (settles {r['chosen_settled']}"
+        f" validation states, score {r['chosen_score']:.3f}; the gradient phase's best "
+        f"{r['gradient_best_settled']}, {r['gradient_best_score']:.3f}), "
+        f"{r['evaluations']} trajectories in {r['seconds']:.1f} s"
+    )
+    return out
+
+
 def tune(
     base,
     cfg: TuneConfig = TuneConfig(),
@@ -173,17 +201,20 @@ def tune(
         plan_for(obj.sim, spec)
         plan_for(cfg.holdout, spec)
 
+    def drawn(x0s, seed):
+        """``x0s`` and a fresh scenario draw for each of them (None without a scenario)."""
+        if spec is None:
+            return x0s, None
+        values = draw(spec, plant, base.plant_constants, len(x0s), seed)
+        consts = {k: jnp.asarray(v, dtype) for k, v in values["constants"].items()}
+        return x0s, (consts, worlds(values, seed, dtype))
+
     def batch(step):
         """The training states of ``step`` (and their scenario draws)."""
         x0s = _batch(cfg, base.n, step)
         if adversaries is not None:
             x0s = np.concatenate([x0s, adversaries])
-        if spec is None:
-            return x0s, None
-        seed = int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0])
-        values = draw(spec, plant, base.plant_constants, len(x0s), seed)
-        consts = {k: jnp.asarray(v, dtype) for k, v in values["constants"].items()}
-        return x0s, (consts, worlds(values, seed, dtype))
+        return drawn(x0s, int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]))
 
     # what the gradient will cost is refused or settled before any work (the global phase too)
     mode = gradient_mode(cfg, to_unconstrained(base, cfg.tune))
@@ -295,6 +326,10 @@ def tune(
                 f"early stop: no improvement for {cfg.patience} steps (best at step "
                 f"{best['step'] + 1})"
             )
+    chosen = None
+    if cfg.selection > 1:
+        chosen = _selection(start_set, cfg, obj, best["z"], z, drawn, progress)
+        best = best | {"z": chosen.best}
     tuned = from_unconstrained(start_set, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
@@ -327,9 +362,11 @@ def tune(
         gradient_mode=mode,
         **scenario_metrics,
         global_phase=None if phase is None else phase.record(cfg.n + cfg.adversarial),
+        selection=None if chosen is None else chosen.record(),
         budget={
             "global_phase": 0 if phase is None else phase.evaluations,
             "gradient_phase": 2 * len(history) * (cfg.n + cfg.adversarial),
+            "selection_phase": 0 if chosen is None else chosen.evaluations,
             "held_out_checks": sum(len(holdout) for _ in runs),
         },
     )
