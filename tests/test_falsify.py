@@ -76,6 +76,22 @@ def test_falsifier_beats_its_random_phase_and_its_worst_case_is_real():
     assert describe(w) == f"settled at {w['settling_time']:.3f} s"
 
 
+def test_with_adaptive_steps_every_ascent_point_is_rescored_by_the_adaptive_solver():
+    t1 = 3.0
+    fixed = FalsifyConfig(budget=96, starts=4, options=SimOptions(t1=t1))
+    adaptive = fixed.options.replace(integrator="adaptive")
+    cfg = FalsifyConfig(budget=96, starts=4, options=adaptive)
+    out, ref = falsify(TUNED, cfg, baseline=False), falsify(TUNED, fixed, baseline=False)
+    assert out.rescored == cfg.ascent_steps * cfg.starts and ref.rescored == 0
+    assert out.evaluations == ref.evaluations  # the re-scoring is outside the budget
+    w = out.worst  # its score is the adaptive solver's own, re-run alone (to the tolerance:
+    # in another batch position rounding can move an accept or reject decision)
+    one = run_batch(TUNED, np.asarray([w["x0"]]), adaptive).summary
+    assert w["settling_time"] == pytest.approx(float(one.settling_time[0]), abs=1e-6)
+    # the same ascent path (RK4 gradients), scored by a more accurate solver: within 2 ms
+    assert abs(w["score"] - ref.worst["score"]) <= 2e-3
+
+
 def test_region_brackets_the_failure_radius_and_its_counterexample_fails():
     paper = presets.get("paper-case1-damped")
     cfg = FalsifyConfig(budget=64, starts=4, options=SimOptions(t1=5.0))

@@ -175,9 +175,11 @@ def add_sim_options(
     defaults: SimOptions = SimOptions(),
     t1_help: str | None = None,
     adaptive: bool = False,
+    dt_role: str = "the spacing of a stored trajectory",
 ) -> None:
     """--t1, --dt, --integrator, --eps, --dtype, --settle with the defaults of ``defaults``;
-    with ``adaptive`` also ``--integrator adaptive`` and its --rtol, --atol."""
+    with ``adaptive`` also ``--integrator adaptive`` and its --rtol, --atol (``dt_role``: what
+    --dt is then)."""
     p.add_argument(
         "--t1",
         type=float,
@@ -197,7 +199,7 @@ def add_sim_options(
         help=f"default {defaults.integrator}"
         + (
             "; adaptive: error-controlled steps per trajectory (continuous control only; "
-            "--dt is then the spacing of a stored trajectory)"
+            f"--dt is then {dt_role})"
             if adaptive
             else ""
         ),

@@ -51,7 +51,13 @@ REGION_DESCRIPTION = (
 
 def _common(p, what: str) -> None:
     add_param_source(p)
-    add_sim_options(p, DEFAULTS)
+    add_sim_options(
+        p,
+        DEFAULTS,
+        adaptive=True,
+        dt_role="the RK4 step of the gradient ascent, whose every point is re-scored "
+        "with adaptive steps",
+    )
     add_scenario_flags(p)
     p.add_argument(
         "--budget",

@@ -4,7 +4,11 @@
 sampling only tests some. The closed loop is differentiable, so the worst case is searched
 for: a random phase over the set, then multi-start projected gradient ascent (Adam) on the
 smooth settling surrogate from the worst random points, vmapped over starts, with every
-point re-scored by the exact metric of the same forward pass.
+point re-scored by the exact metric of the same forward pass. With error-controlled steps
+(``SimOptions(integrator="adaptive")``) the random phase and the random baseline are run
+with them, the ascent's gradient stays on RK4 at the same dt, and every point the ascent
+visited is scored again by the adaptive solver at the end (``rescored``), so every reported
+score is the adaptive solver's.
 
 Exact score (higher is worse): the settling time of a settled trajectory; t1 for one that
 has not settled; 2 t1 - t_fail for a diverged one (divergence ranks above any settling
@@ -28,7 +32,7 @@ from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.metrics import SoftSettings, Status, surrogate_cost
-from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
+from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import (
     STRUCTURAL,
     ScenarioSpec,
@@ -119,6 +123,8 @@ class Falsification:
       history: per ascent step: best score so far, the batch's worst, the mean surrogate.
       seconds: wall time.
       config: the search's settings.
+      rescored: ascent points scored again by the adaptive solver (0 on fixed steps; not
+        counted in ``evaluations``: they re-score points the budget already paid for).
     """
 
     worst: dict
@@ -128,6 +134,7 @@ class Falsification:
     history: list
     seconds: float
     config: dict
+    rescored: int = 0
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -198,6 +205,23 @@ def _exact_batch(params, x0s, cfg, spec, names, seed):
     )
 
 
+def _rescored(params, steps: list, options, names, to_world) -> list:
+    """The ascent's ``steps`` (x0s, knobs, summary, surrogate) with each summary replaced by
+    that of ``options``'s own solver (the adaptive one), all points in one batch."""
+    x0s = np.concatenate([s[0] for s in steps])
+    knobs = np.concatenate([s[1] for s in steps])
+    values = None
+    if names:
+        constants = jax.vmap(lambda k: to_world(k)[0])(jnp.asarray(knobs))
+        values = {k: np.broadcast_to(np.asarray(v), (len(x0s),)) for k, v in constants.items()}
+    res = run_batch(params, x0s, options, plant_values=values).summary
+    per = len(steps[0][0])
+    return [
+        (x0, k, jax.tree_util.tree_map(lambda a, i=i: a[i * per : (i + 1) * per], res), sur)
+        for i, (x0, k, _, sur) in enumerate(steps)
+    ]
+
+
 def _record(x0, knobs, names, summary, j, score) -> dict:
     """One case: sample ``j`` of a batch ``summary``; ``diverged_at`` is the time of its first
     bad state (None unless it diverged), ``settling_time`` the horizon unless it settled."""
@@ -238,6 +262,8 @@ def falsify(
     if scenario is not None:
         scenario.check(plant, cfg.options.dt)
     opts, n, t1 = cfg.options, params.n, cfg.options.t1
+    adaptive = opts.integrator == ADAPTIVE
+    ascent_opts = opts.replace(integrator="rk4") if adaptive else opts  # gradients: fixed steps
     names, lo, hi, to_world = knob_space(scenario, plant, params.plant_constants)
     dtype = jnp.dtype(opts.resolved_dtype)
     started = time.perf_counter()
@@ -265,7 +291,9 @@ def falsify(
             u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key
         )
         p = params.replace(x0=x0, plant_constants=constants)
-        r = rollout(p, opts, soft=cfg.soft, checkpoint="step", scenario=scenario, world=world)
+        r = rollout(
+            p, ascent_opts, soft=cfg.soft, checkpoint="step", scenario=scenario, world=world
+        )
         return surrogate_cost(r.summary, r.soft, t1, opts.dt, soft=cfg.soft), r.summary
 
     grad = jax.jit(jax.vmap(jax.value_and_grad(surrogate, has_aux=True)))
@@ -284,27 +312,30 @@ def falsify(
         unit = Sampling(cfg.region.kind, 1.0, cfg.region.r0 / cfg.region.r1)
         return {"x": project(u["x"], unit), "k": jnp.clip(u["k"], 0.0, 1.0)}, state
 
-    for step in range(cfg.ascent_steps):
+    steps = []
+    for _ in range(cfg.ascent_steps):
         (sur, summary), g = grad(u, keys)
         evaluations += 2 * cfg.starts
+        x0s = np.asarray(u["x"]) * cfg.region.r1
+        steps.append((x0s, lo + np.asarray(u["k"]) * span, summary, float(np.mean(sur))))
+        u, state = ascend(u, state, g)
+    rescored = 0
+    if adaptive and steps:
+        steps = _rescored(params, steps, opts, names, to_world)
+        rescored = cfg.ascent_steps * cfg.starts
+    for step, (x0s, knobs, summary, sur) in enumerate(steps):
         s = exact_score(summary.status, summary.settling_time, summary.t_fail, t1)
         j = int(np.argmax(s))
         if s[j] > best["score"]:
-            x0 = np.asarray(u["x"][j]) * cfg.region.r1
-            knobs = lo + np.asarray(u["k"][j]) * span
-            best = _record(x0, knobs, names, summary, j, s[j])
+            best = _record(x0s[j], knobs[j], names, summary, j, s[j])
         history.append(
-            {
-                "step": step,
-                "best_score": best["score"],
-                "batch_worst": float(s[j]),
-                "mean_surrogate": float(np.mean(np.asarray(sur))),
-            }
-        )
-        u, state = ascend(u, state, g)
+            {"step": step, "best_score": best["score"], "batch_worst": float(s[j]),
+             "mean_surrogate": sur}
+        )  # fmt: skip
+    again = f", {rescored} points re-scored with adaptive steps" if rescored else ""
     say(
         f"ascent: {cfg.ascent_steps} steps x {cfg.starts} starts, worst {describe(best)} "
-        f"({evaluations} evaluations, {time.perf_counter() - started:.1f} s)"
+        f"({evaluations} evaluations{again}, {time.perf_counter() - started:.1f} s)"
     )
     config = {
         **{k: getattr(cfg, k) for k in ("budget", "starts", "random_fraction", "lr", "seed")},
@@ -331,4 +362,5 @@ def falsify(
         history=history,
         seconds=time.perf_counter() - started,
         config=config,
+        rescored=rescored,
     )
