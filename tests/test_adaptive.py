@@ -162,5 +162,12 @@ def test_command_line_flags():
     )
     options = sim_options(args)
     assert (options.integrator, options.rtol, options.atol) == ("adaptive", 1e-6, 1e-8)
-    with pytest.raises(SystemExit):  # gradients stay on fixed steps: no such choice there
-        parser.parse_args(["falsify", "--preset", "paper-case1-damped", "--integrator", "adaptive"])
+    # the falsifier and region take it (their ascent's gradients stay on fixed steps); the
+    # tuner, whose every run is gradient steps, does not
+    for command in ("falsify", "region"):
+        args = parser.parse_args(
+            [command, "--preset", "paper-case1-damped", "--integrator", "adaptive"]
+        )
+        assert sim_options(args).integrator == "adaptive"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["tune", "--preset", "paper-case1-damped", "--integrator", "adaptive"])

@@ -61,6 +61,10 @@ class BatchResult(NamedTuple):
 
 
 ADAPTIVE_SEGMENT = 48  # attempted steps per segment with integrator="adaptive"
+# an adaptive batch that takes at most this many straggler-sized chunks runs in them from the
+# start: one compiled shape instead of two (a second compilation cost 4.7 s of the first
+# 1000-sample fxt montecarlo's 11.7 s), for at most this many calls per segment
+ONE_SHAPE_CALLS = 32
 
 
 def _sample_params(params, x0, values, value_keys, dtype):
@@ -235,6 +239,10 @@ def run_batch(
     adaptive = options.integrator == ADAPTIVE
     clk = adaptive_clock(options) if adaptive else clock(options)
     chunk = balanced_chunk(count, chunk, len(devices))
+    small = straggler_chunk(0, chunk, len(devices))
+    one_shape = adaptive and -(-count // small) <= ONE_SHAPE_CALLS
+    if one_shape:  # a small batch runs in straggler-sized chunks throughout: one compilation
+        chunk = balanced_chunk(count, small, len(devices))
     keys, values = _value_table(params, plant_values, count)
     if worlds is None:
         one = nominal_world(n, dtype)
@@ -281,6 +289,7 @@ def run_batch(
         if adaptive and progress and j % 10 == 0:
             progress(f"  {j * length} attempted steps: {alive.size} of {count} samples running")
         size = straggler_chunk(alive.size, chunk, len(devices)) if adaptive else chunk
+        size = chunk if one_shape else size
         for part, idx in chunks(alive, size):
             out = _batch_advance(
                 *inputs(idx), gathered(carry, idx), k0, clk, n_steps=length, **static
