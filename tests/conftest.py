@@ -42,6 +42,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 # module fixture compiles one saturated sampled rollout). Compiling C is always slow tier.
 SLOW = {
     "test_adaptive.py": (
+        "test_a_small_batch_compiles_one_shape_whatever_its_stragglers",
         "test_accepted_and_rejected_steps_are_reported_per_sample",
         "test_divergence_is_detected_per_lane",
         "test_float32_takes_floor_steps_to_t1",

@@ -171,3 +171,17 @@ def test_command_line_flags():
         assert sim_options(args).integrator == "adaptive"
     with pytest.raises(SystemExit):
         parser.parse_args(["tune", "--preset", "paper-case1-damped", "--integrator", "adaptive"])
+
+
+def test_a_small_batch_compiles_one_shape_whatever_its_stragglers():
+    import jax
+
+    jax.clear_caches()
+    p = presets.get("paper-case1-damped")
+    x0s = np.random.default_rng(3).uniform(-3, 3, (40, 2))
+    options = SimOptions(t1=2.0, integrator="adaptive")
+    few = batch.run_batch(p, x0s, options)  # 40 samples: straggler-sized chunks throughout
+    assert batch._batch_advance._cache_size() == 1
+    again = batch.run_batch(p, x0s, options, chunk=8)  # another shape, the same per sample
+    np.testing.assert_array_equal(few.summary.status, again.summary.status)
+    np.testing.assert_allclose(few.summary.settling_time, again.summary.settling_time, atol=1e-4)

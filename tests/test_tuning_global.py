@@ -189,7 +189,7 @@ def test_the_selection_phase_ranks_by_settled_states_first_and_keeps_the_gradien
     assert np.all(np.abs(zs["w_c"][3:] - slow["w_c"]) < 5 * selection.SPREAD)
     obj = Objective(sim=SimOptions(t1=3.0, dt=2e-3))
     out = selection.select(base, names, obj, zs, labels, STATES / 3, None, True)
-    assert out.labels[out.index] == "the start" and out.settled[out.index] == len(STATES)
+    assert out.labels[out.index] == "the stage's start" and out.settled[out.index] == len(STATES)
     assert out.settled[0] < len(STATES) and out.evaluations == 5 * len(STATES)
     assert out.record()["chosen_settled"] == f"{len(STATES)}/{len(STATES)}"
     # identical candidates: the gradient phase's best (index 0) is kept

@@ -21,12 +21,12 @@ from fxt_jax.io.files import is_writer, read_json_text
 def fingerprint(base, cfg) -> dict:
     """What a checkpoint must have been written for to be resumed: the start and every setting
     of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
-    held-out check, which comes after the loop, nor the gradient mode, which gives the same
-    gradient to rounding)."""
+    selection phase and the held-out check, which come after the loop, nor the gradient mode,
+    which gives the same gradient to rounding)."""
     from fxt_jax.io.files import finite_or_none
     from fxt_jax.params.schema import to_dict
 
-    skip = ("steps", "holdout_n", "holdout", "gradient")
+    skip = ("steps", "holdout_n", "holdout", "gradient", "selection")
     loop = {k: v for k, v in cfg.record().items() if k not in skip}
     return json.loads(json.dumps(finite_or_none({"start": to_dict(base), "config": loop})))
 

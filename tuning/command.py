@@ -148,9 +148,9 @@ def register(sub) -> None:
         default=D.selection,
         metavar="S",
         help="candidates of the selection phase after gradient descent: its best and last "
-        "steps, the start and perturbations of the best, ranked on a validation batch of "
-        "their own by settled states, then the exact cost; 0 keeps the gradient phase's best "
-        f"step (default {D.selection})",
+        "steps and the start (always; so at least 3) and perturbations of the best, ranked on "
+        "a validation batch of their own by settled states, then the exact cost; 0 or 1 keeps "
+        f"the gradient phase's best step (default {D.selection})",
     )
     p.add_argument(
         "--distance-weight",

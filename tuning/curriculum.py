@@ -160,7 +160,9 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
         where = "box " + (f"{stage.radius:g}" if stage.radius else cfg.sampling.kind)
         world = "" if stage_cfg.scenario is None else f", scenario {stage_cfg.scenario.name}"
         progress(f"curriculum stage {k + 1}/{len(plan)}: {where}{world}, training horizon {t1:g} s")
-        stamp = fingerprint(start, stage_cfg)
+        # a finished stage's set and verdict depend on what comes after its loop too
+        after = {k: stage_cfg.record()[k] for k in ("selection", "holdout_n", "holdout")}
+        stamp = fingerprint(start, stage_cfg) | {"after_loop": after}
         side = f"{checkpoint_path}.stage{k + 1}.json" if checkpoint_path else None
         saved = _saved(side, stamp) if (resume and side and not last) else None
         if saved is not None:

@@ -3,8 +3,9 @@
 The gradient phase keeps the step whose smooth loss was lowest on that step's own fresh
 batch: a noisy choice, made on a surrogate. Before the held-out check, a few candidates
 meet a validation batch of their own (fresh initial states, and fresh scenario draws under a
-scenario, drawn apart from the training batches and the held-out set) over the training
-horizon:
+scenario, drawn apart from the training batches and the held-out set; from a file or a grid,
+which are not drawn, a seeded subset of its rows, which training and the held-out check use
+too) over the training horizon:
 
 * the gradient phase's best step (candidate 0), its last step and the stage's start;
 * Gaussian perturbations of the best step in the tuner's unconstrained space (standard
@@ -28,7 +29,7 @@ from tuning.global_phase import scores
 
 VALIDATION_STATES = 512  # the validation batch: as many states as the held-out check, at most this
 SPREAD = 0.2  # standard deviation of the perturbations in the unconstrained space
-FIXED = ("the gradient phase's best step", "its last step", "the start")
+FIXED = ("the gradient phase's best step", "the gradient phase's last step", "the stage's start")
 
 
 class Selection(NamedTuple):

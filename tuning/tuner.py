@@ -62,7 +62,8 @@ class TuneResult:
         scenario draws (None without a scenario).
       holdout: the held-out initial states, shape (N, n).
       holdout_results: {label: BatchResult} of the held-out runs (for the figure).
-      best_step: the step whose parameters were kept (0-based).
+      best_step: the gradient phase's best step (0-based); the selection phase may keep
+        another candidate (``selection["chosen"]``).
       config: the TuneConfig as recorded in provenance.
       gradient_mode: ``forward`` or ``reverse``, as used.
       global_phase: what the global phase did (``GlobalPhase.record``), None when skipped.
@@ -147,10 +148,11 @@ def _progress_line(record, steps, batch) -> str:
 def _selection(start_set, cfg: TuneConfig, obj, best_z, last_z, drawn, progress):
     """The selection phase (``tuning.selection``) on its own validation batch."""
     count = min(cfg.holdout_n, selection.VALIDATION_STATES)
-    x0s, world = drawn(
-        sample_initial_states(cfg.sampling, start_set.n, count, cfg.seed + 30_000),
-        cfg.seed + 30_000,
-    )
+    states = sample_initial_states(cfg.sampling, start_set.n, count, cfg.seed + 30_000)
+    if len(states) > count:  # a file's or grid's rows (not drawn): a seeded subset of them
+        rows = np.random.default_rng(cfg.seed + 30_000).choice(len(states), count, replace=False)
+        states = states[np.sort(rows)]
+    x0s, world = drawn(states, cfg.seed + 30_000)
     zs, labels = selection.candidates(
         jax.device_get(best_z),
         jax.device_get(last_z),
@@ -159,6 +161,7 @@ def _selection(start_set, cfg: TuneConfig, obj, best_z, last_z, drawn, progress)
         cfg.seed,
     )
     world = None if world is None else (cfg.scenario, *world)
+    x0s = jnp.asarray(x0s, jnp.dtype(obj.sim.resolved_dtype))
     out = selection.select(start_set, cfg.tune, obj, zs, labels, x0s, world, cfg.keep_damping_ratio)
     r = out.record()
     progress(

@@ -205,13 +205,14 @@ def _exact_batch(params, x0s, cfg, spec, names, seed):
     )
 
 
-def _rescored(params, steps: list, options, names, to_world) -> list:
+def _rescored(params, steps: list, options, scenario, to_world) -> list:
     """The ascent's ``steps`` (x0s, knobs, summary, surrogate) with each summary replaced by
-    that of ``options``'s own solver (the adaptive one), all points in one batch."""
+    that of ``options``'s own solver (the adaptive one), all points in one batch, each with
+    the plant constants of its knobs (the scenario's fixed ones too)."""
     x0s = np.concatenate([s[0] for s in steps])
     knobs = np.concatenate([s[1] for s in steps])
     values = None
-    if names:
+    if scenario is not None:
         constants = jax.vmap(lambda k: to_world(k)[0])(jnp.asarray(knobs))
         values = {k: np.broadcast_to(np.asarray(v), (len(x0s),)) for k, v in constants.items()}
     res = run_batch(params, x0s, options, plant_values=values).summary
@@ -321,7 +322,7 @@ def falsify(
         u, state = ascend(u, state, g)
     rescored = 0
     if adaptive and steps:
-        steps = _rescored(params, steps, opts, names, to_world)
+        steps = _rescored(params, steps, opts, scenario, to_world)
         rescored = cfg.ascent_steps * cfg.starts
     for step, (x0s, knobs, summary, sur) in enumerate(steps):
         s = exact_score(summary.status, summary.settling_time, summary.t_fail, t1)
