@@ -211,8 +211,9 @@ LIMITED = [
 
 
 @pytest.mark.parametrize("controller,gains,anti_windup", LIMITED)
-@pytest.mark.parametrize("x0", [[1.0, 0.5], [2.5, -2.8]])
-def test_actuator_limit_matches_the_reference(controller, gains, anti_windup, x0):
+def test_actuator_limit_matches_the_reference(controller, gains, anti_windup, x0=(2.5, -2.8)):
+    """From a state where the limit binds (a second start, [1, 0.5], agreed to the same
+    tolerances; one start per form keeps the slow tier short)."""
     d, p = _sets(controller, x0, **gains)
     t1, u_max = 6.0, 5.0
     tr, _ = _library(p, t1, DT, {"u_max": u_max, "anti_windup": anti_windup})

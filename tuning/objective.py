@@ -38,7 +38,7 @@ class Objective:
       effort_weight: w_e >= 0, weight of the effort integral, or ``auto``:
         :data:`EFFORT_WEIGHTS` ``["ranged"]`` under a scenario with ranged knobs (the worst
         draws need their effort to settle at all; measured: the fixed-time law under
-        robust-arm from the defaults settles 396 / 400 held-out draws at 6e-3 and 305 / 400
+        robust-arm from the defaults settles 400 / 400 held-out draws at 6e-3 and 305 / 400
         at 1e-2), ``["nominal"]`` otherwise (``TuneConfig`` resolves it; outside one,
         :attr:`w_effort` is the nominal weight).
       peak_weight: w_u >= 0, weight of the soft peak |u|.

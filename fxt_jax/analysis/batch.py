@@ -61,10 +61,8 @@ class BatchResult(NamedTuple):
 
 
 ADAPTIVE_SEGMENT = 48  # attempted steps per segment with integrator="adaptive"
-# on CPU, an adaptive batch that takes at most this many straggler-sized chunks runs in them
-# from the start: one compiled shape instead of two (a second compilation cost 4.7 s of the
-# first 1000-sample fxt montecarlo's 11.7 s), for at most this many calls per segment (an
-# accelerator, where small calls cost more than compiling, keeps the two shapes)
+# on CPU an adaptive batch of at most this many straggler-sized chunks runs in them from the
+# start: one compilation, not two (docs/numerics.md; accelerators keep the two shapes)
 ONE_SHAPE_CALLS = 32
 
 
@@ -240,8 +238,7 @@ def run_batch(
     adaptive = options.integrator == ADAPTIVE
     clk = adaptive_clock(options) if adaptive else clock(options)
     chunk = balanced_chunk(count, chunk, len(devices))
-    small = straggler_chunk(0, chunk, len(devices))
-    cpu = all(d.platform == "cpu" for d in devices)
+    small, cpu = straggler_chunk(0, chunk, len(devices)), devices[0].platform == "cpu"
     one_shape = adaptive and cpu and -(-count // small) <= ONE_SHAPE_CALLS
     if one_shape:  # a small batch runs in straggler-sized chunks throughout: one compilation
         chunk = balanced_chunk(count, small, len(devices))
