@@ -130,7 +130,12 @@ def test_every_pair_converges_on_a_smooth_problem():
 def test_refused_where_it_does_not_apply():
     options = SimOptions(t1=1.0, integrator="adaptive")
     with pytest.raises(InputError, match="SimOptions.integrator"):
-        rollout(P, options, scenario=ScenarioSpec("limit", {"u_max": 5.0}))
+        rollout(P, options, scenario=ScenarioSpec("limit", {"u_max": 5.0}))  # continuous
+    sampled = ScenarioSpec("sampled", {"u_max": 5.0, "control_period": 0.01})
+    with pytest.raises(InputError, match="runs in batches"):
+        rollout(P, options, scenario=sampled)
+    with pytest.raises(InputError, match="stored sampled-data trajectory"):
+        rollout(P, options, scenario=sampled, save=True)
     with pytest.raises(InputError, match="SimOptions.integrator"):
         rollout(P, options, soft=SoftSettings())
     with pytest.raises(InputError, match="SimOptions.integrator"):
@@ -185,3 +190,30 @@ def test_a_small_batch_compiles_one_shape_whatever_its_stragglers():
     again = batch.run_batch(p, x0s, options, chunk=8)  # another shape, the same per sample
     np.testing.assert_array_equal(few.summary.status, again.summary.status)
     np.testing.assert_allclose(few.summary.settling_time, again.summary.settling_time, atol=1e-4)
+
+
+@pytest.mark.parametrize("preset", ["tuned-robust-arm-defaults", "tuned-pid-robust-arm"])
+def test_sampled_data_steps_stop_at_every_control_instant_and_match_fixed_rk4(preset):
+    """Robust-arm (|u| <= 20, Tc = 10 ms, noise, drawn plants): the plant strides between
+    instants, so the metrics of fixed RK4 at dt = 1e-3 (whose plant error is ~1e-11 here)
+    come back to the integration tolerance, the settling time to within the fixed grid's dt."""
+    from fxt_jax.sim.scenario import batch_inputs, load_spec
+
+    p, spec = presets.get(preset), load_spec("robust-arm")
+    x0s = np.random.default_rng(4).uniform(-3, 3, (24, 2))
+    kw, _ = batch_inputs(spec, p, len(x0s), 9, "float64")
+    fixed = batch.run_batch(p, x0s, SimOptions(t1=6.0), **kw)
+    ad = batch.run_batch(p, x0s, SimOptions(t1=6.0, integrator="adaptive"), **kw)
+    f, a = fixed.summary, ad.summary
+    np.testing.assert_array_equal(a.status, f.status)
+    settled = f.status == Status.SETTLED
+    assert settled.sum() >= 20
+    # the fixed loop reports the first sample after the last exit, the adaptive one the exit
+    lag = f.settling_time[settled] - a.settling_time[settled]
+    assert np.all((lag >= -1e-6) & (lag <= 1e-3 + 1e-6)), lag
+    np.testing.assert_allclose(a.effort, f.effort, rtol=1e-7)
+    np.testing.assert_allclose(a.peak_u, f.peak_u, rtol=1e-7)
+    np.testing.assert_allclose(a.chattering, f.chattering, rtol=1e-6)
+    np.testing.assert_allclose(a.saturation_fraction, f.saturation_fraction, atol=2e-3)
+    # at least one step per period (no step crosses an instant), few more
+    assert np.all(ad.steps["accepted"] >= 600) and np.all(ad.steps["accepted"] < 700)

@@ -19,6 +19,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from fxt_jax.errors import InputError, require, whole_number
 from fxt_jax.params.paramset import cast_params, for_sample
 from fxt_jax.sim.adaptive import clock as adaptive_clock
+from fxt_jax.sim.adaptive_sampled import SampledPlan
 from fxt_jax.sim.engine import Plan, engine, plan_for
 from fxt_jax.sim.metrics import Summary
 from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, Clock, SimOptions, clock
@@ -61,6 +62,7 @@ class BatchResult(NamedTuple):
 
 
 ADAPTIVE_SEGMENT = 48  # attempted steps per segment with integrator="adaptive"
+SAMPLED_SEGMENT = 256  # the same under sampled-data control (about a step per period)
 # on CPU an adaptive batch of at most this many straggler-sized chunks runs in them from the
 # start: one compilation, not two (docs/numerics.md; accelerators keep the two shapes)
 ONE_SHAPE_CALLS = 32
@@ -239,7 +241,8 @@ def run_batch(
     clk = adaptive_clock(options) if adaptive else clock(options)
     chunk = balanced_chunk(count, chunk, len(devices))
     small, cpu = straggler_chunk(0, chunk, len(devices)), devices[0].platform == "cpu"
-    one_shape = adaptive and cpu and -(-count // small) <= ONE_SHAPE_CALLS
+    sampled = isinstance(plan, SampledPlan)  # a step per period, all done together: no stragglers
+    one_shape = adaptive and cpu and not sampled and -(-count // small) <= ONE_SHAPE_CALLS
     if one_shape:  # a small batch runs in straggler-sized chunks throughout: one compilation
         chunk = balanced_chunk(count, small, len(devices))
     keys, values = _value_table(params, plant_values, count)
@@ -279,7 +282,8 @@ def run_batch(
     simulated = 0
     plan_segments = segments(n_steps, segment)
     if adaptive:  # segments of attempted steps until every sample is done
-        plan_segments = [(0, ADAPTIVE_SEGMENT)] * -(-options.max_steps // ADAPTIVE_SEGMENT)
+        length = SAMPLED_SEGMENT if sampled else ADAPTIVE_SEGMENT
+        plan_segments = [(0, length)] * -(-options.max_steps // length)
     report_every = -(-len(plan_segments) // 10)  # at most about ten progress lines
     for j, (k0, length) in enumerate(plan_segments):
         alive = np.flatnonzero(~carry.done if adaptive else carry.acc.alive)
@@ -288,24 +292,20 @@ def run_batch(
         if adaptive and progress and j % 10 == 0:
             progress(f"  {j * length} attempted steps: {alive.size} of {count} samples running")
         size = straggler_chunk(alive.size, chunk, len(devices)) if adaptive else chunk
-        size = chunk if one_shape else size
+        size = chunk if one_shape else size  # (one compiled shape, chosen above)
         for part, idx in chunks(alive, size):
             out = _batch_advance(
                 *inputs(idx), gathered(carry, idx), k0, clk, n_steps=length, **static
             )
             _scatter(carry, part, out)
         simulated += alive.size * length
-        if (
-            not adaptive
-            and progress
-            and ((j + 1) % report_every == 0 or j + 1 == len(plan_segments))
-        ):
+        due = (j + 1) % report_every == 0 or j + 1 == len(plan_segments)
+        if not adaptive and progress and due:
             elapsed = time.perf_counter() - start_time
             progress(
                 f"  t = {(k0 + length) * options.dt:g}/{options.t1:g} s: "
-                f"{int(carry.acc.alive.sum())} of "
-                f"{count} samples alive, {elapsed:.1f} s, {simulated / elapsed:.3g} "
-                "trajectory-steps/s simulated"
+                f"{int(carry.acc.alive.sum())} of {count} samples alive, {elapsed:.1f} s, "
+                f"{simulated / elapsed:.3g} trajectory-steps/s simulated"
             )
     parts = []
     for part, idx in chunks(everyone):

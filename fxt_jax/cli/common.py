@@ -198,7 +198,8 @@ def add_sim_options(
         default=defaults.integrator,
         help=f"default {defaults.integrator}"
         + (
-            "; adaptive: error-controlled steps per trajectory (continuous control only; "
+            "; adaptive: error-controlled steps per trajectory (continuous control without "
+            "a limit, or sampled-data control, where every control instant is a step boundary; "
             f"--dt is then {dt_role})"
             if adaptive
             else ""

@@ -62,7 +62,7 @@ class AdaptivePlan:
     grid: int = 8
     max_steps: int = 10_000
     looped: bool = False
-    substeps = 0  # never sampled-data (the batch driver asks)
+    substeps = 0  # no fixed-step periods for the batch driver (a SampledPlan has its own)
     adaptive = True
 
     def __post_init__(self):
@@ -178,6 +178,28 @@ def _x(unravel, v):
     return unravel(v)[0].x
 
 
+def grid_band(grid: int, dtype):
+    """``band(acc, t, h, x0, x1, d0, d1, clk) -> (last-outside record, tail max)`` after the
+    accepted step (t, x0) -> (t + h, x1) with end derivatives d0, d1: the step and the last of
+    its ``grid + 1`` dense points outside the band, if any (the crossing is located by
+    :func:`crossing_time` once, at the end), and the tail maximum (the interpolant's exact
+    maximum over the step's part in the tail)."""
+    frac = jnp.arange(grid + 1, dtype=dtype) / grid
+
+    def band(acc, t, h, x0, x1, d0, d1, clk):
+        xs = jax.vmap(lambda s: embedded.hermite(x0, x1, d0, d1, h, s))(frac)  # (grid + 1, n)
+        outside = jnp.max(jnp.abs(xs), axis=1) > clk.eps
+        j = jnp.max(jnp.where(outside, jnp.arange(grid + 1), -1))
+        here = Cross(t, h, x0, x1, d0, d1, j.astype(dtype) / grid)
+        cross = jax.tree_util.tree_map(lambda a, b: jnp.where(j >= 0, a, b), here, acc.cross)
+        s_lo = jnp.clip((clk.tail_start - t) / h, 0.0, 1.0)
+        tail = embedded.hermite_max(x0, x1, d0, d1, h, s_lo)
+        tail = jnp.where(t + h >= clk.tail_start, tail, 0.0)
+        return cross, jnp.maximum(acc.tail_max, tail)
+
+    return band
+
+
 def make(plan: AdaptivePlan):
     """(start, advance, finish, solve) of one trajectory; see :func:`fxt_jax.sim.engine.engine`
     for the first three's contract (``advance``'s ``n_steps`` counts attempts, ``k0`` is
@@ -185,7 +207,6 @@ def make(plan: AdaptivePlan):
     dtype = jnp.dtype(plan.dtype)
     tab = embedded.PAIRS[plan.pair]
     ctrl = embedded.Controller()
-    frac = jnp.arange(plan.grid + 1, dtype=dtype) / plan.grid
 
     def start(p, soft=None) -> Lane:
         z0, _, y0 = _flat(p, dtype)
@@ -218,22 +239,11 @@ def make(plan: AdaptivePlan):
         new = Lane(c.z, clk.t0, h0, k0, u0, c.err_prev, jnp.asarray(True), failed, acc)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(c.started, a, b), c, new)
 
+    on_grid = grid_band(plan.grid, dtype)
+
     def band(unravel, c: Lane, z1, k1, h, clk):
-        """(last-outside record, tail max) after the accepted step (t, z) -> (t + h, z1):
-        the step and the last of its dense points outside the band, if any (the crossing is
-        located in :func:`crossing_time` once, at the end), and the tail maximum (the
-        interpolant's exact maximum over the step's part in the tail)."""
         x0, x1 = _x(unravel, c.z), _x(unravel, z1)
-        d0, d1 = _x(unravel, c.k), _x(unravel, k1)
-        xs = jax.vmap(lambda s: embedded.hermite(x0, x1, d0, d1, h, s))(frac)  # (grid + 1, n)
-        outside = jnp.max(jnp.abs(xs), axis=1) > clk.eps
-        j = jnp.max(jnp.where(outside, jnp.arange(plan.grid + 1), -1))
-        here = Cross(c.t, h, x0, x1, d0, d1, j.astype(dtype) / plan.grid)
-        cross = jax.tree_util.tree_map(lambda a, b: jnp.where(j >= 0, a, b), here, c.acc.cross)
-        s_lo = jnp.clip((clk.tail_start - c.t) / h, 0.0, 1.0)
-        tail = embedded.hermite_max(x0, x1, d0, d1, h, s_lo)
-        tail = jnp.where(c.t + h >= clk.tail_start, tail, 0.0)
-        return cross, jnp.maximum(c.acc.tail_max, tail)
+        return on_grid(c.acc, c.t, h, x0, x1, _x(unravel, c.k), _x(unravel, k1), clk)
 
     def attempt(f, unravel, c: Lane, clk) -> Lane:
         active = ~c.done

@@ -23,7 +23,7 @@ from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
 from fxt_jax.params.paramset import cast_params
-from fxt_jax.sim import adaptive, adaptive_solve, metrics
+from fxt_jax.sim import adaptive, adaptive_sampled, adaptive_solve, metrics
 from fxt_jax.sim import sampled_data as sampled
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
 from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
@@ -118,6 +118,8 @@ def engine(plan: Plan) -> Engine:
     An :class:`fxt_jax.sim.adaptive.AdaptivePlan` gives the error-controlled engine (one
     ``advance`` iteration is one attempted step per trajectory, ``clock`` is its own).
     """
+    if isinstance(plan, adaptive_sampled.SampledPlan):
+        return Engine(*adaptive_sampled.make(plan))
     if isinstance(plan, adaptive.AdaptivePlan):
         return Engine(*adaptive.make(plan)[:3])
     dtype = jnp.dtype(plan.dtype)
@@ -237,17 +239,34 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
     """The Plan of ``options`` under ``scenario``'s structure (limit, anti-windup, period)."""
     if options.integrator == ADAPTIVE:
         require(
-            scenario is None or not (scenario.limited or scenario.substeps(options.dt)),
-            "SimOptions.integrator",
-            ADAPTIVE,
-            "error-controlled steps are for continuous, unlimited control only: this "
-            "scenario has an actuator limit, a control period or measurement noise; use rk4",
-        )
-        require(
             kw.get("checkpoint", "none") == "none",
             "SimOptions.integrator",
             ADAPTIVE,
             "gradients (tuning, falsification) run on fixed steps; use rk4",
+        )
+        substeps = 0 if scenario is None else scenario.substeps(options.dt)
+        if substeps:  # sampled-data control: every control instant a step boundary
+            require(
+                not kw.get("save", False),
+                "SimOptions.integrator",
+                ADAPTIVE,
+                "a stored sampled-data trajectory runs on fixed steps; use rk4 (batches, "
+                "as fxt montecarlo and compare run them, take adaptive steps)",
+            )
+            return adaptive_sampled.SampledPlan(
+                options.pair,
+                options.resolved_dtype,
+                max_steps=options.max_steps,
+                period=substeps * options.dt,
+                limited=scenario.limited,
+                anti_windup=scenario.anti_windup,
+            )
+        require(
+            scenario is None or not scenario.limited,
+            "SimOptions.integrator",
+            ADAPTIVE,
+            "error-controlled steps take continuous control without an actuator limit, or "
+            "sampled-data control (a control period) with or without one; use rk4 here",
         )
         return adaptive.plan_for(options, save=kw.get("save", False))
     if scenario is None:
@@ -302,6 +321,13 @@ def rollout(
     plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
     if options.integrator == ADAPTIVE:
         require(soft is None, "SimOptions.integrator", ADAPTIVE, "no smooth surrogates; use rk4")
+        require(
+            not isinstance(plan, adaptive_sampled.SampledPlan),
+            "SimOptions.integrator",
+            ADAPTIVE,
+            "sampled-data control on adaptive steps runs in batches (fxt_jax.run_batch, "
+            "fxt montecarlo, fxt compare); use rk4 for one rollout",
+        )
         return adaptive_solve.rollout(params, options, save=save)
     if world is None:
         world = nominal_world(params.n, options.resolved_dtype)

@@ -64,8 +64,9 @@ class SimOptions:
       t0: start time [s].
       eps: settling band: settled once max_i |x_i| <= eps for the rest of the horizon.
       integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.sim.integrators``), or ``"adaptive"``:
-        error-controlled steps per trajectory (``fxt_jax.sim.adaptive``, docs/numerics.md),
-        continuous control only; ``dt`` is then only the spacing of a stored trajectory.
+        error-controlled steps per trajectory (``fxt_jax.sim.adaptive``; under sampled-data
+        control ``fxt_jax.sim.adaptive_sampled``, batches only; docs/numerics.md); ``dt`` is
+        then only the spacing of a stored trajectory and the unit of the control period.
       dtype: ``"float64"``, ``"float32"`` or None (float64 when x64 is enabled).
       blowup: a state component beyond this magnitude counts as divergence.
       settle: how the settling time is read off the samples: ``"sample"`` (the first sample
