@@ -194,9 +194,8 @@ def figures(curves: dict, results: dict, out_dir: str) -> list:
         for i, (label, res) in enumerate(per.items()):
             status = np.asarray(res.summary.status)
             t = np.sort(np.asarray(res.summary.settling_time)[status == Status.SETTLED])
-            ax.step(
-                t, np.arange(1, t.size + 1) / status.size, where="post", label=label, color=f"C{i}"
-            )
+            style = _style(i, label)
+            ax.step(t, np.arange(1, t.size + 1) / status.size, where="post", label=label, **style)
         ax.set_title(cond)
         ax.set_xlabel("settling time [s]")
         ax.grid(alpha=0.3)

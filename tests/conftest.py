@@ -159,6 +159,7 @@ SLOW = {
     ),
     "test_structure.py": ("test_one_result_type_with_optional_parts",),
     "test_tuning.py": (
+        "test_cli_holdout_integrator_runs_the_check_on_adaptive_steps",
         "test_cli_resume_continues_an_interrupted_run",
         "test_cli_sweep_writes_one_set_per_weight_and_the_front",
         "test_cli_tune_never_presents_a_failure_as_a_result",

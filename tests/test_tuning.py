@@ -488,3 +488,16 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
     with pytest.warns(UserWarning, match="settles none.*--accept-rejected"):
         assert main(argv + ["--accept-rejected"]) == 0
     assert out.exists()
+
+
+def test_cli_holdout_integrator_runs_the_check_on_adaptive_steps(tmp_path, capsys):
+    out = tmp_path / "a.json"
+    argv = ["tune", *TINY, "--steps", "1", "--selection", "0", "--out", str(out)]
+    assert main([*argv, "--holdout-integrator", "adaptive"]) == 0
+    assert "with adaptive steps (rtol 1e-07, atol 1e-07)" in capsys.readouterr().out
+    prov = json.loads(out.read_text())["provenance"]
+    assert prov["config"]["holdout"]["integrator"] == "adaptive"
+    assert prov["holdout_after"]["count"] == 4
+    # refused before any work where adaptive steps do not apply, naming the flag
+    assert main([*argv, "--force", "--holdout-integrator", "adaptive", "--u-max", "5"]) == 2
+    assert "--holdout-integrator adaptive: error-controlled steps" in capsys.readouterr().err

@@ -184,6 +184,14 @@ def register(sub) -> None:
         help=f"held-out initial states for the before/after check (default {D.holdout_n})",
     )
     p.add_argument(
+        "--holdout-integrator",
+        choices=("rk4", "adaptive"),
+        default=D.holdout.integrator,
+        help="integrator of the held-out check (10 s): rk4 at dt = 1e-3, or adaptive "
+        "(error-controlled steps at rtol = atol = 1e-7; not under a limit without a control "
+        f"period); the training always runs on fixed steps (default {D.holdout.integrator})",
+    )
+    p.add_argument(
         "--sweep",
         metavar="W,W,...",
         help="tune for each effort weight and write the front (FILE-stem_front.csv/.png)",
@@ -247,6 +255,7 @@ def config_of(
         fresh_batch=not args.fixed_batch,
         patience=args.patience,
         holdout_n=args.holdout_n,
+        holdout=D.holdout.replace(integrator=args.holdout_integrator),
         objective=objective,
         keep_damping_ratio=not args.free_damping,
         scenario=scenario,
@@ -275,6 +284,8 @@ def _out_paths(args, weights) -> list:
 
 def run(args) -> None:
     from fxt_jax.analysis.initial_states import sample_initial_states
+    from fxt_jax.errors import InputError
+    from fxt_jax.sim.engine import plan_for
     from tuning.curriculum import stage_files, tune_curriculum
     from tuning.outputs import side_paths, tried, write_front, write_tuned
 
@@ -295,6 +306,11 @@ def run(args) -> None:
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
     configs = [c.resolved(params) for c in configs]
+    if args.holdout_integrator == "adaptive":  # refused before any work, naming its flag
+        try:
+            plan_for(configs[0].holdout, spec)
+        except InputError as exc:
+            raise CLIError(f"--holdout-integrator adaptive: {exc.allowed}") from None
     if configs[0].sampling.kind == "file":
         sample_initial_states(configs[0].sampling, params.n, 1, 0)  # read and checked once
     if args.resume and not resuming:

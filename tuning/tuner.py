@@ -336,8 +336,12 @@ def tune(
     tuned = from_unconstrained(start_set, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
-        f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s at dt = "
-        f"{cfg.holdout.dt:g}"
+        f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s "
+        + (
+            f"with adaptive steps (rtol {cfg.holdout.rtol:g}, atol {cfg.holdout.atol:g})"
+            if cfg.holdout.integrator == "adaptive"
+            else f"at dt = {cfg.holdout.dt:g}"
+        )
     )
     reference = base if reference is None else reference
     runs = {
