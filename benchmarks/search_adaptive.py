@@ -5,7 +5,7 @@
 The two searches of ``benchmarks/falsifier.py`` that the docs quote, each run twice in this
 process, in this order: on RK4 at dt = 1e-3 (the docs' numbers) and with
 ``SimOptions(integrator="adaptive")`` (the random phase and baseline on adaptive steps, the
-gradient ascent on RK4 at the same dt, every visited point re-scored adaptively):
+gradient ascent on RK4 at the same dt, each ascent step's worst point re-scored adaptively):
 
 1. ``fxt falsify --preset tuned-case1 --budget 2000`` in [-3, 3]^2;
 2. ``fxt region --preset paper-case1-damped --r-max 5`` (budget 400, 8 starts, tol 0.02).

@@ -6,9 +6,9 @@ for: a random phase over the set, then multi-start projected gradient ascent (Ad
 smooth settling surrogate from the worst random points, vmapped over starts, with every
 point re-scored by the exact metric of the same forward pass. With error-controlled steps
 (``SimOptions(integrator="adaptive")``) the random phase and the random baseline are run
-with them, the ascent's gradient stays on RK4 at the same dt, and every point the ascent
-visited is scored again by the adaptive solver at the end (``rescored``), so every reported
-score is the adaptive solver's.
+with them, the ascent's gradient stays on RK4 at the same dt, and the worst point of each
+ascent step (by the RK4 score of the same pass) is scored again by the adaptive solver at the
+end (``rescored``), so every reported score is the adaptive solver's.
 
 Exact score (higher is worse): the settling time of a settled trajectory; t1 for one that
 has not settled; 2 t1 - t_fail for a diverged one (divergence ranks above any settling
@@ -123,8 +123,8 @@ class Falsification:
       history: per ascent step: best score so far, the batch's worst, the mean surrogate.
       seconds: wall time.
       config: the search's settings.
-      rescored: ascent points scored again by the adaptive solver (0 on fixed steps; not
-        counted in ``evaluations``: they re-score points the budget already paid for).
+      rescored: ascent points (each step's worst) scored again by the adaptive solver (0 on
+        fixed steps; not in ``evaluations``: the budget already paid for those points).
     """
 
     worst: dict
@@ -205,21 +205,29 @@ def _exact_batch(params, x0s, cfg, spec, names, seed):
     )
 
 
-def _rescored(params, steps: list, options, scenario, to_world) -> list:
-    """The ascent's ``steps`` (x0s, knobs, summary, surrogate) with each summary replaced by
-    that of ``options``'s own solver (the adaptive one), all points in one batch, each with
-    the plant constants of its knobs (the scenario's fixed ones too)."""
-    x0s = np.concatenate([s[0] for s in steps])
-    knobs = np.concatenate([s[1] for s in steps])
+def _rescored(params, steps: list, options, scenario, to_world, t1) -> list:
+    """The ascent's ``steps`` (x0s, knobs, summary, surrogate), each cut to its worst point by
+    the fixed-step score, with that point's summary from ``options``'s own solver (the
+    adaptive one): all in one batch, each with the plant constants of its knobs (the
+    scenario's fixed ones too)."""
+    worst = [
+        int(np.argmax(exact_score(m.status, m.settling_time, m.t_fail, t1))) for _, _, m, _ in steps
+    ]
+    x0s = np.stack([s[0][j] for s, j in zip(steps, worst)])
+    knobs = np.stack([s[1][j] for s, j in zip(steps, worst)])
     values = None
     if scenario is not None:
         constants = jax.vmap(lambda k: to_world(k)[0])(jnp.asarray(knobs))
         values = {k: np.broadcast_to(np.asarray(v), (len(x0s),)) for k, v in constants.items()}
     res = run_batch(params, x0s, options, plant_values=values).summary
-    per = len(steps[0][0])
     return [
-        (x0, k, jax.tree_util.tree_map(lambda a, i=i: a[i * per : (i + 1) * per], res), sur)
-        for i, (x0, k, _, sur) in enumerate(steps)
+        (
+            x0s[i : i + 1],
+            knobs[i : i + 1],
+            jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], res),
+            s[3],
+        )
+        for i, s in enumerate(steps)
     ]
 
 
@@ -322,8 +330,8 @@ def falsify(
         u, state = ascend(u, state, g)
     rescored = 0
     if adaptive and steps:
-        steps = _rescored(params, steps, opts, scenario, to_world)
-        rescored = cfg.ascent_steps * cfg.starts
+        steps = _rescored(params, steps, opts, scenario, to_world, t1)
+        rescored = cfg.ascent_steps
     for step, (x0s, knobs, summary, sur) in enumerate(steps):
         s = exact_score(summary.status, summary.settling_time, summary.t_fail, t1)
         j = int(np.argmax(s))
