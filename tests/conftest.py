@@ -42,6 +42,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 # module fixture compiles one saturated sampled rollout). Compiling C is always slow tier.
 SLOW = {
     "test_adaptive.py": (
+        "test_sampled_data_steps_end_on_t1_in_float32",
         "test_sampled_data_steps_stop_at_every_control_instant_and_match_fixed_rk4",
         "test_a_small_batch_compiles_one_shape_whatever_its_stragglers",
         "test_accepted_and_rejected_steps_are_reported_per_sample",

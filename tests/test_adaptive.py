@@ -136,6 +136,14 @@ def test_refused_where_it_does_not_apply():
         rollout(P, options, scenario=sampled)
     with pytest.raises(InputError, match="stored sampled-data trajectory"):
         rollout(P, options, scenario=sampled, save=True)
+    with pytest.raises(InputError, match="SimOptions.t1"):  # not whole periods
+        rollout(P, options.replace(t1=1.005), scenario=sampled)
+    with pytest.raises(InputError, match="noise without a control period"):
+        rollout(P, options, scenario=ScenarioSpec("noise", {"noise": 1e-3}))
+    with pytest.raises(InputError, match="step floor"):
+        rollout(P, options, scenario=ScenarioSpec("fast", {"control_period": 1e-3}))
+    with pytest.raises(InputError, match="SimOptions.max_steps"):
+        rollout(P, options.replace(max_steps=50), scenario=sampled)
     with pytest.raises(InputError, match="SimOptions.integrator"):
         rollout(P, options, soft=SoftSettings())
     with pytest.raises(InputError, match="SimOptions.integrator"):
@@ -217,3 +225,20 @@ def test_sampled_data_steps_stop_at_every_control_instant_and_match_fixed_rk4(pr
     np.testing.assert_allclose(a.saturation_fraction, f.saturation_fraction, atol=2e-3)
     # at least one step per period (no step crosses an instant), few more
     assert np.all(ad.steps["accepted"] >= 600) and np.all(ad.steps["accepted"] < 700)
+
+
+def test_sampled_data_steps_end_on_t1_in_float32():
+    """t0 + N Tc rounds below t1 = 1.2 in float32: the last period still ends on t1, with no
+    extra control instant (chattering and peak as the fixed loop's)."""
+    from fxt_jax.sim.scenario import batch_inputs
+
+    spec = ScenarioSpec("limited", {"u_max": 20.0, "control_period": 0.01, "noise": 1e-3})
+    p = presets.get("tuned-case1")
+    x0s = np.random.default_rng(5).uniform(-3, 3, (8, 2))
+    kw, _ = batch_inputs(spec, p, len(x0s), 2, "float32")
+    o = SimOptions(t1=1.2, dtype="float32")
+    fixed = batch.run_batch(p, x0s, o, **kw).summary
+    ad = batch.run_batch(p, x0s, o.replace(integrator="adaptive", rtol=1e-5, atol=1e-6), **kw)
+    np.testing.assert_allclose(ad.summary.chattering, fixed.chattering, rtol=1e-3)
+    np.testing.assert_allclose(ad.summary.peak_u, fixed.peak_u, rtol=1e-4)
+    assert np.all(ad.steps["accepted"] >= 120)

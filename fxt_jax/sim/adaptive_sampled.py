@@ -9,8 +9,8 @@ boundary (a step never crosses one, and the pair's first-same-as-last derivative
 evaluated again after the instant, where u jumps), and inside a period the step is the PI
 controller's. Only (x, effort) is integrated; the controller's state is constant between
 instants. The controller's update is taken at the instant itself, from the sample and the
-command of that instant, as the fixed-step loop takes it at the period's end: nothing reads
-the controller's state in between.
+command of that instant, as the fixed-step loop takes it at the period's end, and judged
+(blown up or not) at the next instant, as there.
 
 Metrics as in ``fxt_jax.sim.adaptive`` (the settling time from the Hermite interpolant of
 the accepted steps, tail and final values, divergence at an accepted step's end or at an
@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from fxt_jax.errors import require
 from fxt_jax.model.numerics import is_exploded
 from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
@@ -38,6 +39,7 @@ from fxt_jax.sim.diagnostics import component_magnitudes
 from fxt_jax.sim.loop import initial_state
 from fxt_jax.sim.results import Rollout
 from fxt_jax.sim.sampled_data import command, measured
+from fxt_jax.sim.scenario import nominal_world
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,7 +110,9 @@ def make(plan: SampledPlan):
         signals, act, saturated = command(plan, p, t, seen, world)
         y_next = get_controller(p.controller).update(t, seen, signals, act, p, plan.period)
         z_next = ravel_pytree(y_next._replace(x=xe[:-1]))[0]
-        failed = metrics.failed_at(jnp.concatenate([z_next, xe[-1:]]), act.applied, clk)
+        # as the fixed loop: the state reaching t (the controller's as updated at the last
+        # instant) and the command; the update made here is judged at the next instant
+        failed = metrics.failed_at(jnp.concatenate([ravel_pytree(y)[0], xe[-1:]]), act.applied, clk)
         k, _ = field(p, act.applied, clk.blowup)(t, xe)
         return z_next, act.applied, saturated, failed, k
 
@@ -144,9 +148,13 @@ def make(plan: SampledPlan):
 
     def attempt(p, c: SampledLane, clk, world) -> SampledLane:
         active = ~c.done
-        boundary = jnp.minimum(clk.t0 + (c.j + 1).astype(dtype) * plan.period, clk.t1)
+        periods = jnp.round((clk.t1 - clk.t0) / plan.period).astype(jnp.int32)
+        # the next instant, or t1 exactly after the last period (t0 + N Tc may round below it)
+        boundary = jnp.where(
+            c.j + 1 >= periods, clk.t1, clk.t0 + (c.j + 1).astype(dtype) * plan.period
+        )
         room = boundary - c.t
-        last = c.h >= room
+        last = c.t + c.h >= boundary
         h = jnp.where(active, jnp.where(last, room, c.h), 1.0)
         floor = h <= clk.h_min * (1.0 + 1e-6)
         t_new = jnp.where(last, boundary, c.t + h)
@@ -176,7 +184,8 @@ def make(plan: SampledPlan):
         )
         h_next = jnp.maximum(h * embedded.step_factor(ctrl, tab.order, r, c.err_prev), clk.h_min)
         step_in = lambda new, old: jnp.where(take, new, old)  # noqa: E731
-        switch = lambda new, old: jnp.where(at_instant, new, old)  # noqa: E731
+        # a lost instant keeps the last good state (what runaway is judged from)
+        switch = lambda new, old: jnp.where(at_instant & ~lost, new, old)  # noqa: E731
         return SampledLane(
             xe=step_in(xe1, c.xe),
             y=switch(y, c.y),
@@ -185,7 +194,7 @@ def make(plan: SampledPlan):
             k=switch(k_new, step_in(k1, c.k)),
             u=switch(u, c.u),
             saturated=switch(saturated, c.saturated),
-            j=jnp.where(at_instant, c.j + 1, c.j),
+            j=jnp.where(at_instant & ~lost, c.j + 1, c.j),
             err_prev=step_in(jnp.clip(r, 1e-4, 1.0), c.err_prev),
             t_saturated=c.t_saturated + jnp.where(take & c.saturated, h, 0.0),
             started=c.started,
@@ -194,18 +203,23 @@ def make(plan: SampledPlan):
         )
 
     def advance(p, carry, k0, clk, soft=None, *, n_steps: int, world=None):
+        require(soft is None, "soft", soft, "adaptive steps have no smooth surrogates")
+        world = nominal_world(p.n, dtype) if world is None else world
         carry = first(p, carry, clk, world)
         step = lambda c, _: (attempt(p, c, clk, world), None)  # noqa: E731
         return jax.lax.scan(step, carry, None, length=n_steps)[0], None
 
     def finish(p, carry, clk, soft=None, *, n_steps: int = 0, records=None, world=None):
         y0, _, unravel = flat(p)
+        world = nominal_world(p.n, dtype) if world is None else world
         y_n = unravel(carry.y)._replace(x=carry.xe[:-1])
         # the command at t1 (what the controller would send next), as the fixed-step loop
         # folds in its last sample: into the peak, the variation and the divergence check
+        # (with the controller's state as last updated)
         signals, _, _ = command(plan, p, clk.t1, measured(y_n, world, carry.j + 1), world)
         u_n, acc = signals.u, carry.acc
-        lost = acc.alive & ~jnp.isfinite(u_n)
+        state_n = jnp.concatenate([carry.y, carry.xe[-1:]])
+        lost = acc.alive & metrics.failed_at(state_n, u_n, clk)
         keep = acc.alive & ~lost
         acc = acc._replace(
             alive=acc.alive & ~lost,
@@ -224,6 +238,7 @@ def make(plan: SampledPlan):
         settled = status == int(metrics.Status.SETTLED)
         growth = component_magnitudes(y_n, p) / (1.0 + component_magnitudes(y0, p))
         span = clk.t1 - clk.t0
+        alive_for = jnp.minimum(acc.t_fail, clk.t1) - clk.t0  # as the fixed loop counts it
         summary = metrics.Summary(
             status=status,
             settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
@@ -233,7 +248,7 @@ def make(plan: SampledPlan):
             tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
             t_fail=acc.t_fail,
             runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
-            saturation_fraction=carry.t_saturated / span,
+            saturation_fraction=jnp.where(alive_for > 0, carry.t_saturated / alive_for, 0.0),
             chattering=acc.variation_u / span,
         )
         return Rollout(summary, None, records)

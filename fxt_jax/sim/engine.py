@@ -246,6 +246,34 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
         )
         substeps = 0 if scenario is None else scenario.substeps(options.dt)
         if substeps:  # sampled-data control: every control instant a step boundary
+            tc, periods = substeps * options.dt, options.n_steps // substeps
+            require(
+                "control_period" in scenario.knobs,
+                "SimOptions.integrator",
+                ADAPTIVE,
+                "noise without a control period samples every dt: give a control period, "
+                "or use rk4",
+            )
+            require(
+                tc > options.h_min,
+                "SimOptions.integrator",
+                ADAPTIVE,
+                f"a control period of {tc:g} s is no longer than the step floor h_min "
+                f"({options.h_min:g} s): every step would sit at the floor; use rk4",
+            )
+            require(
+                options.n_steps % substeps == 0,
+                "SimOptions.t1",
+                options.t1,
+                f"must be a whole number of control periods ({tc:g} s)",
+            )
+            require(
+                options.max_steps > periods,
+                "SimOptions.max_steps",
+                options.max_steps,
+                f"must exceed the {periods} control periods of the horizon (a step per period "
+                "at least)",
+            )
             require(
                 not kw.get("save", False),
                 "SimOptions.integrator",
@@ -257,7 +285,7 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
                 options.pair,
                 options.resolved_dtype,
                 max_steps=options.max_steps,
-                period=substeps * options.dt,
+                period=tc,
                 limited=scenario.limited,
                 anti_windup=scenario.anti_windup,
             )
