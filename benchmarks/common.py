@@ -12,6 +12,7 @@ import json
 import os
 import platform
 import sys
+import time
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.join(_HERE, ".."), os.path.join(_HERE, "..", "tests")]
@@ -35,6 +36,13 @@ def machine() -> dict:
         "jax": jax.__version__,
         "devices": [str(d) for d in jax.devices()],
     }
+
+
+def timed(f):
+    """(f(), wall seconds it took)."""
+    t = time.perf_counter()
+    out = f()
+    return out, time.perf_counter() - t
 
 
 def write_json(path: str, payload: dict) -> None:

@@ -16,10 +16,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import table, write_json  # noqa: E402
+from common import table, timed, write_json  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -34,12 +33,6 @@ from fxt_jax.analysis.initial_states import Sampling  # noqa: E402
 from fxt_jax.sim.scenario import ScenarioSpec  # noqa: E402
 
 TEN = SimOptions(t1=10.0, dt=1e-3)
-
-
-def timed(f):
-    t = time.perf_counter()
-    out = f()
-    return out, time.perf_counter() - t
 
 
 def main() -> None:

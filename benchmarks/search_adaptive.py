@@ -20,10 +20,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import table, write_json  # noqa: E402
+from common import table, timed, write_json  # noqa: E402
 
 from fxt_jax.analysis.initial_states import Sampling  # noqa: E402
 from fxt_jax.params import presets  # noqa: E402
@@ -36,12 +35,6 @@ SOLVERS = {
     "adaptive (DP5, rtol = atol = 1e-7)": SimOptions(t1=10.0, dt=1e-3, integrator="adaptive"),
 }
 TOL = 0.02  # the region's bisection tolerance
-
-
-def timed(f):
-    t = time.perf_counter()
-    out = f()
-    return out, time.perf_counter() - t
 
 
 def main() -> int:

@@ -328,32 +328,37 @@ def make(plan: AdaptivePlan):
 
     def finish(p, carry: Lane, clk, soft=None, *, n_steps: int = 0, records=None, world=None):
         _, unravel, y0 = _flat(p, dtype)
-        acc = carry.acc
         y_n, effort = unravel(carry.z)
-        # not at t1 and not failed: the step budget ran out (rollout refuses the result)
-        stopped = acc.alive & (carry.t < clk.t1)
-        t_out = crossing_time(acc.cross, clk.eps, plan.grid)
-        status = jnp.where(
-            ~acc.alive,
-            int(metrics.Status.DIVERGED),
-            jnp.where(t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)),
-        ).astype(jnp.int32)
-        status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
-        settled = status == int(metrics.Status.SETTLED)
         growth = component_magnitudes(y_n, p) / (1.0 + component_magnitudes(y0, p))
-        summary = metrics.Summary(
-            status=status,
-            settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
-            effort=effort,
-            peak_u=acc.peak_u,
-            final_abs=acc.final_abs,
-            # a diverged trajectory's frozen state stands for the rest of the horizon
-            tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
-            t_fail=acc.t_fail,
-            runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
-            saturation_fraction=jnp.zeros((), dtype),
-            chattering=acc.variation_u / (clk.t1 - clk.t0),
-        )
+        summary = summarized(carry.acc, carry.t, effort, growth, jnp.zeros((), dtype), clk, plan)
         return Rollout(summary, None, records)
 
     return start, advance, finish, solve
+
+
+def summarized(acc: Acc, t_end, effort, growth, saturation_fraction, clk, plan) -> metrics.Summary:
+    """The :class:`~fxt_jax.sim.metrics.Summary` of a finished lane (``t_end``: where its
+    clock stopped; before t1 and not failed, the step budget ran out: not settled, which
+    rollout and the batch driver refuse; ``growth``: each component's growth, for runaway)."""
+    stopped = acc.alive & (t_end < clk.t1)
+    t_out = crossing_time(acc.cross, clk.eps, plan.grid)
+    status = jnp.where(
+        ~acc.alive,
+        int(metrics.Status.DIVERGED),
+        jnp.where(t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)),
+    ).astype(jnp.int32)
+    status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
+    settled = status == int(metrics.Status.SETTLED)
+    return metrics.Summary(
+        status=status,
+        settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
+        effort=effort,
+        peak_u=acc.peak_u,
+        final_abs=acc.final_abs,
+        # a diverged trajectory's frozen state stands for the rest of the horizon
+        tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
+        t_fail=acc.t_fail,
+        runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
+        saturation_fraction=saturation_fraction,
+        chattering=acc.variation_u / (clk.t1 - clk.t0),
+    )

@@ -34,7 +34,7 @@ from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim import embedded, metrics
-from fxt_jax.sim.adaptive import Acc, AdaptivePlan, Cross, crossing_time, grid_band
+from fxt_jax.sim.adaptive import Acc, AdaptivePlan, Cross, grid_band, summarized
 from fxt_jax.sim.diagnostics import component_magnitudes
 from fxt_jax.sim.loop import initial_state
 from fxt_jax.sim.results import Rollout
@@ -227,30 +227,10 @@ def make(plan: SampledPlan):
             peak_u=jnp.where(keep, jnp.maximum(acc.peak_u, jnp.abs(u_n)), acc.peak_u),
             variation_u=acc.variation_u + jnp.where(keep, jnp.abs(u_n - carry.u), 0.0),
         )
-        stopped = acc.alive & (carry.t < clk.t1)
-        t_out = crossing_time(acc.cross, clk.eps, plan.grid)
-        status = jnp.where(
-            ~acc.alive,
-            int(metrics.Status.DIVERGED),
-            jnp.where(t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)),
-        ).astype(jnp.int32)
-        status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
-        settled = status == int(metrics.Status.SETTLED)
         growth = component_magnitudes(y_n, p) / (1.0 + component_magnitudes(y0, p))
-        span = clk.t1 - clk.t0
         alive_for = jnp.minimum(acc.t_fail, clk.t1) - clk.t0  # as the fixed loop counts it
-        summary = metrics.Summary(
-            status=status,
-            settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
-            effort=carry.xe[-1],
-            peak_u=acc.peak_u,
-            final_abs=acc.final_abs,
-            tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
-            t_fail=acc.t_fail,
-            runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
-            saturation_fraction=jnp.where(alive_for > 0, carry.t_saturated / alive_for, 0.0),
-            chattering=acc.variation_u / span,
-        )
+        saturated = jnp.where(alive_for > 0, carry.t_saturated / alive_for, 0.0)
+        summary = summarized(acc, carry.t, carry.xe[-1], growth, saturated, clk, plan)
         return Rollout(summary, None, records)
 
     return start, advance, finish
