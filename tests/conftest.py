@@ -96,6 +96,7 @@ SLOW = {
         "test_falsifier_beats_its_random_phase_and_its_worst_case_is_real",
         "test_region_brackets_the_failure_radius_and_its_counterexample_fails",
         "test_with_adaptive_steps_each_ascent_step_is_rescored_by_the_adaptive_solver",
+        "test_with_adaptive_steps_a_sampled_scenario_is_rescored_in_its_own_world",
     ),
     "test_imports.py": ("test_importing_the_library_imports_no_plotting_library",),
     "test_montecarlo.py": (

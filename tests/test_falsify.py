@@ -18,6 +18,7 @@ from fxt_jax.search.region import region
 from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.scenario import ScenarioSpec
 
 TUNED = presets.get("tuned-case1")
 
@@ -90,6 +91,19 @@ def test_with_adaptive_steps_each_ascent_step_is_rescored_by_the_adaptive_solver
     assert w["settling_time"] == pytest.approx(float(one.settling_time[0]), abs=1e-6)
     # the same ascent path (RK4 gradients), scored by a more accurate solver: within 2 ms
     assert abs(w["score"] - ref.worst["score"]) <= 2e-3
+
+
+def test_with_adaptive_steps_a_sampled_scenario_is_rescored_in_its_own_world():
+    """Limit, control period, noise: the re-scored worst point meets the world its ascent
+    gave it, so its score is the RK4 ascent's to the fixed grid's dt."""
+    spec = ScenarioSpec("sampled", {"u_max": 20.0, "control_period": 0.01, "noise": 1e-3})
+    fixed = FalsifyConfig(budget=64, starts=4, options=SimOptions(t1=3.0))
+    cfg = FalsifyConfig(budget=64, starts=4, options=fixed.options.replace(integrator="adaptive"))
+    out = falsify(TUNED, cfg, spec, baseline=False)
+    ref = falsify(TUNED, fixed, spec, baseline=False)
+    assert out.rescored == cfg.ascent_steps
+    for a, r in zip(out.history, ref.history):
+        assert abs(a["batch_worst"] - r["batch_worst"]) <= 1e-3 + 1e-6
 
 
 def test_region_brackets_the_failure_radius_and_its_counterexample_fails():

@@ -24,7 +24,7 @@ from fxt_jax.cli.common import (
     source_label,
 )
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
-from tuning.command_checks import effort_weights, refuse_no_ops
+from tuning.command_checks import effort_weights, refuse_no_ops, weight
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, EFFORT_WEIGHTS, Objective
 from tuning.space import DEFAULT_TUNE, TUNABLE
@@ -71,7 +71,8 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--effort-weight",
-        type=float,
+        type=weight,
+        metavar="W|auto",
         help="weight of the effort integral (default auto: "
         f"{EFFORT_WEIGHTS['nominal']:g}, or {EFFORT_WEIGHTS['ranged']:g} under a scenario with "
         "ranged knobs, where the worst draws need their effort; --sweep runs several)",

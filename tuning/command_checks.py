@@ -12,13 +12,18 @@ from tuning.objective import Objective
 D_EFFORT = Objective().effort_weight  # "auto"
 
 
+def weight(text: str):
+    """--effort-weight: ``auto`` or a number (argparse names this function in its error)."""
+    return text if text == "auto" else float(text)
+
+
 def effort_weights(args) -> list:
     """The effort weight of each run: --effort-weight, or the --sweep list (checked)."""
     if args.sweep is None:  # (an empty --sweep is refused below, not ignored)
         return [D_EFFORT if args.effort_weight is None else args.effort_weight]
     if args.effort_weight is not None:
         raise CLIError(
-            f"--effort-weight {args.effort_weight:g} with --sweep {args.sweep}: give one "
+            f"--effort-weight {args.effort_weight} with --sweep {args.sweep}: give one "
             "(--sweep sets the effort weight of each run)"
         )
     try:

@@ -205,21 +205,21 @@ def _exact_batch(params, x0s, cfg, spec, names, seed):
     )
 
 
-def _rescored(params, steps: list, options, scenario, to_world, t1) -> list:
+def _rescored(params, steps: list, options, scenario, world_of, keys, t1) -> list:
     """The ascent's ``steps`` (x0s, knobs, summary, surrogate), each cut to its worst point by
     the fixed-step score, with that point's summary from ``options``'s own solver (the
-    adaptive one): all in one batch, each with the plant constants of its knobs (the
-    scenario's fixed ones too)."""
+    adaptive one): all in one batch, each point in the world the ascent gave it
+    (``world_of(knobs, key)``: its plant constants, limit, noise and its start's noise key)."""
     worst = [
         int(np.argmax(exact_score(m.status, m.settling_time, m.t_fail, t1))) for _, _, m, _ in steps
     ]
     x0s = np.stack([s[0][j] for s, j in zip(steps, worst)])
     knobs = np.stack([s[1][j] for s, j in zip(steps, worst)])
-    values = None
-    if scenario is not None:
-        constants = jax.vmap(lambda k: to_world(k)[0])(jnp.asarray(knobs))
-        values = {k: np.broadcast_to(np.asarray(v), (len(x0s),)) for k, v in constants.items()}
-    res = run_batch(params, x0s, options, plant_values=values).summary
+    constants, worlds = jax.vmap(world_of)(jnp.asarray(knobs), keys[np.asarray(worst)])
+    values = {k: np.broadcast_to(np.asarray(v), (len(x0s),)) for k, v in constants.items()}
+    res = run_batch(
+        params, x0s, options, plant_values=values, scenario=scenario, worlds=worlds
+    ).summary
     return [
         (
             x0s[i : i + 1],
@@ -292,13 +292,17 @@ def falsify(
         jnp.arange(cfg.starts, dtype=jnp.uint32)
     )
 
-    def surrogate(u, key):
-        x0 = u["x"] * cfg.region.r1
-        knobs = jnp.asarray(lo, dtype) + u["k"] * jnp.asarray(span, dtype)
+    def world_of(knobs, key):
+        """(plant constants, World) of a point with these knob values and noise key."""
         constants, u_max = to_world(knobs)
         world = nominal_world(n, dtype)._replace(
             u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key
         )
+        return constants, world
+
+    def surrogate(u, key):
+        x0 = u["x"] * cfg.region.r1
+        constants, world = world_of(jnp.asarray(lo, dtype) + u["k"] * jnp.asarray(span, dtype), key)
         p = params.replace(x0=x0, plant_constants=constants)
         r = rollout(
             p, ascent_opts, soft=cfg.soft, checkpoint="step", scenario=scenario, world=world
@@ -330,7 +334,7 @@ def falsify(
         u, state = ascend(u, state, g)
     rescored = 0
     if adaptive and steps:
-        steps = _rescored(params, steps, opts, scenario, to_world, t1)
+        steps = _rescored(params, steps, opts, scenario, world_of, keys, t1)
         rescored = cfg.ascent_steps
     for step, (x0s, knobs, summary, sur) in enumerate(steps):
         s = exact_score(summary.status, summary.settling_time, summary.t_fail, t1)
