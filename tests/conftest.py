@@ -83,7 +83,7 @@ SLOW = {
     "test_export.py": (
         "test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written",
         "test_baseline_c_header_reproduces_the_jax_run",
-        "test_baseline_headers_compile_warning_free_beside_the_paper_law",
+        "test_baseline_headers_compile_warning_free_beside_the_paper_law_any_prefixes",
         "test_cli_export_and_check_a_baseline_double_and_float",
         "test_c_controller_closed_with_the_plant_reproduces_the_jax_run",
         "test_cli_export_and_check_tuned_case1_double_and_float",

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from fxt_jax.cli import main
+from fxt_jax.errors import InputError
 from fxt_jax.export import Controller, c_code, golden
 from fxt_jax.export.closed_loop import close_loop
 from fxt_jax.export.writer import write_export
@@ -119,6 +120,37 @@ def test_header_is_plain_c99_and_the_prefix_renames_every_symbol(controller):
     assert "/tmp/fxt_set.json" in text  # a value is never renamed
     with pytest.raises(Exception, match="prefix"):
         c_code.header(p, TC, prefix="9lives")
+
+
+def c_symbols(text: str) -> set:
+    """The macros, functions and types a generated C file defines."""
+    code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    found = set(re.findall(r"#define\s+(\w+)", code))
+    found |= set(re.findall(r"^static inline [\w ]+?\**\b(\w+)\(", code, flags=re.M))
+    return found | set(re.findall(r"\b(?:struct|}) (\w+)\b", code))
+
+
+def test_two_prefixes_never_share_a_symbol():
+    """prefix_ + an API name or prefix__ + an internal one: ``a`` beside ``a_mu`` (whose
+    A_MU_PSI was ``a``'s leakage constant once), ``a_u`` (A_U_MAX) and every prefix that an
+    API name of ``a`` extends to."""
+    from fxt_jax.export.c_text import PUBLIC_NAMES
+
+    sets = [presets.get("tuned-case1"), presets.get("pid"), presets.get("sta")]
+    for p in sets:
+        mine = c_symbols(c_code.header(p, TC, u_max=5.0, prefix="a"))
+        for name in mine:  # every symbol is public (one _) or internal (__)
+            rest = name[2:]
+            assert name[:2].lower() == "a_" and (rest in PUBLIC_NAMES or rest[0] == "_"), name
+        others = {"a_mu", "a_mu_psi"} | {
+            f"a_{name.split('_')[0].lower()}" for name in PUBLIC_NAMES if "_" in name
+        }
+        for other in sorted(others):
+            theirs = c_symbols(c_code.header(p, TC, u_max=5.0, prefix=other))
+            assert not mine & theirs, (other, mine & theirs)
+    for bad in ("a__mu", "a_", "_a", "A", "a" * 33):
+        with pytest.raises(InputError, match="prefix"):
+            c_code.check_prefix(bad)
 
 
 def _fake_export(folder):
@@ -437,12 +469,12 @@ def test_baseline_header_is_plain_c99_with_its_constants_and_the_prefix_renames(
     code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
     assert not re.search(r"\bfxt_|\bFXT_", code), "a symbol kept the default prefix"
     assert "arm_step(" in code and "ARM_N 2" in code and f'ARM_CONTROLLER "{name}"' in code
-    assert "ARM_ANTI_WINDUP 1" in code and "ARM_U_MAX ARM_K(5.0)" in code
+    assert "ARM_ANTI_WINDUP 1" in code and "ARM_U_MAX ARM__K(5.0)" in code
     assert f"Controller `{name}`" in text and "/tmp/fxt_set.json" in text
     g = baseline_gains(p, TC)
     baked = [*g.k] + ([*g.ad.ravel(), *g.bd.ravel()] if name == "adrc" else [])
     for value in baked:  # every constant as its shortest round-trip float64 literal
-        assert f"ARM_K({c_code.literal(value)})" in code, value
+        assert f"ARM__K({c_code.literal(value)})" in code, value
 
 
 # --- slow: the baselines' C headers -----------------------------------------------------------
@@ -491,12 +523,15 @@ def test_baseline_c_header_reproduces_the_jax_run(kind, tmp_path):
 
 
 @needs_cc
-def test_baseline_headers_compile_warning_free_beside_the_paper_law(tmp_path):
+def test_baseline_headers_compile_warning_free_beside_the_paper_law_any_prefixes(tmp_path):
     from fxt_jax.export.check import CFLAGS, CController
 
     strict = ("-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wfloat-equal", "-Wundef")
-    sets = {"fxt": presets.get("tuned-case1")}
-    sets.update({name: presets.get(name) for name in ("pid", "adrc", "sta")})
+    # prefixes that extend each other: before the __ of internal names, a's A_MU_PSI (its
+    # leakage constant) was a_mu's A_MU_PSI (its psi) and -Werror refused the redefinition
+    sets = {"a": presets.get("tuned-case1")}
+    sets.update({q: presets.get(name) for q, name in (("a_mu", "pid"), ("a_u", "adrc"))})
+    sets["a_mu_psi"] = presets.get("sta")
     for prefix, p in sets.items():
         (tmp_path / f"{prefix}_controller.h").write_text(
             c_code.header(p, TC, u_max=5.0, prefix=prefix)

@@ -37,8 +37,8 @@ TOP = r"""/* @FILE@: the @TITLE@ baseline controller of fxt-jax, exported.
  * FXT_REAL is double by default@REAL_NOTE@; define FXT_USE_FLOAT to 1 (0) before including
  * this file for float (double) arithmetic.
  */
-#ifndef FXT_CONTROLLER_H
-#define FXT_CONTROLLER_H
+#ifndef FXT__CONTROLLER_H
+#define FXT__CONTROLLER_H
 
 #include <math.h>
 
@@ -47,21 +47,21 @@ TOP = r"""/* @FILE@: the @TITLE@ baseline controller of fxt-jax, exported.
 #endif
 #if FXT_USE_FLOAT
 #define FXT_REAL float
-#define FXT_EXP expf
-#define FXT_LOG logf
-#define FXT_FABS fabsf
+#define FXT__EXP expf
+#define FXT__LOG logf
+#define FXT__FABS fabsf
 #else
 #define FXT_REAL double
-#define FXT_EXP exp
-#define FXT_LOG log
-#define FXT_FABS fabs
+#define FXT__EXP exp
+#define FXT__LOG log
+#define FXT__FABS fabs
 #endif
-#define FXT_K(v) ((FXT_REAL)(v))
+#define FXT__K(v) ((FXT_REAL)(v))
 
 #define FXT_N @N@                 /* plant order: states measured per call */
-#define FXT_TC FXT_K(@TC_LIT@)    /* control period [s] */
+#define FXT_TC FXT__K(@TC_LIT@)    /* control period [s] */
 #define FXT_LIMITED @LIMITED@           /* 1: the control is clipped at +-FXT_U_MAX */
-#define FXT_U_MAX FXT_K(@U_MAX_LIT@)
+#define FXT_U_MAX FXT__K(@U_MAX_LIT@)
 #define FXT_ANTI_WINDUP @ANTI_WINDUP@       /* 1: anti-windup acts while saturated */
 #define FXT_CONTROLLER "@CONTROLLER@"
 @CONSTANTS@
@@ -76,7 +76,7 @@ typedef struct fxt_controller {
 /* u = u_c clipped at +-FXT_U_MAX (u_c itself without a limit); records u_c and whether
  * |u_c| > FXT_U_MAX; returns 1 where anti-windup acts and the actuator saturates
  * (U / |u_c| < 1, the simulation's test), else 0 */
-static inline int fxt_priv_actuate(fxt_controller *c, FXT_REAL uc, FXT_REAL *u) {
+static inline int fxt__actuate(fxt_controller *c, FXT_REAL uc, FXT_REAL *u) {
     int windup = 0;
     c->u_command = uc;
     c->saturated = 0;
@@ -87,10 +87,10 @@ static inline int fxt_priv_actuate(fxt_controller *c, FXT_REAL uc, FXT_REAL *u) 
     } else if (uc < -FXT_U_MAX) {
         *u = -FXT_U_MAX;
     }
-    if (FXT_FABS(uc) > FXT_U_MAX) {
+    if (FXT__FABS(uc) > FXT_U_MAX) {
         c->saturated = 1;
 #if FXT_ANTI_WINDUP
-        windup = FXT_U_MAX / FXT_FABS(uc) < FXT_K(1.0);
+        windup = FXT_U_MAX / FXT__FABS(uc) < FXT__K(1.0);
 #endif
     }
 #endif
@@ -102,8 +102,8 @@ PID = r"""
 /* Start from the first measurement: z = 0. */
 static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     (void)y0;
-    c->z = FXT_K(0.0);
-    c->u_command = FXT_K(0.0);
+    c->z = FXT__K(0.0);
+    c->u_command = FXT__K(0.0);
     c->saturated = 0;
 }
 
@@ -111,12 +111,12 @@ static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
  * state y; z advances by one Euler step of Tc. */
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     static const FXT_REAL k[FXT_N] = {@K@}; /* k_1 = kp, k_2 = kd, ... on y_1..y_n */
-    FXT_REAL feedback = FXT_K(0.0), u, rate;
+    FXT_REAL feedback = FXT__K(0.0), u, rate;
     int i, windup;
     for (i = 0; i < FXT_N; ++i) {
         feedback += k[i] * y[i];
     }
-    windup = fxt_priv_actuate(c, -(FXT_KI * c->z + feedback), &u);
+    windup = fxt__actuate(c, -(FXT__KI * c->z + feedback), &u);
     rate = y[0];
 @WINDUP@
     c->z = c->z + FXT_TC * rate;
@@ -125,13 +125,13 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
 """
 
 CONDITIONAL = r"""    /* conditional integration: z stops while it pushes u into the limit */
-    if (windup && -y[0] * c->u_command > FXT_K(0.0)) {
-        rate = FXT_K(0.0);
+    if (windup && -y[0] * c->u_command > FXT__K(0.0)) {
+        rate = FXT__K(0.0);
     }"""
 
 BACK_CALCULATION = r"""    (void)windup;
 #if FXT_ANTI_WINDUP
-    rate = y[0] - FXT_KB_OVER_KI * (u - c->u_command); /* back-calculation */
+    rate = y[0] - FXT__KB_OVER_KI * (u - c->u_command); /* back-calculation */
 #endif"""
 
 ADRC = r"""
@@ -141,8 +141,8 @@ static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     for (i = 0; i < FXT_N; ++i) {
         c->zhat[i] = y0[i];
     }
-    c->zhat[FXT_N] = FXT_K(0.0);
-    c->u_command = FXT_K(0.0);
+    c->zhat[FXT_N] = FXT__K(0.0);
+    c->u_command = FXT__K(0.0);
     c->saturated = 0;
 }
 
@@ -153,12 +153,12 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     static const FXT_REAL k[FXT_N] = {@K@}; /* k_i = C(n, i-1) w_c^(n-i+1) */
     static const FXT_REAL ad[FXT_N + 1][FXT_N + 1] = {@AD@};
     static const FXT_REAL bd[FXT_N + 1][2] = {@BD@};
-    FXT_REAL feedback = FXT_K(0.0), u, fed, next[FXT_N + 1];
+    FXT_REAL feedback = FXT__K(0.0), u, fed, next[FXT_N + 1];
     int i, j, windup;
     for (i = 0; i < FXT_N; ++i) {
         feedback += k[i] * c->zhat[i];
     }
-    windup = fxt_priv_actuate(c, (-feedback - c->zhat[FXT_N]) / FXT_B0, &u);
+    windup = fxt__actuate(c, (-feedback - c->zhat[FXT_N]) / FXT__B0, &u);
     (void)windup;
 #if FXT_ANTI_WINDUP
     fed = u;
@@ -166,7 +166,7 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     fed = c->u_command;
 #endif
     for (i = 0; i <= FXT_N; ++i) {
-        FXT_REAL acc = FXT_K(0.0);
+        FXT_REAL acc = FXT__K(0.0);
         for (j = 0; j <= FXT_N; ++j) {
             acc += ad[i][j] * c->zhat[j];
         }
@@ -181,19 +181,19 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
 
 STA = r"""
 /* sig^a(x) = sign(x) |x|^a, exactly +0 at x = +-0 (x - x), NaN for NaN */
-static inline FXT_REAL fxt_priv_sig(FXT_REAL x, FXT_REAL a) {
-    if (x > FXT_K(0.0)) {
-        return FXT_EXP(a * FXT_LOG(x));
+static inline FXT_REAL fxt__sig(FXT_REAL x, FXT_REAL a) {
+    if (x > FXT__K(0.0)) {
+        return FXT__EXP(a * FXT__LOG(x));
     }
-    if (x < FXT_K(0.0)) {
-        return -FXT_EXP(a * FXT_LOG(-x));
+    if (x < FXT__K(0.0)) {
+        return -FXT__EXP(a * FXT__LOG(-x));
     }
     return x - x;
 }
 
 /* the sliding variable s = y_n + c_1 y_1 + ... + c_(n-1) y_(n-1) */
-static inline FXT_REAL fxt_priv_surface(const FXT_REAL y[FXT_N]) {
-    FXT_REAL total = FXT_K(0.0);
+static inline FXT_REAL fxt__surface(const FXT_REAL y[FXT_N]) {
+    FXT_REAL total = FXT__K(0.0);
 @SURFACE@
     return y[FXT_N - 1] + total;
 }
@@ -201,22 +201,22 @@ static inline FXT_REAL fxt_priv_surface(const FXT_REAL y[FXT_N]) {
 /* Start from the first measurement: v = 0. */
 static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     (void)y0;
-    c->v = FXT_K(0.0);
-    c->s = FXT_K(0.0);
-    c->u_command = FXT_K(0.0);
+    c->v = FXT__K(0.0);
+    c->s = FXT__K(0.0);
+    c->u_command = FXT__K(0.0);
     c->saturated = 0;
 }
 
 /* The control to apply (and hold) for the control period starting now, from the measured
  * state y; v advances by one Euler step of Tc. sign(0) = 0, sig^(1/2)(0) = 0. */
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
-    const FXT_REAL s = fxt_priv_surface(y);
-    const FXT_REAL sign = s > FXT_K(0.0) ? FXT_K(1.0) : (s < FXT_K(0.0) ? FXT_K(-1.0) : s - s);
-    FXT_REAL u, rate = -FXT_K2 * sign;
-    const int windup = fxt_priv_actuate(c, -FXT_K1 * fxt_priv_sig(s, FXT_K(0.5)) + c->v, &u);
+    const FXT_REAL s = fxt__surface(y);
+    const FXT_REAL sign = s > FXT__K(0.0) ? FXT__K(1.0) : (s < FXT__K(0.0) ? FXT__K(-1.0) : s - s);
+    FXT_REAL u, rate = -FXT__K2 * sign;
+    const int windup = fxt__actuate(c, -FXT__K1 * fxt__sig(s, FXT__K(0.5)) + c->v, &u);
     /* conditional integration: v stops while its change drives u further into the limit */
-    if (windup && rate * c->u_command > FXT_K(0.0)) {
-        rate = FXT_K(0.0);
+    if (windup && rate * c->u_command > FXT__K(0.0)) {
+        rate = FXT__K(0.0);
     }
     c->s = s;
     c->v = c->v + FXT_TC * rate;
@@ -224,7 +224,7 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
 }
 """
 
-BOTTOM = "\n#endif /* FXT_CONTROLLER_H */\n"
+BOTTOM = "\n#endif /* FXT__CONTROLLER_H */\n"
 
 LAW = {
     "pid": (
@@ -256,7 +256,7 @@ def _matrix(rows) -> str:
 
 def _define(name: str, value, note: str = "") -> str:
     tail = f" /* {note} */" if note else ""
-    return f"#define FXT_{name} FXT_K({literal(value)}){tail}\n"
+    return f"#define FXT__{name} FXT__K({literal(value)}){tail}\n"
 
 
 def header(
@@ -295,7 +295,7 @@ def header(
         constants += _define("K2", gains["k2"], "gain on sign(s)")
         fields = "    FXT_REAL v; /* the integral term */\n    FXT_REAL s; /* the last s */"
         surface = "\n".join(
-            f"    total = total + FXT_K({literal(c)}) * y[{i}]; /* c_{i + 1} */"
+            f"    total = total + FXT__K({literal(c)}) * y[{i}]; /* c_{i + 1} */"
             for i, c in enumerate(g.k)
         )
         body = STA.replace("@SURFACE@", surface or "    /* n = 1: s = y_1 */")

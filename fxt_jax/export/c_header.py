@@ -20,8 +20,8 @@ HEADER = r"""/* @FILE@: the adaptive fuzzy fixed-time controller of fxt-jax, exp
  * FXT_REAL is double by default@REAL_NOTE@; define FXT_USE_FLOAT to 1 (0) before including
  * this file for float (double) arithmetic.
  */
-#ifndef FXT_CONTROLLER_H
-#define FXT_CONTROLLER_H
+#ifndef FXT__CONTROLLER_H
+#define FXT__CONTROLLER_H
 
 #include <math.h>
 
@@ -30,32 +30,32 @@ HEADER = r"""/* @FILE@: the adaptive fuzzy fixed-time controller of fxt-jax, exp
 #endif
 #if FXT_USE_FLOAT
 #define FXT_REAL float
-#define FXT_EXP expf
-#define FXT_LOG logf
-#define FXT_FABS fabsf
+#define FXT__EXP expf
+#define FXT__LOG logf
+#define FXT__FABS fabsf
 #else
 #define FXT_REAL double
-#define FXT_EXP exp
-#define FXT_LOG log
-#define FXT_FABS fabs
+#define FXT__EXP exp
+#define FXT__LOG log
+#define FXT__FABS fabs
 #endif
-#define FXT_K(v) ((FXT_REAL)(v))
+#define FXT__K(v) ((FXT_REAL)(v))
 
 #define FXT_N @N@                 /* plant order: states measured per call */
-#define FXT_TC FXT_K(@TC_LIT@)    /* control period [s] */
+#define FXT_TC FXT__K(@TC_LIT@)    /* control period [s] */
 #define FXT_LIMITED @LIMITED@           /* 1: the control is clipped at +-FXT_U_MAX */
-#define FXT_U_MAX FXT_K(@U_MAX_LIT@)
+#define FXT_U_MAX FXT__K(@U_MAX_LIT@)
 #define FXT_ANTI_WINDUP @ANTI_WINDUP@       /* 1: adaptive drives scaled by min(1, U/|u|) */
 #define FXT_FIXED_TIME @FIXED_TIME@        /* 1: fixed-time law (52); 0: finite-time (Sec. 4) */
 #define FXT_GRID_RULES @GRID@       /* 1: every combination of memberships; 0: shared */
-#define FXT_CENTERS @CENTERS@             /* Gaussian memberships per input */
+#define FXT__CENTERS @CENTERS@             /* Gaussian memberships per input */
 #define FXT_RULES_TOTAL @RULES_TOTAL@        /* fuzzy weights theta_hat, all layers */
-#define FXT_PSI FXT_K(@PSI@)
-#define FXT_ELL FXT_K(@ELL@)
-#define FXT_MU_PSI FXT_K(@MU_PSI@)     /* mu * psi, the leakage of (54) */
-#define FXT_EXP2 FXT_K(@EXP2@)       /* 2^(3 beta - 2) */
-#define FXT_TWO_W2 FXT_K(@TWO_W2@)     /* 2 w^2, w the membership width */
-#define FXT_CHI_HAT0 FXT_K(@CHI_HAT0@)
+#define FXT__PSI FXT__K(@PSI@)
+#define FXT__ELL FXT__K(@ELL@)
+#define FXT__MU_PSI FXT__K(@MU_PSI@)     /* mu * psi, the leakage of (54) */
+#define FXT__EXP2 FXT__K(@EXP2@)       /* 2^(3 beta - 2) */
+#define FXT__TWO_W2 FXT__K(@TWO_W2@)     /* 2 w^2, w the membership width */
+#define FXT__CHI_HAT0 FXT__K(@CHI_HAT0@)
 
 /* The controller's state (docs/scenarios.md): theta_hat_1..n concatenated (l_i weights
  * each), Psi_hat, phi, chi_hat; and the last commanded control, before the limit. */
@@ -69,70 +69,70 @@ typedef struct fxt_controller {
 } fxt_controller;
 
 /* tau_1..tau_(n+1) of (15) (index 0..n), 1/tau_i, 2 - tau_(i+1), eta + tau_(i+1) - 2 */
-static inline FXT_REAL fxt_priv_tau(int i) {
+static inline FXT_REAL fxt__tau(int i) {
     static const FXT_REAL v[FXT_N + 1] = {@TAU@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_inv_tau(int i) {
+static inline FXT_REAL fxt__inv_tau(int i) {
     static const FXT_REAL v[FXT_N] = {@INV_TAU@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_drive_power(int i) {
+static inline FXT_REAL fxt__drive_power(int i) {
     static const FXT_REAL v[FXT_N] = {@DRIVE_POWER@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_fxt_power(int i) {
+static inline FXT_REAL fxt__fxt_power(int i) {
     static const FXT_REAL v[FXT_N] = {@ETA_POWER@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_kappa(int i) {
+static inline FXT_REAL fxt__kappa(int i) {
     static const FXT_REAL v[FXT_N] = {@KAPPA@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_gamma(int i) {
+static inline FXT_REAL fxt__gamma(int i) {
     static const FXT_REAL v[FXT_N] = {@GAMMA@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_delta(int i) {
+static inline FXT_REAL fxt__delta(int i) {
     static const FXT_REAL v[FXT_N] = {@DELTA@};
     return v[i];
 }
-static inline FXT_REAL fxt_priv_damping(int i) {
+static inline FXT_REAL fxt__damping(int i) {
     static const FXT_REAL v[FXT_N] = {@DAMPING@};
     return v[i];
 }
-static inline int fxt_priv_rules(int i) {
+static inline int fxt__rules(int i) {
     static const int v[FXT_N] = {@RULES@};
     return v[i];
 }
-static inline int fxt_priv_offset(int i) {
+static inline int fxt__offset(int i) {
     static const int v[FXT_N] = {@OFFSETS@};
     return v[i];
 }
 
 /* sig^a(x) = sign(x) |x|^a, exactly +0 at x = +-0 (x - x), NaN for NaN */
-static inline FXT_REAL fxt_priv_sig(FXT_REAL x, FXT_REAL a) {
-    if (x > FXT_K(0.0)) {
-        return FXT_EXP(a * FXT_LOG(x));
+static inline FXT_REAL fxt__sig(FXT_REAL x, FXT_REAL a) {
+    if (x > FXT__K(0.0)) {
+        return FXT__EXP(a * FXT__LOG(x));
     }
-    if (x < FXT_K(0.0)) {
-        return -FXT_EXP(a * FXT_LOG(-x));
+    if (x < FXT__K(0.0)) {
+        return -FXT__EXP(a * FXT__LOG(-x));
     }
     return x - x;
 }
 
 /* the normalised fuzzy basis (12) of the inputs y_1..y_(i+1): a softmax of the summed
  * log-memberships -(y_j - c_k)^2 / (2 w^2); grid rules count the first input slowest */
-static inline void fxt_priv_basis(int i, const FXT_REAL y[FXT_N], FXT_REAL out[]) {
-    static const FXT_REAL centers[FXT_CENTERS] = {@CENTERS_LIST@};
-    FXT_REAL log_mu[FXT_N][FXT_CENTERS];
-    FXT_REAL top, total = FXT_K(0.0);
-    const int l = fxt_priv_rules(i);
+static inline void fxt__basis(int i, const FXT_REAL y[FXT_N], FXT_REAL out[]) {
+    static const FXT_REAL centers[FXT__CENTERS] = {@CENTERS_LIST@};
+    FXT_REAL log_mu[FXT_N][FXT__CENTERS];
+    FXT_REAL top, total = FXT__K(0.0);
+    const int l = fxt__rules(i);
     int j, k, r;
     for (j = 0; j <= i; ++j) {
-        for (k = 0; k < FXT_CENTERS; ++k) {
+        for (k = 0; k < FXT__CENTERS; ++k) {
             const FXT_REAL d = y[j] - centers[k];
-            log_mu[j][k] = -(d * d) / FXT_TWO_W2;
+            log_mu[j][k] = -(d * d) / FXT__TWO_W2;
         }
     }
     for (r = 0; r < l; ++r) {
@@ -141,8 +141,8 @@ static inline void fxt_priv_basis(int i, const FXT_REAL y[FXT_N], FXT_REAL out[]
         int rest = r;
         FXT_REAL s;
         for (j = i; j >= 0; --j) {
-            digit[j] = rest % FXT_CENTERS;
-            rest /= FXT_CENTERS;
+            digit[j] = rest % FXT__CENTERS;
+            rest /= FXT__CENTERS;
         }
         s = log_mu[0][digit[0]];
         for (j = 1; j <= i; ++j) {
@@ -163,7 +163,7 @@ static inline void fxt_priv_basis(int i, const FXT_REAL y[FXT_N], FXT_REAL out[]
         }
     }
     for (r = 0; r < l; ++r) {
-        out[r] = FXT_EXP(out[r] - top);
+        out[r] = FXT__EXP(out[r] - top);
         total += out[r];
     }
     for (r = 0; r < l; ++r) {
@@ -172,19 +172,20 @@ static inline void fxt_priv_basis(int i, const FXT_REAL y[FXT_N], FXT_REAL out[]
 }
 
 /* sigma_(i+2) of (20)/(30)/(44), or u of (52) for the last state (i = n - 1) */
-static inline FXT_REAL fxt_priv_law(int i, FXT_REAL v, FXT_REAL chi_hat, FXT_REAL theta_phi,
+static inline FXT_REAL fxt__law(int i, FXT_REAL v, FXT_REAL chi_hat, FXT_REAL theta_phi,
                                     FXT_REAL psi_hat) {
-    const FXT_REAL gain = FXT_ELL * chi_hat + FXT_PSI + (i == FXT_N - 1 ? FXT_K(0.0) : FXT_K(1.0));
-    FXT_REAL feedback = fxt_priv_sig(v, fxt_priv_tau(i + 1)) * gain
-                        + FXT_K(0.25) * fxt_priv_sig(v, fxt_priv_drive_power(i));
+    const FXT_REAL gain = FXT__ELL * chi_hat + FXT__PSI
+                          + (i == FXT_N - 1 ? FXT__K(0.0) : FXT__K(1.0));
+    FXT_REAL feedback = fxt__sig(v, fxt__tau(i + 1)) * gain
+                        + FXT__K(0.25) * fxt__sig(v, fxt__drive_power(i));
     FXT_REAL compensation = theta_phi;
 #if FXT_FIXED_TIME
-    feedback = feedback + FXT_EXP2 * fxt_priv_sig(v, fxt_priv_fxt_power(i));
+    feedback = feedback + FXT__EXP2 * fxt__sig(v, fxt__fxt_power(i));
     compensation = compensation + psi_hat;
 #else
     (void)psi_hat;
 #endif
-    return -fxt_priv_kappa(i) * feedback - compensation;
+    return -fxt__kappa(i) * feedback - compensation;
 }
 
 /* Start from the first measurement y0: theta_hat = 0, Psi_hat = Psi_hat(0), phi = y0,
@@ -193,14 +194,14 @@ static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     static const FXT_REAL psi_hat0[FXT_N] = {@PSI_HAT0@};
     int i;
     for (i = 0; i < FXT_RULES_TOTAL; ++i) {
-        c->theta_hat[i] = FXT_K(0.0);
+        c->theta_hat[i] = FXT__K(0.0);
     }
     for (i = 0; i < FXT_N; ++i) {
         c->psi_hat[i] = psi_hat0[i];
         c->phi[i] = y0[i];
     }
-    c->chi_hat = FXT_CHI_HAT0;
-    c->u_command = FXT_K(0.0);
+    c->chi_hat = FXT__CHI_HAT0;
+    c->u_command = FXT__K(0.0);
     c->saturated = 0;
 }
 
@@ -208,21 +209,21 @@ static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
  * state y; advances the controller's state by one period. */
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     FXT_REAL vartheta[FXT_N], theta_phi[FXT_N], basis[FXT_RULES_TOTAL];
-    FXT_REAL sigma = FXT_K(0.0), u, w = FXT_K(1.0), squares = FXT_K(0.0);
+    FXT_REAL sigma = FXT__K(0.0), u, w = FXT__K(1.0), squares = FXT__K(0.0);
     int i, j;
     for (i = 0; i < FXT_N; ++i) {
-        const int off = fxt_priv_offset(i);
-        FXT_REAL tp = FXT_K(0.0);
+        const int off = fxt__offset(i);
+        FXT_REAL tp = FXT__K(0.0);
         /* tau_1 = 1 and sigma_1 = 0: vartheta_1 = y_1 exactly */
         vartheta[i] = i == 0 ? y[0]
-                             : fxt_priv_sig(y[i], fxt_priv_inv_tau(i))
-                                   - fxt_priv_sig(sigma, fxt_priv_inv_tau(i));
-        fxt_priv_basis(i, y, basis + off);
-        for (j = 0; j < fxt_priv_rules(i); ++j) {
+                             : fxt__sig(y[i], fxt__inv_tau(i))
+                                   - fxt__sig(sigma, fxt__inv_tau(i));
+        fxt__basis(i, y, basis + off);
+        for (j = 0; j < fxt__rules(i); ++j) {
             tp += c->theta_hat[off + j] * basis[off + j];
         }
         theta_phi[i] = tp;
-        sigma = fxt_priv_law(i, vartheta[i], c->chi_hat, tp, c->psi_hat[i]);
+        sigma = fxt__law(i, vartheta[i], c->chi_hat, tp, c->psi_hat[i]);
     }
     c->u_command = sigma;
     u = sigma;
@@ -233,34 +234,34 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     } else if (sigma < -FXT_U_MAX) {
         u = -FXT_U_MAX;
     }
-    if (FXT_FABS(sigma) > FXT_U_MAX) {
+    if (FXT__FABS(sigma) > FXT_U_MAX) {
         c->saturated = 1;
 #if FXT_ANTI_WINDUP
-        w = FXT_U_MAX / FXT_FABS(sigma);
+        w = FXT_U_MAX / FXT__FABS(sigma);
 #endif
     }
 #endif
     /* one Euler step of Tc: adaptive laws (21)/(31)/(45)/(53), (54); observers (22)-(51) */
     for (i = 0; i < FXT_N; ++i) {
-        const int off = fxt_priv_offset(i);
-        const FXT_REAL s = fxt_priv_sig(vartheta[i], fxt_priv_drive_power(i));
+        const int off = fxt__offset(i);
+        const FXT_REAL s = fxt__sig(vartheta[i], fxt__drive_power(i));
         const FXT_REAL innovation = y[i] - c->phi[i];
         const FXT_REAL next = i < FXT_N - 1 ? y[i + 1] : u;
-        const FXT_REAL dpsi = fxt_priv_delta(i) * innovation;
+        const FXT_REAL dpsi = fxt__delta(i) * innovation;
         const FXT_REAL dphi = next + theta_phi[i] + c->psi_hat[i]
-                              + fxt_priv_damping(i) * innovation;
-        for (j = 0; j < fxt_priv_rules(i); ++j) {
+                              + fxt__damping(i) * innovation;
+        for (j = 0; j < fxt__rules(i); ++j) {
             const FXT_REAL th = c->theta_hat[off + j];
             c->theta_hat[off + j] = th + FXT_TC * (w * (s * basis[off + j])
-                                                   - fxt_priv_gamma(i) * th);
+                                                   - fxt__gamma(i) * th);
         }
         c->psi_hat[i] = c->psi_hat[i] + FXT_TC * dpsi;
         c->phi[i] = c->phi[i] + FXT_TC * dphi;
         squares += vartheta[i] * vartheta[i];
     }
-    c->chi_hat = c->chi_hat + FXT_TC * (w * (FXT_ELL * squares) - FXT_MU_PSI * c->chi_hat);
+    c->chi_hat = c->chi_hat + FXT_TC * (w * (FXT__ELL * squares) - FXT__MU_PSI * c->chi_hat);
     return u;
 }
 
-#endif /* FXT_CONTROLLER_H */
+#endif /* FXT__CONTROLLER_H */
 """

@@ -32,21 +32,21 @@ TEST_SOURCE = r"""/* test_fxt_controller.c: the exported controller against the 
 
 #include "fxt_controller.h"
 
-#define FXT_TEST_STATES @STATES@
-#define FXT_TEST_COLUMNS (4 + FXT_N + FXT_TEST_STATES)
-#define FXT_TEST_LINE 16384
-#define FXT_TEST_RUNS 64
+#define FXT__TEST_STATES @STATES@
+#define FXT__TEST_COLUMNS (4 + FXT_N + FXT__TEST_STATES)
+#define FXT__TEST_LINE 16384
+#define FXT__TEST_RUNS 64
 
 /* the next data row of the golden file: 1, 0 at the end, -1 for a malformed row */
-static int fxt_test_row(FILE *f, double row[FXT_TEST_COLUMNS]) {
-    static char line[FXT_TEST_LINE];
+static int fxt__test_row(FILE *f, double row[FXT__TEST_COLUMNS]) {
+    static char line[FXT__TEST_LINE];
     while (fgets(line, sizeof line, f)) {
         char *p = line, *end;
         int k;
         if (line[0] == '#' || line[0] == '\n') {
             continue;
         }
-        for (k = 0; k < FXT_TEST_COLUMNS; ++k) {
+        for (k = 0; k < FXT__TEST_COLUMNS; ++k) {
             row[k] = strtod(p, &end);
             if (end == p) {
                 return -1;
@@ -59,7 +59,7 @@ static int fxt_test_row(FILE *f, double row[FXT_TEST_COLUMNS]) {
 }
 
 /* |got - want| relative to scale (the run's largest |value| of that column); NaN is inf */
-static double fxt_test_rel(double got, double want, double scale) {
+static double fxt__test_rel(double got, double want, double scale) {
     const double d = fabs(got - want);
     if (d != d) {
         return HUGE_VAL;
@@ -68,12 +68,12 @@ static double fxt_test_rel(double got, double want, double scale) {
 }
 
 /* the controller's state before a step, in the golden file's column order: @STATE_NAMES@ */
-static void fxt_test_state(const fxt_controller *c, double out[FXT_TEST_STATES]) {
+static void fxt__test_state(const fxt_controller *c, double out[FXT__TEST_STATES]) {
 @STATE_BODY@
 }
 
 int main(int argc, char **argv) {
-    static double row[FXT_TEST_COLUMNS], peak[FXT_TEST_RUNS][FXT_TEST_COLUMNS];
+    static double row[FXT__TEST_COLUMNS], peak[FXT__TEST_RUNS][FXT__TEST_COLUMNS];
     const double tolerance = argc > 2 ? atof(argv[2]) : (FXT_USE_FLOAT ? 1e-4 : 1e-9);
     const double state_tolerance = argc > 3 ? atof(argv[3]) : tolerance;
     double worst_u = 0.0, worst_state = 0.0, worst_t = 0.0;
@@ -87,27 +87,27 @@ int main(int argc, char **argv) {
         return 2;
     }
     for (i = 0; i < FXT_N; ++i) {
-        y[i] = FXT_K(0.0);
+        y[i] = FXT__K(0.0);
     }
     fxt_init(&c, y); /* re-initialised at each run's first row */
-    while ((status = fxt_test_row(f, row)) == 1) { /* pass 1: each run's largest values */
+    while ((status = fxt__test_row(f, row)) == 1) { /* pass 1: each run's largest values */
         const int r = (int)row[0];
-        if (r < 0 || r >= FXT_TEST_RUNS) {
+        if (r < 0 || r >= FXT__TEST_RUNS) {
             status = -1;
             break;
         }
-        for (k = 0; k < FXT_TEST_COLUMNS; ++k) {
+        for (k = 0; k < FXT__TEST_COLUMNS; ++k) {
             peak[r][k] = fabs(row[k]) > peak[r][k] ? fabs(row[k]) : peak[r][k];
         }
     }
     if (status < 0) {
         fprintf(stderr, "%s: a malformed row (or a run index outside 0..%d)\n", argv[1],
-                FXT_TEST_RUNS - 1);
+                FXT__TEST_RUNS - 1);
         return 2;
     }
     rewind(f);
-    while (fxt_test_row(f, row) == 1) { /* pass 2: drive the controller */
-        double rel_u, rel_state = 0.0, r, state[FXT_TEST_STATES];
+    while (fxt__test_row(f, row) == 1) { /* pass 2: drive the controller */
+        double rel_u, rel_state = 0.0, r, state[FXT__TEST_STATES];
         FXT_REAL u;
         for (i = 0; i < FXT_N; ++i) {
             y[i] = (FXT_REAL)row[2 + i];
@@ -117,13 +117,13 @@ int main(int argc, char **argv) {
             ++runs;
             fxt_init(&c, y);
         }
-        fxt_test_state(&c, state); /* the state at the sample, before the step */
-        for (k = 0; k < FXT_TEST_STATES; ++k) {
-            r = fxt_test_rel(state[k], row[4 + FXT_N + k], peak[run][4 + FXT_N + k]);
+        fxt__test_state(&c, state); /* the state at the sample, before the step */
+        for (k = 0; k < FXT__TEST_STATES; ++k) {
+            r = fxt__test_rel(state[k], row[4 + FXT_N + k], peak[run][4 + FXT_N + k]);
             rel_state = r > rel_state ? r : rel_state;
         }
         u = fxt_step(&c, y);
-        rel_u = fxt_test_rel(u, row[2 + FXT_N], peak[run][2 + FXT_N]);
+        rel_u = fxt__test_rel(u, row[2 + FXT_N], peak[run][2 + FXT_N]);
         saturated += row[3 + FXT_N] > 0.0;
         flags_differ += (row[3 + FXT_N] > 0.0) != (c.saturated != 0);
         if (rel_u > worst_u) {
@@ -159,28 +159,28 @@ TIME_SOURCE = r"""/* time_fxt_controller.c: nanoseconds per fxt_step on the gold
 
 #include "fxt_controller.h"
 
-#define FXT_TIME_LINE 16384
+#define FXT__TIME_LINE 16384
 
-static long long fxt_time_now(void) {
+static long long fxt__time_now(void) {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (long long)ts.tv_sec * 1000000000LL + (long long)ts.tv_nsec;
 }
 
-static int fxt_time_compare(const void *a, const void *b) {
+static int fxt__time_compare(const void *a, const void *b) {
     const long long x = *(const long long *)a, y = *(const long long *)b;
     return (x > y) - (x < y);
 }
 
 int main(int argc, char **argv) {
-    static char line[FXT_TIME_LINE];
+    static char line[FXT__TIME_LINE];
     const long steps = argc > 2 ? atol(argv[2]) : 100000L;
     long rows = 0, cap = 1024, s, k;
     long long *ns, overhead = -1;
     FXT_REAL *ys;
     int *run;
     double period_ns = (double)FXT_TC * 1e9;
-    volatile FXT_REAL sink = FXT_K(0.0);
+    volatile FXT_REAL sink = FXT__K(0.0);
     fxt_controller c;
     FILE *f;
     if (argc < 2 || steps < 1 || !(f = fopen(argv[1], "r"))) {
@@ -221,7 +221,7 @@ int main(int argc, char **argv) {
     }
     fxt_init(&c, ys);
     for (k = 0; k < 1000; ++k) { /* the cost of one clock read */
-        const long long a = fxt_time_now(), b = fxt_time_now();
+        const long long a = fxt__time_now(), b = fxt__time_now();
         overhead = (overhead < 0 || b - a < overhead) ? b - a : overhead;
     }
     for (s = -1000; s < steps; ++s) { /* 1000 untimed warm-up steps */
@@ -230,14 +230,14 @@ int main(int argc, char **argv) {
         if (j == 0 || run[j] != run[j - 1]) {
             fxt_init(&c, ys + j * FXT_N);
         }
-        a = fxt_time_now();
+        a = fxt__time_now();
         sink += fxt_step(&c, ys + j * FXT_N);
-        b = fxt_time_now();
+        b = fxt__time_now();
         if (s >= 0) {
             ns[s] = b - a;
         }
     }
-    qsort(ns, (size_t)steps, sizeof *ns, fxt_time_compare);
+    qsort(ns, (size_t)steps, sizeof *ns, fxt__time_compare);
     printf("fxt timing (%s): %ld steps: ns per step min %lld / median %lld / max %lld (99th "
            "percentile %lld; each includes one clock read, about %lld ns); fraction of the "
            "period Tc = %g s: %.2e (median), %.2e (max)\n",
@@ -255,7 +255,7 @@ int main(int argc, char **argv) {
 }
 """
 
-#: per controller: (the number of state columns, their names, the body of fxt_test_state)
+#: per controller: (the number of state columns, their names, the body of fxt__test_state)
 STATE_READERS = {
     "paper": (
         "(3 * FXT_N + 1)",
@@ -270,8 +270,8 @@ STATE_READERS = {
     out[k++] = c->chi_hat;
     for (i = 0; i < FXT_N; ++i) {
         double norm = 0.0;
-        const int off = fxt_priv_offset(i);
-        for (j = 0; j < fxt_priv_rules(i); ++j) {
+        const int off = fxt__offset(i);
+        for (j = 0; j < fxt__rules(i); ++j) {
             norm += (double)c->theta_hat[off + j] * (double)c->theta_hat[off + j];
         }
         out[k++] = sqrt(norm);

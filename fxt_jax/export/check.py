@@ -225,17 +225,17 @@ def check_export(
 
 
 _ABI = r"""#include "fxt_controller.h"
-int fxt_abi_size(void) { return (int)sizeof(fxt_controller); }
-void fxt_abi_init(void *c, const FXT_REAL *y0) { fxt_init((fxt_controller *)c, y0); }
-FXT_REAL fxt_abi_step(void *c, const FXT_REAL *y) { return fxt_step((fxt_controller *)c, y); }
-int fxt_abi_saturated(const void *c) { return ((const fxt_controller *)c)->saturated; }
-FXT_REAL fxt_abi_u_command(const void *c) { return ((const fxt_controller *)c)->u_command; }
-void fxt_abi_state(const void *c, FXT_REAL *out) {
+int fxt__abi_size(void) { return (int)sizeof(fxt_controller); }
+void fxt__abi_init(void *c, const FXT_REAL *y0) { fxt_init((fxt_controller *)c, y0); }
+FXT_REAL fxt__abi_step(void *c, const FXT_REAL *y) { return fxt_step((fxt_controller *)c, y); }
+int fxt__abi_saturated(const void *c) { return ((const fxt_controller *)c)->saturated; }
+FXT_REAL fxt__abi_u_command(const void *c) { return ((const fxt_controller *)c)->u_command; }
+void fxt__abi_state(const void *c, FXT_REAL *out) {
     const fxt_controller *s = (const fxt_controller *)c;
 @STATE@
 }
 """
-#: the body of fxt_abi_state: the state as one vector, per controller
+#: the body of fxt__abi_state: the state as one vector, per controller
 _ABI_STATE = {
     "paper": """    int i, k = 0;
     for (i = 0; i < FXT_RULES_TOTAL; ++i) out[k++] = s->theta_hat[i];
@@ -284,7 +284,7 @@ class CController:
                 ("-shared", "-fPIC"),
             )
             self._lib = ctypes.CDLL(library)  # loaded: the file may go
-        fn = lambda name: getattr(self._lib, f"{prefix}_abi_{name}")  # noqa: E731
+        fn = lambda name: getattr(self._lib, f"{prefix}__abi_{name}")  # noqa: E731
         self._size, self._init, self._step = fn("size"), fn("init"), fn("step")
         self._saturated, self._u_command, self._state = (
             fn("saturated"),
