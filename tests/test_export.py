@@ -153,11 +153,97 @@ def test_two_prefixes_never_share_a_symbol():
             c_code.check_prefix(bad)
 
 
-def _fake_export(folder):
+def _fake_export(folder, periods=(6, 4)):
+    """An export folder without C files: export.json and a golden.txt of two short runs
+    (made-up numbers, in the paper law's columns), as consistent as fxt export writes them."""
     folder.mkdir()
-    manifest = {"prefix": "fxt", "real": "double", "files": {}, "n": 2, "rules": [5, 5]}
+    runs = []
+    for k, count in enumerate(periods):
+        t = np.arange(count) * TC
+        state = {"psi_hat": np.ones((count, 2)), "phi": np.ones((count, 2))}
+        state |= {"chi_hat": np.full(count, 0.04), "theta_norm": np.zeros((count, 2))}
+        runs.append(
+            golden.GoldenRun(
+                label="x0",
+                x0=np.array([0.5, -1.5]),
+                t=t,
+                y=np.stack([np.cos(t), -np.sin(t)], 1),
+                u=np.sin(t + k),
+                saturated=np.arange(count) == 1,
+                state=state,
+                summary={"status": "settled", "settling_time": 1.0, "peak_u": 1.0},
+            )
+        )
+    files = {"header": "fxt_controller.h", "golden": "golden.txt", "test": "t.c", "timing": "x.c"}
+    manifest = {
+        "prefix": "fxt",
+        "real": "double",
+        "n": 2,
+        "rules": [5, 5],
+        "controller": "fixed-time",
+        "control_period": TC,
+        "u_max": 20.0,
+        "files": files,
+        "state_columns": golden.state_columns(runs[0].state),
+        "runs": [{"periods": count, "saturated_periods": 1} for count in periods],
+    }
     (folder / "export.json").write_text(json.dumps(manifest))
+    (folder / "golden.txt").write_text(golden.to_text(runs))
     return str(folder)
+
+
+def test_check_refuses_an_edited_manifest_naming_the_field(tmp_path, capsys):
+    edits = {
+        '"files.golden": missing': lambda m: m["files"].pop("golden"),
+        '"prefix": 7 is not a symbol prefix': lambda m: m.update(prefix=7),
+        '"files": "x" is not an object': lambda m: m.update(files="x"),
+        '"runs[1].periods": "4" is not a whole number': lambda m: m["runs"][1].update(periods="4"),
+        '"rules": 1 entries, expected n = 2': lambda m: m.update(rules=[5]),
+    }
+    for k, (message, edit) in enumerate(edits.items()):
+        folder = _fake_export(tmp_path / f"exp{k}")
+        manifest = json.loads(open(os.path.join(folder, "export.json")).read())
+        edit(manifest)
+        open(os.path.join(folder, "export.json"), "w").write(json.dumps(manifest))
+        rc, out, err = run_cli(["export", "--check", folder], capsys)
+        assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+        assert "export.json: " + message in err, err
+
+
+def test_check_compares_the_golden_file_with_what_the_manifest_promises(tmp_path, capsys):
+    """Fewer (or more) periods than export.json records fail the check (exit 1) before
+    anything compiles; a row the test program would misread is bad input naming its line."""
+    folder = _fake_export(tmp_path / "exp")
+    path = os.path.join(folder, "golden.txt")
+    whole = open(path).read().splitlines()
+    first = next(i for i, line in enumerate(whole) if not line.startswith("#"))
+    cut = whole[: first + 5]  # 5 of run 0's 6 periods, no run 1
+    columns = len(golden.columns(2))
+    edits = {
+        "golden.txt holds 1 run: 5 periods (1 saturated); export.json promises 2 runs: 6 "
+        "periods (1 saturated), 4 (1 saturated)": (1, cut),
+        f"golden.txt:{first + 1}: {columns + 1} values, expected {columns}": (
+            2,
+            [*whole[:first], whole[first] + " 7", *whole[first + 1 :]],
+        ),
+        f"golden.txt:{first + 2}: 'x0.01' is not a number": (
+            2,
+            [*whole[: first + 1], whole[first + 1].replace(" ", " x", 1), *whole[first + 2 :]],
+        ),
+        f"golden.txt:{first}: the columns": (
+            2,
+            [*whole[: first - 1], whole[first - 1].replace("chi_hat", "chi"), *whole[first:]],
+        ),
+        f"golden.txt:{first + 7}: run index 3 after 0": (
+            2,
+            [*whole[: first + 6], "3" + whole[first + 6][1:], *whole[first + 7 :]],
+        ),
+    }
+    for message, (status, lines) in edits.items():
+        open(path, "w").write("\n".join(lines) + "\n")
+        rc, out, err = run_cli(["export", "--check", folder], capsys)
+        assert rc == status and out == "" and len(err.strip().splitlines()) == 1, err
+        assert message in err, err
 
 
 def test_check_without_a_compiler_exits_2_with_a_clear_message(tmp_path, capsys, monkeypatch):

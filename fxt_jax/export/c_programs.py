@@ -37,7 +37,8 @@ TEST_SOURCE = r"""/* test_fxt_controller.c: the exported controller against the 
 #define FXT__TEST_LINE 16384
 #define FXT__TEST_RUNS 64
 
-/* the next data row of the golden file: 1, 0 at the end, -1 for a malformed row */
+/* the next data row of the golden file: 1, 0 at the end, -1 for a malformed row (too few
+ * or too many values, or anything else on the line) */
 static int fxt__test_row(FILE *f, double row[FXT__TEST_COLUMNS]) {
     static char line[FXT__TEST_LINE];
     while (fgets(line, sizeof line, f)) {
@@ -53,7 +54,10 @@ static int fxt__test_row(FILE *f, double row[FXT__TEST_COLUMNS]) {
             }
             p = end;
         }
-        return 1;
+        while (*p == ' ' || *p == '\t' || *p == '\r' || *p == '\n') {
+            ++p;
+        }
+        return *p == '\0' ? 1 : -1;
     }
     return 0;
 }

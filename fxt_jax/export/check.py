@@ -15,7 +15,6 @@ the PATH; :class:`NoCompiler` when there is none.
 from __future__ import annotations
 
 import ctypes
-import json
 import os
 import shutil
 import subprocess
@@ -25,9 +24,9 @@ from typing import NamedTuple
 import numpy as np
 
 from fxt_jax.export.controller import ControllerState
+from fxt_jax.export.manifest import MANIFEST, promised, read_manifest  # noqa: F401 (re-exported)
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-MANIFEST = "export.json"
 COMPILERS = ("cc", "gcc", "clang")
 
 
@@ -99,22 +98,6 @@ def find_compiler(compiler: str | None = None) -> str:
     )
 
 
-def read_manifest(directory) -> dict:
-    """The ``export.json`` of an export folder (ValueError when it is not one)."""
-    path = os.path.join(os.fspath(directory), MANIFEST)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            manifest = json.load(fh)
-    except FileNotFoundError:
-        raise ValueError(f"{directory}: not an fxt export folder (no {MANIFEST})") from None
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: unreadable ({type(exc).__name__})") from None
-    keys = ("prefix", "real", "files", "n", "rules")
-    if not isinstance(manifest, dict) or any(k not in manifest for k in keys):
-        raise ValueError(f"{path}: not an fxt export manifest (needs {', '.join(keys)})")
-    return manifest
-
-
 def macro_defines(manifest: dict, real: str) -> list[str]:
     return [f"-D{manifest['prefix'].upper()}_USE_FLOAT={1 if real == 'float' else 0}"]
 
@@ -174,9 +157,10 @@ def check_export(
     directory = os.path.abspath(os.fspath(directory))
     manifest = read_manifest(directory)
     real = real or manifest["real"]
-    cc = find_compiler(compiler)
     files = manifest["files"]
     golden = os.path.join(directory, files["golden"])
+    check_golden(golden, manifest)
+    cc = find_compiler(compiler)
     defines = macro_defines(manifest, real)
     with tempfile.TemporaryDirectory(prefix="fxt-check-") as build:
         test_exe = os.path.join(build, "test")
@@ -200,6 +184,12 @@ def check_export(
             passed=f["pass"] == "1" and done.returncode == 0,
             line=done.stdout.splitlines()[0],
         )
+        covered = (test.runs, test.periods, test.saturated)
+        if covered != promised(manifest):
+            raise CheckFailed(
+                f"the test program compared {_coverage(covered)}; {MANIFEST} promises "
+                f"{_coverage(promised(manifest))}"
+            )
         timed = None
         if timing:
             time_exe = os.path.join(build, "time")
@@ -222,6 +212,43 @@ def check_export(
                 line=done.stdout.splitlines()[0],
             )
     return CheckResult(directory, cc, test, timed)
+
+
+def _coverage(counts) -> str:
+    runs, periods, saturated = counts
+    return f"{periods} periods in {runs} runs ({saturated} saturated)"
+
+
+def check_golden(path, manifest) -> None:
+    """The golden file ``path`` read row by row (GoldenError, a ValueError naming the file and
+    the line, for a malformed one) and compared with what the manifest promises: each run's
+    periods and saturated periods (CheckFailed when it holds less, or more)."""
+    from fxt_jax.export import golden
+
+    columns = ["run", "t", *(f"y_{i + 1}" for i in range(manifest["n"])), "u", "saturated"]
+    try:
+        table = golden.read_text(path, [*columns, *manifest["state_columns"]])
+    except FileNotFoundError:
+        raise golden.GoldenError(f"{path}: missing (export.json names it)") from None
+    runs = manifest["runs"]
+    held = [
+        (int((table["run"] == k).sum()), int(table["saturated"][table["run"] == k].sum()))
+        for k in range(int(table["run"].max()) + 1)
+    ]
+    want = [(r["periods"], r["saturated_periods"]) for r in runs]
+    if held != want:
+        raise CheckFailed(
+            f"{os.path.basename(path)} holds {_runs(held)}; {MANIFEST} promises {_runs(want)}: "
+            "a check of this file would not cover the export's golden vectors"
+        )
+
+
+def _runs(pairs) -> str:
+    """``2 runs: 1001 periods (0 saturated), 1001 (18 saturated)``"""
+    each = ", ".join(
+        f"{p} {'periods ' if k == 0 else ''}({s} saturated)" for k, (p, s) in enumerate(pairs)
+    )
+    return f"{len(pairs)} run{'s' if len(pairs) != 1 else ''}: {each}"
 
 
 _ABI = r"""#include "fxt_controller.h"

@@ -190,18 +190,71 @@ def to_text(runs: list[GoldenRun], header_lines=()) -> str:
     return "\n".join(lines) + "\n"
 
 
-def read_text(path) -> dict:
-    """A golden file as arrays: {"run": (R,), "t": (R,), "y": (R, n), "u": (R,), "saturated":
-    (R,), then each state of the file by name: (R,) for a scalar, (R, k) for name_1..name_k}."""
-    names, rows = None, []
+class GoldenError(ValueError):
+    """A golden file that is not what :func:`to_text` writes (bad input: exit 2)."""
+
+
+def _number(token: str, where: str) -> float:
+    try:
+        value = float(token)
+    except ValueError:
+        raise GoldenError(f"{where}: {token[:40]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise GoldenError(f"{where}: {token!r} is not a finite number")
+    return value
+
+
+def _rows(path, columns):
+    """(names, rows) of a golden file, every row checked: as many numbers as columns, all
+    finite, a whole run index that starts at 0 and steps by one, saturated 0 or 1."""
+    names, rows, run = None, [], 0
     with open(path, encoding="utf-8") as fh:
-        for line in fh:
+        for lineno, line in enumerate(fh, start=1):
+            where = f"{path}:{lineno}"
             if line.startswith("# columns:"):
                 names = line.split(":", 1)[1].split()
-            elif line.strip() and not line.startswith("#"):
-                rows.append([float(v) for v in line.split()])
-    if names is None or not rows or "saturated" not in names or names[:2] != ["run", "t"]:
-        raise ValueError(f"{path}: not a golden file (no '# columns:' line or no rows)")
+                if columns is not None and names != list(columns):
+                    raise GoldenError(
+                        f"{where}: the columns {' '.join(names)} are not the export's "
+                        f"({' '.join(columns)})"
+                    )
+                if names[:2] != ["run", "t"] or "u" not in names or "saturated" not in names:
+                    raise GoldenError(f"{where}: a '# columns:' line without run, t, u, saturated")
+                continue
+            if line.startswith("#") or not line.strip():
+                continue
+            if names is None:
+                raise GoldenError(f"{where}: a row before the '# columns:' line")
+            tokens = line.split()
+            if len(tokens) != len(names):
+                raise GoldenError(
+                    f"{where}: {len(tokens)} values, expected {len(names)} (the columns)"
+                )
+            row = [_number(token, where) for token in tokens]
+            if row[0] not in ((0,) if not rows else (run, run + 1)):
+                raise GoldenError(
+                    f"{where}: run index {tokens[0]} after {run} (runs are numbered 0, 1, ... "
+                    "in order)"
+                )
+            if row[names.index("saturated")] not in (0, 1):
+                raise GoldenError(
+                    f"{where}: saturated is 0 or 1, not {tokens[names.index('saturated')]}"
+                )
+            run = int(row[0])
+            rows.append(row)
+    if names is None or not rows:
+        raise GoldenError(f"{path}: not a golden file (no '# columns:' line or no rows)")
+    return names, rows
+
+
+def read_text(path, columns=None) -> dict:
+    """A golden file as arrays: {"run": (R,), "t": (R,), "y": (R, n), "u": (R,), "saturated":
+    (R,), then each state of the file by name: (R,) for a scalar, (R, k) for name_1..name_k}.
+
+    Every row is checked (:class:`GoldenError` naming the file, the line and what is wrong):
+    as many finite numbers as columns, runs numbered 0, 1, ... in order, saturated 0 or 1;
+    with ``columns``, the file's columns must be exactly those."""
+    names, rows = _rows(path, columns)
     table = np.asarray(rows, np.float64)
     n = names.index("u") - 2
     out = {
