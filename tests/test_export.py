@@ -266,11 +266,29 @@ def test_check_without_a_compiler_exits_2_with_a_clear_message(tmp_path, capsys,
         (["--preset", "tuned-case1", "--control-period", "0.01", "--no-anti-windup"], "--u-max"),
         (["--preset", "tuned-case1", "--control-period", "0.01", "--t1", "5.005"], "--t1"),
         (["--control-period", "0.01"], "--preset NAME or --params FILE"),
+        # a limit, a period or a gain the export's real type cannot hold (0 or inf in float)
+        (
+            ["--preset", "tuned-case1", "--control-period", "0.01", "--u-max", "1e-300"],
+            "--u-max 1e-300: must be in [1.175e-38, 3.403e+38] for --real float",
+        ),
+        (
+            ["--preset", "tuned-case1", "--control-period", "0.01", "--u-max", "1e300"],
+            "--u-max 1e+300: must be in [1.175e-38, 3.403e+38] for --real float",
+        ),
+        (
+            ["--preset", "tuned-case1", "--control-period", "0.01", "--set", "psi=1e-50"],
+            "--set psi=1e-50: psi = 1e-50 is beyond --real float: float holds 0 and 1.175e-38",
+        ),
+        (
+            ["--preset", "pid", "--control-period", "0.01", "--set", "gains.kp=1e39"],
+            "--set gains.kp=1e39: gains.kp = 1e+39 is beyond --real float",
+        ),
         (["--preset", "nope", "--control-period", "0.01"], "--preset"),
     ],
 )
 def test_export_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, argv, message):
     out = tmp_path / "exp"
+    argv = [*argv, "--real", "float"] if "float" in message else argv
     rc, stdout, err = run_cli(["export", *argv, "--out", str(out)], capsys)
     assert rc == 2 and stdout == "" and len(err.strip().splitlines()) == 1, err
     assert message in err and err.startswith("fxt export: error:"), err
@@ -450,6 +468,49 @@ def test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written(tmp_pa
     rc, stdout, err = run_cli([*argv, "--u-max", "20", "--out", str(out)], capsys)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "diverges at" in err, err
     assert not out.exists()
+
+
+def _made_up_run(params, label, control_period, u_max, anti_windup, options):
+    """A golden run without JAX: from x0 = s x0_set, the peak |u| is 150 s and the loop
+    diverges beyond s = 19.4 (as tuned-case1's does near there)."""
+    scale = float(params.x0[0]) / 0.5
+    t = np.arange(11) * control_period
+    u = np.clip(150.0 * scale * np.exp(-t), -u_max, u_max)
+    diverged = scale > 19.4
+    state = {name: np.zeros((11, 2)) for name in ("psi_hat", "phi", "theta_norm")}
+    summary = {"status": "diverged" if diverged else "settled", "settling_time": 0.1}
+    return golden.GoldenRun(
+        label=label,
+        x0=np.asarray(params.x0, np.float64),
+        t=t,
+        y=np.zeros((11, 2)),
+        u=u,
+        saturated=np.abs(u) >= u_max,
+        state={**state, "chi_hat": np.zeros(11)},
+        summary={**summary, "peak_u": float(np.max(np.abs(u))), "diverged_at": 0.05},
+    )
+
+
+def test_a_limit_no_golden_run_reaches_is_reported_not_hidden(tmp_path, capsys, monkeypatch):
+    """A limit that only a diverging loop reaches: the scaled starts climb to x0 * 24 (which
+    diverges) and the bisection closes in on 19.4; the export says so on stderr, in
+    export.json and in its README. A reachable limit is found on the way (exercised)."""
+    monkeypatch.setattr(golden, "_run", _made_up_run)
+    argv = ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--t1", "0.1"]
+    rc, stdout, err = run_cli([*argv, "--u-max", "1e6", "--out", str(tmp_path / "a")], capsys)
+    note = (
+        "no golden run reaches the limit |u| = 1e+06: the largest start tried below it, x0 * "
+        "19.375, peaks at |u| = 2906, and x0 * 19.5 diverges"
+    )
+    assert rc == 0 and f"fxt export: warning: {note}" in err, err
+    manifest = json.loads((tmp_path / "a" / "export.json").read_text())
+    assert manifest["saturation"]["exercised"] is False and len(manifest["runs"]) == 1
+    assert note in manifest["saturation"]["note"]
+    assert f"**Not checked: saturation.** N{note[1:]}" in (tmp_path / "a" / "README.md").read_text()
+    rc, stdout, err = run_cli([*argv, "--u-max", "2000", "--out", str(tmp_path / "b")], capsys)
+    manifest = json.loads((tmp_path / "b" / "export.json").read_text())
+    assert rc == 0 and err == "" and manifest["saturation"]["exercised"] is True, err
+    assert manifest["runs"][1]["label"] == "x0 * 16"
 
 
 # --- the baselines: pid, adrc, sta ----------------------------------------------------------

@@ -4,6 +4,7 @@ timing program; ``fxt export --check DIR`` compiles and runs them."""
 from __future__ import annotations
 
 import os
+import sys
 
 from fxt_jax.cli.common import (
     CLIError,
@@ -120,6 +121,8 @@ def run(args) -> None:
 
 def export(args) -> None:
     import fxt_jax
+    from fxt_jax.cli.flags import set_blamed
+    from fxt_jax.errors import InputError
     from fxt_jax.export.c_code import check_prefix
     from fxt_jax.export.writer import validate, write_export
     from fxt_jax.sim.options import SimOptions
@@ -141,7 +144,15 @@ def export(args) -> None:
     check_knob_flags(args)  # the cheap checks come before a plant file is imported
     guard_output_dir(args)
     params = load_params(args)
-    validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
+    try:
+        validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
+    except InputError as exc:
+        if not exc.field.startswith("params."):
+            raise
+        key = exc.field.split(".", 1)[1]  # a number of the set: blame its --set, or the set
+        source = f"--params {args.params}" if args.params else f"--preset {args.preset}"
+        blamed = set_blamed(key, args.overrides) or source
+        raise CLIError(f"{blamed}: {exc.allowed}") from None
     done = write_export(
         args.out,
         params,
@@ -162,6 +173,8 @@ def export(args) -> None:
             f"{int(r.saturated.sum())} saturated; JAX: {s['status']}, settling time "
             f"{s['settling_time']:.3f} s, peak |u| {s['peak_u']:.4g}"
         )
+    if done.saturation is not None and not done.saturation.exercised:
+        print(f"fxt export: warning: {done.saturation.note}", file=sys.stderr)
     print(f"wrote {args.out}/{', '.join(done.files)}")
     print(f"check it: fxt export --check {args.out}")
 
@@ -192,6 +205,9 @@ def check(args) -> None:
         f"relative difference {t.max_rel_u:.3g} (u), {t.max_rel_state:.3g} (state); tolerance "
         f"{t.tolerance:g}: {verdict}"
     )
+    saturation = result.saturation
+    if saturation is not None and not saturation["exercised"]:
+        print(f"note: {saturation['note']}")
     if not t.passed:
         raise CommandFailed(
             f"the golden test failed ({t.real}): max relative difference {t.max_rel_u:.3g} (u), "

@@ -32,6 +32,68 @@ from fxt_jax.export.c_text import (  # noqa: F401 (re-exported)
 from fxt_jax.export.controller import BASELINE_KINDS, gains
 
 REALS = ("double", "float")
+#: (smallest normal magnitude, largest finite magnitude) of each C real type
+REAL_RANGE = {
+    "double": (2.2250738585072014e-308, 1.7976931348623157e308),
+    "float": (1.1754943508222875e-38, 3.4028234663852886e38),
+}
+
+
+def _baked(params, control_period) -> list:
+    """(set key, what, values, whether a tiny nonzero value matters) of every number the
+    header bakes in, from the parameter set (the control period and the limit aside)."""
+    if params.controller in BASELINE_KINDS:
+        from fxt_jax.export.baselines import baseline_gains
+
+        g = baseline_gains(params, control_period)
+        derived = [g.k] + ([] if g.ad is None else [g.ad, g.bd]) + [[g.kb_over_ki]]
+        return [(f"gains.{k}", f"gains.{k}", [v], True) for k, v in g.gains.items()] + [
+            (
+                "gains",
+                "a constant derived from the gains",
+                np.ravel(np.concatenate([np.ravel(d) for d in derived])),
+                False,
+            )
+        ]
+    g = gains(params)
+    user = ("psi", "ell", "chi_hat0", "gamma", "delta", "kappa", "psi_hat0")
+    found = [(k, k, np.ravel(getattr(params, k)), True) for k in user]
+    found += [
+        ("mu", "mu * psi", [np.float64(g.mu) * np.float64(g.psi)], True),
+        ("observer_damping", "observer_damping", g.damping, True),
+        ("fuzzy.centers", "fuzzy.centers", g.centers, True),
+        ("fuzzy.width", "2 width^2", [g.two_width_sq], True),
+        ("beta", "2^(3 beta - 2)", [g.exp2], False),
+        (
+            "b",
+            "the powers of b and beta",
+            np.concatenate([g.tau, g.inv_tau, g.drive_power, g.fxt_power]),
+            False,
+        ),
+    ]
+    return found
+
+
+def check_real_range(params, control_period, u_max, real: str) -> None:
+    """InputError unless every number the header bakes in is one ``real`` holds: finite, and
+    a nonzero control period, limit or parameter of the set at least the smallest normal
+    magnitude (a float limit of 1e-300 would be 0, one of 1e300 infinite). The field is
+    ``scenario.control_period``, ``scenario.u_max`` or ``params.<key of the set>``."""
+    lo, hi = REAL_RANGE[real]
+    allowed = f"{real} holds 0 and {lo:.4g} <= |v| <= {hi:.4g}"
+    for field, value in (("scenario.control_period", control_period), ("scenario.u_max", u_max)):
+        if value is not None and not lo <= abs(float(value)) <= hi:
+            raise InputError(
+                field, float(value), f"must be in [{lo:.4g}, {hi:.4g}] for --real {real}"
+            )
+    for key, what, values, tiny_matters in _baked(params, control_period):
+        for v in np.asarray(values, np.float64).ravel():
+            if abs(v) > hi or (tiny_matters and 0 < abs(v) < lo):
+                raise InputError(
+                    f"params.{key}",
+                    float(v),
+                    f"{what} = {float(v):g} is beyond --real {real}: {allowed}",
+                )
 
 
 def int_array(values) -> str:

@@ -77,10 +77,14 @@ class TimingResult(NamedTuple):
 
 
 class CheckResult(NamedTuple):
+    """What :func:`check_export` found; ``saturation`` is the manifest's record of whether
+    the golden runs reach the limit (None without a limit)."""
+
     directory: str
     compiler: str
     test: TestResult
     timing: TimingResult | None
+    saturation: dict | None = None
 
 
 def find_compiler(compiler: str | None = None) -> str:
@@ -211,7 +215,7 @@ def check_export(
                 period_ns=float(f["period_ns"]),
                 line=done.stdout.splitlines()[0],
             )
-    return CheckResult(directory, cc, test, timed)
+    return CheckResult(directory, cc, test, timed, manifest.get("saturation"))
 
 
 def _coverage(counts) -> str:

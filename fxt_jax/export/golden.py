@@ -7,8 +7,13 @@ c_j before that period's Euler step (docs/scenarios.md, "Sampled-data control").
 are what a re-implementation must reproduce when it is driven by the same measurements.
 
 Runs: the parameter set's own x0 and, when that run never reaches the limit, a second one
-from x0 scaled up until the actuator saturates (and the loop still does not diverge), so
-the vectors hold saturation episodes and the anti-windup weight w < 1 is exercised.
+from x0 scaled up until the actuator saturates and the loop still does not diverge
+(:func:`saturating_run`: the scales :data:`SATURATION_SCALES`, then a bisection between the
+largest scale that stays below the limit and the first that diverges), so the vectors hold
+saturation episodes and the anti-windup weight w < 1 is exercised. Where no such start is
+found (the limit is only reached by a loop that diverges, or x0 = 0), the golden runs hold
+no saturation, and :class:`Saturation` says so and why: the export's output, its README and
+its manifest repeat it.
 """
 
 from __future__ import annotations
@@ -25,7 +30,9 @@ from fxt_jax.sim.options import SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec, nominal_world
 
 #: the factors x0 is scaled by, in order, to find a run that saturates
-SATURATION_SCALES = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
+SATURATION_SCALES = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0, 96.0, 128.0)
+#: halvings of the interval between the last scale below the limit and the first that diverges
+BISECTIONS = 6
 
 
 def state_layout(controller: str, n: int) -> tuple:
@@ -111,9 +118,93 @@ def _run(params, label, control_period, u_max, anti_windup, options) -> GoldenRu
     )
 
 
-def golden_runs(
-    params, control_period, u_max=None, anti_windup=True, options=None
-) -> list[GoldenRun]:
+class Saturation(NamedTuple):
+    """Whether the golden runs of a limited export reach the limit, and the evidence.
+
+    Attributes:
+      exercised: a run saturates (the clip and the anti-windup code are compared).
+      note: one sentence: which run saturates, or why none does (the largest start tried
+        that stays below the limit, its peak |u|, the smallest that diverges).
+    """
+
+    exercised: bool
+    note: str
+
+    def as_dict(self) -> dict:
+        return {"exercised": self.exercised, "note": self.note}
+
+
+def saturating_run(params, first, control_period, u_max, anti_windup, options):
+    """(the saturating run from x0 * s, or None; the :class:`Saturation`), after ``first``
+    (the run from x0) stayed below the limit: the scales :data:`SATURATION_SCALES` in order,
+    and after the first that diverges :data:`BISECTIONS` halvings between it and the largest
+    that stayed below the limit."""
+    if not np.any(first.x0):
+        return None, Saturation(False, "x0 = 0: no start to scale up until |u| reaches the limit")
+    tried: dict = {}
+
+    def attempt(scale):
+        x0 = first.x0 * scale
+        if not all(math.isfinite(v) for v in x0):
+            return None
+        run = _run(
+            params.replace(x0=x0), f"x0 * {scale:g}", control_period, u_max, anti_windup, options
+        )
+        tried[scale] = run
+        return run
+
+    def diverged(run) -> bool:
+        return run.summary["status"] == Status.DIVERGED.label
+
+    below, above = 1.0, None  # the largest scale below the limit; the first that diverges
+    for scale in SATURATION_SCALES:
+        run = attempt(scale)
+        if run is None:
+            break
+        if diverged(run):
+            above = scale
+            break
+        if run.saturated.any():
+            return run, _found(run)
+        below = scale
+    for _ in range(BISECTIONS if above is not None else 0):
+        mid = 0.5 * (below + above)
+        run = attempt(mid)
+        if diverged(run):
+            above = mid
+        elif run.saturated.any():
+            return run, _found(run)
+        else:
+            below = mid
+    peak = tried[below].summary["peak_u"] if below in tried else first.summary["peak_u"]
+    stop = (
+        f"x0 * {above:g} diverges"
+        if above is not None
+        else f"up to x0 * {max(tried, default=1.0):g} none diverges"
+    )
+    return None, Saturation(
+        False,
+        f"no golden run reaches the limit |u| = {float(u_max):g}: the largest start tried "
+        f"below it, x0 * {below:g}, peaks at |u| = {peak:.4g}, and {stop}; the clip and the "
+        "anti-windup code are not compared against the simulation",
+    )
+
+
+def _found(run) -> Saturation:
+    return Saturation(
+        True, f"the run from {run.label} saturates in {int(run.saturated.sum())} periods"
+    )
+
+
+class GoldenSet(NamedTuple):
+    """The golden runs of an export and, with a limit, their :class:`Saturation` (None
+    without one)."""
+
+    runs: list
+    saturation: Saturation | None
+
+
+def golden_set(params, control_period, u_max=None, anti_windup=True, options=None) -> GoldenSet:
     """The golden runs of an export (module docstring): from x0, and a saturating one.
 
     Args:
@@ -133,19 +224,19 @@ def golden_runs(
             f"{first.summary['diverged_at']:g} s with Tc = {float(control_period):g} s: nothing "
             "to check an export against (another x0, --set x0=..., or another control period)",
         )
-    runs = [first]
-    if u_max is None or first.saturated.any() or not np.any(first.x0):
-        return runs
-    for scale in SATURATION_SCALES:
-        x0 = first.x0 * scale
-        if not all(math.isfinite(v) for v in x0):
-            break
-        label = f"x0 * {scale:g}"
-        run = _run(params.replace(x0=x0), label, control_period, u_max, anti_windup, options)
-        if run.saturated.any() and run.summary["status"] != Status.DIVERGED.label:
-            runs.append(run)
-            break
-    return runs
+    if u_max is None:
+        return GoldenSet([first], None)
+    if first.saturated.any():
+        return GoldenSet([first], _found(first))
+    run, saturation = saturating_run(params, first, control_period, u_max, anti_windup, options)
+    return GoldenSet([first] if run is None else [first, run], saturation)
+
+
+def golden_runs(
+    params, control_period, u_max=None, anti_windup=True, options=None
+) -> list[GoldenRun]:
+    """The runs of :func:`golden_set`."""
+    return golden_set(params, control_period, u_max, anti_windup, options).runs
 
 
 def state_columns(state: dict) -> list[str]:

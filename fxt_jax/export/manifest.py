@@ -92,6 +92,11 @@ def _rules(manifest) -> list:
         ),
         ("runs", lambda v: isinstance(v, list) and v, "a non-empty list of golden runs"),
     ]
+    if manifest.get("saturation") is not None:
+        rules += [
+            ("saturation.exercised", lambda v: isinstance(v, bool), "true or false"),
+            ("saturation.note", lambda v: isinstance(v, str), "a sentence"),
+        ]
     if "controller" in manifest:
         rules.append(("controller", lambda v: v in CONTROLLERS, f"one of {', '.join(CONTROLLERS)}"))
     files = manifest.get("files")

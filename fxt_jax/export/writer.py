@@ -25,13 +25,15 @@ from fxt_jax.sim.options import SimOptions
 
 
 class Export(NamedTuple):
-    """What :func:`write_export` wrote: the folder, its file names, the golden runs and the
-    manifest (``export.json``)."""
+    """What :func:`write_export` wrote: the folder, its file names, the golden runs, the
+    manifest (``export.json``) and, with a limit, whether the runs reach it
+    (:class:`~fxt_jax.export.golden.Saturation`; None without a limit)."""
 
     directory: str
     files: list
     runs: list
     manifest: dict
+    saturation: golden.Saturation | None = None
 
 
 def file_names(prefix: str) -> dict:
@@ -54,6 +56,7 @@ def validate(params, control_period, u_max, anti_windup, real, prefix, options=N
         raise InputError("real", real, f"must be one of {', '.join(c_code.REALS)}")
     spec = golden.scenario(control_period, u_max, anti_windup)
     spec.check(get_plant(params.plant), options.dt)
+    c_code.check_real_range(params, control_period, u_max, real)
     m = spec.substeps(options.dt)
     if options.n_steps % m:
         raise InputError(
@@ -103,7 +106,7 @@ def write_export(
         source=source,
         version=version,
     )
-    runs = golden.golden_runs(params, control_period, u_max, anti_windup, options)
+    runs, saturation = golden.golden_set(params, control_period, u_max, anti_windup, options)
     baseline = params.controller in BASELINE_KINDS
     n, rules = (params.n, []) if baseline else (gains(params).n, list(gains(params).rules))
     manifest = {
@@ -119,6 +122,8 @@ def write_export(
         "control_period": float(control_period),
         "u_max": None if u_max is None else float(u_max),
         "anti_windup": bool(anti_windup and u_max is not None),
+        # with a limit: whether a golden run reaches it (else the clip is never compared)
+        "saturation": None if saturation is None else saturation.as_dict(),
         "golden_options": options.as_dict(),
         "tolerances": TOLERANCES,
         "state_columns": golden.state_columns(runs[0].state),
@@ -146,7 +151,7 @@ def write_export(
         for name, body in text.items():
             write_atomic(os.path.join(tmp, name), body)
         write_json(os.path.join(tmp, names["manifest"]), manifest)
-    return Export(os.fspath(out_dir), [*text, names["manifest"]], runs, manifest)
+    return Export(os.fspath(out_dir), [*text, names["manifest"]], runs, manifest, saturation)
 
 
 def readme(manifest: dict, params) -> str:
@@ -223,9 +228,16 @@ Golden runs (JAX, float64, noise 0):
 
 
 def golden_table(manifest: dict) -> str:
-    """The rows of the README's table of golden runs."""
-    return "\n".join(
+    """The rows of the README's table of golden runs, then whether they reach the limit."""
+    rows = "\n".join(
         f"| {k} | {r['label']} = {r['x0']} | {r['periods']} | {r['saturated_periods']} | "
         f"{r['jax']['status']} | {r['jax']['settling_time']:.4g} | {r['jax']['peak_u']:.4g} |"
         for k, r in enumerate(manifest["runs"])
     )
+    saturation = manifest.get("saturation")
+    if saturation is None:
+        return rows
+    if saturation["exercised"]:
+        return f"{rows}\n\nSaturation: {saturation['note']}."
+    note = saturation["note"]
+    return f"{rows}\n\n**Not checked: saturation.** {note[0].upper()}{note[1:]}."
