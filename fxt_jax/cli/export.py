@@ -41,6 +41,7 @@ _EXPORT_ONLY = (
     ("dt", "--dt"),
     ("out", "--out"),
     ("force", "--force"),
+    ("fmu", "--fmu"),
 )
 
 
@@ -77,6 +78,13 @@ def register(sub) -> None:
     g.add_argument(
         "--dt", type=float, metavar="DT", help="plant step [s] of the golden runs (default 1e-3)"
     )
+    g.add_argument(
+        "--fmu",
+        action="store_true",
+        help="also write DIR/<prefix>.fmu, the controller as an FMI 2.0 Co-Simulation FMU, with a "
+        "binary for this platform where a C compiler (--cc, $CC, cc, gcc, clang) and FMPy's FMI "
+        "headers (pip install -e '.[fmu]') are found, source-only otherwise (docs/fmu.md)",
+    )
     g.add_argument("--out", metavar="DIR", help=f"output folder (default {DEFAULT_OUT})")
     g.add_argument(
         "--force",
@@ -91,7 +99,9 @@ def register(sub) -> None:
         "difference and ns per step (exit 1 if the test fails, 2 if no C compiler is found)",
     )
     c.add_argument(
-        "--cc", metavar="COMPILER", help="C compiler for --check (default $CC, else cc, gcc, clang)"
+        "--cc",
+        metavar="COMPILER",
+        help="C compiler for --check and --fmu (default $CC, else cc, gcc, clang)",
     )
     c.add_argument(
         "--steps",
@@ -113,9 +123,11 @@ def run(args) -> None:
             raise CLIError(f"--check DIR checks an existing export: it takes no {typed[0]}")
         check(args)
     else:
-        if args.cc is not None or given(args, "steps"):
-            flag = "--cc" if args.cc is not None else "--steps"
-            raise CLIError(f"{flag}: only with --check DIR")
+        if (args.cc is not None and not args.fmu) or given(args, "steps"):
+            flag = "--steps" if given(args, "steps") else "--cc"
+            raise CLIError(
+                f"{flag}: only with --check DIR" + (" or --fmu" if flag == "--cc" else "")
+            )
         export(args)
 
 
@@ -124,6 +136,7 @@ def export(args) -> None:
     from fxt_jax.cli.flags import set_blamed
     from fxt_jax.errors import InputError
     from fxt_jax.export.c_code import check_prefix
+    from fxt_jax.export.check import CheckFailed
     from fxt_jax.export.writer import validate, write_export
     from fxt_jax.sim.options import SimOptions
 
@@ -153,19 +166,24 @@ def export(args) -> None:
         source = f"--params {args.params}" if args.params else f"--preset {args.preset}"
         blamed = set_blamed(key, args.overrides) or source
         raise CLIError(f"{blamed}: {exc.allowed}") from None
-    done = write_export(
-        args.out,
-        params,
-        args.control_period,
-        u_max=args.u_max,
-        anti_windup=anti_windup,
-        real=real,
-        prefix=prefix,
-        options=options,
-        source=source_label(args) + "".join(f" --set {s}" for s in args.overrides),
-        version=fxt_jax.__version__,
-        force=args.force,
-    )
+    try:
+        done = write_export(
+            args.out,
+            params,
+            args.control_period,
+            u_max=args.u_max,
+            anti_windup=anti_windup,
+            real=real,
+            prefix=prefix,
+            options=options,
+            source=source_label(args) + "".join(f" --set {s}" for s in args.overrides),
+            version=fxt_jax.__version__,
+            force=args.force,
+            fmu=args.fmu,
+            compiler=args.cc,
+        )
+    except CheckFailed as exc:  # the FMU's wrapper did not compile: nothing was written
+        raise CommandFailed(f"--fmu: {exc} (nothing written)") from None
     for k, r in enumerate(done.runs):
         s = r.summary
         print(
@@ -173,6 +191,8 @@ def export(args) -> None:
             f"{int(r.saturated.sum())} saturated; JAX: {s['status']}, settling time "
             f"{s['settling_time']:.3f} s, peak |u| {s['peak_u']:.4g}"
         )
+    if done.fmu is not None:
+        print(f"FMU {os.path.basename(done.fmu.path)} (FMI 2.0 Co-Simulation): {done.fmu.note}")
     if done.saturation is not None and not done.saturation.exercised:
         print(f"fxt export: warning: {done.saturation.note}", file=sys.stderr)
     print(f"wrote {args.out}/{', '.join(done.files)}")
@@ -225,3 +245,41 @@ def check(args) -> None:
         f"{timing.period_ns * 1e-9:g} s: {timing.fraction_median:.2e} (median), "
         f"{timing.fraction_max:.2e} (max){note}"
     )
+    fmu_failed = report_fmu(result.fmu)
+    if fmu_failed:
+        raise CommandFailed(fmu_failed)
+
+
+def report_fmu(fmu) -> str | None:
+    """Print the FMU check's lines; the reason it failed (one line), or None."""
+    if fmu is None:
+        return None
+    if fmu.skipped and not fmu.problems:
+        print(f"FMU {fmu.file}: not checked: {fmu.skipped}")
+        return None
+    problems = "; ".join(fmu.problems)
+    print(
+        f"FMU {fmu.file}: FMPy's validator: "
+        + (f"{len(fmu.problems)} problems: {problems}" if fmu.problems else "no problems")
+    )
+    if fmu.skipped:
+        print(f"FMU {fmu.file}: not driven: {fmu.skipped}")
+    r, lp, tol = fmu.replay, fmu.loop, fmu.tolerance
+    if r is not None:
+        built = " (built from its sources for the check)" if fmu.built_for_check else ""
+        print(
+            f"FMU golden replay through FMPy's FMU2Slave{built}: {r.periods} periods in "
+            f"{r.runs} runs ({r.saturated} saturated, {r.flags_differ} flags differ): max "
+            f"relative difference {r.max_rel_u:.3g} (u), {r.max_rel_state:.3g} (state); "
+            f"tolerance {tol:g}: {'pass' if fmu.replay_passed else 'FAIL'}"
+        )
+    if lp is not None:
+        print(
+            f"FMU closed with the plant: {lp.status}, settling time {lp.settling_time:.4g} s "
+            f"(JAX: {lp.jax_status}, {lp.jax_settling_time:.4g} s); max relative difference "
+            f"{lp.max_rel_u:.3g} (u), {lp.max_rel_x:.3g} (x) against the JAX run: "
+            f"{'pass' if fmu.loop_passed else 'FAIL'}"
+        )
+    elif fmu.loop_skipped:
+        print(f"FMU: {fmu.loop_skipped}")
+    return None if fmu.passed else f"the FMU {fmu.file} failed its check (the lines above)"

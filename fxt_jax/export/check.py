@@ -2,7 +2,9 @@
 
 * :func:`check_export` (``fxt export --check DIR``): compiles the test and timing programs
   with ``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic`` (in a temporary folder: DIR is
-  only read), runs both, and returns their numbers.
+  only read), runs both, and returns their numbers; for an export with an FMU, also the
+  checks of :mod:`fxt_jax.export.fmu_check` (FMPy's validator, the golden replay through
+  the FMU, the FMU closed with the plant), or why they were not run.
 * :class:`CController`: the exported header compiled into a shared library and called
   through ctypes, with the numpy :class:`~fxt_jax.export.controller.Controller`'s
   interface (``reset(y0)``, ``step(y) -> u``), so the C code itself can be closed with the
@@ -85,6 +87,7 @@ class CheckResult(NamedTuple):
     test: TestResult
     timing: TimingResult | None
     saturation: dict | None = None
+    fmu: object = None  # fxt_jax.export.fmu_check.FMUCheck when the export has an FMU
 
 
 def find_compiler(compiler: str | None = None) -> str:
@@ -163,7 +166,7 @@ def check_export(
     real = real or manifest["real"]
     files = manifest["files"]
     golden = os.path.join(directory, files["golden"])
-    check_golden(golden, manifest)
+    table = check_golden(golden, manifest)
     cc = find_compiler(compiler)
     defines = macro_defines(manifest, real)
     with tempfile.TemporaryDirectory(prefix="fxt-check-") as build:
@@ -215,7 +218,12 @@ def check_export(
                 period_ns=float(f["period_ns"]),
                 line=done.stdout.splitlines()[0],
             )
-    return CheckResult(directory, cc, test, timed, manifest.get("saturation"))
+    fmu = None
+    if "fmu" in files:
+        from fxt_jax.export.fmu_check import check_fmu
+
+        fmu = check_fmu(directory, manifest, table, cc)
+    return CheckResult(directory, cc, test, timed, manifest.get("saturation"), fmu)
 
 
 def _coverage(counts) -> str:
@@ -223,10 +231,11 @@ def _coverage(counts) -> str:
     return f"{periods} periods in {runs} runs ({saturated} saturated)"
 
 
-def check_golden(path, manifest) -> None:
+def check_golden(path, manifest) -> dict:
     """The golden file ``path`` read row by row (GoldenError, a ValueError naming the file and
     the line, for a malformed one) and compared with what the manifest promises: each run's
-    periods and saturated periods (CheckFailed when it holds less, or more)."""
+    periods and saturated periods (CheckFailed when it holds less, or more). Returns its
+    table (``golden.read_text``)."""
     from fxt_jax.export import golden
 
     columns = ["run", "t", *(f"y_{i + 1}" for i in range(manifest["n"])), "u", "saturated"]
@@ -245,6 +254,7 @@ def check_golden(path, manifest) -> None:
             f"{os.path.basename(path)} holds {_runs(held)}; {MANIFEST} promises {_runs(want)}: "
             "a check of this file would not cover the export's golden vectors"
         )
+    return table
 
 
 def _runs(pairs) -> str:

@@ -57,7 +57,7 @@ def files_and_api(f: dict, p: str, up: str) -> str:
 | `{f["golden"]}` | golden vectors of the JAX sampled-data loop: per period y, u, the state |
 | `{f["test"]}` | drives the header with the golden measurements and compares |
 | `{f["timing"]}` | ns per step (min / median / max over 10^5 steps), fraction of Tc |
-| `export.json` | what was exported, how, and the JAX runs' metrics |
+| `export.json` | what was exported, how, and the JAX runs' metrics |{fmu_row(f)}
 
 ## API
 
@@ -71,6 +71,35 @@ void {p}_init({p}_controller *c, const {up}_REAL y0[{up}_N]);  /* from the first
 Call `{p}_init` with the first measurement y0, then every Tc: `u = {p}_step(&c, y)` with
 the measurement y taken at the start of the period (the first call takes y0 again), and
 hold u until the next call."""
+
+
+def fmu_row(f: dict) -> str:
+    """The files table's row of the FMU (none without one)."""
+    if "fmu" not in f:
+        return ""
+    return f"\n| `{f['fmu']}` | the controller as an FMI 2.0 Co-Simulation FMU (below) |"
+
+
+def fmu_section(manifest: dict) -> str:
+    """The README's section on the FMU (empty without one)."""
+    if "fmu" not in manifest.get("files", {}):
+        return ""
+    f, n, tc = manifest["files"]["fmu"], manifest["n"], manifest["control_period"]
+    return f"""
+## FMU
+
+`{f}` is this controller as an FMI 2.0 Co-Simulation FMU ({manifest["fmu"]["binary"]};
+`sources/` holds the header and the one wrapper, which any importer can build). Per
+communication point t_k = k Tc: set the inputs `y[1]` .. `y[{n}]` (the measured state),
+read `u` (the control for [t_k, t_k + Tc): y feeds u directly), `u_command` and
+`saturated`, then `doStep(t_k, Tc)` advances the controller by one period; the y of
+initialisation start it as `{manifest["prefix"]}_init` does. The communication step must be
+Tc = {tc:g} s (any other is refused with fmi2Error and a log message). `Tc`, the limit and
+the gains are fixed parameters (baked in: another value is refused), `state.*` the
+controller's state.
+`fxt export --check DIR` validates it with FMPy, replays the golden vectors through it and
+closes it with the plant (docs/fmu.md).
+"""
 
 
 def baseline_readme(manifest: dict, params, golden_rows: str) -> str:

@@ -3,8 +3,9 @@
 ``DIR/<prefix>_controller.h`` (:mod:`fxt_jax.export.c_code`), ``DIR/golden.txt``
 (:mod:`fxt_jax.export.golden`), ``DIR/test_<prefix>_controller.c`` and
 ``DIR/time_<prefix>_controller.c`` (:mod:`fxt_jax.export.c_programs`), ``DIR/README.md``
-(the API, the units, what is and is not included) and ``DIR/export.json`` (what was
-exported, how, and the JAX runs' metrics; ``fxt export --check`` reads it).
+(the API, the units, what is and is not included), ``DIR/export.json`` (what was
+exported, how, and the JAX runs' metrics; ``fxt export --check`` reads it) and, with
+``--fmu``, ``DIR/<prefix>.fmu`` (:mod:`fxt_jax.export.fmu`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,13 @@ from typing import NamedTuple
 from fxt_jax.errors import InputError
 from fxt_jax.export import c_code, golden
 from fxt_jax.export.controller import BASELINE_KINDS, gains
-from fxt_jax.export.readme_baselines import TOLERANCES, UNITS, baseline_readme, files_and_api
+from fxt_jax.export.readme_baselines import (
+    TOLERANCES,
+    UNITS,
+    baseline_readme,
+    files_and_api,
+    fmu_section,
+)
 from fxt_jax.io.files import staged_output, write_atomic, write_json
 from fxt_jax.params.schema import to_dict
 from fxt_jax.plants.registry import get_plant
@@ -34,10 +41,12 @@ class Export(NamedTuple):
     runs: list
     manifest: dict
     saturation: golden.Saturation | None = None
+    fmu: object = None  # fxt_jax.export.fmu.FMUBuild with fmu=True
 
 
-def file_names(prefix: str) -> dict:
-    return {
+def file_names(prefix: str, fmu: bool = False) -> dict:
+    """The files of an export by role (``fmu`` with ``--fmu`` only)."""
+    names = {
         "header": f"{prefix}_controller.h",
         "golden": "golden.txt",
         "test": f"test_{prefix}_controller.c",
@@ -45,6 +54,7 @@ def file_names(prefix: str) -> dict:
         "readme": "README.md",
         "manifest": "export.json",
     }
+    return {**names, "fmu": f"{prefix}.fmu"} if fmu else names
 
 
 def validate(params, control_period, u_max, anti_windup, real, prefix, options=None):
@@ -78,6 +88,8 @@ def write_export(
     source: str = "a parameter set",
     version: str = "unknown",
     force: bool = False,
+    fmu: bool = False,
+    compiler: str | None = None,
 ) -> Export:
     """Export the controller of ``params`` at control period Tc into ``out_dir``.
 
@@ -90,12 +102,16 @@ def write_export(
       prefix: the C symbol prefix (:func:`fxt_jax.export.c_code.check_prefix`).
       options: the golden runs' horizon and plant step (default 10 s, dt 1e-3, RK4).
       source, version: recorded in the header and the manifest.
+      fmu: also write ``<prefix>.fmu`` (:mod:`fxt_jax.export.fmu`), with a binary for this
+        platform built by ``compiler`` (:func:`fxt_jax.export.check.find_compiler`'s rules)
+        where one and FMPy's FMI headers are found, source-only otherwise.
 
     Raises:
       InputError: a bad value, named by field, before anything is written.
+      CheckFailed: the compiler refused the FMU's wrapper (nothing is written).
     """
     options = validate(params, control_period, u_max, anti_windup, real, prefix, options)
-    names = file_names(prefix)
+    names = file_names(prefix, fmu)
     header = c_code.header(
         params,
         control_period,
@@ -145,19 +161,51 @@ def write_export(
         names["golden"]: golden.to_text(runs, [f"fxt export golden vectors: {source}"]),
         names["test"]: c_code.golden_test_source(prefix, params.controller),
         names["timing"]: c_code.time_source(prefix),
-        names["readme"]: readme(manifest, params),
     }
+    built = None
     with staged_output(out_dir, force=force) as tmp:
+        if fmu:
+            from fxt_jax.export.fmu import write_fmu
+
+            built = write_fmu(
+                os.path.join(tmp, names["fmu"]),
+                header=header,
+                params=params,
+                control_period=control_period,
+                u_max=u_max,
+                anti_windup=anti_windup,
+                prefix=prefix,
+                source=source,
+                version=version,
+                stop_time=options.t1,
+                compiler=compiler,
+            )
+            manifest["fmu"] = {
+                "fmi_version": "2.0",
+                "kind": "co-simulation",
+                "guid": built.guid,
+                "platform": built.platform,
+                "binary": built.note,
+            }
+        text[names["readme"]] = readme(manifest, params)
         for name, body in text.items():
             write_atomic(os.path.join(tmp, name), body)
         write_json(os.path.join(tmp, names["manifest"]), manifest)
-    return Export(os.fspath(out_dir), [*text, names["manifest"]], runs, manifest, saturation)
+    files = [*text, *([names["fmu"]] if fmu else []), names["manifest"]]
+    return Export(os.fspath(out_dir), files, runs, manifest, saturation, built)
 
 
 def readme(manifest: dict, params) -> str:
-    """``DIR/README.md`` of an export."""
+    """``DIR/README.md`` of an export (and its FMU's section, with one)."""
     if manifest["controller"] in BASELINE_KINDS:
-        return baseline_readme(manifest, params, golden_table(manifest))
+        text = baseline_readme(manifest, params, golden_table(manifest))
+    else:
+        text = paper_readme(manifest, params)
+    return text + fmu_section(manifest)
+
+
+def paper_readme(manifest: dict, params) -> str:
+    """The README of an export of the paper's laws."""
     p, f, n = manifest["prefix"], manifest["files"], manifest["n"]
     up = p.upper()
     kind = "fixed-time (52)" if manifest["controller"] == "fixed-time" else "finite-time (Sec. 4)"
