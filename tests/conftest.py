@@ -88,6 +88,7 @@ SLOW = {
         "test_c_controller_closed_with_the_plant_reproduces_the_jax_run",
         "test_cli_export_and_check_tuned_case1_double_and_float",
         "test_driving_the_header_with_fxt_simulate_states_reproduces_its_controls",
+        "test_fmu_keeps_the_fmi_contract",
         "test_header_compiles_warning_free_and_two_prefixes_share_a_program",
     ),
     "test_falsify.py": (

@@ -315,6 +315,55 @@ def test_export_refuses_a_full_folder_and_check_refuses_what_is_not_an_export(tm
         assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_fmu_model_description_is_valid_and_source_only_without_the_fmi_headers(
+    tmp_path, monkeypatch
+):
+    """Without FMPy's FMI headers the FMU is source-only and says so; its modelDescription.xml
+    passes FMPy's validator (n = 3 and a baseline), lists its sources, makes u depend on
+    every y, shows Tc, the limit and the gains as fixed parameters; the GUID is a function of
+    the contents; and a check without FMPy says what it did not check."""
+    import zipfile
+
+    from fmpy import read_model_description
+
+    from fxt_jax.export import fmu, fmu_check
+
+    monkeypatch.setattr(fmu, "fmi2_headers", lambda: None)
+    for name, gain in (("chain3", "kappa[3]"), ("pid", "gains.kp")):
+        p = presets.get(name)
+        header = c_code.header(p, TC, u_max=20.0, prefix="ctl")
+        path = tmp_path / f"{name}.fmu"
+        args = dict(header=header, params=p, control_period=TC, u_max=20.0, prefix="ctl")
+        built = fmu.write_fmu(path, **args)
+        assert built.platform is None and "source-only" in built.note and "FMPy" in built.note
+        assert fmu.write_fmu(tmp_path / "again.fmu", **args).guid == built.guid
+        assert zipfile.ZipFile(path).namelist() == [
+            "modelDescription.xml",
+            "sources/ctl_fmu.c",
+            "sources/ctl_controller.h",
+        ]
+        assert fmu_check.validate(path) == []
+        md = read_model_description(str(path))
+        assert md.guid == built.guid and md.coSimulation.modelIdentifier == "ctl"
+        (build,) = md.buildConfigurations  # <SourceFiles> as FMPy reads it
+        assert build.modelIdentifier == "ctl"
+        assert build.sourceFileSets[0].sourceFiles == ["ctl_fmu.c"]
+        var = {v.name: v for v in md.modelVariables}
+        inputs = [var[f"y[{i + 1}]"] for i in range(p.n)]
+        assert [float(v.start) for v in inputs] == list(np.asarray(p.x0, float))
+        for out in md.outputs:
+            assert out.variable.name in ("u", "u_command", "saturated")
+            assert out.dependencies == inputs
+        assert float(var["Tc"].start) == TC and var["Tc"].unit == "s"
+        assert float(var["u_max"].start) == 20.0 and var[gain].variability == "fixed"
+        assert var[gain].causality == "parameter"
+        assert var["u"].unit == ("N.m" if p.plant == "one-link-arm" else None)
+    monkeypatch.setattr(fmu_check, "have_fmpy", lambda: False)
+    manifest = {"files": {"fmu": "pid.fmu"}, "real": "double", "control_period": TC}
+    skipped = fmu_check.check_fmu(tmp_path, manifest, {})
+    assert skipped.passed and skipped.replay is None and "FMPy is not installed" in skipped.skipped
+
+
 # --- slow: compiling C ----------------------------------------------------------------------
 
 
@@ -324,15 +373,19 @@ def compilers():
 
 
 def test_cli_export_and_check_tuned_case1_double_and_float(tmp_path, capsys):
+    from fxt_jax.export.check import compile_c, find_compiler
+
     out = str(tmp_path / "tuned-case1")
     argv = ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--u-max", "20"]
-    rc, stdout, err = run_cli([*argv, "--out", out], capsys)
+    rc, stdout, err = run_cli([*argv, "--fmu", "--out", out], capsys)
     assert rc == 0, err
+    assert "FMU fxt.fmu (FMI 2.0 Co-Simulation): binary for linux64 built with" in stdout
     files = sorted(os.listdir(out))
     assert files == sorted(
         [
             "README.md",
             "export.json",
+            "fxt.fmu",
             "fxt_controller.h",
             "golden.txt",
             "test_fxt_controller.c",
@@ -348,6 +401,22 @@ def test_cli_export_and_check_tuned_case1_double_and_float(tmp_path, capsys):
         assert found and max(float(found[1]), float(found[2])) <= tolerance, stdout
         assert re.search(r"ns per step min \d+ / median \d+ / max \d+ over 100000", stdout)
         assert "fraction of the period" in stdout and "no warnings" in stdout
+        # the FMU (double, as exported) through FMPy: validated, replayed, closed with the plant
+        assert "FMU fxt.fmu: FMPy's validator: no problems" in stdout, stdout
+        replayed = re.search(
+            r"FMU golden replay .*: 2002 periods .* \(u\), (\S+) \(state\)", stdout
+        )
+        assert replayed and "tolerance 1e-09: pass" in stdout, stdout
+        assert "FMU closed with the plant: settled, settling time 1.818 s (JAX: settled, " in stdout
+        assert stdout.count(": pass") == 3, stdout
+    # the test program itself refuses a row with a value beyond its columns (exit 2)
+    exe = tmp_path / "test_by_hand"
+    compile_c(find_compiler(), [os.path.join(out, "test_fxt_controller.c")], exe, out)
+    extra = tmp_path / "extra.txt"
+    text = open(os.path.join(out, "golden.txt")).read().splitlines()
+    extra.write_text("\n".join(line if line.startswith("#") else line + " 1" for line in text))
+    done = subprocess.run([str(exe), str(extra)], capture_output=True, text=True)
+    assert done.returncode == 2 and "malformed row" in done.stderr, done
     # a golden control off by 1e-6 of the peak fails the test: exit 1, one line
     path = os.path.join(out, "golden.txt")
     lines = open(path).read().splitlines()
@@ -376,6 +445,25 @@ KINDS = {
 }
 
 
+#: the kinds whose export also writes and checks the FMU (every law, n = 2 and 3, no limit;
+#: sta's FMU is written source-only and built from its sources by the check)
+FMU_KINDS = {"tuned-case1", "finite-time", "chain3", "no-limit", "pid", "adrc-chain3", "sta"}
+
+
+def assert_fmu_checked(result, tolerance: float, built_for_check: bool = False) -> None:
+    """The FMU of an export passed FMPy's validator, its golden replay (controls, states,
+    flags within ``tolerance``) and its closed loop (the JAX run's status, settling time
+    within one period, controls and states within ``tolerance``)."""
+    fmu = result.fmu
+    assert fmu is not None and fmu.skipped is None and fmu.problems == [], fmu
+    assert fmu.built_for_check == built_for_check
+    r, lp = fmu.replay, fmu.loop
+    assert r.periods == result.test.periods and r.flags_differ == 0, r
+    assert max(r.max_rel_u, r.max_rel_state) <= tolerance, r
+    assert lp.status == lp.jax_status and abs(lp.settling_time - lp.jax_settling_time) <= TC
+    assert max(lp.max_rel_u, lp.max_rel_x) <= tolerance and fmu.passed, lp
+
+
 @pytest.mark.parametrize("kind", sorted(KINDS))
 def test_c_controller_closed_with_the_plant_reproduces_the_jax_run(kind, tmp_path):
     from fxt_jax.export.check import CController, check_export
@@ -384,7 +472,15 @@ def test_c_controller_closed_with_the_plant_reproduces_the_jax_run(kind, tmp_pat
     p = presets.get(name).replace(**changes)
     if x0 is not None:
         p = p.replace(x0=np.asarray(x0))
-    done = write_export(tmp_path / kind, p, TC, u_max=u_max, anti_windup=anti_windup, options=SHORT)
+    done = write_export(
+        tmp_path / kind,
+        p,
+        TC,
+        u_max=u_max,
+        anti_windup=anti_windup,
+        options=SHORT,
+        fmu=kind in FMU_KINDS,
+    )
     first = done.runs[0]
     if u_max is not None:
         assert any(r.saturated.any() for r in done.runs), "the golden runs never saturate"
@@ -392,8 +488,10 @@ def test_c_controller_closed_with_the_plant_reproduces_the_jax_run(kind, tmp_pat
     numpy_u, _, _ = replay(Controller(p, TC, u_max, anti_windup), first.y)
     assert max_norm_rel(numpy_u, first.u) < 1e-12
     for real, tolerance in (("double", 1e-9), ("float", 1e-4)):
-        result = check_export(tmp_path / kind, real, timing=False)
+        result = check_export(tmp_path / kind, real, timing=False, fmu=real == "double")
         assert result.test.passed and result.test.max_rel_u <= tolerance, result.test.line
+        if kind in FMU_KINDS and real == "double":
+            assert_fmu_checked(result, tolerance)
         loop = close_loop(CController(tmp_path / kind, real), p, TC, SHORT)
         assert loop.status == first.summary["status"], (real, loop.status)
         assert abs(loop.settling_time - first.summary["settling_time"]) <= TC
@@ -440,6 +538,68 @@ int main(void) {
             first_u.step([0.5, -1.5]), rel=1e-12 if not use_float else 1e-5
         )
         assert values[1] == pytest.approx(chain.step([0.1, 0.0, 0.0]), rel=1e-5)
+
+
+def test_fmu_keeps_the_fmi_contract(tmp_path):
+    """Through FMPy's FMU2Slave: u for the y set now (in initialisation too) without
+    advancing the state, one Tc per doStep, refusals with fmi2Error and a log line (another
+    step, a point off the grid, a baked-in parameter changed, an output set, unsupported
+    functions, another GUID), two instances apart, and the numpy Controller's controls and
+    state throughout."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    from fxt_jax.export import fmu
+    from fxt_jax.export.fmu_check import FMUController
+
+    p = presets.get("tuned-case1").replace(x0=np.array([2.0, -2.0]))
+    path = tmp_path / "arm.fmu"
+    header = c_code.header(p, TC, u_max=5.0, prefix="arm")
+    built = fmu.write_fmu(path, header=header, params=p, control_period=TC, u_max=5.0, prefix="arm")
+    assert built.platform == "linux64", built.note
+    ys = [np.array([2.0, -2.0]) * (1 - 0.01 * j) for j in range(30)]
+    numpy_ctl = Controller(p, TC, u_max=5.0)
+    numpy_ctl.reset(ys[0])
+    want = [numpy_ctl.step(y) for y in ys]
+    with FMUController(path) as a, FMUController(path, "other") as b:
+        s, var = a._slave, {v.name: v.valueReference for v in a.model.modelVariables}
+
+        def refused(call, *words):
+            with pytest.raises(FMICallException, match="status 3"):
+                call()
+            assert all(w in a.log[-1] for w in words), a.log[-1]
+
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.setReal(a._y, list(ys[1]))
+        s.setReal(a._y, list(ys[0]))  # the y of initialisation is the last one set
+        s.setReal([var["Tc"]], [TC])  # the baked-in value: accepted
+        refused(lambda: s.setReal([var["Tc"]], [0.02]), "Tc = 0.01 is baked into", "0.02")
+        assert s.getReal(a._u)[0] == pytest.approx(want[0], rel=1e-12)
+        assert s.getBoolean(a._sat)[0]  # |u_command| > 5 from x0 = (2, -2)
+        s.exitInitializationMode()
+        a._k, a._started = 0, True
+        assert a.state[4] == float(p.chi_hat0)  # state.chi_hat, before the first step
+        refused(lambda: s.doStep(0.0, 2 * TC), "step of 0.02 s is refused", "Tc = 0.01 s")
+        refused(lambda: s.doStep(0.0, TC / 2), "step of 0.005 s")
+        refused(lambda: s.doStep(0.05, TC), "0.05 s is not the next control instant")
+        refused(lambda: s.setReal([var["u"]], [1.0]), "not an input or a parameter")
+        refused(lambda: s.getFMUstate(), "fmi2GetFMUstate", "not supported")
+        refused(lambda: s.getDirectionalDerivative([var["u"]], [1], [1.0]), "not supported")
+        b.reset(ys[5])  # another instance, elsewhere
+        got = [a.step(y) for y in ys]
+        states = a.state
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+        assert a.u_command == pytest.approx(numpy_ctl.u_command, rel=1e-12)
+        np.testing.assert_allclose(states[:2], numpy_ctl.state.psi_hat, rtol=1e-12, atol=1e-15)
+        assert states[4] == pytest.approx(numpy_ctl.state.chi_hat, rel=1e-12)
+        fresh = Controller(p, TC, u_max=5.0)
+        fresh.reset(ys[5])
+        assert b.step(ys[5]) == pytest.approx(fresh.step(ys[5]), rel=1e-12)  # b stood apart
+        other = FMU2Slave(guid="{0}", unzipDirectory=a._dir, modelIdentifier="arm")
+        with pytest.raises(Exception, match="Failed to instantiate"):
+            other.instantiate(callbacks=a._callbacks)
+        assert "GUID {0} is not this FMU's" in a.log[-1], a.log[-1]
 
 
 def test_driving_the_header_with_fxt_simulate_states_reproduces_its_controls(tmp_path, capsys):
@@ -641,12 +801,26 @@ BASELINE_KINDS = {
 
 @needs_cc
 @pytest.mark.parametrize("kind", sorted(BASELINE_KINDS))
-def test_baseline_c_header_reproduces_the_jax_run(kind, tmp_path):
+def test_baseline_c_header_reproduces_the_jax_run(kind, tmp_path, monkeypatch):
+    from fxt_jax.export import fmu
     from fxt_jax.export.check import CController, check_export
 
     preset, controller, gains, x0, u_max, anti_windup = BASELINE_KINDS[kind]
     p = baseline_set(preset, controller, x0, **gains)
-    done = write_export(tmp_path / kind, p, TC, u_max=u_max, anti_windup=anti_windup, options=SHORT)
+    with monkeypatch.context() as patch:
+        if kind == "sta":  # no FMI headers at export time: a source-only FMU
+            patch.setattr(fmu, "fmi2_headers", lambda: None)
+        done = write_export(
+            tmp_path / kind,
+            p,
+            TC,
+            u_max=u_max,
+            anti_windup=anti_windup,
+            options=SHORT,
+            fmu=kind in FMU_KINDS,
+        )
+    if kind == "sta":
+        assert done.fmu.platform is None and "FMPy" in done.fmu.note, done.fmu
     first = done.runs[0]
     if u_max is not None:
         assert any(r.saturated.any() for r in done.runs), "the golden runs never saturate"
@@ -657,9 +831,11 @@ def test_baseline_c_header_reproduces_the_jax_run(kind, tmp_path):
     numpy_u, _, _ = replay(Controller(p, TC, u_max, anti_windup), first.y)
     assert max_norm_rel(numpy_u, first.u) < 1e-9
     for real, tolerance in (("double", 1e-9), ("float", 1e-4)):
-        result = check_export(tmp_path / kind, real, timing=False)
+        result = check_export(tmp_path / kind, real, timing=False, fmu=real == "double")
         assert result.test.passed and result.test.max_rel_u <= tolerance, result.test.line
         assert result.test.flags_differ == 0 or real == "float", result.test.line
+        if kind in FMU_KINDS and real == "double":
+            assert_fmu_checked(result, tolerance, built_for_check=kind == "sta")
         c = CController(tmp_path / kind, real)
         loop = close_loop(c, p, TC, SHORT)
         assert loop.status == first.summary["status"], (real, loop.status)

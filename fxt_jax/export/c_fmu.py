@@ -505,15 +505,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     if (fabs(communicationStepSize - FXT__FMU_TC) > 1e-6 * FXT__FMU_TC) {
         return FXT__FMU_ERROR(m,
-                              "fmi2DoStep: a communication step of %.17g s is refused: this "
-                              "controller takes one control period, Tc = %.17g s, per step "
+                              "fmi2DoStep: a communication step of %.12g s is refused: this "
+                              "controller takes one control period, Tc = %.12g s, per step "
                               "(the importer holds the u it read over its whole step)",
                               communicationStepSize, FXT__FMU_TC);
     }
     if (fabs(currentCommunicationPoint - expected) > 1e-3 * FXT__FMU_TC) {
         return FXT__FMU_ERROR(m,
-                              "fmi2DoStep: the communication point %.17g s is not the next "
-                              "control instant, t0 + %lu Tc = %.17g s",
+                              "fmi2DoStep: the communication point %.12g s is not the next "
+                              "control instant, t0 + %lu Tc = %.12g s",
                               currentCommunicationPoint, m->k, expected);
     }
     fxt__fmu_compute(m);

@@ -146,6 +146,7 @@ def check_export(
     steps: int = 100_000,
     timeout: float = 300.0,
     timing: bool = True,
+    fmu: bool = True,
 ) -> CheckResult:
     """Compile and run the golden test (and the timing) of the export in ``directory``.
 
@@ -155,6 +156,7 @@ def check_export(
       compiler: the C compiler (module docstring).
       steps: timed steps (10^5).
       timing: also compile and run the timing program.
+      fmu: also check the export's FMU, if it has one (:mod:`fxt_jax.export.fmu_check`).
 
     Raises:
       ValueError: ``directory`` is not an export. NoCompiler: no compiler.
@@ -218,12 +220,12 @@ def check_export(
                 period_ns=float(f["period_ns"]),
                 line=done.stdout.splitlines()[0],
             )
-    fmu = None
-    if "fmu" in files:
+    fmu_result = None
+    if fmu and "fmu" in files:
         from fxt_jax.export.fmu_check import check_fmu
 
-        fmu = check_fmu(directory, manifest, table, cc)
-    return CheckResult(directory, cc, test, timed, manifest.get("saturation"), fmu)
+        fmu_result = check_fmu(directory, manifest, table, cc)
+    return CheckResult(directory, cc, test, timed, manifest.get("saturation"), fmu_result)
 
 
 def _coverage(counts) -> str:
