@@ -59,6 +59,7 @@ nav:
       - Plants: plants.md
       - Presets and parameter sets: parameters.md
       - Exporting the controller: export.md
+      - The controller as an FMU: fmu.md
       - Command line: cli.md
   - Results:
       - Findings: findings.md
