@@ -199,6 +199,8 @@ def test_check_refuses_an_edited_manifest_naming_the_field(tmp_path, capsys):
         '"files": "x" is not an object': lambda m: m.update(files="x"),
         '"runs[1].periods": "4" is not a whole number': lambda m: m["runs"][1].update(periods="4"),
         '"rules": 1 entries, expected n = 2': lambda m: m.update(rules=[5]),
+        # an FMU's check also reads the set and the golden options
+        '"params": missing (the exported parameter set': lambda m: m["files"].update(fmu="x.fmu"),
     }
     for k, (message, edit) in enumerate(edits.items()):
         folder = _fake_export(tmp_path / f"exp{k}")

@@ -26,7 +26,12 @@ from typing import NamedTuple
 import numpy as np
 
 from fxt_jax.export.controller import ControllerState
-from fxt_jax.export.manifest import MANIFEST, promised, read_manifest  # noqa: F401 (re-exported)
+from fxt_jax.export.manifest import (  # noqa: F401 (read_manifest: re-exported)
+    MANIFEST,
+    ManifestError,
+    promised,
+    read_manifest,
+)
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 COMPILERS = ("cc", "gcc", "clang")
@@ -169,6 +174,8 @@ def check_export(
     files = manifest["files"]
     golden = os.path.join(directory, files["golden"])
     table = check_golden(golden, manifest)
+    if fmu and "fmu" in files and not os.path.isfile(os.path.join(directory, files["fmu"])):
+        raise ManifestError(f"{directory}/{files['fmu']}: missing (export.json names it)")
     cc = find_compiler(compiler)
     defines = macro_defines(manifest, real)
     with tempfile.TemporaryDirectory(prefix="fxt-check-") as build:

@@ -287,6 +287,7 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
     source-only FMU is built from its own sources into a temporary copy for the check when
     a compiler is found."""
     from fxt_jax.export.check import CheckFailed
+    from fxt_jax.export.manifest import ManifestError
     from fxt_jax.export.readme_baselines import TOLERANCES
     from fxt_jax.params.schema import from_dict
 
@@ -295,7 +296,7 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
     tolerance = TOLERANCES[manifest["real"]]
     period = float(manifest["control_period"])
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: missing (export.json names it)")
+        raise ManifestError(f'{path}: missing (export.json names it in "files.fmu")')
     if not have_fmpy():
         why = f"FMPy is not installed ({INSTALL}): its validation, golden replay and closed loop"
         return FMUCheck(name, why, [], None, None, None, tolerance, period)
@@ -306,7 +307,11 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
         usable, built = _with_binary(path, work, manifest, compiler)
         if usable is None:
             return FMUCheck(name, built, problems, None, None, None, tolerance, period)
-        with FMUController(usable) as fmu:
+        try:
+            fmu = FMUController(usable)
+        except Exception as exc:  # FMPy's own: a library that does not load, no instance
+            raise CheckFailed(f"FMPy could not load or instantiate the FMU {name}: {exc}") from None
+        with fmu:
             try:
                 rep = replay(fmu, table, manifest["state_columns"])
                 loop, loop_skipped = None, None

@@ -100,8 +100,16 @@ def _rules(manifest) -> list:
     if "controller" in manifest:
         rules.append(("controller", lambda v: v in CONTROLLERS, f"one of {', '.join(CONTROLLERS)}"))
     files = manifest.get("files")
-    if isinstance(files, dict) and "fmu" in files:
-        rules.append(("files.fmu", _is_file_name, "a file name in the export folder"))
+    if isinstance(files, dict) and "fmu" in files:  # the FMU's check reads these too
+        rules += [
+            ("files.fmu", _is_file_name, "a file name in the export folder"),
+            ("params", lambda v: isinstance(v, dict), "the exported parameter set (an object)"),
+            ("golden_options", lambda v: isinstance(v, dict), "the golden runs' options"),
+            ("golden_options.t1", _is_positive, "the horizon [s], a number > 0"),
+            ("golden_options.dt", _is_positive, "the plant step [s], a number > 0"),
+            ("runs[0].jax.status", lambda v: isinstance(v, str), "the JAX run's status"),
+            ("runs[0].jax.settling_time", _is_number, "the JAX run's settling time [s]"),
+        ]
     runs = manifest.get("runs")
     for k in range(len(runs) if isinstance(runs, list) else 0):
         rules += [
