@@ -317,13 +317,11 @@ def test_export_refuses_a_full_folder_and_check_refuses_what_is_not_an_export(tm
         assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_fmu_model_description_is_valid_and_source_only_without_the_fmi_headers(
-    tmp_path, monkeypatch
-):
+def test_fmu_model_description_and_a_source_only_fmu_without_the_fmi_headers(tmp_path, monkeypatch):
     """Without FMPy's FMI headers the FMU is source-only and says so; its modelDescription.xml
-    passes FMPy's validator (n = 3 and a baseline), lists its sources, makes u depend on
-    every y, shows Tc, the limit and the gains as fixed parameters; the GUID is a function of
-    the contents; and a check without FMPy says what it did not check."""
+    reads against FMI 2.0's schema, lists its sources, makes u depend on every y, shows Tc,
+    the limit and the gains as fixed parameters (n = 3 and a baseline); the GUID is a
+    function of the contents; and a check without FMPy says what it did not check."""
     import zipfile
 
     from fmpy import read_model_description
@@ -344,8 +342,8 @@ def test_fmu_model_description_is_valid_and_source_only_without_the_fmi_headers(
             "sources/ctl_fmu.c",
             "sources/ctl_controller.h",
         ]
-        assert fmu_check.validate(path) == []
-        md = read_model_description(str(path))
+        md = read_model_description(str(path))  # against FMI 2.0's schema (the validator's
+        # other checks, a second each, run on every kind's FMU in the slow tier)
         assert md.guid == built.guid and md.coSimulation.modelIdentifier == "ctl"
         (build,) = md.buildConfigurations  # <SourceFiles> as FMPy reads it
         assert build.modelIdentifier == "ctl"

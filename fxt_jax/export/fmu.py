@@ -66,7 +66,7 @@ PAPER_GAINS = {
     "gamma": "gamma_{i} in (21)/(31)/(45)/(53)",
     "delta": "delta_{i} of observer {i}, (22)/(32)/(43)/(51)",
     "observer_damping": "damping k_{i} (y_{i} - phi_{i}) added to phi_{i}'",
-    "kappa": "step gain kappa_{i} on the feedback of sigma_({i}+1) (of u for i = n)",
+    "kappa": "step gain kappa_{i} on the feedback of virtual control {i} (of u for i = n)",
     "psi_hat0": "Psi_hat_{i}(0)",
     "fuzzy.width": "Gaussian membership width w: exp(-(y - c)^2 / (2 w^2))",
     "fuzzy.centers": "Gaussian membership centre c_{i} (eq. 11)",
@@ -442,8 +442,10 @@ def _zip(path, contents: dict, binary) -> None:
     same archive, up to the compiler's output)."""
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
         for name, text in contents.items():
-            zf.writestr(zipfile.ZipInfo(name, (1980, 1, 1, 0, 0, 0)), text.encode("utf-8"))
+            info = zipfile.ZipInfo(name, (1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(info, text.encode("utf-8"))
         if binary:
             info = zipfile.ZipInfo(binary[0], (1980, 1, 1, 0, 0, 0))
-            info.external_attr = 0o755 << 16
+            info.compress_type, info.external_attr = zipfile.ZIP_DEFLATED, 0o755 << 16
             zf.writestr(info, binary[1])
