@@ -18,13 +18,20 @@ from __future__ import annotations
 
 import ctypes
 import os
-import shutil
 import subprocess
 import tempfile
 from typing import NamedTuple
 
 import numpy as np
 
+from fxt_jax.export.cc import (  # noqa: F401 (re-exported: the check's compiler)
+    CFLAGS,
+    COMPILERS,
+    CheckFailed,
+    NoCompiler,
+    compile_c,
+    find_compiler,
+)
 from fxt_jax.export.controller import ControllerState
 from fxt_jax.export.manifest import (  # noqa: F401 (read_manifest: re-exported)
     MANIFEST,
@@ -32,17 +39,6 @@ from fxt_jax.export.manifest import (  # noqa: F401 (read_manifest: re-exported)
     promised,
     read_manifest,
 )
-
-CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-COMPILERS = ("cc", "gcc", "clang")
-
-
-class NoCompiler(RuntimeError):
-    """No C compiler was found (exit 2 on the command line)."""
-
-
-class CheckFailed(RuntimeError):
-    """A program did not compile, did not run, or the golden test failed (exit 1)."""
 
 
 class TestResult(NamedTuple):
@@ -95,38 +91,8 @@ class CheckResult(NamedTuple):
     fmu: object = None  # fxt_jax.export.fmu_check.FMUCheck when the export has an FMU
 
 
-def find_compiler(compiler: str | None = None) -> str:
-    """The C compiler to use (module docstring); NoCompiler if none is found."""
-    candidates = [compiler] if compiler else ([os.environ["CC"]] if os.environ.get("CC") else [])
-    candidates = candidates or list(COMPILERS)
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
-    tried = ", ".join(candidates)
-    raise NoCompiler(
-        f"no C compiler found (tried {tried}); install one (gcc or clang) or name it with --cc "
-        "or $CC"
-    )
-
-
 def macro_defines(manifest: dict, real: str) -> list[str]:
     return [f"-D{manifest['prefix'].upper()}_USE_FLOAT={1 if real == 'float' else 0}"]
-
-
-def compile_c(compiler, sources, output, include_dir, defines=(), extra=()) -> None:
-    """Compile ``sources`` into ``output`` with :data:`CFLAGS`; CheckFailed with the first
-    diagnostic line when the compiler refuses."""
-    cmd = [compiler, *CFLAGS, *defines, *extra, "-I", os.fspath(include_dir), *sources]
-    cmd += ["-o", os.fspath(output), "-lm"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    if done.returncode != 0:
-        lines = [ln for ln in (done.stderr + done.stdout).splitlines() if ln.strip()]
-        first = next((ln for ln in lines if "error" in ln or "warning" in ln), None)
-        raise CheckFailed(
-            f"{os.path.basename(compiler)} refused {os.path.basename(sources[0])}: "
-            f"{first or (lines[0] if lines else 'exit status ' + str(done.returncode))}"
-        )
 
 
 def _result_fields(stdout: str) -> dict:

@@ -333,7 +333,7 @@ def fmu_guid(*texts: str) -> str:
 def build_binary(sources_dir: str, prefix: str, out_path: str, compiler: str) -> None:
     """Compile ``sources_dir/<prefix>_fmu.c`` into the shared library ``out_path`` with the
     export's flags, against FMPy's FMI 2 headers (CheckFailed if the compiler refuses)."""
-    from fxt_jax.export.check import compile_c
+    from fxt_jax.export.cc import compile_c
 
     headers = fmi2_headers()
     source = os.path.join(sources_dir, f"{prefix}_fmu.c")
@@ -362,13 +362,13 @@ def write_fmu(
       params, control_period, u_max, anti_windup, prefix: the export's.
       source, version: for the model's description.
       stop_time: the default experiment's stop time (the golden runs' horizon).
-      compiler: the C compiler (:func:`fxt_jax.export.check.find_compiler`'s rules).
+      compiler: the C compiler (:func:`fxt_jax.export.cc.find_compiler`'s rules).
 
     Raises:
       CheckFailed: the compiler refused the wrapper (a bug of this package: nothing is
         written).
     """
-    from fxt_jax.export.check import NoCompiler, find_compiler
+    from fxt_jax.export.cc import NoCompiler, find_compiler
 
     variables_ = variables(params, control_period, u_max, anti_windup)
     params_ = [(v.name, v.start) for v in variables_ if v.causality == "parameter"]

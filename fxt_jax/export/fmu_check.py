@@ -286,7 +286,7 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
     export's real type. Without FMPy nothing is checked (``skipped`` says so); a
     source-only FMU is built from its own sources into a temporary copy for the check when
     a compiler is found."""
-    from fxt_jax.export.check import CheckFailed
+    from fxt_jax.export.cc import CheckFailed
     from fxt_jax.export.manifest import ManifestError
     from fxt_jax.export.readme_baselines import TOLERANCES
     from fxt_jax.params.schema import from_dict
@@ -333,7 +333,7 @@ def _with_binary(path, work, manifest, compiler):
     import zipfile
 
     from fxt_jax.export import fmu as fmu_mod
-    from fxt_jax.export.check import NoCompiler, find_compiler
+    from fxt_jax.export.cc import NoCompiler, find_compiler
 
     where = fmu_mod.platform()
     if where is None:

@@ -103,7 +103,7 @@ def write_export(
       options: the golden runs' horizon and plant step (default 10 s, dt 1e-3, RK4).
       source, version: recorded in the header and the manifest.
       fmu: also write ``<prefix>.fmu`` (:mod:`fxt_jax.export.fmu`), with a binary for this
-        platform built by ``compiler`` (:func:`fxt_jax.export.check.find_compiler`'s rules)
+        platform built by ``compiler`` (:func:`fxt_jax.export.cc.find_compiler`'s rules)
         where one and FMPy's FMI headers are found, source-only otherwise.
 
     Raises:
