@@ -37,6 +37,7 @@ import numpy as np
 # constant may not take their names
 SCENARIO_STRUCTURAL = ("control_period", "anti_windup", "noise")  # fixed values only
 SCENARIO_WORLD_KNOBS = ("u_max", "disturbance_scale")
+SCENARIO_RIG_KNOBS = ("delay", "quantization", "actuator_lag")  # need a control period
 
 
 def no_disturbance(t, x, c):
@@ -138,7 +139,7 @@ def check_terms(plant: Plant, x, constants, where: str) -> None:
 
 
 # knob names a scenario reads beside the plant constants
-RESERVED_CONSTANTS = (*SCENARIO_WORLD_KNOBS, *SCENARIO_STRUCTURAL)
+RESERVED_CONSTANTS = (*SCENARIO_WORLD_KNOBS, *SCENARIO_STRUCTURAL, *SCENARIO_RIG_KNOBS)
 
 
 def check_definition(plant: Plant) -> None:

@@ -10,7 +10,10 @@ evaluated again after the instant, where u jumps), and inside a period the step 
 controller's. Only (x, effort) is integrated; the controller's state is constant between
 instants. The controller's update is taken at the instant itself, from the sample and the
 command of that instant, as the fixed-step loop takes it at the period's end, and judged
-(blown up or not) at the next instant, as there.
+(blown up or not) at the next instant, as there. A rig's delay, quantization and actuator lag
+(``fxt_jax.sim.rig``) act as there: the register of sent controls and the actuator's output
+advance at each instant, and inside a period the plant reads the lag's closed form, a smooth
+function of time that the steps resolve like the disturbance.
 
 Metrics as in ``fxt_jax.sim.adaptive`` (the settling time from the Hermite interpolant of
 the accepted steps, tail and final values, divergence at an accepted step's end or at an
@@ -33,7 +36,7 @@ from fxt_jax.model.numerics import is_exploded
 from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
-from fxt_jax.sim import embedded, metrics
+from fxt_jax.sim import embedded, metrics, rig
 from fxt_jax.sim.adaptive import Acc, AdaptivePlan, Cross, grid_band, summarized
 from fxt_jax.sim.diagnostics import component_magnitudes
 from fxt_jax.sim.loop import initial_state
@@ -50,18 +53,24 @@ class SampledPlan(AdaptivePlan):
       period: the control period Tc [s].
       limited: the actuator saturates at ``World.u_max``.
       anti_windup: with a limit, the controller's anti-windup acts (docs/scenarios.md).
+      delay_slots, quantized, lagged: the rig's structure, as in
+        :class:`fxt_jax.sim.engine.Plan` (docs/rig.md).
     """
 
     period: float = 0.01
     limited: bool = False
     anti_windup: bool = True
+    delay_slots: int = 0
+    quantized: bool = False
+    lagged: bool = False
 
 
 class SampledLane(NamedTuple):
     """One trajectory between attempts: xe = (x, effort) at t, its derivative k under the
     held control u, the loop state y (flat; its x is refreshed from xe at each instant), the
-    index j of the current period, the next step h, the PI memory, the time saturated, and
-    whether it started and is done."""
+    index j of the current period, the next step h, the PI memory, the time saturated,
+    whether it started and is done, and the rig's state at the period's start (None
+    without a delay or a lag)."""
 
     xe: jnp.ndarray
     y: jnp.ndarray
@@ -76,6 +85,7 @@ class SampledLane(NamedTuple):
     started: jnp.ndarray
     done: jnp.ndarray
     acc: Acc
+    rig: rig.RigState | None = None
 
 
 def make(plan: SampledPlan):
@@ -91,30 +101,48 @@ def make(plan: SampledPlan):
         z0, unravel = ravel_pytree(y0)
         return y0, z0, unravel
 
-    def field(p, u, blowup):
+    def field(p, u, blowup, state, t_start, world):
+        """The plant and the effort with ``u`` held from ``t_start`` (through the lag from
+        ``state.u_lag`` where the actuator lags)."""
         plant = get_plant(p.plant)
+        tau = world.actuator_lag if plan.lagged else None
+        u_start = state.u_lag if plan.lagged else None
 
         def g(t, xe):
             x = jnp.clip(xe[:-1], -blowup, blowup)
-            dx = plant_rhs(plant, t, x, u, p.plant_constants)
+            u_plant = rig.plant_input(plan, u, u_start, tau, t - t_start)
+            dx = plant_rhs(plant, t, x, u_plant, p.plant_constants)
             return jnp.concatenate([dx, jnp.square(u)[None]]), u
 
         return g
 
-    def instant(p, c: SampledLane, t, j, xe, clk, world):
-        """At the control instant t (period j): sample, command, hold, update the controller.
-        Returns (loop state, applied u, saturated, failed, k under the new u)."""
+    def period_start(clk, j):
+        """t_j = t0 + j Tc, the instant that starts period j."""
+        return clk.t0 + j.astype(dtype) * plan.period
+
+    def at(c: SampledLane, t, clk, world):
+        """The rig's state at time ``t`` in the current period (before a command is sent)."""
+        tau = world.actuator_lag if plan.lagged else None
+        sent = None if c.rig is None else c.rig.sent
+        return rig.advanced(plan, c.rig, sent, c.u, tau, t - period_start(clk, c.j))
+
+    def instant(p, c: SampledLane, t, j, xe, clk, world, state):
+        """At the control instant t (period j), the rig in ``state``: sample, command, hold,
+        update the controller. Returns (loop state, held u, saturated, failed, k under the
+        new u, the rig's state for the new period)."""
         _, _, unravel = flat(p)
         y = unravel(c.y)._replace(x=xe[:-1])
-        seen = measured(y, world, j)
-        signals, act, saturated = command(plan, p, t, seen, world)
-        y_next = get_controller(p.controller).update(t, seen, signals, act, p, plan.period)
+        seen = rig.measurement(plan, measured(y, world, j), world)
+        cmd = command(plan, p, t, seen, world, state)
+        act = cmd.act
+        y_next = get_controller(p.controller).update(t, seen, cmd.signals, act, p, plan.period)
         z_next = ravel_pytree(y_next._replace(x=xe[:-1]))[0]
         # as the fixed loop: the state reaching t (the controller's as updated at the last
         # instant) and the command; the update made here is judged at the next instant
-        failed = metrics.failed_at(jnp.concatenate([ravel_pytree(y)[0], xe[-1:]]), act.applied, clk)
-        k, _ = field(p, act.applied, clk.blowup)(t, xe)
-        return z_next, act.applied, saturated, failed, k
+        failed = metrics.failed_at(jnp.concatenate([ravel_pytree(y)[0], xe[-1:]]), cmd.fresh, clk)
+        state = None if state is None else state._replace(sent=cmd.sent)
+        k, _ = field(p, act.applied, clk.blowup, state, t, world)(t, xe)
+        return z_next, act.applied, cmd.saturated, failed, k, state
 
     def start(p, soft=None) -> SampledLane:
         y0, z0, _ = flat(p)
@@ -128,11 +156,12 @@ def make(plan: SampledPlan):
         )  # fmt: skip
         return SampledLane(xe, z0, zero, zero, jnp.zeros_like(xe), zero, jnp.asarray(False),
                            jnp.asarray(0, jnp.int32), jnp.ones((), dtype), zero,
-                           jnp.asarray(False), jnp.asarray(False), acc)  # fmt: skip
+                           jnp.asarray(False), jnp.asarray(False), acc,
+                           rig.initial(plan, dtype))  # fmt: skip
 
     def first(p, c: SampledLane, clk, world) -> SampledLane:
         """The instant t0 (period 0) and the first step (where not yet started)."""
-        y, u, saturated, failed, k = instant(p, c, clk.t0, 0, c.xe, clk, world)
+        y, u, saturated, failed, k, state = instant(p, c, clk.t0, 0, c.xe, clk, world, c.rig)
         span = jnp.minimum(plan.period, clk.t1 - clk.t0)
         h0 = embedded.initial_step(c.xe, k, clk.rtol, clk.atol, span)
         outside = jnp.max(c.acc.final_abs) > clk.eps
@@ -143,7 +172,7 @@ def make(plan: SampledPlan):
             peak_u=jnp.where(failed, 0.0, jnp.abs(u)),
         )
         new = c._replace(y=y, t=clk.t0, h=h0, k=k, u=u, saturated=saturated, started=True,
-                         done=failed, acc=acc)  # fmt: skip
+                         done=failed, acc=acc, rig=state)  # fmt: skip
         return jax.tree_util.tree_map(lambda a, b: jnp.where(c.started, a, b), c, new)
 
     def attempt(p, c: SampledLane, clk, world) -> SampledLane:
@@ -159,7 +188,8 @@ def make(plan: SampledPlan):
         floor = h <= clk.h_min * (1.0 + 1e-6)
         t_new = jnp.where(last, boundary, c.t + h)
         h = t_new - c.t
-        xe1, err, k1, _ = embedded.attempt(tab, field(p, c.u, clk.blowup), c.t, c.xe, c.k, h)
+        g = field(p, c.u, clk.blowup, c.rig, period_start(clk, c.j), world)
+        xe1, err, k1, _ = embedded.attempt(tab, g, c.t, c.xe, c.k, h)
         r = embedded.error_norm(err, c.xe, xe1, clk.rtol, clk.atol)
         accept = active & ((r <= 1.0) | floor)
         failed = is_exploded(xe1[:-1], clk.blowup) | ~jnp.isfinite(xe1[-1])
@@ -167,7 +197,9 @@ def make(plan: SampledPlan):
         cross, tail = band(c.acc, c.t, h, c.xe[:-1], xe1[:-1], c.k[:-1], k1[:-1], clk)
         # at the next instant (a step that ended on it, before t1): the next period begins
         at_instant = take & last & (boundary < clk.t1)
-        y, u, saturated, lost, k_new = instant(p, c, boundary, c.j + 1, xe1, clk, world)
+        y, u, saturated, lost, k_new, state = instant(
+            p, c, boundary, c.j + 1, xe1, clk, world, at(c, boundary, clk, world)
+        )
         lost = at_instant & lost
         a = c.acc
         diverged = (accept & failed) | lost
@@ -200,6 +232,7 @@ def make(plan: SampledPlan):
             started=c.started,
             done=c.done | ~acc.alive | (take & last & (boundary >= clk.t1)),
             acc=acc,
+            rig=jax.tree_util.tree_map(switch, state, c.rig),
         )
 
     def advance(p, carry, k0, clk, soft=None, *, n_steps: int, world=None):
@@ -216,10 +249,11 @@ def make(plan: SampledPlan):
         # the command at t1 (what the controller would send next), as the fixed-step loop
         # folds in its last sample: into the peak, the variation and the divergence check
         # (with the controller's state as last updated)
-        signals, _, _ = command(plan, p, clk.t1, measured(y_n, world, carry.j + 1), world)
-        u_n, acc = signals.u, carry.acc
+        seen = rig.measurement(plan, measured(y_n, world, carry.j + 1), world)
+        cmd = command(plan, p, clk.t1, seen, world, at(carry, clk.t1, clk, world))
+        u_n, acc = cmd.signals.u, carry.acc
         state_n = jnp.concatenate([carry.y, carry.xe[-1:]])
-        lost = acc.alive & metrics.failed_at(state_n, u_n, clk)
+        lost = acc.alive & metrics.failed_at(state_n, cmd.fresh, clk)
         keep = acc.alive & ~lost
         acc = acc._replace(
             alive=acc.alive & ~lost,

@@ -23,7 +23,7 @@ from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
 from fxt_jax.params.paramset import cast_params
-from fxt_jax.sim import adaptive, adaptive_sampled, adaptive_solve, metrics
+from fxt_jax.sim import adaptive, adaptive_sampled, adaptive_solve, metrics, rig
 from fxt_jax.sim import sampled_data as sampled
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
 from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
@@ -32,6 +32,7 @@ from fxt_jax.sim.options import ADAPTIVE, Clock, SimOptions, clock
 from fxt_jax.sim.resources import check_trajectory
 from fxt_jax.sim.results import Rollout, Trajectory
 from fxt_jax.sim.results import record as _record
+from fxt_jax.sim.rig import RigState
 from fxt_jax.sim.scenario import ScenarioSpec, World, nominal_world
 
 CHECKPOINTS = ("none", "step", "nested")
@@ -51,6 +52,10 @@ class Plan:
       anti_windup: with a limit, scale the adaptive laws' driving terms while saturated.
       substeps: plant steps of dt per control period (sampled-data control,
         ``fxt_jax.sim.sampled_data``); 0 is continuous control, the paper's loop.
+      delay_slots: the length D of the register of sent controls (the largest delay, in
+        periods, ``World.delay`` may take; 0: no delay), ``fxt_jax.sim.rig``.
+      quantized: the samples are quantized by ``World.quantization``.
+      lagged: the actuator lags with time constant ``World.actuator_lag``.
     """
 
     integrator: str = "rk4"
@@ -60,19 +65,32 @@ class Plan:
     limited: bool = False
     anti_windup: bool = True
     substeps: int = 0
+    delay_slots: int = 0
+    quantized: bool = False
+    lagged: bool = False
 
     def __post_init__(self):
         choice("Plan.integrator", self.integrator, INTEGRATORS)
         choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
         require(self.substeps >= 0, "Plan.substeps", self.substeps, "must be >= 0")
+        require(self.delay_slots >= 0, "Plan.delay_slots", self.delay_slots, "must be >= 0")
+        rig = self.delay_slots or self.quantized or self.lagged
+        require(
+            self.substeps or not rig,
+            "Plan.substeps",
+            self.substeps,
+            "a delay, quantization or actuator lag needs sampled-data control (substeps >= 1)",
+        )
 
 
 class Carry(NamedTuple):
-    """What the scan carries: the flat state z = ravel(loop state, effort) and the metrics."""
+    """What the scan carries: the flat state z = ravel(loop state, effort), the metrics, and
+    a rig's state (sent controls, the actuator's output; ``fxt_jax.sim.rig``) where one acts."""
 
     z: jnp.ndarray
     acc: metrics.Accumulator
     sacc: metrics.SoftAccumulator | None
+    rig: RigState | None = None
 
 
 class Engine(NamedTuple):
@@ -136,6 +154,7 @@ def engine(plan: Plan) -> Engine:
             z0,
             metrics.init_accumulator(p.n, dtype),
             metrics.init_soft(dtype) if soft is not None else None,
+            rig.initial(plan, dtype),
         )
 
     def advance(
@@ -190,14 +209,16 @@ def engine(plan: Plan) -> Engine:
         world = world if world is not None else nominal_world(p.n, dtype)
         y_n, effort_n = unravel(carry.z)
         t_n = clk.t0 + n_steps * clk.dt
-        if plan.substeps:
-            signals_n, saturated = sampled.final_signals(plan, p, t_n, y_n, world, n_steps)
+        if plan.substeps:  # the control acting at t_N; a fresh command that is not finite fails
+            cmd = sampled.final_command(plan, p, t_n, y_n, world, n_steps, carry.rig)
+            signals_n, saturated, fresh = cmd.signals, cmd.saturated, cmd.fresh
         else:
             signals_n = dynamics(
                 t_n, y_n, p, world.u_max if plan.limited else None, plan.anti_windup
             )[1]
             saturated = jnp.abs(signals_n.u_command) > world.u_max if plan.limited else False
-        acc = metrics.record_failure(carry.acc, ~jnp.isfinite(signals_n.u), t_n)
+            fresh = signals_n.u
+        acc = metrics.record_failure(carry.acc, ~jnp.isfinite(fresh), t_n)
         # the last sample is always in the tail (t_N >= tail_start)
         acc, sacc = metrics.observe(
             acc,
@@ -288,6 +309,7 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
                 period=tc,
                 limited=scenario.limited,
                 anti_windup=scenario.anti_windup,
+                **rig_structure(scenario),
             )
         require(
             scenario is None or not scenario.limited,
@@ -312,8 +334,19 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
         limited=scenario.limited,
         anti_windup=scenario.anti_windup,
         substeps=substeps,
+        **rig_structure(scenario),
         **kw,
     )
+
+
+def rig_structure(scenario: ScenarioSpec) -> dict:
+    """The static part of a scenario's rig (docs/rig.md): the register length, whether the
+    samples are quantized, whether the actuator lags."""
+    return {
+        "delay_slots": scenario.delay_slots,
+        "quantized": scenario.quantized,
+        "lagged": scenario.lagged,
+    }
 
 
 def rollout(

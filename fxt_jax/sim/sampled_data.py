@@ -5,22 +5,26 @@ computes u, which is held (zero-order hold, clipped at the actuator limit) while
 is integrated by m fixed steps of dt; the controller's own states (for the paper's laws
 theta_hat, Psi_hat, phi, chi_hat) then advance by one period from the sample and the applied
 input: one explicit Euler step unless the controller says otherwise
-(``fxt_jax.model.controller.Controller.update``).
+(``fxt_jax.model.controller.Controller.update``). A rig's delay, quantization and actuator lag
+(``fxt_jax.sim.rig``, docs/rig.md) enter here where the plan has them.
 Metrics are judged on the true plant state at every dt. The continuous loop of
 ``fxt_jax.sim.engine.engine`` is a separate, static branch, so the nominal numbers never move.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from fxt_jax.model.controller import Actuation
 from fxt_jax.model.numerics import is_exploded
 from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
-from fxt_jax.sim import metrics
+from fxt_jax.sim import metrics, rig
 from fxt_jax.sim.integrators import INTEGRATORS
 from fxt_jax.sim.loop import actuate
 
@@ -32,22 +36,50 @@ def measured(y, world, period):
     return y._replace(x=y.x + world.noise * draw)
 
 
-def command(plan, p, t, seen, world):
-    """(signals with u applied, :class:`~fxt_jax.model.controller.Actuation`, saturated?) at
-    the measurement ``seen``."""
-    signals = get_controller(p.controller).command(t, seen, p)
+class Command(NamedTuple):
+    """What the controller's sample gives the period it starts.
+
+    Attributes:
+      signals: the controller's signals at the sample, ``u`` the control acting in this
+        period as the actuator applies it (``u_command`` as commanded, under a limit).
+      act: the :class:`~fxt_jax.model.controller.Actuation` of that control (what the
+        controller's own laws are fed).
+      saturated: whether that control exceeds the limit.
+      sent: the register of sent controls for the next period (None without a delay).
+      fresh: the control commanded at this sample, limited (a divergence where not finite);
+        without a delay it is the acting one.
+    """
+
+    signals: NamedTuple
+    act: Actuation
+    saturated: jnp.ndarray
+    sent: jnp.ndarray | None
+    fresh: jnp.ndarray
+
+
+def _actuated(plan, signals, world):
+    """(signals with u applied, Actuation, saturated?) of the commanded ``signals.u``."""
     if not plan.limited:
         return (*actuate(signals, None, plan.anti_windup), False)
     signals, act = actuate(signals, world.u_max, plan.anti_windup)
     return signals, act, jnp.abs(act.commanded) > world.u_max
 
 
-def final_signals(plan, p, t_n, y_n, world, n_steps: int):
-    """The signals and saturation at the last sample t_N (what the controller would command)."""
-    signals, _, saturated = command(
-        plan, p, t_n, measured(y_n, world, n_steps // plan.substeps), world
-    )
-    return signals, saturated
+def command(plan, p, t, seen, world, state: rig.RigState | None = None) -> Command:
+    """The :class:`Command` at the measurement ``seen``: with a delay the control acting is
+    the one commanded d periods ago (``state.sent``; 0 before t0 + d Tc, ``fxt_jax.sim.rig``)."""
+    raw = get_controller(p.controller).command(t, seen, p)
+    fresh = _actuated(plan, raw, world)
+    if not plan.delay_slots:
+        return Command(*fresh, None, fresh[0].u)
+    acting, sent = rig.delayed(plan, state, raw.u, world)
+    return Command(*_actuated(plan, raw._replace(u=acting), world), sent, fresh[0].u)
+
+
+def final_command(plan, p, t_n, y_n, world, n_steps: int, state=None) -> Command:
+    """The :class:`Command` of the last sample t_N (what the controller would command)."""
+    seen = rig.measurement(plan, measured(y_n, world, n_steps // plan.substeps), world)
+    return command(plan, p, t_n, seen, world, state)
 
 
 def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, record=None):
@@ -66,20 +98,26 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
     controller = get_controller(p.controller)
     step = INTEGRATORS[plan.integrator]
 
+    tau = world.actuator_lag if plan.lagged else None
+
     def period(carry, j):
-        z, acc, sacc = carry
+        z, acc, sacc, state = carry
         t = clk.t0 + (j * m).astype(dtype) * clk.dt
         # double where: a diverged trajectory computes from rest, so its discarded work has
         # finite partials (as in the continuous loop)
         y, effort = unravel(jnp.where(acc.alive, z, 0.0))
-        seen = measured(y, world, j)
-        signals, act, saturated = command(plan, p, t, seen, world)
-        u_applied = act.applied
-        acc = metrics.record_failure(acc, metrics.failed_at(z, signals.u, clk), t)
+        at_rest = jax.tree_util.tree_map(lambda a: jnp.where(acc.alive, a, 0.0), state)
+        seen = rig.measurement(plan, measured(y, world, j), world)
+        cmd = command(plan, p, t, seen, world, at_rest)
+        signals, act, saturated = cmd.signals, cmd.act, cmd.saturated
+        u_applied = act.applied  # held over the period (the effort, peak |u| and chattering)
+        acc = metrics.record_failure(acc, metrics.failed_at(z, cmd.fresh, clk), t)
+        u_start = at_rest.u_lag if plan.lagged else None
 
         def plant_f(tk, xe):
             x = jnp.clip(xe[:-1], -clk.blowup, clk.blowup)
-            dx = plant_rhs(plant, tk, x, u_applied, p.plant_constants)
+            u = rig.plant_input(plan, u_applied, u_start, tau, tk - t)
+            dx = plant_rhs(plant, tk, x, u, p.plant_constants)
             return jnp.concatenate([dx, jnp.square(u_applied)[None]]), None
 
         def substep(c, i):
@@ -103,8 +141,10 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
         tc = m * clk.dt
         y_next = controller.update(t, seen, signals, act, p, tc)._replace(x=xe[:-1])
         z_next = ravel_pytree((y_next, xe[-1]))[0]
+        state_next = rig.advanced(plan, at_rest, cmd.sent, u_applied, tau, tc)
         acc = metrics.record_failure(acc, is_exploded(z_next[:-1], clk.blowup), t + tc)
-        return carry_type(jnp.where(acc.alive, z_next, z), acc, sacc), outs
+        kept = jax.tree_util.tree_map(lambda a, b: jnp.where(acc.alive, a, b), state_next, state)
+        return carry_type(jnp.where(acc.alive, z_next, z), acc, sacc, kept), outs
 
     j0 = jnp.asarray(k0, jnp.int32) // m
     periods = j0 + jnp.arange(n_steps // m, dtype=jnp.int32)
