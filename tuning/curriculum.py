@@ -29,7 +29,7 @@ import os
 from fxt_jax.analysis.initial_states import Sampling
 from fxt_jax.io.files import to_json, write_atomic
 from fxt_jax.params.schema import from_dict, to_dict
-from fxt_jax.sim.scenario import STRUCTURAL, ScenarioSpec
+from fxt_jax.sim.scenario import RIG_KNOBS, STRUCTURAL, ScenarioSpec
 from tuning.checkpoint import fingerprint
 from tuning.config import TuneConfig
 from tuning.tuner import TuneResult, tune
@@ -79,16 +79,40 @@ def stages(cfg: TuneConfig) -> list:
     return [Stage(s.radius, RAMP[0]) for s in box] + [Stage(box[-1].radius, s) for s in RAMP[1:]]
 
 
+def _pulled(kind: str, lo: float, hi: float, c: float, strength: float) -> dict:
+    """The range [lo, hi] pulled towards c: [c + s (lo - c), c + s (hi - c)], in logarithms
+    for a log_uniform one."""
+    if kind == "log_uniform":
+        return {kind: [c * (lo / c) ** strength, c * (hi / c) ** strength]}
+    return {kind: [c + strength * (lo - c), c + strength * (hi - c)]}
+
+
+def _ramped_rig(knob: str, value, strength: float):
+    """A rig knob's ranges (docs/rig.md) pulled towards their mildest end lo (the nominal
+    world has no rig); a drawn delay stays as given (whole periods, and its register length
+    is the plan's structure)."""
+    if isinstance(value, list):
+        return [_ramped_rig(knob, entry, strength) for entry in value]
+    if knob == "delay" or not isinstance(value, dict):
+        return value
+    kind, (lo, hi) = next(iter(value.items()))
+    return _pulled(kind, lo, hi, lo, strength)
+
+
 def ramped(spec: ScenarioSpec | None, strength: float, nominal: dict) -> ScenarioSpec | None:
     """``spec`` with every range pulled towards the nominal world: a uniform or scale range
     [lo, hi] around its nominal value c (1 for scale knobs and ``disturbance_scale``, the
-    plant's constant in ``nominal`` for a plant-constant knob, the range's centre otherwise;
-    clipped into the range) becomes [c + s (lo - c), c + s (hi - c)]; a log_uniform one the
-    same in logarithms. Strength 1 is ``spec`` itself."""
+    plant's constant in ``nominal`` for a plant-constant knob, lo for a rig's quantization or
+    actuator lag, the range's centre otherwise; clipped into the range) becomes
+    [c + s (lo - c), c + s (hi - c)]; a log_uniform one the same in logarithms; a drawn delay
+    is not ramped. Strength 1 is ``spec`` itself."""
     if spec is None or strength >= 1.0:
         return spec
     knobs = {}
     for knob, value in spec.knobs.items():
+        if knob in RIG_KNOBS:
+            knobs[knob] = _ramped_rig(knob, value, strength)
+            continue
         if not isinstance(value, dict) or knob in STRUCTURAL:
             knobs[knob] = value
             continue
@@ -99,11 +123,7 @@ def ramped(spec: ScenarioSpec | None, strength: float, nominal: dict) -> Scenari
             c = float(nominal[knob])
         else:
             c = math.sqrt(lo * hi) if kind == "log_uniform" else 0.5 * (lo + hi)
-        c = min(max(c, lo), hi)
-        if kind == "log_uniform":
-            knobs[knob] = {kind: [c * (lo / c) ** strength, c * (hi / c) ** strength]}
-            continue
-        knobs[knob] = {kind: [c + strength * (lo - c), c + strength * (hi - c)]}
+        knobs[knob] = _pulled(kind, lo, hi, min(max(c, lo), hi), strength)
     return ScenarioSpec(f"{spec.name} at {strength:g}", knobs)
 
 

@@ -335,6 +335,26 @@ def add_scenario_flags(p: argparse.ArgumentParser) -> None:
         metavar="S|S1,S2,...",
         help="Gaussian measurement noise sigma (one, or one per state)",
     )
+    g.add_argument(
+        "--delay",
+        type=float,
+        metavar="D",
+        help="transport delay of D whole control periods: the control computed at t_j acts "
+        "from t_(j+D) (needs a control period; docs/rig.md)",
+    )
+    g.add_argument(
+        "--quantization",
+        metavar="Q|Q1,Q2,...",
+        help="measurement quantization steps (one, or one per state; 0: none): the controller "
+        "sees q round((x + noise) / q) (needs a control period)",
+    )
+    g.add_argument(
+        "--actuator-lag",
+        type=float,
+        metavar="TAU",
+        help="first-order actuator lag u_a' = (u - u_a) / TAU [s] after the limit (needs a "
+        "control period)",
+    )
 
 
 def check_knob_flags(args) -> None:
@@ -363,18 +383,23 @@ def scenario_of(args, params):
         "u_max": args.u_max,
         "anti_windup": False if args.no_anti_windup else None,
         "control_period": args.control_period,
+        "delay": args.delay,
+        "actuator_lag": args.actuator_lag,
     }
     args.knob_flags = {k for k, v in given.items() if v is not None}  # errors name the flag
     knobs.update({k: v for k, v in given.items() if v is not None})
-    if args.noise is not None:
-        args.knob_flags.add("noise")
+    for knob, what in (("noise", "sigma"), ("quantization", "step")):
+        text = getattr(args, knob)
+        if text is None:
+            continue
+        args.knob_flags.add(knob)
         try:
-            sigma = [float(v) for v in args.noise.split(",")]
+            values = [float(v) for v in text.split(",")]
         except ValueError:
             raise CLIError(
-                f"--noise {args.noise}: expected one sigma or one per state, comma-separated"
+                f"{KNOB_FLAGS[knob]} {text}: expected one {what} or one per state, comma-separated"
             ) from None
-        knobs["noise"] = sigma[0] if len(sigma) == 1 else sigma
+        knobs[knob] = values[0] if len(values) == 1 else values
     if spec is None and not knobs:
         return None
     spec = ScenarioSpec(spec.name if spec else "custom", knobs)

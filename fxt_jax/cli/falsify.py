@@ -111,7 +111,7 @@ def run_falsify(args) -> None:
     from fxt_jax.io.files import save_all, staged_output, write_json
     from fxt_jax.params.schema import from_dict, to_dict
     from fxt_jax.report.figures import falsify_figure
-    from fxt_jax.search.falsify import describe, falsify
+    from fxt_jax.search.falsify import as_fixed, describe, falsify
     from fxt_jax.sim.engine import rollout
     from fxt_jax.sim.scenario import fixed
 
@@ -128,9 +128,7 @@ def run_falsify(args) -> None:
     worst = out.worst
     p = params.replace(x0=worst["x0"])
     if spec is not None:  # the worst draw as fixed knob values
-        p, world = fixed(
-            spec.__class__(spec.name, {**spec.knobs, **worst["scenario"]}), p, args.seed
-        )
+        p, world = fixed(as_fixed(spec, worst["scenario"]), p, args.seed)
     else:
         world = None
     traj = rollout(

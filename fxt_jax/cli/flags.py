@@ -32,6 +32,9 @@ KNOB_FLAGS = {
     "anti_windup": "--no-anti-windup",
     "control_period": "--control-period",
     "noise": "--noise",
+    "delay": "--delay",
+    "quantization": "--quantization",
+    "actuator_lag": "--actuator-lag",
 }
 
 

@@ -10,6 +10,12 @@ with them, the ascent's gradient stays on RK4 at the same dt, and the worst poin
 ascent step (by the RK4 score of the same pass) is scored again by the adaptive solver at the
 end (``rescored``), so every reported score is the adaptive solver's.
 
+Under a scenario the drawn knobs' values are searched with x0, inside their ranges: the plant
+constants, the limit and the actuator lag by the ascent too; a drawn delay and drawn
+quantization steps by the random phase only (the delay is whole periods, and the
+straight-through derivative of the quantizer is 0 in its step), so the ascent keeps the ones
+each start was drawn with (docs/rig.md).
+
 Exact score (higher is worse): the settling time of a settled trajectory; t1 for one that
 has not settled; 2 t1 - t_fail for a diverged one (divergence ranks above any settling
 time, an earlier one above a later one). Budget: trajectory evaluations, a forward
@@ -34,6 +40,7 @@ from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.metrics import SoftSettings, Status, surrogate_cost
 from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import (
+    RIG_KNOBS,
     STRUCTURAL,
     ScenarioSpec,
     batch_inputs,
@@ -161,14 +168,72 @@ def project(x, region: Sampling):
     return direction * radius
 
 
+def _searched(spec: ScenarioSpec | None) -> dict:
+    """{name: range} of every drawn knob, under the names of the draws' factors
+    (``fxt_jax.sim.scenario.draw``): a drawn quantization step of one state is
+    ``quantization_i`` when the steps are given per state."""
+    ranged = {}
+    for k, v in (spec.knobs if spec else {}).items():
+        if k in STRUCTURAL:
+            continue
+        if isinstance(v, dict):
+            ranged[k] = v
+        elif k == "quantization" and isinstance(v, list):
+            ranged.update({f"{k}_{i + 1}": e for i, e in enumerate(v) if isinstance(e, dict)})
+    return ranged
+
+
+def _rig_world(spec: ScenarioSpec | None, n: int, named: dict) -> dict:
+    """The rig's :class:`~fxt_jax.sim.scenario.World` fields of a point whose searched knobs
+    have the values ``named`` (the rest fixed as the scenario gives them): a searched delay
+    is rounded to whole periods (so the ascent, whose gradient in it is 0, keeps the delay its
+    start was drawn with), a quantization is one step per state."""
+    knobs = spec.knobs if spec else {}
+    out = {}
+    if "delay" in knobs:
+        d = named["delay"] if "delay" in named else knobs["delay"]
+        out["delay"] = jnp.round(jnp.asarray(d)).astype(jnp.int32)
+    if "quantization" in knobs:
+        q = knobs["quantization"]
+        entries = q if isinstance(q, list) else [q]
+        many = len(entries) > 1
+        steps = [
+            named[f"quantization_{i + 1}" if many else "quantization"]
+            if isinstance(e, dict)
+            else jnp.asarray(float(e))
+            for i, e in enumerate(entries)
+        ]
+        out["quantization"] = jnp.broadcast_to(jnp.stack(steps), (n,))
+    if "actuator_lag" in knobs:
+        lag = knobs["actuator_lag"]
+        out["actuator_lag"] = named["actuator_lag"] if isinstance(lag, dict) else float(lag)
+    return out
+
+
+def as_fixed(spec: ScenarioSpec, found: dict) -> ScenarioSpec:
+    """``spec`` with the searched knobs fixed at the values of a case's ``scenario``
+    (``quantization_i`` back into its place in the list of steps)."""
+    knobs = dict(spec.knobs)
+    steps = knobs.get("quantization")
+    steps = list(steps) if isinstance(steps, list) else steps
+    for name, value in found.items():
+        head, _, i = name.rpartition("_")
+        if head == "quantization" and isinstance(steps, list):
+            steps[int(i) - 1] = value
+        elif name == "quantization":
+            steps = value
+        else:
+            knobs[name] = value
+    if steps is not None:
+        knobs["quantization"] = steps
+    return ScenarioSpec(spec.name, knobs)
+
+
 def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
     """(names, lo, hi, to_world) for the scenario knobs drawn from ranges: the falsifier
-    searches their values inside the ranges; ``to_world(values)`` gives (constants, u_max)."""
-    ranged = {
-        k: v
-        for k, v in (spec.knobs if spec else {}).items()
-        if isinstance(v, dict) and k not in STRUCTURAL
-    }
+    searches their values inside the ranges; ``to_world(values)`` gives (constants, u_max,
+    the rig's World fields)."""
+    ranged = _searched(spec)
     names = sorted(ranged)
     lo, hi = [], []
     for k in names:
@@ -179,13 +244,15 @@ def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
     fixed = {
         k: jnp.asarray(float(v))
         for k, v in (spec.knobs if spec else {}).items()
-        if k not in STRUCTURAL and not isinstance(v, dict)
+        if k not in STRUCTURAL and k not in RIG_KNOBS and not isinstance(v, dict)
     }
 
     def to_world(values):
-        knobs = {**fixed, **{k: values[j] for j, k in enumerate(names)}}
+        named = {k: values[j] for j, k in enumerate(names)}
+        knobs = {**fixed, **named}
         nominal_j = {k: jnp.asarray(v) for k, v in nominal.items()}
-        return constants_with_knobs(plant, nominal_j, knobs), knobs.get("u_max", jnp.inf)
+        constants = constants_with_knobs(plant, nominal_j, knobs)
+        return constants, knobs.get("u_max", jnp.inf), _rig_world(spec, plant.n, named)
 
     return names, np.asarray(lo, np.float64), np.asarray(hi, np.float64), to_world
 
@@ -294,9 +361,10 @@ def falsify(
 
     def world_of(knobs, key):
         """(plant constants, World) of a point with these knob values and noise key."""
-        constants, u_max = to_world(knobs)
+        constants, u_max, rig = to_world(knobs)
+        rig = {k: v if k == "delay" else jnp.asarray(v, dtype) for k, v in rig.items()}
         world = nominal_world(n, dtype)._replace(
-            u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key
+            u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key, **rig
         )
         return constants, world
 
@@ -330,7 +398,10 @@ def falsify(
         (sur, summary), g = grad(u, keys)
         evaluations += 2 * cfg.starts
         x0s = np.asarray(u["x"]) * cfg.region.r1
-        steps.append((x0s, lo + np.asarray(u["k"]) * span, summary, float(np.mean(sur))))
+        knobs = lo + np.asarray(u["k"]) * span
+        if "delay" in names:  # the whole periods the rollout used
+            knobs[:, names.index("delay")] = np.round(knobs[:, names.index("delay")])
+        steps.append((x0s, knobs, summary, float(np.mean(sur))))
         u, state = ascend(u, state, g)
     rescored = 0
     if adaptive and steps:

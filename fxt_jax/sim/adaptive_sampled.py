@@ -238,6 +238,7 @@ def make(plan: SampledPlan):
     def advance(p, carry, k0, clk, soft=None, *, n_steps: int, world=None):
         require(soft is None, "soft", soft, "adaptive steps have no smooth surrogates")
         world = nominal_world(p.n, dtype) if world is None else world
+        rig.check_world(plan, world)
         carry = first(p, carry, clk, world)
         step = lambda c, _: (attempt(p, c, clk, world), None)  # noqa: E731
         return jax.lax.scan(step, carry, None, length=n_steps)[0], None

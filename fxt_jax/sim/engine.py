@@ -171,7 +171,7 @@ def engine(plan: Plan) -> Engine:
         f = _augmented(p, clk.blowup, unravel, u_max, plan.anti_windup)
 
         def body(carry, k):
-            z, acc, sacc = carry
+            z, acc, sacc, _ = carry
             y, effort = unravel(z)
             t = clk.t0 + k.astype(dtype) * clk.dt
             # double where: a diverged trajectory steps from the resting state 0 (finite

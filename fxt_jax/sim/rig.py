@@ -29,6 +29,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from fxt_jax.errors import require
+
 
 class RigState(NamedTuple):
     """What a rig adds to a trajectory's carry (a field is None where its knob does not act).
@@ -40,6 +42,18 @@ class RigState(NamedTuple):
 
     sent: jnp.ndarray | None = None
     u_lag: jnp.ndarray | None = None
+
+
+def check_world(plan, world) -> None:
+    """Refuse a World that lacks a value the plan's rig reads (InputError naming it)."""
+    for needed, name in ((plan.quantized, "quantization"), (plan.lagged, "actuator_lag")):
+        require(
+            not needed or getattr(world, name) is not None,
+            f"World.{name}",
+            None,
+            f"the scenario has {name}: give its World (fxt_jax.sim.scenario.fixed, or worlds "
+            "of a draw)",
+        )
 
 
 def initial(plan, dtype) -> RigState | None:

@@ -98,6 +98,7 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
     controller = get_controller(p.controller)
     step = INTEGRATORS[plan.integrator]
 
+    rig.check_world(plan, world)
     tau = world.actuator_lag if plan.lagged else None
 
     def period(carry, j):
