@@ -137,6 +137,10 @@ SLOW = {
         "test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one",
         "test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard",
     ),
+    "test_rig.py": (
+        "test_each_knob_and_all_three_agree_with_the_independent_reference",
+        "test_gradients_through_every_knob_are_finite_and_the_lag_has_one",
+    ),
     "test_scenarios.py": (
         "test_an_actuator_limit_that_never_binds_changes_nothing_beyond_rounding",
         "test_cli_montecarlo_under_a_scenario_breaks_failures_down_by_knob",
