@@ -17,7 +17,7 @@ from fxt_jax.cli import main
 from fxt_jax.errors import InputError
 from fxt_jax.params import presets, schema
 from fxt_jax.plants.registry import get_plant
-from fxt_jax.search.falsify import as_fixed, knob_space
+from fxt_jax.search.knobs import as_fixed, knob_space
 from fxt_jax.sim.engine import plan_for, rollout
 from fxt_jax.sim.loop import initial_state
 from fxt_jax.sim.metrics import Status
@@ -151,9 +151,10 @@ def test_gradients_through_every_knob_are_finite_and_the_lag_has_one():
 def test_quantizer_value_is_exact_and_its_derivative_the_identity():
     v = jnp.asarray([0.0104, -0.0046, 0.7, 0.5e-3, 1.5e-3])
     q = jnp.asarray([1e-3, 1e-3, 0.0, 1e-3, 1e-3])
-    np.testing.assert_array_equal(np.asarray(quantized(v, q)), ref.quantize(v, q))
-    assert float(quantized(v, q)[0]) == 1e-3 * 10.0  # q round(v / q), not v + (y - v)
-    jac = jax.jacobian(quantized, argnums=(0, 1))(v, q)
+    y = np.asarray(jax.jit(quantized)(v, q))
+    np.testing.assert_array_equal(y, ref.quantize(v, q))
+    assert y[0] == 1e-3 * 10.0  # q round(v / q), not v + (y - v)
+    jac = jax.jit(jax.jacobian(quantized, argnums=(0, 1)))(v, q)
     np.testing.assert_array_equal(np.asarray(jac[0]), np.eye(5))
     np.testing.assert_array_equal(np.asarray(jac[1]), np.zeros((5, 5)))
 

@@ -226,7 +226,7 @@ def run_batch(
     require(bool(np.all(np.isfinite(x0s))), "x0s", "non-finite", "initial states must be finite")
     whole_number("chunk", chunk, 1)
     whole_number("segment", segment, 1)
-    check_batch(count, n, options.n_steps, announce=progress)
+    check_batch(count, n, options.n_steps, progress, getattr(scenario, "delay_slots", 0))
     if devices is None and jax.process_count() > 1:
         return _across_processes(
             params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress

@@ -335,26 +335,12 @@ def add_scenario_flags(p: argparse.ArgumentParser) -> None:
         metavar="S|S1,S2,...",
         help="Gaussian measurement noise sigma (one, or one per state)",
     )
-    g.add_argument(
-        "--delay",
-        type=float,
-        metavar="D",
-        help="transport delay of D whole control periods: the control computed at t_j acts "
-        "from t_(j+D) (needs a control period; docs/rig.md)",
-    )
-    g.add_argument(
-        "--quantization",
-        metavar="Q|Q1,Q2,...",
-        help="measurement quantization steps (one, or one per state; 0: none): the controller "
-        "sees q round((x + noise) / q) (needs a control period)",
-    )
-    g.add_argument(
-        "--actuator-lag",
-        type=float,
-        metavar="TAU",
-        help="first-order actuator lag u_a' = (u - u_a) / TAU [s] after the limit (needs a "
-        "control period)",
-    )
+    for flag, metavar, kind, what in (  # a rig's realities (docs/rig.md)
+        ("--delay", "D", float, "transport delay of D whole control periods: u from t_(j+D)"),
+        ("--quantization", "Q|Q1,...", str, "sample quantization steps (one, or one per state)"),
+        ("--actuator-lag", "TAU", float, "first-order actuator lag [s] after the limit"),
+    ):
+        g.add_argument(flag, type=kind, metavar=metavar, help=f"{what}; needs a control period")
 
 
 def check_knob_flags(args) -> None:

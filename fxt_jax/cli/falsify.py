@@ -111,7 +111,8 @@ def run_falsify(args) -> None:
     from fxt_jax.io.files import save_all, staged_output, write_json
     from fxt_jax.params.schema import from_dict, to_dict
     from fxt_jax.report.figures import falsify_figure
-    from fxt_jax.search.falsify import as_fixed, describe, falsify
+    from fxt_jax.search.falsify import describe, falsify
+    from fxt_jax.search.knobs import as_fixed
     from fxt_jax.sim.engine import rollout
     from fxt_jax.sim.scenario import fixed
 

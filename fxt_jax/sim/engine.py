@@ -73,14 +73,7 @@ class Plan:
         choice("Plan.integrator", self.integrator, INTEGRATORS)
         choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
         require(self.substeps >= 0, "Plan.substeps", self.substeps, "must be >= 0")
-        require(self.delay_slots >= 0, "Plan.delay_slots", self.delay_slots, "must be >= 0")
-        rig = self.delay_slots or self.quantized or self.lagged
-        require(
-            self.substeps or not rig,
-            "Plan.substeps",
-            self.substeps,
-            "a delay, quantization or actuator lag needs sampled-data control (substeps >= 1)",
-        )
+        rig.check_structure(self)
 
 
 class Carry(NamedTuple):
@@ -309,7 +302,7 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
                 period=tc,
                 limited=scenario.limited,
                 anti_windup=scenario.anti_windup,
-                **rig_structure(scenario),
+                **rig.structure(scenario),
             )
         require(
             scenario is None or not scenario.limited,
@@ -334,19 +327,9 @@ def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) ->
         limited=scenario.limited,
         anti_windup=scenario.anti_windup,
         substeps=substeps,
-        **rig_structure(scenario),
+        **rig.structure(scenario),
         **kw,
     )
-
-
-def rig_structure(scenario: ScenarioSpec) -> dict:
-    """The static part of a scenario's rig (docs/rig.md): the register length, whether the
-    samples are quantized, whether the actuator lags."""
-    return {
-        "delay_slots": scenario.delay_slots,
-        "quantized": scenario.quantized,
-        "lagged": scenario.lagged,
-    }
 
 
 def rollout(

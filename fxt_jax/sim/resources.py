@@ -45,9 +45,10 @@ def trajectory_bytes(n_steps: int, n: int, itemsize: int) -> int:
     return 3 * (n_steps + 1) * per_sample
 
 
-def batch_bytes(count: int, n: int) -> int:
-    """Host memory of a Monte-Carlo run's per-sample carry and results."""
-    return count * SAMPLE_BYTES_PER_STATE * max(n, 1) * 2
+def batch_bytes(count: int, n: int, register: int = 0) -> int:
+    """Host memory of a Monte-Carlo run's per-sample carry and results; ``register``: the
+    length of a delay's register of sent controls (docs/rig.md), carried per sample too."""
+    return count * (SAMPLE_BYTES_PER_STATE * max(n, 1) + 8 * register) * 2
 
 
 def require_memory(needed: int, field: str, value, fix: str, fraction: float = 0.5) -> None:
@@ -87,9 +88,10 @@ def gradient_bytes(batch: int, n_steps: int, n: int) -> int:
     return batch * n_steps * SAMPLE_BYTES_PER_STATE * max(n, 1)
 
 
-def check_batch(count: int, n: int, n_steps: int, announce=None) -> None:
+def check_batch(count: int, n: int, n_steps: int, announce=None, register: int = 0) -> None:
     """Refuse a Monte-Carlo run whose per-sample state cannot fit; announce the work."""
-    require_memory(batch_bytes(count, n), "count", count, "fewer initial states per run")
+    needed = batch_bytes(count, n, register)
+    require_memory(needed, "count", count, "fewer initial states per run")
     if announce:
         announce(
             f"{count:,} initial states x {n_steps:,} steps = {count * n_steps:.3g} trajectory-steps"

@@ -1,5 +1,6 @@
 """A rig's realities in the sampled-data loop: measurement quantization, a transport delay of
-whole control periods and a first-order actuator lag (docs/rig.md).
+whole control periods and a first-order actuator lag (docs/rig.md); their knobs' ranges,
+validation and draws, then what the loops compute with them.
 
 Both sampled-data loops (``fxt_jax.sim.sampled_data`` on fixed steps,
 ``fxt_jax.sim.adaptive_sampled`` on error-controlled ones) call these pure functions, so the
@@ -28,8 +29,136 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from fxt_jax.errors import require
+from fxt_jax.errors import finite_number, require
+from fxt_jax.sim.distributions import checked_range, sample
+
+MAX_DELAY = 1000  # control periods: the register of sent controls is this long at most
+QUANTUM_RANGE = (1e-12, 1e3)  # a quantization step q_i > 0 lies in here (units of x_i)
+LAG_RANGE = (1e-6, 1e3)  # an actuator lag tau > 0 lies in here [s]
+
+
+def at_rest(spec) -> bool:
+    """Whether a rig knob's value is its default: 0 (for every state), which does nothing."""
+    entries = spec if isinstance(spec, list) else [spec]
+    return all(type(e) in (int, float) and e == 0 for e in entries)
+
+
+def _check_level(field, spec, entry, bounds, unit) -> None:
+    """A quantization step or a lag: 0 (none), a number in ``bounds`` or a uniform /
+    log_uniform range inside them."""
+    least, most = bounds
+    if isinstance(entry, dict):
+        require(
+            len(entry) == 1 and next(iter(entry)) in ("uniform", "log_uniform"),
+            field,
+            spec,
+            "expected a number or {uniform | log_uniform: [lo, hi]}",
+        )
+        kind, rng = next(iter(entry.items()))
+        lo, hi = checked_range(field, rng, kind)
+        require(
+            least <= lo and hi <= most,
+            field,
+            spec,
+            f"a range must lie in [{least:g}, {most:g}]{unit} (0, none, is a fixed value only)",
+        )
+        return
+    value = finite_number(field, entry)
+    require(
+        value == 0 or least <= value <= most,
+        field,
+        spec,
+        f"must be 0 (none) or in [{least:g}, {most:g}]{unit}",
+    )
+
+
+def _whole_periods(field, spec, value) -> int:
+    """A delay (or a delay range's end): a whole number of control periods in [0, MAX_DELAY]."""
+    value = finite_number(field, value)
+    require(
+        value.is_integer(),
+        field,
+        spec,
+        "must be a whole number of control periods (the delay counts periods of control_period)",
+    )
+    require(0 <= value <= MAX_DELAY, field, spec, f"must be in [0, {MAX_DELAY}] control periods")
+    return int(value)
+
+
+def check_knob(n: int, knob, spec, knobs, t1) -> None:
+    """A rig knob of a scenario with ``knobs`` for a plant of order ``n`` (docs/rig.md): its
+    value in its range (a delay whole, shorter than the horizon ``t1`` where given), then a
+    control period, which it needs unless it is 0; InputError naming the knob otherwise."""
+    field = f"scenario.{knob}"
+    if knob == "quantization":
+        entries = spec if isinstance(spec, list) else [spec]
+        require(len(entries) in (1, n), field, spec, f"one step or one per state ({n})")
+        for entry in entries:
+            _check_level(field, spec, entry, QUANTUM_RANGE, " (each state's step)")
+    elif knob == "actuator_lag":
+        _check_level(field, spec, spec, LAG_RANGE, " s")
+    else:
+        if isinstance(spec, dict):
+            require(
+                len(spec) == 1 and next(iter(spec)) == "uniform",
+                field,
+                spec,
+                'a drawn delay is uniform over whole numbers of periods: {"uniform": [lo, hi]}',
+            )
+            lo, hi = checked_range(field, spec["uniform"], "uniform")
+            _whole_periods(field, spec, lo)
+            most = _whole_periods(field, spec, hi)
+        else:
+            most = _whole_periods(field, spec, spec)
+        tc = knobs.get("control_period")
+        if t1 is not None and type(tc) in (int, float) and tc > 0 and most > 0:
+            periods = round(t1 / tc)
+            require(
+                most < periods,
+                field,
+                spec,
+                f"must be shorter than the horizon: at most {periods - 1} periods of {tc:g} s "
+                f"in t1 = {t1:g}",
+            )
+    require(
+        "control_period" in knobs or at_rest(spec),
+        field,
+        spec,
+        "needs sampled-data control: give a control period (control_period, --control-period TC)",
+    )
+
+
+def draws(knobs: dict, n: int, count: int, seed: int) -> tuple[dict, dict]:
+    """({rig knob: per-sample values}, {factor name: draws}) of a scenario's ``knobs`` for a
+    plant of order ``n``, from ``default_rng([seed, 3])`` in a fixed order (delay,
+    quantization by state, actuator_lag): a drawn delay uniform over the whole numbers
+    lo..hi, a quantization as (N, n) steps (a single value or range for every state; a drawn
+    one named ``quantization``, or ``quantization_i`` per state)."""
+    rng = np.random.default_rng([seed, 3])
+    values, drawn = {}, {}
+    if "delay" in knobs:
+        d = knobs["delay"]
+        if isinstance(d, dict):
+            lo, hi = (int(v) for v in d["uniform"])
+            values["delay"] = drawn["delay"] = rng.integers(lo, hi + 1, count)
+        else:
+            values["delay"] = np.full(count, int(d))
+    if "quantization" in knobs:
+        q = knobs["quantization"]
+        entries = q if isinstance(q, list) else [q]
+        columns = [sample(rng, e, 1.0, count) for e in entries]
+        for i, (e, column) in enumerate(zip(entries, columns)):
+            if isinstance(e, dict):
+                drawn["quantization" if len(entries) == 1 else f"quantization_{i + 1}"] = column
+        values["quantization"] = np.broadcast_to(np.stack(columns, axis=1), (count, n)).copy()
+    if "actuator_lag" in knobs:
+        lag = knobs["actuator_lag"]
+        values["actuator_lag"] = sample(rng, lag, 1.0, count)
+        if isinstance(lag, dict):
+            drawn["actuator_lag"] = values["actuator_lag"]
+    return values, drawn
 
 
 class RigState(NamedTuple):
@@ -42,6 +171,27 @@ class RigState(NamedTuple):
 
     sent: jnp.ndarray | None = None
     u_lag: jnp.ndarray | None = None
+
+
+def structure(scenario) -> dict:
+    """The static part of a scenario's rig, as plan fields: the register length, whether the
+    samples are quantized, whether the actuator lags."""
+    return {
+        "delay_slots": scenario.delay_slots,
+        "quantized": scenario.quantized,
+        "lagged": scenario.lagged,
+    }
+
+
+def check_structure(plan) -> None:
+    """A fixed-step plan's rig needs sampled-data control (InputError naming the field)."""
+    require(plan.delay_slots >= 0, "Plan.delay_slots", plan.delay_slots, "must be >= 0")
+    require(
+        plan.substeps or not (plan.delay_slots or plan.quantized or plan.lagged),
+        "Plan.substeps",
+        plan.substeps,
+        "a delay, quantization or actuator lag needs sampled-data control (substeps >= 1)",
+    )
 
 
 def check_world(plan, world) -> None:

@@ -25,15 +25,13 @@ from fxt_jax.errors import InputError, finite_number, require
 from fxt_jax.io.files import read_json_text
 from fxt_jax.plants.plant import SCENARIO_RIG_KNOBS, SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim import rig
+from fxt_jax.sim.distributions import DISTRIBUTIONS, checked_range, sample
 from fxt_jax.sim.options import MAX_STEPS
 
 STRUCTURAL = SCENARIO_STRUCTURAL  # fixed values only
 WORLD_KNOBS = SCENARIO_WORLD_KNOBS
 RIG_KNOBS = SCENARIO_RIG_KNOBS  # a rig's realities (docs/rig.md): they need a control period
-DISTRIBUTIONS = ("uniform", "log_uniform", "scale")
-MAX_DELAY = 1000  # control periods: the register of sent controls is this long at most
-QUANTUM_RANGE = (1e-12, 1e3)  # a quantization step q_i > 0 lies in here (units of x_i)
-LAG_RANGE = (1e-6, 1e3)  # an actuator lag tau > 0 lies in here [s]
 
 BUILT_IN = {
     "nominal": {"name": "nominal"},
@@ -82,20 +80,6 @@ def noise_keys(seed: int, indices) -> jnp.ndarray:
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(indices, jnp.uint32))
 
 
-def _range(field, spec, kind):
-    require(
-        isinstance(spec, (list, tuple)) and len(spec) == 2,
-        field,
-        spec,
-        f"{kind}: expected [lo, hi]",
-    )
-    lo, hi = (finite_number(field, v) for v in spec)
-    require(lo <= hi, field, spec, f"{kind} range needs lo <= hi")
-    if kind == "log_uniform":
-        require(lo > 0, field, spec, "log_uniform needs lo > 0")
-    return lo, hi
-
-
 def _check_sign(plant, knob, field, spec, least, what) -> None:
     """A knob's value (or a range's lower end) that its quantity cannot take: u_max <= 0, a
     negative disturbance scale, a plant constant outside the plant's ``positive`` /
@@ -106,100 +90,10 @@ def _check_sign(plant, knob, field, spec, least, what) -> None:
         require(least >= 0, field, spec, f"{what} >= 0 ({knob} cannot be negative)")
 
 
-def _at_rest(spec) -> bool:
-    """Whether a rig knob's value is its default: 0 (for every state), which does nothing."""
-    entries = spec if isinstance(spec, list) else [spec]
-    return all(type(e) in (int, float) and e == 0 for e in entries)
-
-
 def _drawn(spec) -> bool:
     """Whether a knob's value is drawn: a distribution, or a list holding one."""
     return isinstance(spec, dict) or (
         isinstance(spec, list) and any(isinstance(e, dict) for e in spec)
-    )
-
-
-def _check_level(field, spec, entry, bounds, unit) -> None:
-    """A quantization step or a lag: 0 (none), a number in ``bounds`` or a uniform /
-    log_uniform range inside them."""
-    least, most = bounds
-    if isinstance(entry, dict):
-        require(
-            len(entry) == 1 and next(iter(entry)) in ("uniform", "log_uniform"),
-            field,
-            spec,
-            "expected a number or {uniform | log_uniform: [lo, hi]}",
-        )
-        kind, rng = next(iter(entry.items()))
-        lo, hi = _range(field, rng, kind)
-        require(
-            least <= lo and hi <= most,
-            field,
-            spec,
-            f"a range must lie in [{least:g}, {most:g}]{unit} (0, none, is a fixed value only)",
-        )
-        return
-    value = finite_number(field, entry)
-    require(
-        value == 0 or least <= value <= most,
-        field,
-        spec,
-        f"must be 0 (none) or in [{least:g}, {most:g}]{unit}",
-    )
-
-
-def _whole_periods(field, spec, value) -> int:
-    """A delay (or a delay range's end): a whole number of control periods in [0, MAX_DELAY]."""
-    value = finite_number(field, value)
-    require(
-        value.is_integer(),
-        field,
-        spec,
-        "must be a whole number of control periods (the delay counts periods of control_period)",
-    )
-    require(0 <= value <= MAX_DELAY, field, spec, f"must be in [0, {MAX_DELAY}] control periods")
-    return int(value)
-
-
-def _check_rig(plant, knob, spec, knobs, t1) -> None:
-    """A rig knob (docs/rig.md): its value in its range (a delay whole, shorter than the
-    horizon ``t1`` where given), then a control period, which it needs unless it is 0."""
-    field = f"scenario.{knob}"
-    if knob == "quantization":
-        entries = spec if isinstance(spec, list) else [spec]
-        require(len(entries) in (1, plant.n), field, spec, f"one step or one per state ({plant.n})")
-        for entry in entries:
-            _check_level(field, spec, entry, QUANTUM_RANGE, " (each state's step)")
-    elif knob == "actuator_lag":
-        _check_level(field, spec, spec, LAG_RANGE, " s")
-    else:
-        if isinstance(spec, dict):
-            require(
-                len(spec) == 1 and next(iter(spec)) == "uniform",
-                field,
-                spec,
-                'a drawn delay is uniform over whole numbers of periods: {"uniform": [lo, hi]}',
-            )
-            lo, hi = _range(field, spec["uniform"], "uniform")
-            _whole_periods(field, spec, lo)
-            most = _whole_periods(field, spec, hi)
-        else:
-            most = _whole_periods(field, spec, spec)
-        tc = knobs.get("control_period")
-        if t1 is not None and type(tc) in (int, float) and tc > 0 and most > 0:
-            periods = round(t1 / tc)
-            require(
-                most < periods,
-                field,
-                spec,
-                f"must be shorter than the horizon: at most {periods - 1} periods of {tc:g} s "
-                f"in t1 = {t1:g}",
-            )
-    require(
-        "control_period" in knobs or _at_rest(spec),
-        field,
-        spec,
-        "needs sampled-data control: give a control period (control_period, --control-period TC)",
     )
 
 
@@ -233,7 +127,7 @@ class ScenarioSpec:
                 f"not a knob of plant {plant.name!r}; its knobs: {', '.join(sorted(allowed))}",
             )
             if knob in RIG_KNOBS:
-                _check_rig(plant, knob, spec, self.knobs, t1)
+                rig.check_knob(plant.n, knob, spec, self.knobs, t1)
                 continue
             if knob == "anti_windup":
                 require(isinstance(spec, bool), field, spec, "expected true or false")
@@ -267,7 +161,7 @@ class ScenarioSpec:
                     spec,
                     "scale applies to plant constants",
                 )
-                lo, _ = _range(field, rng, kind)
+                lo, _ = checked_range(field, rng, kind)
                 _check_sign(plant, knob, field, spec, lo, f"{kind} needs lo")
                 continue
             value = finite_number(field, spec)
@@ -318,12 +212,12 @@ class ScenarioSpec:
     def quantized(self) -> bool:
         """Whether some state's measurement is quantized (a step > 0, or a drawn one)."""
         q = self.knobs.get("quantization", 0)
-        return not _at_rest(q)
+        return not rig.at_rest(q)
 
     @property
     def lagged(self) -> bool:
         """Whether the actuator lags (tau > 0, or a drawn tau)."""
-        return not _at_rest(self.knobs.get("actuator_lag", 0))
+        return not rig.at_rest(self.knobs.get("actuator_lag", 0))
 
     @property
     def limited(self) -> bool:
@@ -372,17 +266,6 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
     return spec_from_dict(raw)
 
 
-def _draw(rng, spec, nominal, count):
-    if not isinstance(spec, dict):
-        return np.full(count, float(spec))
-    kind, (lo, hi) = next(iter(spec.items()))
-    if kind == "uniform":
-        return rng.uniform(lo, hi, count)
-    if kind == "log_uniform":
-        return np.exp(rng.uniform(math.log(lo), math.log(hi), count))
-    return nominal * rng.uniform(lo, hi, count)
-
-
 def constants_with_knobs(plant, nominal: dict, knobs: dict) -> dict:
     """The plant constants of one world: ``nominal`` with each plant-constant knob's value in
     ``knobs``, then every disturbance amplitude times ``knobs["disturbance_scale"]`` (1 when
@@ -393,36 +276,6 @@ def constants_with_knobs(plant, nominal: dict, knobs: dict) -> dict:
     for name in plant.disturbance_amplitudes:
         constants[name] = constants[name] * scale
     return constants
-
-
-def _rig_draws(spec: ScenarioSpec, n: int, count: int, seed: int) -> tuple[dict, dict]:
-    """({rig knob: per-sample values}, {factor name: draws}) from ``default_rng([seed, 3])``,
-    in a fixed order (delay, quantization by state, actuator_lag): a drawn delay uniform over
-    the whole numbers lo..hi, a quantization as (N, n) steps (a single value or range for every
-    state; a drawn one named ``quantization``, or ``quantization_i`` per state)."""
-    rng = np.random.default_rng([seed, 3])
-    values, drawn = {}, {}
-    if "delay" in spec.knobs:
-        d = spec.knobs["delay"]
-        if isinstance(d, dict):
-            lo, hi = (int(v) for v in d["uniform"])
-            values["delay"] = drawn["delay"] = rng.integers(lo, hi + 1, count)
-        else:
-            values["delay"] = np.full(count, int(d))
-    if "quantization" in spec.knobs:
-        q = spec.knobs["quantization"]
-        entries = q if isinstance(q, list) else [q]
-        columns = [_draw(rng, e, 1.0, count) for e in entries]
-        for i, (e, column) in enumerate(zip(entries, columns)):
-            if isinstance(e, dict):
-                drawn["quantization" if len(entries) == 1 else f"quantization_{i + 1}"] = column
-        values["quantization"] = np.broadcast_to(np.stack(columns, axis=1), (count, n)).copy()
-    if "actuator_lag" in spec.knobs:
-        lag = spec.knobs["actuator_lag"]
-        values["actuator_lag"] = _draw(rng, lag, 1.0, count)
-        if isinstance(lag, dict):
-            drawn["actuator_lag"] = values["actuator_lag"]
-    return values, drawn
 
 
 def draw(spec: ScenarioSpec, plant, nominal_constants: dict, count: int, seed: int) -> dict:
@@ -436,19 +289,19 @@ def draw(spec: ScenarioSpec, plant, nominal_constants: dict, count: int, seed: i
         value = spec.knobs[knob]
         if knob in STRUCTURAL or knob in RIG_KNOBS:
             continue
-        columns[knob] = _draw(rng, value, float(nominal_constants.get(knob, 1.0)), count)
+        columns[knob] = sample(rng, value, float(nominal_constants.get(knob, 1.0)), count)
         if isinstance(value, dict):
             drawn[knob] = columns[knob]
     nominal = {k: np.full(count, float(v)) for k, v in nominal_constants.items()}
     constants = constants_with_knobs(plant, nominal, columns)
     sigma = np.broadcast_to(np.asarray(spec.knobs.get("noise", 0.0), np.float64), (plant.n,))
-    rig, rig_drawn = _rig_draws(spec, plant.n, count, seed)
+    rig_values, rig_drawn = rig.draws(spec.knobs, plant.n, count, seed)
     return {
         "constants": constants,
         "u_max": columns.get("u_max", np.full(count, np.inf)),
         "noise": np.tile(sigma, (count, 1)),
         "factors": {**drawn, **rig_drawn},
-        **rig,
+        **rig_values,
     }
 
 
@@ -456,16 +309,16 @@ def worlds(values: dict, seed: int, dtype) -> World:
     """Per-sample :class:`World` arrays (N leading axis) of a :func:`draw` result."""
     count = values["u_max"].shape[0]
 
-    def rig(name, kind):
+    def knob(name, kind):
         return jnp.asarray(values[name], kind) if name in values else None
 
     return World(
         jnp.asarray(values["u_max"], dtype),
         jnp.asarray(values["noise"], dtype),
         noise_keys(seed, np.arange(count)),
-        delay=rig("delay", jnp.int32),
-        quantization=rig("quantization", dtype),
-        actuator_lag=rig("actuator_lag", dtype),
+        delay=knob("delay", jnp.int32),
+        quantization=knob("quantization", dtype),
+        actuator_lag=knob("actuator_lag", dtype),
     )
 
 
