@@ -54,6 +54,7 @@ nav:
       - Tuning: tuning.md
       - Monte-Carlo: montecarlo.md
       - Scenarios: scenarios.md
+      - "A rig's realities": rig.md
       - Baseline controllers: baselines.md
       - Searching for the worst case: search.md
       - Plants: plants.md
