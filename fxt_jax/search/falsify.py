@@ -10,6 +10,12 @@ with them, the ascent's gradient stays on RK4 at the same dt, and the worst poin
 ascent step (by the RK4 score of the same pass) is scored again by the adaptive solver at the
 end (``rescored``), so every reported score is the adaptive solver's.
 
+Under a scenario the drawn knobs' values are searched with x0, inside their ranges: the plant
+constants, the limit and the actuator lag by the ascent too; a drawn delay and drawn
+quantization steps by the random phase only (the delay is whole periods, and the
+straight-through derivative of the quantizer is 0 in its step), so the ascent keeps the ones
+each start was drawn with (docs/rig.md).
+
 Exact score (higher is worse): the settling time of a settled trajectory; t1 for one that
 has not settled; 2 t1 - t_fail for a diverged one (divergence ranks above any settling
 time, an earlier one above a later one). Budget: trajectory evaluations, a forward
@@ -30,16 +36,11 @@ from fxt_jax.analysis.batch import run_batch
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.search.knobs import knob_space
 from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.metrics import SoftSettings, Status, surrogate_cost
 from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, SimOptions
-from fxt_jax.sim.scenario import (
-    STRUCTURAL,
-    ScenarioSpec,
-    batch_inputs,
-    constants_with_knobs,
-    nominal_world,
-)
+from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, nominal_world
 
 MAX_BUDGET = 10_000_000
 
@@ -161,35 +162,6 @@ def project(x, region: Sampling):
     return direction * radius
 
 
-def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
-    """(names, lo, hi, to_world) for the scenario knobs drawn from ranges: the falsifier
-    searches their values inside the ranges; ``to_world(values)`` gives (constants, u_max)."""
-    ranged = {
-        k: v
-        for k, v in (spec.knobs if spec else {}).items()
-        if isinstance(v, dict) and k not in STRUCTURAL
-    }
-    names = sorted(ranged)
-    lo, hi = [], []
-    for k in names:
-        kind, (a, b) = next(iter(ranged[k].items()))
-        scale = float(nominal[k]) if kind == "scale" else 1.0
-        lo.append(a * scale)
-        hi.append(b * scale)
-    fixed = {
-        k: jnp.asarray(float(v))
-        for k, v in (spec.knobs if spec else {}).items()
-        if k not in STRUCTURAL and not isinstance(v, dict)
-    }
-
-    def to_world(values):
-        knobs = {**fixed, **{k: values[j] for j, k in enumerate(names)}}
-        nominal_j = {k: jnp.asarray(v) for k, v in nominal.items()}
-        return constants_with_knobs(plant, nominal_j, knobs), knobs.get("u_max", jnp.inf)
-
-    return names, np.asarray(lo, np.float64), np.asarray(hi, np.float64), to_world
-
-
 def _exact_batch(params, x0s, cfg, spec, names, seed):
     """Exact scores of a batch (a draw of the ranged knobs per state); (scores, knob values,
     per-sample summary)."""
@@ -294,9 +266,10 @@ def falsify(
 
     def world_of(knobs, key):
         """(plant constants, World) of a point with these knob values and noise key."""
-        constants, u_max = to_world(knobs)
+        constants, u_max, rig = to_world(knobs)
+        rig = {k: v if k == "delay" else jnp.asarray(v, dtype) for k, v in rig.items()}
         world = nominal_world(n, dtype)._replace(
-            u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key
+            u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key, **rig
         )
         return constants, world
 
@@ -330,7 +303,10 @@ def falsify(
         (sur, summary), g = grad(u, keys)
         evaluations += 2 * cfg.starts
         x0s = np.asarray(u["x"]) * cfg.region.r1
-        steps.append((x0s, lo + np.asarray(u["k"]) * span, summary, float(np.mean(sur))))
+        knobs = lo + np.asarray(u["k"]) * span
+        if "delay" in names:  # the whole periods the rollout used
+            knobs[:, names.index("delay")] = np.round(knobs[:, names.index("delay")])
+        steps.append((x0s, knobs, summary, float(np.mean(sur))))
         u, state = ascend(u, state, g)
     rescored = 0
     if adaptive and steps:

@@ -3,8 +3,10 @@
 A :class:`ScenarioSpec` says, for each knob, a fixed value or a distribution; ``draw`` turns
 it into per-sample values on the host (``numpy.random.default_rng([seed, 2])``), before any
 chunking, so results do not depend on chunks or devices. The structural knobs (control
-period, anti-windup) are fixed per run; the rest (plant and disturbance constants, the
-actuator limit, noise) may differ per sample.
+period, anti-windup, noise) are fixed per run; the rest (plant and disturbance constants, the
+actuator limit, and a rig's delay, quantization and actuator lag, docs/rig.md) may differ per
+sample. The rig's knobs are drawn from a stream of their own (``default_rng([seed, 3])``), so
+adding them to a scenario leaves its other draws as they were.
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ import numpy as np
 
 from fxt_jax.errors import InputError, finite_number, require
 from fxt_jax.io.files import read_json_text
-from fxt_jax.plants.plant import SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
+from fxt_jax.plants.plant import SCENARIO_RIG_KNOBS, SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim import rig
+from fxt_jax.sim.distributions import DISTRIBUTIONS, checked_range, sample
 from fxt_jax.sim.options import MAX_STEPS
 
 STRUCTURAL = SCENARIO_STRUCTURAL  # fixed values only
 WORLD_KNOBS = SCENARIO_WORLD_KNOBS
-DISTRIBUTIONS = ("uniform", "log_uniform", "scale")
+RIG_KNOBS = SCENARIO_RIG_KNOBS  # a rig's realities (docs/rig.md): they need a control period
 
 BUILT_IN = {
     "nominal": {"name": "nominal"},
@@ -43,19 +47,30 @@ BUILT_IN = {
         "noise": 1e-3,
     },
 }
+BUILT_IN["robust-arm-rig"] = {
+    **BUILT_IN["robust-arm"],
+    "name": "robust-arm-rig",
+    "delay": 1,
+    "quantization": [2 * math.pi / 4096, 0.0],
+    "actuator_lag": {"uniform": [0.002, 0.010]},
+}
 
 
 class World(NamedTuple):
     """The traced scenario values of one trajectory (docs/scenarios.md); the plant and
-    disturbance constants travel in the parameter set."""
+    disturbance constants travel in the parameter set. The rig's fields (docs/rig.md) are
+    None where the scenario has no such knob."""
 
     u_max: jnp.ndarray  # actuator limit U (used when Plan.limited)
     noise: jnp.ndarray  # (n,) sigma of the measurement noise (sampled-data control)
     key: jnp.ndarray  # (2,) uint32 PRNG key of this trajectory's noise
+    delay: jnp.ndarray | None = None  # int32 delay d in periods (Plan.delay_slots >= d)
+    quantization: jnp.ndarray | None = None  # (n,) quantization steps q_i (0: none)
+    actuator_lag: jnp.ndarray | None = None  # the actuator's time constant tau [s]
 
 
 def nominal_world(n: int, dtype) -> World:
-    """No limit, no noise."""
+    """No limit, no noise, no rig."""
     return World(jnp.asarray(jnp.inf, dtype), jnp.zeros((n,), dtype), jnp.zeros((2,), jnp.uint32))
 
 
@@ -63,20 +78,6 @@ def noise_keys(seed: int, indices) -> jnp.ndarray:
     """The noise key of each sample: ``fold_in(PRNGKey(seed), sample index)``, shape (N, 2)."""
     base = jax.random.PRNGKey(seed)
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(indices, jnp.uint32))
-
-
-def _range(field, spec, kind):
-    require(
-        isinstance(spec, (list, tuple)) and len(spec) == 2,
-        field,
-        spec,
-        f"{kind}: expected [lo, hi]",
-    )
-    lo, hi = (finite_number(field, v) for v in spec)
-    require(lo <= hi, field, spec, f"{kind} range needs lo <= hi")
-    if kind == "log_uniform":
-        require(lo > 0, field, spec, "log_uniform needs lo > 0")
-    return lo, hi
 
 
 def _check_sign(plant, knob, field, spec, least, what) -> None:
@@ -87,6 +88,13 @@ def _check_sign(plant, knob, field, spec, least, what) -> None:
         require(least > 0, field, spec, f"{what} > 0 ({knob} is positive)")
     elif knob == "disturbance_scale" or knob in plant.nonnegative:
         require(least >= 0, field, spec, f"{what} >= 0 ({knob} cannot be negative)")
+
+
+def _drawn(spec) -> bool:
+    """Whether a knob's value is drawn: a distribution, or a list holding one."""
+    return isinstance(spec, dict) or (
+        isinstance(spec, list) and any(isinstance(e, dict) for e in spec)
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,9 +114,10 @@ class ScenarioSpec:
         """Refuse, before any work, knobs this plant does not have, bad ranges, values a
         constant cannot take (a mass <= 0: the plant's ``positive`` and ``nonnegative``
         names), a period that is not > 0 or not a whole multiple of ``dt``, and
-        ``anti_windup`` without ``u_max`` (it would do nothing): InputError naming the knob.
-        With ``t1`` (and t0 = 0) a period longer than the horizon is refused too."""
-        allowed = set(plant.constants) | set(WORLD_KNOBS) | set(STRUCTURAL)
+        ``anti_windup`` without ``u_max`` (it would do nothing), and the rig's knobs outside
+        their ranges or without a control period (docs/rig.md): InputError naming the knob.
+        With ``t1`` (and t0 = 0) a period or a delay longer than the horizon is refused too."""
+        allowed = set(plant.constants) | set(WORLD_KNOBS) | set(STRUCTURAL) | set(RIG_KNOBS)
         for knob, spec in self.knobs.items():
             field = f"scenario.{knob}"
             require(
@@ -117,6 +126,9 @@ class ScenarioSpec:
                 spec,
                 f"not a knob of plant {plant.name!r}; its knobs: {', '.join(sorted(allowed))}",
             )
+            if knob in RIG_KNOBS:
+                rig.check_knob(plant.n, knob, spec, self.knobs, t1)
+                continue
             if knob == "anti_windup":
                 require(isinstance(spec, bool), field, spec, "expected true or false")
                 require(
@@ -149,7 +161,7 @@ class ScenarioSpec:
                     spec,
                     "scale applies to plant constants",
                 )
-                lo, _ = _range(field, rng, kind)
+                lo, _ = checked_range(field, rng, kind)
                 _check_sign(plant, knob, field, spec, lo, f"{kind} needs lo")
                 continue
             value = finite_number(field, spec)
@@ -187,7 +199,25 @@ class ScenarioSpec:
     @property
     def ranged(self) -> bool:
         """Whether a knob is drawn from a range (domain randomisation), not fixed."""
-        return any(isinstance(v, dict) and k not in STRUCTURAL for k, v in self.knobs.items())
+        return any(_drawn(v) and k not in STRUCTURAL for k, v in self.knobs.items())
+
+    @property
+    def delay_slots(self) -> int:
+        """The length D of the register of sent controls: the delay, or a drawn one's upper
+        end; 0 without a delay (docs/rig.md)."""
+        d = self.knobs.get("delay", 0)
+        return int(d["uniform"][1]) if isinstance(d, dict) else int(d)
+
+    @property
+    def quantized(self) -> bool:
+        """Whether some state's measurement is quantized (a step > 0, or a drawn one)."""
+        q = self.knobs.get("quantization", 0)
+        return not rig.at_rest(q)
+
+    @property
+    def lagged(self) -> bool:
+        """Whether the actuator lags (tau > 0, or a drawn tau)."""
+        return not rig.at_rest(self.knobs.get("actuator_lag", 0))
 
     @property
     def limited(self) -> bool:
@@ -236,17 +266,6 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
     return spec_from_dict(raw)
 
 
-def _draw(rng, spec, nominal, count):
-    if not isinstance(spec, dict):
-        return np.full(count, float(spec))
-    kind, (lo, hi) = next(iter(spec.items()))
-    if kind == "uniform":
-        return rng.uniform(lo, hi, count)
-    if kind == "log_uniform":
-        return np.exp(rng.uniform(math.log(lo), math.log(hi), count))
-    return nominal * rng.uniform(lo, hi, count)
-
-
 def constants_with_knobs(plant, nominal: dict, knobs: dict) -> dict:
     """The plant constants of one world: ``nominal`` with each plant-constant knob's value in
     ``knobs``, then every disturbance amplitude times ``knobs["disturbance_scale"]`` (1 when
@@ -261,34 +280,45 @@ def constants_with_knobs(plant, nominal: dict, knobs: dict) -> dict:
 
 def draw(spec: ScenarioSpec, plant, nominal_constants: dict, count: int, seed: int) -> dict:
     """Per-sample values: {"constants": {name: (N,)}, "u_max": (N,), "noise": (N, n),
-    "factors": {knob: (N,)}}, the last holding each random knob's draws (for reports)."""
+    "factors": {knob: (N,)}}, the last holding each random knob's draws (for reports), and
+    each rig knob's values ("delay" (N,), "quantization" (N, n), "actuator_lag" (N,)) where the
+    scenario has it."""
     rng = np.random.default_rng([seed, 2])
     columns, drawn = {}, {}
     for knob in sorted(spec.knobs):  # a fixed order: the draw does not depend on the file's
         value = spec.knobs[knob]
-        if knob in STRUCTURAL:
+        if knob in STRUCTURAL or knob in RIG_KNOBS:
             continue
-        columns[knob] = _draw(rng, value, float(nominal_constants.get(knob, 1.0)), count)
+        columns[knob] = sample(rng, value, float(nominal_constants.get(knob, 1.0)), count)
         if isinstance(value, dict):
             drawn[knob] = columns[knob]
     nominal = {k: np.full(count, float(v)) for k, v in nominal_constants.items()}
     constants = constants_with_knobs(plant, nominal, columns)
     sigma = np.broadcast_to(np.asarray(spec.knobs.get("noise", 0.0), np.float64), (plant.n,))
+    rig_values, rig_drawn = rig.draws(spec.knobs, plant.n, count, seed)
     return {
         "constants": constants,
         "u_max": columns.get("u_max", np.full(count, np.inf)),
         "noise": np.tile(sigma, (count, 1)),
-        "factors": drawn,
+        "factors": {**drawn, **rig_drawn},
+        **rig_values,
     }
 
 
 def worlds(values: dict, seed: int, dtype) -> World:
     """Per-sample :class:`World` arrays (N leading axis) of a :func:`draw` result."""
     count = values["u_max"].shape[0]
+
+    def knob(name, kind):
+        return jnp.asarray(values[name], kind) if name in values else None
+
     return World(
         jnp.asarray(values["u_max"], dtype),
         jnp.asarray(values["noise"], dtype),
         noise_keys(seed, np.arange(count)),
+        delay=knob("delay", jnp.int32),
+        quantization=knob("quantization", dtype),
+        actuator_lag=knob("actuator_lag", dtype),
     )
 
 
