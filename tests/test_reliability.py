@@ -152,7 +152,10 @@ BAD_FLAGS = [
     (["tune", "--sweep", ""], "--sweep '': expected comma-separated effort weights"),
     (["tune", "--temperature", "0.5"], "--temperature: only with --aggregate softmax"),
     (["tune", "--aggregate", "softmax", "--cvar-alpha", "0.5"], "--cvar-alpha: only with"),
-    (["tune", "--free-damping", "--tune", "psi,ell"], "--free-damping: only when delta is"),
+    (
+        ["tune", "--free-damping", "--tune", "psi,ell"],
+        "--free-damping: applies only to the paper's laws with delta tuned (delta is not among",
+    ),
     (
         ["montecarlo", "--preset", "paper-case1", "--controller", "finite-time"]
         + ["--compare-finite-time"],
@@ -203,7 +206,11 @@ BAD_FLAGS = [
         "--controller fixed-time with --set controller=finite-time: give one",
     ),
     (["tune", "--preset", "pid", "--tune", "kb"], "kb (back-calculation) acts only with"),
-    (["tune", "--preset", "pid", "--free-damping"], "--free-damping: only when delta is tuned"),
+    (
+        ["tune", "--preset", "pid", "--free-damping"],
+        "fxt tune: error: --free-damping: applies only to the paper's laws with delta tuned (this "
+        "set is pid, whose gains have no delta)\n",
+    ),
     (
         ["tune", "--scenario", "robust-arm", "--temperature", "0.3"],
         "--temperature: only with --aggregate softmax (a no-op with --aggregate auto, here cvar)",
@@ -1135,3 +1142,110 @@ def test_a_bound_beyond_the_float_range_names_the_gain_and_a_fix(capsys, key, va
     assert rc == 0 and f"{key} = {float(value):g}" in out, out
     fixes = out.split("what would fix it:")[1]
     assert (f"raise {key}" if key != "beta" else "move beta into") in fixes, out
+
+
+# --- the fourth pass ---------------------------------------------------------------------------
+
+# the fields the library names that no flag sets (the command line fixes them, or they are
+# arguments of a library call); every other field must map to a flag that exists
+LIBRARY_ONLY = {
+    "AdaptivePlan.grid",
+    "AdaptivePlan.pair",
+    "Falsify.lr",
+    "Falsify.random_fraction",
+    "Falsify.region",
+    "Objective.checkpoint",
+    "Plan.checkpoint",
+    "Plan.substeps",
+    "Sampling.kind",
+    "SimOptions.blowup",
+    "SimOptions.h_min",
+    "SimOptions.max_steps",
+    "SimOptions.pair",
+    "SimOptions.t0",
+    "TuneConfig.clip",
+    "plant_values",
+    "plant_values.*",
+    "segment",
+    "soft",
+    "worlds",
+    "x0s",
+}
+_FIELD_ARGUMENT = {"InputError": 0, "require": 1, "finite_number": 0, "whole_number": 0, "choice": 0}
+
+
+def _field_names(node, scope, loops) -> list:
+    """The field name(s) an argument of an error call spells: a string, an f-string over a
+    loop variable (one name per value of the loop's literal tuple, else ``*``), or a local
+    variable assigned one of those in the same function."""
+    import ast
+
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if isinstance(node, ast.Name):
+        for stmt in ast.walk(scope):
+            if isinstance(stmt, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == node.id for t in stmt.targets
+            ):
+                return _field_names(stmt.value, scope, loops)
+        return []  # a parameter of a helper: its callers name the field
+    if not isinstance(node, ast.JoinedStr):
+        return []
+    head = "".join(v.value for v in node.values if isinstance(v, ast.Constant))
+    names = [v.value.id for v in node.values if isinstance(v, ast.FormattedValue)]
+    values = loops.get(names[0], ["*"]) if len(names) == 1 else ["*"]
+    return [head + str(v) for v in values]
+
+
+def library_fields(*roots) -> set:
+    """Every field named by an InputError (or its helpers) under ``roots``."""
+    import ast
+    import pathlib
+
+    found = set()
+
+    def visit(node, scope, loops):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            scope = node
+        if isinstance(node, (ast.For, ast.comprehension)) and isinstance(node.target, ast.Name):
+            if isinstance(node.iter, (ast.Tuple, ast.List)):
+                literal = [e.value for e in node.iter.elts if isinstance(e, ast.Constant)]
+                loops = {**loops, node.target.id: literal}
+        if isinstance(node, ast.Call):
+            name = getattr(node.func, "id", getattr(node.func, "attr", None))
+            i = _FIELD_ARGUMENT.get(name)
+            if i is not None and len(node.args) > i:
+                found.update(_field_names(node.args[i], scope, loops))
+        for child in ast.iter_child_nodes(node):
+            visit(child, scope, loops)
+
+    for root in roots:
+        for path in sorted(pathlib.Path(root).rglob("*.py")):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            visit(tree, tree, {})
+    return {f for f in found if f and not f.isupper()}  # SET: fxt compare's positional
+
+
+def all_flags() -> set:
+    """Every option string of ``fxt`` and of each of its commands."""
+    from fxt_jax.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    parsers = [parser, *commands.choices.values()]
+    return {s for p in parsers for a in p._actions for s in a.option_strings}
+
+
+def test_every_field_an_error_names_maps_to_a_flag_that_exists():
+    """Messages that name what does not exist: each library field the command line can
+    surface is said as a flag the user can type (found by reading the sources, so a new
+    field is either mapped or declared library-only here)."""
+    from fxt_jax.cli.flags import flag_for
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    fields = library_fields(os.path.join(root, "fxt_jax"), os.path.join(root, "tuning"))
+    assert {"SimOptions.eps", "scenario.*", "TuneConfig.keep_damping_ratio"} <= fields
+    assert LIBRARY_ONLY <= fields, sorted(LIBRARY_ONLY - fields)  # no stale entry
+    flags = all_flags()
+    unmapped = {f: flag_for(f) for f in sorted(fields - LIBRARY_ONLY) if flag_for(f) not in flags}
+    assert not unmapped, unmapped

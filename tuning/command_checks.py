@@ -7,6 +7,7 @@ import math
 from fxt_jax.cli.common import CLIError, given
 from fxt_jax.errors import InputError
 from fxt_jax.sim.scenario import load_spec
+from tuning.config import free_damping_rule
 from tuning.objective import Objective
 
 D_EFFORT = Objective().effort_weight  # "auto"
@@ -59,4 +60,4 @@ def refuse_no_ops(args, scenario=None) -> None:
         raise CLIError("--n with --x0-file: give one (the file's rows are the batch)")
     tuned = [t.strip() for t in args.tune.split(",")] if args.tune else None
     if args.free_damping and tuned is not None and "delta" not in tuned:
-        raise CLIError("--free-damping: only when delta is tuned (the damping follows delta)")
+        raise CLIError(f"--free-damping: {free_damping_rule()}")

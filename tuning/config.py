@@ -5,12 +5,25 @@ from __future__ import annotations
 import dataclasses
 
 from fxt_jax.analysis.initial_states import Sampling
-from fxt_jax.errors import choice, finite_number, require, whole_number
+from fxt_jax.errors import InputError, choice, finite_number, require, whole_number
+from fxt_jax.model.registry import BASELINES
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
 from tuning.objective import EFFORT_WEIGHTS, Objective
 from tuning.space import check_names, keys_for
+
+
+def free_damping_rule(baseline: str | None = None) -> str:
+    """Why a free observer damping (``keep_damping_ratio=False``, ``--free-damping``) is a
+    no-op: it concerns the paper's laws, and only while delta is tuned (the damping follows
+    delta otherwise); ``baseline`` names the baseline a set is."""
+    why = (
+        f"this set is {baseline}, whose gains have no delta"
+        if baseline
+        else "delta is not among the tuned keys"
+    )
+    return f"applies only to the paper's laws with delta tuned ({why})"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,12 +137,12 @@ class TuneConfig:
             "kb (back-calculation) acts only with an actuator limit and anti-windup: its "
             "gradient would be 0 (give --u-max or a --scenario with one)",
         )
-        require(
-            self.keep_damping_ratio or "delta" in tune,
-            "TuneConfig.keep_damping_ratio",
-            self.keep_damping_ratio,
-            "--free-damping: only when delta is tuned (the damping follows delta)",
-        )
+        if not self.keep_damping_ratio and "delta" not in tune:
+            raise InputError(
+                "TuneConfig.keep_damping_ratio",
+                False,
+                free_damping_rule(base.controller if base.controller in BASELINES else None),
+            )
         return self.replace(tune=tune, objective=objective)
 
     def record(self) -> dict:

@@ -23,7 +23,10 @@ _FLAG_OF_FIELD = {
     "Sampling.r0": "--ball",
     "TuneConfig.tune": "--tune",
     "TuneConfig.n": "--n",
+    "TuneConfig.keep_damping_ratio": "--free-damping",
 }
+# flags that take no value: their message shows none (``--free-damping: applies only ...``)
+SWITCHES = ("--no-anti-windup", "--free-damping")
 
 
 # the scenario knobs a flag of its own sets (add_scenario_flags)
@@ -60,10 +63,10 @@ def flag_message(exc: InputError, args=None) -> str:
     if exc.field.isupper():  # a positional argument (fxt compare's SET)
         return f"{exc.field} {exc.value}: {exc.allowed}"
     flag = flag_for(exc.field, args)
-    if flag == "--no-anti-windup":  # a switch: it has no value to show
+    if flag in SWITCHES:  # a switch: it has no value to show
         return f"{flag}: {exc.allowed}"
-    head, _, knob = exc.field.partition(".")
-    if head == "scenario" and knob and flag == "--scenario":
+    head, dot, knob = exc.field.partition(".")
+    if head == "scenario" and dot and flag == "--scenario":  # a key of the file, even ""
         source = getattr(args, "scenario", None) or "(the scenario)"
         return f"--scenario {source}: key {json.dumps(knob)} = {_short(exc.value)}: {exc.allowed}"
     return f"{flag} {exc.value if exc.value != '' else repr('')}: {exc.allowed}"
