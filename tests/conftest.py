@@ -131,7 +131,7 @@ SLOW = {
         "test_ctrl_c_from_the_first_line_exits_130_with_one_line",
         "test_ctrl_c_while_joining_exits_130_with_one_line",
         "test_existing_output_is_refused_and_force_replaces_it_whole",
-        "test_montecarlo_of_a_huge_ball_reports_the_right_numbers",
+        "test_montecarlo_of_huge_states_reports_the_right_numbers",
         "test_parameter_files_keep_the_contract",
         "test_sampled_data_state_beyond_the_bound_at_t0_diverges_at_t0",
         "test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one",

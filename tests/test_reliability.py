@@ -216,6 +216,24 @@ BAD_FLAGS = [
         "--temperature: only with --aggregate softmax (a no-op with --aggregate auto, here cvar)",
     ),
     (["bound", "--preset", "tuned-finite-time"], "bounds the paper's fixed-time law only"),
+    # the fourth pass: numbers that mean nothing, and rules that relate values to each other
+    (
+        ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "1e300"],
+        "--rtol 1e+300: must be in [",
+    ),
+    (["montecarlo", "--preset", "paper-case1", "--atol", "1"], "--atol 1.0: must be in (0, 1)"),
+    (
+        ["simulate", "--preset", "paper-case1", "--eps", "1e300"],
+        "--eps 1e+300: must be < the blow-up level 1e+06 (eps < blowup)",
+    ),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--ball", "1e200"],
+        "--ball 1e+200: must be < the blow-up level 1e+06",
+    ),
+    (["falsify", "--preset", "paper-case1", "--box", "2e6"], "--box 2000000.0: must be < the"),
+    (["region", "--preset", "paper-case1", "--r-max", "1e7"], "--r-max 10000000.0: must be <"),
+    (["compare", "tuned-case1", "--box", "1e6"], "--box 1000000.0: must be < the blow-up"),
+    (["tune", "--box", "1e9"], "--box 1000000000.0: must be < the blow-up level"),
     (
         ["simulate", "--preset", "paper-case1", "--set", "controller=pid", "--set", "gains.kq=1"],
         "gains: unknown key(s) kq for pid",
@@ -639,9 +657,13 @@ def test_bound_of_extreme_gains_is_a_report_not_an_overflow(capsys, sets):
     assert report["T"] is None or np.isfinite(report["T"])
 
 
-def test_montecarlo_of_a_huge_ball_reports_the_right_numbers(tmp_path, capsys):
+def test_montecarlo_of_huge_states_reports_the_right_numbers(tmp_path, capsys):
+    """States the user gives beyond the blow-up level (a region there is refused) are
+    diverged at t0, and the failure radius is their norm, not inf."""
     out = tmp_path / "mc"
-    argv = ["montecarlo", "--preset", "paper-case1", "--ball", "1e200", "--n", "3"]
+    rows = tmp_path / "x0.csv"
+    rows.write_text("1e200,0\n0,-1e200\n7e199,7e199\n")
+    argv = ["montecarlo", "--preset", "paper-case1", "--x0-file", str(rows)]
     rc, stdout, err = call([*argv, "--t1", "0.1", "--out", str(out)], capsys)
     assert rc == 0, err
     s = strict_json(out / "summary.json")["fixed-time"]
@@ -1171,7 +1193,13 @@ LIBRARY_ONLY = {
     "worlds",
     "x0s",
 }
-_FIELD_ARGUMENT = {"InputError": 0, "require": 1, "finite_number": 0, "whole_number": 0, "choice": 0}
+_FIELD_ARGUMENT = {
+    "InputError": 0,
+    "require": 1,
+    "finite_number": 0,
+    "whole_number": 0,
+    "choice": 0,
+}
 
 
 def _field_names(node, scope, loops) -> list:
@@ -1249,3 +1277,4 @@ def test_every_field_an_error_names_maps_to_a_flag_that_exists():
     flags = all_flags()
     unmapped = {f: flag_for(f) for f in sorted(fields - LIBRARY_ONLY) if flag_for(f) not in flags}
     assert not unmapped, unmapped
+

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from fxt_jax.analysis.initial_states import Sampling
+from fxt_jax.analysis.initial_states import Sampling, check_below_blowup
 from fxt_jax.errors import InputError, choice, finite_number, require, whole_number
 from fxt_jax.model.registry import BASELINES
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
@@ -95,6 +95,7 @@ class TuneConfig:
         whole_number("TuneConfig.adversarial", self.adversarial, 0, 100_000)
         whole_number("TuneConfig.population", self.population, 0, 100_000)
         whole_number("TuneConfig.selection", self.selection, 0, 100_000)
+        check_below_blowup(self.sampling, self.objective.sim.blowup)
         require(
             not self.adversarial or self.sampling.kind in ("box", "ball"),
             "TuneConfig.adversarial",

@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 
 from fxt_jax.analysis.batch import run_batch
-from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.analysis.initial_states import Sampling, check_below_blowup, sample_initial_states
 from fxt_jax.analysis.statistics import settled_statistics
 from fxt_jax.analysis.verdict import verdict
 from fxt_jax.errors import InputError
@@ -82,6 +82,7 @@ def compare(
             )
     given = x0s is not None
     if not given:
+        check_below_blowup(sampling, options.blowup)
         x0s = sample_initial_states(sampling, first.n, count, seed)
     else:
         x0s = np.asarray(x0s, dtype=np.float64)

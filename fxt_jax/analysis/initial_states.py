@@ -108,6 +108,22 @@ def check_request(sampling: Sampling, n: int, count: int, seed: int) -> None:
     whole_number("seed", seed, 0, 2**63 - 1)
 
 
+def check_below_blowup(sampling: Sampling, blowup: float) -> None:
+    """InputError naming ``Sampling.r1`` unless the region lies below the blow-up level
+    (``SimOptions.blowup``): a state component beyond it counts as diverged, so a box, grid
+    or ball reaching it would start its states diverged, and say nothing about the loop. A
+    file's rows are states the user chose, reported as they are (diverged at t0 if so)."""
+    if sampling.kind == "file":
+        return
+    require(
+        sampling.r1 < blowup,
+        "Sampling.r1",
+        sampling.r1,
+        f"must be < the blow-up level {blowup:g} (the region lies below it: a state beyond "
+        "it counts as diverged at t0)",
+    )
+
+
 def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> np.ndarray:
     """Initial states, shape (N, n) float64, reproducible from ``seed``.
 

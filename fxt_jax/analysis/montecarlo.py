@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fxt_jax.analysis.batch import BatchResult, run_batch
-from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.analysis.initial_states import Sampling, check_below_blowup, sample_initial_states
 from fxt_jax.analysis.initial_states import check_request as check_sampling
 from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.errors import finite_number, require, whole_number
@@ -60,9 +60,11 @@ def check_request(
     options: SimOptions = ANALYSIS_OPTIONS,
 ) -> None:
     """Refuse a bad Monte-Carlo request before any work (the CLI calls it before touching
-    its output folder): sample count and seed, bins, the scenario's knobs and ranges."""
+    its output folder): sample count and seed, bins, a region below the blow-up level, the
+    scenario's knobs and ranges."""
     whole_number("n_bins", n_bins, 1)
     check_sampling(sampling, params.n, count, seed)
+    check_below_blowup(sampling, options.blowup)
     if scenario is not None:
         scenario.check(get_plant(params.plant), options.dt)
         plan_for(options, scenario)

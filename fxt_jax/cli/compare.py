@@ -63,7 +63,7 @@ def _load(name):
 
 def run(args) -> None:
     from fxt_jax.analysis.compare import ROW_KEYS, compare
-    from fxt_jax.analysis.initial_states import Sampling
+    from fxt_jax.analysis.initial_states import Sampling, check_below_blowup
     from fxt_jax.errors import whole_number
     from fxt_jax.io.files import save_all, staged_output, write_atomic, write_json
     from fxt_jax.report.figures import settling_vs_norm_figure
@@ -73,6 +73,7 @@ def run(args) -> None:
         raise CLIError(f"SET {repeated[0]!r} is named twice: give each set once")
     options = sim_options(args, DEFAULTS)
     sampling = Sampling("box", args.box)
+    check_below_blowup(sampling, options.blowup)
     whole_number("count", args.n, 1)
     whole_number("seed", args.seed, 0, 2**63 - 1)
     guard_output_dir(args)  # the cheap checks come before a plant file is imported

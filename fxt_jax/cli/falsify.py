@@ -164,6 +164,7 @@ def run_region(args) -> None:
     # too long a bisection: blame --r-max when it is the one typed beside the default --tol
     blame = "r_max" if given(args, "r_max") and not given(args, "tol") else "tol"
     check_bracket(args.r_max, args.tol, blame)
+    args.sampling_flag = "--r-max"  # the ball searched is ||x0|| <= r_max
     cfg = _config(args, Sampling("ball", args.r_max))
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     params = load_params(args)

@@ -141,13 +141,14 @@ def parse_spreads(text: str | None) -> dict | None:
 
 
 def run(args) -> None:
-    from fxt_jax.analysis.initial_states import MAX_SAMPLES
+    from fxt_jax.analysis.initial_states import MAX_SAMPLES, check_below_blowup
     from fxt_jax.analysis.montecarlo import check_request, montecarlo, with_perturbation
     from fxt_jax.errors import whole_number
     from fxt_jax.report.writers import write_montecarlo
 
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
+    check_below_blowup(sampling, options.blowup)
     if given(args, "n") and sampling.kind in ("file", "grid"):
         what = "the file's rows" if sampling.kind == "file" else "N^n points"
         raise CLIError(f"--n with {args.sampling_flag}: give one ({what} are the samples)")

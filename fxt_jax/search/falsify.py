@@ -27,7 +27,7 @@ import numpy as np
 import optax
 
 from fxt_jax.analysis.batch import run_batch
-from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
+from fxt_jax.analysis.initial_states import Sampling, check_below_blowup, sample_initial_states
 from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.engine import rollout
@@ -79,6 +79,7 @@ class FalsifyConfig:
 
     def __post_init__(self):
         choice("Falsify.region", self.region.kind, ("box", "ball"))
+        check_below_blowup(self.region, self.options.blowup)
         whole_number("Falsify.starts", self.starts, 1, 4096)
         whole_number("Falsify.seed", self.seed, 0, 2**63 - 1)
         frac = finite_number("Falsify.random_fraction", self.random_fraction)

@@ -104,6 +104,9 @@ class SimOptions:
             object.__setattr__(self, name, finite_number(f"SimOptions.{name}", getattr(self, name)))
         require(self.eps > 0, "SimOptions.eps", self.eps, "must be > 0")
         require(self.blowup > 0, "SimOptions.blowup", self.blowup, "must be > 0")
+        # a band at or beyond the blow-up level would call a diverging state settled
+        below = f"must be < the blow-up level {self.blowup:g} (eps < blowup)"
+        require(self.eps < self.blowup, "SimOptions.eps", self.eps, below)
         choice("SimOptions.integrator", self.integrator, INTEGRATOR_CHOICES)
         for name in ("rtol", "atol", "h_min"):
             value = finite_number(f"SimOptions.{name}", getattr(self, name))
@@ -113,11 +116,15 @@ class SimOptions:
         if self.integrator == ADAPTIVE:  # a tolerance below the rounding cannot be met
             floor = 50 * float(jnp.finfo(self.resolved_dtype).eps)
             require(
-                self.rtol >= floor,
+                floor <= self.rtol < 1,
                 "SimOptions.rtol",
                 self.rtol,
-                f"must be >= {floor:.1e} in {self.resolved_dtype} (50 times its rounding)",
+                f"must be in [{floor:.1e}, 1) in {self.resolved_dtype} (at least 50 times its "
+                "rounding)",
             )
+        for name in ("rtol", "atol"):  # a tolerance of 1 or more accepts any step
+            value = getattr(self, name)
+            require(value < 1, f"SimOptions.{name}", value, "must be in (0, 1)")
         whole_number("SimOptions.max_steps", self.max_steps, 16, MAX_STEPS)
         choice("SimOptions.settle", self.settle, SETTLE_MODES)
         if self.dtype is not None:
