@@ -1278,3 +1278,48 @@ def test_every_field_an_error_names_maps_to_a_flag_that_exists():
     unmapped = {f: flag_for(f) for f in sorted(fields - LIBRARY_ONLY) if flag_for(f) not in flags}
     assert not unmapped, unmapped
 
+
+PLANT_FILE_FAULTS = {  # (the plant's keyword arguments, what the one line says)
+    "complex drift": (
+        "drift=lambda x, c: jnp.stack([0j * x[0], -x[0] + 0j])",
+        "drift returned complex",
+    ),
+    "complex gain": (
+        "drift=lambda x, c: 0.0 * x, input_gain=lambda c: 1 + 1j",
+        "input_gain returned complex",
+    ),
+    "exit in drift": ("drift=lambda x, c: sys.exit(0)", "called sys.exit(0) under jax.jit"),
+    "exit in disturbance": (
+        "drift=lambda x, c: 0.0 * x, disturbance=lambda t, x, c: sys.exit(3)",
+        "called sys.exit(3)",
+    ),
+}
+
+
+@pytest.mark.parametrize("fault", sorted(PLANT_FILE_FAULTS))
+def test_a_plant_file_whose_functions_misbehave_is_one_line_naming_the_file(
+    tmp_path, capsys, fault
+):
+    """Tracebacks: a complex drift escaped as JAX's own error; a sys.exit() in a plant's
+    function ended the command with status 0 and no output."""
+    from fxt_jax.plants import registry
+
+    code, needle = PLANT_FILE_FAULTS[fault]
+    f = tmp_path / "faulty.py"
+    name = f"faulty-{tmp_path.name}"
+    f.write_text(
+        "import sys\nimport jax.numpy as jnp\nfrom fxt_jax import Plant\n"
+        f"P = Plant(name={name!r}, n=2, constants={{}}, {code})\n"
+    )
+    saved = dict(registry.PLANTS)
+    try:
+        rc, _, err = call(
+            ["simulate", "--preset", "paper-case1", "--plant-file", str(f), "--set"]
+            + [f"plant={name}", "--t1", "0.1", "--out", str(tmp_path / "o")],
+            capsys,
+        )
+    finally:
+        registry.PLANTS.clear()
+        registry.PLANTS.update(saved)
+    assert rc == 2 and err.count("\n") == 1 and needle in err, err
+    assert f"--plant-file {f}: plant {name!r}" in err and not (tmp_path / "o").exists()

@@ -110,6 +110,11 @@ def _terms(plant: Plant, t, x, constants):
     cst = {k: np.asarray(v, np.float64) for k, v in constants.items()}
     try:
         return fn(np.asarray(t, np.float64), np.asarray(x, np.float64), cst)
+    except SystemExit as exc:  # a user's function must not end the command (exit 0, no output)
+        raise PlantError(
+            f"plant {plant.name!r}: drift/disturbance/input_gain called sys.exit({exc.code!r}) "
+            "under jax.jit (a plant's functions return values)"
+        ) from None
     except Exception as exc:  # a user's code can raise anything; say whose code it was
         raise PlantError(
             f"plant {plant.name!r}: drift/disturbance/input_gain failed under jax.jit "
@@ -119,9 +124,16 @@ def _terms(plant: Plant, t, x, constants):
 
 
 def check_terms(plant: Plant, x, constants, where: str) -> None:
-    """f and d return finite arrays of shape (n,) at ``x``, and g is a finite non-zero
-    scalar; PlantError naming the plant, the function and ``where`` otherwise."""
+    """f and d return finite real arrays of shape (n,) at ``x``, and g is a finite real
+    scalar > 0; PlantError naming the plant, the function and ``where`` otherwise (a complex
+    result would fail later, deep in JAX, with JAX's own error)."""
     f, d, g = _terms(plant, 0.0, x, constants)
+    for label, value in (("drift", f), ("disturbance", d), ("input_gain", g)):
+        if np.iscomplexobj(value):
+            raise PlantError(
+                f"plant {plant.name!r}: {label} returned complex values at {where}; the "
+                "state and the input are real (take jnp.real, jnp.abs or write it in reals)"
+            )
     for label, value in (("drift", f), ("disturbance", d)):
         if np.shape(value) != (plant.n,):
             raise PlantError(

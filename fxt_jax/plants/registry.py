@@ -90,8 +90,8 @@ def load_plant_file(path: str) -> list[Plant]:
         module = importlib.util.module_from_spec(spec)
         try:
             spec.loader.exec_module(module)
-        except PlantError:
-            raise
+        except PlantError as exc:  # its own register_plant call refused a definition
+            raise PlantError(f"--plant-file {path}: {exc}") from None
         except SystemExit as exc:  # sys.exit() at import: say so, never end the command
             raise PlantError(
                 f"--plant-file {path}: called sys.exit({exc.code!r}) while being imported "
@@ -110,7 +110,10 @@ def load_plant_file(path: str) -> list[Plant]:
             f"--plant-file {path}: defines no fxt_jax.Plant at module level "
             "(see docs/user-plant.py)"
         )
-    return [register_plant(p) for p in found]
+    try:
+        return [register_plant(p) for p in found]
+    except PlantError as exc:  # a definition that fails its checks: name the file it is in
+        raise PlantError(f"--plant-file {path}: {exc}") from None
 
 
 for _plant in BUILT_IN:
