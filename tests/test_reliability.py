@@ -216,6 +216,7 @@ BAD_FLAGS = [
         "--temperature: only with --aggregate softmax (a no-op with --aggregate auto, here cvar)",
     ),
     (["bound", "--preset", "tuned-finite-time"], "bounds the paper's fixed-time law only"),
+    (["tune", "--x0-file", "x.csv", "--holdout-n", "8"], "--holdout-n with --x0-file: give one"),
     # the fourth pass: numbers that mean nothing, and rules that relate values to each other
     (
         ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "1e300"],
@@ -332,12 +333,18 @@ def test_bad_output_paths_are_refused_before_the_run(tmp_path, capsys):
 def test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard(
     tmp_path, capsys
 ):
+    """Also: tuned on a file's rows, the check says it ran on those rows, not held out."""
     out = tmp_path / "new" / "t.json"
-    tiny = ["tune", "--box", "1", "--n", "2", "--steps", "1", "--t1", "0.5", "--holdout-n", "2"]
-    tiny += ["--population", "0"]
-    rc, _, err = call([*tiny, "--out", str(out)], capsys)
+    rows = tmp_path / "x0.csv"
+    rows.write_text("1,0\n0,-1\n")
+    tiny = ["tune", "--x0-file", str(rows), "--steps", "1", "--t1", "0.5", "--population", "0"]
+    tiny += ["--selection", "0"]
+    rc, stdout, err = call([*tiny, "--out", str(out)], capsys)
     assert rc == 0, err
-    strict_json(out)
+    line = f"the 2 rows of {rows} (the training states, not held out)"
+    assert f"check on {line}, 10 s" in stdout and "held-out" not in stdout, stdout
+    checked = strict_json(out)["provenance"]["holdout"]
+    assert checked["states"] == line and not checked["held_out"] and "seed" not in checked
     strict_json(tmp_path / "new" / "t.history.json")
     before = out.read_text()
     rc, _, err = call(
@@ -1039,7 +1046,11 @@ def _fake_tune_result():
         history=[{"step": 0}],
         holdout_results={},
         holdout=np.zeros((1, 2)),
-        config={"holdout": {"t1": 1.0}},
+        config={
+            "holdout": {"t1": 1.0, "dt": 1e-3},
+            "sampling": {"kind": "box", "r1": 3.0, "r0": 0.0, "per_axis": 0, "path": ""},
+            "seed": 0,
+        },
     )
 
 

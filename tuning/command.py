@@ -289,6 +289,7 @@ def run(args) -> None:
     from fxt_jax.sim.engine import plan_for
     from tuning.curriculum import stage_files, tune_curriculum
     from tuning.outputs import side_paths, tried, write_front, write_tuned
+    from tuning.tuner import check_states
 
     weights = effort_weights(args)
     outs = _out_paths(args, weights)
@@ -312,8 +313,10 @@ def run(args) -> None:
             plan_for(configs[0].holdout, spec)
         except InputError as exc:
             raise CLIError(f"--holdout-integrator adaptive: {exc.allowed}") from None
-    if configs[0].sampling.kind == "file":
-        sample_initial_states(configs[0].sampling, params.n, 1, 0)  # read and checked once
+    batch = f"batch {configs[0].n} from box {configs[0].sampling.r1:g}"
+    if configs[0].sampling.kind == "file":  # read and checked once
+        rows = len(sample_initial_states(configs[0].sampling, params.n, 1, 0))
+        batch = f"batch: the {rows} row{'s' * (rows != 1)} of {configs[0].sampling.path}"
     if args.resume and not resuming:
         warnings.warn(
             f"--resume: no checkpoint {resumable[0]} to continue; starting from step 1",
@@ -325,9 +328,7 @@ def run(args) -> None:
         ckpt = side_paths(path)["checkpoint"]
         print(
             f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, "
-            f"batch {cfg.n} from {cfg.sampling.kind} "
-            f"{cfg.sampling.r1 if cfg.sampling.kind == 'box' else cfg.sampling.path}, "
-            f"{cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight "
+            f"{batch}, {cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight "
             f"{cfg.objective.effort_weight:g}, "
             f"aggregate {cfg.objective.aggregate}"
         )
@@ -348,7 +349,7 @@ def run(args) -> None:
             if spec is not None
             else (result.before, result.after)
         )
-        failure = failure_of(*judged)
+        failure = failure_of(*judged, states=check_states(cfg.sampling, len(result.holdout)))
         if failure and not args.accept_rejected:
             path = f"{path[:-5]}.rejected.json"
             failures.append(
@@ -386,13 +387,14 @@ def run(args) -> None:
         raise CommandFailed("; ".join(failures))
 
 
-def failure_of(before: dict, after: dict) -> str | None:
-    """Why a tuned set is not a result (none settled, or fewer than the start), else None."""
+def failure_of(before: dict, after: dict, states: str) -> str | None:
+    """Why a tuned set is not a result (none settled, or fewer than the start), else None;
+    ``states`` says what the check ran on (:func:`tuning.tuner.check_states`)."""
     if after["settled"] == 0:
-        return f"the tuned set settles none of the {after['count']} held-out initial states"
+        return f"the tuned set settles none of {states}"
     if after["settled"] < before["settled"]:
         return (
-            f"the tuned set settles fewer held-out initial states than the start "
+            f"the tuned set settles fewer of {states} than the start "
             f"({after['settled']} < {before['settled']} of {after['count']})"
         )
     return None

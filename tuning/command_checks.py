@@ -58,6 +58,11 @@ def refuse_no_ops(args, scenario=None) -> None:
             raise CLIError(f"{flag}: only with --aggregate {aggregate} (a no-op with {used})")
     if given(args, "n") and getattr(args, "x0_file", None):
         raise CLIError("--n with --x0-file: give one (the file's rows are the batch)")
+    if given(args, "holdout_n") and getattr(args, "x0_file", None):
+        raise CLIError(
+            "--holdout-n with --x0-file: give one (the check runs on the file's rows, the "
+            "training states; held-out states are drawn from --box)"
+        )
     tuned = [t.strip() for t in args.tune.split(",")] if args.tune else None
     if args.free_damping and tuned is not None and "delta" not in tuned:
         raise CLIError(f"--free-damping: {free_damping_rule()}")

@@ -14,10 +14,11 @@ import jax
 import numpy as np
 import optax
 
+from fxt_jax.analysis.initial_states import Sampling
 from fxt_jax.io.files import save_all, staged_files, write_atomic, write_json
 from fxt_jax.params.files import save_json
 from fxt_jax.report import figures
-from tuning.tuner import TuneResult
+from tuning.tuner import TuneResult, check_states, held_out
 
 
 def side_paths(out_path: str) -> dict:
@@ -41,11 +42,13 @@ def write_tuned(result: dict, out_path: str, origin: str, changes: dict | None =
     """
     paths = side_paths(out_path)
     unit = [paths["params"], paths["history"], paths["figure"]]
+    checked = check_record(result)
 
     def figure():
         runs = {label: res.summary for label, res in result.holdout_results.items()}
         fig = figures.settling_vs_norm_figure(result.holdout, runs, result.config["holdout"]["t1"])
-        fig.axes[0].set_title("held-out initial states: before (start) and after tuning")
+        states = "held-out initial states" if checked["held_out"] else "the training states"
+        fig.axes[0].set_title(f"{states}: before (start) and after tuning")
         return fig
 
     with staged_files(unit) as tmp:
@@ -119,17 +122,29 @@ def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> 
         "best_step": result.best_step + 1,
         "steps_run": len(result.history),
         "training_seconds": round(sum(h["seconds"] for h in result.history), 1),
-        "holdout": {
-            "count": len(result.holdout),
-            "t1": cfg["holdout"]["t1"],
-            "dt": cfg["holdout"]["dt"],
-            "seed": cfg["seed"] + 10_000,
-        },
+        "holdout": check_record(result),
         "holdout_before": result.before,
         "holdout_after": result.after,
         **scenario,
         "versions": library_versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
+def check_record(result: TuneResult) -> dict:
+    """What the before/after check ran on (provenance ``holdout``): its states in words,
+    whether they were held out (a box or a ball: drawn with ``seed``, apart from training)
+    or are the training states themselves (a file's rows), their count, horizon and step."""
+    cfg = result.config
+    sampling = Sampling(**cfg["sampling"])
+    drawn = held_out(sampling)
+    return {
+        "states": check_states(sampling, len(result.holdout)),
+        "held_out": drawn,
+        "count": len(result.holdout),
+        "t1": cfg["holdout"]["t1"],
+        "dt": cfg["holdout"]["dt"],
+        **({"seed": cfg["seed"] + 10_000} if drawn else {}),
     }
 
 

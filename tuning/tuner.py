@@ -43,6 +43,22 @@ from tuning.objective import loss
 from tuning.space import from_unconstrained, to_unconstrained
 
 
+def held_out(sampling: Sampling) -> bool:
+    """Whether the before/after check's states are drawn apart from training (a box or a
+    ball), or are the training states themselves (a file's rows, a grid's points)."""
+    return sampling.kind in ("box", "ball")
+
+
+def check_states(sampling: Sampling, count: int) -> str:
+    """What the before/after check runs on, in words: ``400 held-out initial states`` or
+    ``the 1 row of x0.csv (the training states, not held out)``."""
+    if held_out(sampling):
+        return f"{count} held-out initial states"
+    rows = "row" if count == 1 else "rows"
+    what = f"{rows} of {sampling.path}" if sampling.kind == "file" else "grid points"
+    return f"the {count} {what} (the training states, not held out)"
+
+
 def exact_metrics(res) -> dict:
     """Exact (non-smooth) held-out metrics of a :class:`~fxt_jax.analysis.batch.BatchResult`:
     counts by status and settled-only statistics
@@ -60,7 +76,8 @@ class TuneResult:
       before, after: exact held-out metrics (:func:`exact_metrics`) of the start and of the
         tuned set on the nominal plant; before_scenario, after_scenario the same under fresh
         scenario draws (None without a scenario).
-      holdout: the held-out initial states, shape (N, n).
+      holdout: the initial states of the before/after check, shape (N, n): held out
+        (:func:`held_out`) for a box or a ball, a file's rows or a grid's points otherwise.
       holdout_results: {label: BatchResult} of the held-out runs (for the figure).
       best_step: the gradient phase's best step (0-based); the selection phase may keep
         another candidate (``selection["chosen"]``).
@@ -336,7 +353,7 @@ def tune(
     tuned = from_unconstrained(start_set, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
-        f"held-out check: {cfg.holdout_n} initial states, {cfg.holdout.t1:g} s "
+        f"check on {check_states(cfg.sampling, len(holdout))}, {cfg.holdout.t1:g} s "
         + (
             f"with adaptive steps (rtol {cfg.holdout.rtol:g}, atol {cfg.holdout.atol:g})"
             if cfg.holdout.integrator == "adaptive"
@@ -350,7 +367,7 @@ def tune(
     }
     scenario_metrics = {"before_scenario": None, "after_scenario": None}
     if spec is not None:
-        progress(f"held-out check under scenario {spec.name}: a fresh draw per initial state")
+        progress(f"the check under scenario {spec.name}: a fresh draw per initial state")
         kw, _ = batch_inputs(
             spec, base, len(holdout), cfg.seed + 10_000, cfg.holdout.resolved_dtype
         )
