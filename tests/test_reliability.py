@@ -740,7 +740,7 @@ def test_a_refused_resume_names_resume_and_what_changed(tmp_path):
     z, opt = {"psi": jnp.zeros(())}, {"m": jnp.zeros(())}
     old = {"start": {"psi": 0.0625}, "config": {"lr": 0.05, "seed": 0}}
     best = {"loss": 1.0, "step": 0, "z": z}
-    checkpoint.save(path, old, 1, z, opt, [], best, 0)
+    checkpoint.save(path, old, 1, z, opt, [{"step": 0}], best, 0)
     assert checkpoint.load(path, old, z, opt)[0] == 1
     new = {"start": {"psi": 0.0625}, "config": {"lr": 0.1, "seed": 0}}
     with pytest.raises(InputError) as exc:
@@ -1334,3 +1334,133 @@ def test_a_plant_file_whose_functions_misbehave_is_one_line_naming_the_file(
         registry.PLANTS.update(saved)
     assert rc == 2 and err.count("\n") == 1 and needle in err, err
     assert f"--plant-file {f}: plant {name!r}" in err and not (tmp_path / "o").exists()
+
+
+def _rewritten(path, meta=None, leaf=None):
+    """The checkpoint at ``path`` rewritten with ``meta`` (a function of its meta record)
+    and ``leaf`` (of its first array) applied."""
+    with np.load(path) as data:
+        arrays = {k: np.asarray(data[k]) for k in data.files}
+    record = json.loads(str(arrays.pop("meta")))
+    record = meta(record) if meta else record
+    if leaf:
+        arrays["leaf_0"] = leaf(arrays["leaf_0"])
+    np.savez(path, meta=np.array(json.dumps(record)), **arrays)
+
+
+CHECKPOINT_EDITS = {  # (edit of the meta record, of the first array; what the line says)
+    "meta an array": (lambda m: [m], None, "is not a tuner checkpoint: expected an object"),
+    "no fingerprint": (
+        lambda m: {k: v for k, v in m.items() if k != "fingerprint"},
+        None,
+        "fingerprint: missing",
+    ),
+    "step a string": (lambda m: m | {"step": "1"}, None, "step: expected an integer, got a"),
+    "history short": (lambda m: m | {"history": []}, None, "history: must hold one record"),
+    "best_loss null": (lambda m: m | {"best_loss": None}, None, "best_loss: expected a finite"),
+    "stale huge": (lambda m: m | {"stale": 10**30}, None, "stale: expected an integer"),
+    "stale beyond": (lambda m: m | {"stale": 7}, None, "stale: must be in [0, 1]"),
+    "a NaN array": (None, lambda a: np.full_like(a, np.nan), "holds values that are not finite"),
+    "a text array": (None, lambda a: np.array(["x"]), "other shapes"),
+}
+
+
+@pytest.mark.parametrize("edit", sorted(CHECKPOINT_EDITS))
+def test_an_edited_checkpoint_is_refused_naming_the_file_and_the_field(tmp_path, edit):
+    """One schema for every file read back: a checkpoint's meta record and arrays are
+    checked field by field (a list, a string step, a NaN array raised AttributeError,
+    TypeError or ran on), and the refusal names --resume, the file and the field."""
+    import jax.numpy as jnp
+
+    from fxt_jax.cli.flags import flag_message
+    from fxt_jax.errors import InputError
+    from tuning import checkpoint
+
+    path = str(tmp_path / "t.json.ckpt.npz")
+    z, opt = {"psi": jnp.zeros(())}, {"m": jnp.zeros(())}
+    stamp = {"start": {"psi": 0.0625}, "config": {"lr": 0.05}}
+    checkpoint.save(path, stamp, 1, z, opt, [{"step": 0}], {"loss": 1.0, "step": 0, "z": z}, 0)
+    meta, leaf, needle = CHECKPOINT_EDITS[edit]
+    _rewritten(path, meta, leaf)
+    with pytest.raises(InputError) as exc:
+        checkpoint.load(path, stamp, z, opt)
+    line = flag_message(exc.value)
+    assert line.startswith(f"--resume {path}: ") and needle in line, line
+
+
+def test_an_edited_stage_file_means_the_stage_runs_again(tmp_path):
+    """A finished curriculum stage's file is a cache: edited, it is not read (it raised
+    AttributeError for a list, ParamError for a set that is no longer valid)."""
+    from fxt_jax.io.files import to_json
+    from tuning.curriculum import _saved
+
+    stamp = {"start": {"psi": 0.0625}}
+    good = {
+        "fingerprint": stamp,
+        "params": presets.as_dict("paper-case1"),
+        "summary": {"accepted": True},
+        "next_horizon": 4.0,
+        "grows": True,
+    }
+    path = tmp_path / "t.json.ckpt.npz.stage1.json"
+    path.write_text(to_json(good))
+    assert _saved(str(path), stamp)["start"].plant == "one-link-arm"
+    for edited in (
+        [good],
+        good | {"params": {**good["params"], "psi": -1}},
+        good | {"summary": {}},
+        good | {"grows": "yes"},
+    ):
+        path.write_text(json.dumps(edited))
+        assert _saved(str(path), stamp) is None, edited
+    path.write_bytes(b"\x00\xff" * 10)
+    assert _saved(str(path), stamp) is None
+
+
+def _npy(array) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+_SET = presets.as_dict("paper-case1")
+READ_BACK = {  # (flag, file name, its bytes, what the one line says)
+    "set: provenance a number": (
+        "--params",
+        "p.json",
+        json.dumps(_SET | {"provenance": 3}).encode(),
+        "p.json: provenance: expected an object, got 3",
+    ),
+    "set: name an object": (
+        "--params",
+        "p.json",
+        json.dumps(_SET | {"name": {"a": 1}}).encode(),
+        "p.json: name: expected a string, got an object",
+    ),
+    "scenario: name a number": ("--scenario", "s.json", b'{"name": 3}', 'key "name" = 3'),
+    "scenario: the key empty": ("--scenario", "s.json", b'{"": 1}', 's.json: key "" = 1: not a'),
+    "scenario: over 1 MiB": ("--scenario", "s.json", b" " * 2**20 + b"{}", "larger than 1 MiB"),
+    "x0: complex": ("--x0-file", "x.npy", _npy(np.ones((1, 2)) * 1j), "holds complex values"),
+    "x0: true/false": ("--x0-file", "x.npy", _npy(np.ones((1, 2), bool)), "holds true/false"),
+    "x0: text named .npy": ("--x0-file", "x.npy", b"1,2\n", "not a .npy array of numbers"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(READ_BACK))
+def test_an_edited_file_the_tool_reads_is_one_line_naming_the_file_and_the_field(
+    tmp_path, capsys, case
+):
+    """One schema for every file read back: a set's provenance or name of another kind, a
+    scenario's name, a key "" (shown as if it were the file), a scenario beyond 1 MiB (cut
+    there and misread), a .npy of complex or true/false values (run, imaginary part
+    dropped)."""
+    flag, name, data, needle = READ_BACK[case]
+    f = tmp_path / name
+    f.write_bytes(data)
+    source = [flag, str(f)] if flag == "--params" else ["--preset", "paper-case1", flag, str(f)]
+    command = "montecarlo" if flag == "--x0-file" else "simulate"
+    rc, _, err = call([command, *source, "--t1", "0.1", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and err.count("\n") == 1 and needle in err and str(f) in err, err
+    assert not (tmp_path / "o").exists()

@@ -16,6 +16,7 @@ import numpy as np
 
 from fxt_jax.errors import InputError
 from fxt_jax.io.files import is_writer, read_json_text
+from fxt_jax.io.reading import FileFormatError, check_fields
 
 
 def fingerprint(base, cfg) -> dict:
@@ -80,9 +81,37 @@ def save(path, fingerprint, step, z, opt_state, history, best, stale):
             os.unlink(tmp)
 
 
+# what a checkpoint's meta record holds (save), each of its JSON kind
+META = {
+    "fingerprint": "object",
+    "step": "integer",
+    "history": "array",
+    "best_loss": "number",
+    "best_step": "integer",
+    "stale": "integer",
+}
+
+
+def _check_meta(meta) -> None:
+    """FileFormatError unless ``meta`` is what :func:`save` writes: the fields of
+    :data:`META`, one history record per step taken, the best step among them and an
+    early-stop count of at most the steps taken."""
+    check_fields(meta, META)
+    step = meta["step"]
+    rules = (
+        ("step", step >= 0, "must be >= 0"),
+        ("history", len(meta["history"]) == step, f"must hold one record per step ({step})"),
+        ("best_step", -1 <= meta["best_step"] < max(step, 1), f"must be in [-1, {step})"),
+        ("stale", 0 <= meta["stale"] <= step, f"must be in [0, {step}]"),
+    )
+    for field, ok, why in rules:
+        if not ok:
+            raise FileFormatError(why, field, meta[field])
+
+
 def load(path, fingerprint, z, opt_state):
     """The loop state of a checkpoint written for the same start and config; InputError
-    otherwise."""
+    otherwise (naming the field of a checkpoint that is not what :func:`save` writes)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = read_json_text(str(data["meta"]))
@@ -96,15 +125,27 @@ def load(path, fingerprint, z, opt_state):
             f"cannot be read as a tuner checkpoint ({type(exc).__name__}); "
             "delete it to start afresh",
         ) from None
-    if meta.get("fingerprint") != fingerprint:
+    try:
+        check_fields(meta, {"fingerprint": "object"})
+    except FileFormatError as exc:
+        raise InputError("resume", path, f"is not a tuner checkpoint: {exc}") from None
+    if meta["fingerprint"] != fingerprint:
         raise InputError(
             "resume",
             path,
-            f"was written for another run ({changes(meta.get('fingerprint'), fingerprint)}); "
+            f"was written for another run ({changes(meta['fingerprint'], fingerprint)}); "
             "rerun with the original options, or delete it to start afresh",
         )
+    try:
+        _check_meta(meta)
+    except FileFormatError as exc:
+        raise InputError(
+            "resume", path, f"is not a tuner checkpoint: {exc}; delete it to start afresh"
+        ) from None
     if any(a.shape != np.shape(b) for a, b in zip(leaves, template)):
         raise InputError("resume", path, "holds arrays of other shapes than this run's")
+    if not all(np.issubdtype(a.dtype, np.number) and np.all(np.isfinite(a)) for a in leaves):
+        raise InputError("resume", path, "holds values that are not finite numbers")
     z, opt_state, best_z = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(v) for v in leaves])
     best = {"loss": meta["best_loss"], "step": meta["best_step"], "z": best_z}
     return meta["step"], z, opt_state, meta["history"], best, meta["stale"]

@@ -28,6 +28,8 @@ import os
 
 from fxt_jax.analysis.initial_states import Sampling
 from fxt_jax.io.files import to_json, write_atomic
+from fxt_jax.io.reading import FileFormatError, check_fields, read_json_file
+from fxt_jax.params.paramset import ParamError
 from fxt_jax.params.schema import from_dict, to_dict
 from fxt_jax.sim.scenario import STRUCTURAL, ScenarioSpec
 from tuning.checkpoint import fingerprint
@@ -40,6 +42,7 @@ GATE = 0.99  # fraction of held-out states a stage must settle to let the box gr
 RAMP = (0.5, 1.0)  # scenario range strengths of the hardening stages
 MAX_HORIZON = 10.0  # longest training horizon a stage picks for itself [s]
 STAGE_HOLDOUT = 200  # held-out states of an intermediate stage (the last uses the config's)
+MAX_STAGE_BYTES = 16 * 2**20  # a stage's record is a few kB
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,16 +133,28 @@ def _next_horizon(result: TuneResult, floor: float) -> float:
     return float(min(MAX_HORIZON, max(floor, math.ceil(3.0 * worst) / 2.0)))
 
 
+# what a finished stage's file holds (tune_curriculum writes it), each of its JSON kind
+STAGE_RECORD = {
+    "fingerprint": "object",
+    "params": "object",
+    "summary": "object",
+    "next_horizon": "number",
+    "grows": "boolean",
+}
+
+
 def _saved(path: str, stamp: dict):
-    """The set a finished stage left at ``path``, if it was written for ``stamp``."""
+    """The record a finished stage left at ``path`` (its set parsed, under ``start``), if it
+    was written for ``stamp``; None otherwise: a stage file is a cache of a stage's result,
+    so one that is missing, truncated or edited means the stage runs again."""
     try:
-        with open(path, encoding="utf-8") as fh:
-            record = json.load(fh)
-    except (OSError, ValueError):
+        record = check_fields(read_json_file(path, MAX_STAGE_BYTES), STAGE_RECORD)
+        if record["fingerprint"] != json.loads(to_json(stamp)):
+            return None
+        check_fields(record["summary"], {"accepted": "boolean"}, field="summary")
+        return record | {"start": from_dict(record["params"])}
+    except (FileFormatError, ParamError):
         return None
-    if record.get("fingerprint") != json.loads(to_json(stamp)):
-        return None
-    return record
 
 
 def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False, progress=print):
@@ -168,7 +183,7 @@ def tune_curriculum(base, cfg: TuneConfig, *, checkpoint_path=None, resume=False
         if saved is not None:
             progress(f"  stage {k + 1} was finished before: its set is read from {side}")
             if saved["summary"]["accepted"]:  # as when it ran: only an accepted set carries on
-                start = from_dict(saved["params"])
+                start = saved["start"]
             record.append(saved["summary"])
             t1 = saved["next_horizon"]
             growing = saved["grows"]

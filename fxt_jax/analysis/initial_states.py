@@ -160,6 +160,9 @@ def sample_initial_states(sampling: Sampling, n: int, count: int, seed: int) -> 
     return load_x0_file(sampling.path, n)
 
 
+_NOT_REAL = {"b": "true/false values", "c": "complex values", "m": "times", "M": "dates"}
+
+
 def load_x0_file(path: str, n: int) -> np.ndarray:
     """Initial states from a CSV (comma-separated, '#' comments) or .npy file, one per row."""
     npy = str(path).endswith(".npy")
@@ -190,13 +193,18 @@ def load_x0_file(path: str, n: int) -> np.ndarray:
             "Sampling.path", str(path), f"cannot read ({exc.strerror or exc})"
         ) from None
     except (ValueError, UnicodeDecodeError) as exc:
-        raise InputError(
-            "Sampling.path", str(path), f"not a table of numbers ({str(exc).splitlines()[0][:200]})"
-        ) from None
-    try:
-        data = np.asarray(data, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("Sampling.path", str(path), "not a table of numbers") from None
+        why = f"not a table of numbers ({str(exc).splitlines()[0][:200]})"
+        if npy:  # numpy's reason speaks of pickles and allow_pickle: not the user's concern
+            why = "not a .npy array of numbers (numpy.save's format)"
+        raise InputError("Sampling.path", str(path), why) from None
+    kind = np.asarray(data).dtype.kind  # a .npy file keeps its dtype: only real numbers
+    require(
+        kind in "iuf",
+        "Sampling.path",
+        str(path),
+        f"holds {_NOT_REAL.get(kind, 'values that are not numbers')}: expected real numbers",
+    )
+    data = np.asarray(data, dtype=np.float64)
     if data.ndim == 1:
         data = data[None, :]
     require(data.size > 0, "Sampling.path", str(path), "holds no initial states (no rows)")

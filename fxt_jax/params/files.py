@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import json
-
-from fxt_jax.io.files import DuplicateKeyError, read_json_text, to_json, write_atomic
+from fxt_jax.io.files import to_json, write_atomic
+from fxt_jax.io.reading import FileFormatError, read_json_file
 from fxt_jax.params.paramset import ParamError, ParamSet
 from fxt_jax.params.schema import from_dict, to_dict
 
@@ -18,26 +17,11 @@ def load_json(path) -> tuple[ParamSet, dict]:
     Infinity literals, nesting too deep to parse, numbers too large for a float, wrong keys.
     """
     try:
-        with open(path, "rb") as fh:
-            data = fh.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ParamError(f"cannot read parameter file {path}: {exc.strerror or exc}") from None
-    if len(data) > MAX_FILE_BYTES:
-        raise ParamError(f"{path}: larger than {MAX_FILE_BYTES // 2**20} MiB, not a parameter set")
-    try:
-        raw = read_json_text(data.decode("utf-8"))
-    except DuplicateKeyError as exc:
-        raise ParamError(f"{path}: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ParamError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except json.JSONDecodeError as exc:
-        raise ParamError(
-            f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
-        ) from None
-    except RecursionError:
-        raise ParamError(f"{path}: JSON nested too deeply to be a parameter set") from None
-    except ValueError as exc:  # NaN/Infinity literals, integers with too many digits
-        raise ParamError(f"{path}: not valid JSON ({str(exc)[:120]})") from None
+        raw = read_json_file(path, MAX_FILE_BYTES)
+    except FileFormatError as exc:
+        if not exc.readable:
+            raise ParamError(f"cannot read parameter file {path}: {exc.why}") from None
+        raise ParamError(f"{path}: {exc.why}") from None
     try:
         return from_dict(raw), raw
     except ParamError as exc:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fxt_jax.io.reading import FileFormatError, check_fields
 from fxt_jax.model.fuzzy import RULE_LAYOUTS
 from fxt_jax.model.registry import BASELINES
 from fxt_jax.model.registry import CONTROLLERS as CONTROLLER_REGISTRY
@@ -141,6 +142,10 @@ def from_dict(d: dict) -> ParamSet:
             f"unknown key(s): {', '.join(unknown)}; allowed: {', '.join(required + optional)}"
             + (f" (a {kind} set keeps its gains in 'gains')" if required is not REQUIRED else "")
         )
+    try:  # what the tool itself reads back from a set is of the kind it wrote
+        check_fields(d, {}, {"provenance": "object", "name": "string"})
+    except FileFormatError as exc:
+        raise ParamError(str(exc)) from None
     if type(d["schema"]) is not int or d["schema"] != SCHEMA:
         raise ParamError(
             f"schema = {_short(d['schema'])}: this version reads schema {SCHEMA} (the integer)"

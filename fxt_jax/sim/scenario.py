@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import math
 from typing import NamedTuple
 
@@ -20,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fxt_jax.errors import InputError, finite_number, require
-from fxt_jax.io.files import read_json_text
+from fxt_jax.io.reading import FileFormatError, check_fields, json_kind, read_json_file
 from fxt_jax.plants.plant import SCENARIO_STRUCTURAL, SCENARIO_WORLD_KNOBS
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.options import MAX_STEPS
@@ -199,10 +198,15 @@ class ScenarioSpec:
 
 def spec_from_dict(d: dict) -> ScenarioSpec:
     """A ScenarioSpec from its JSON form (``{"name": ..., knob: value or {dist: [lo, hi]}}``)."""
-    require(isinstance(d, dict), "scenario", type(d).__name__, "expected a JSON object")
-    name = d.get("name", "scenario")
-    require(isinstance(name, str), "scenario.name", name, "expected a string")
-    return ScenarioSpec(name, {k: v for k, v in d.items() if k != "name"})
+    try:
+        check_fields(d, {}, {"name": "string"})
+    except FileFormatError as exc:  # name the key and what JSON has, not a Python type
+        field = f"scenario.{exc.field}" if exc.field else "scenario"
+        raise InputError(field, exc.value, exc.why) from None
+    return ScenarioSpec(d.get("name", "scenario"), {k: v for k, v in d.items() if k != "name"})
+
+
+MAX_FILE_BYTES = 2**20  # a scenario is a few lines; a larger file is not one
 
 
 def load_spec(name_or_path: str) -> ScenarioSpec:
@@ -210,29 +214,19 @@ def load_spec(name_or_path: str) -> ScenarioSpec:
     if name_or_path in BUILT_IN:
         return spec_from_dict(copy.deepcopy(BUILT_IN[name_or_path]))
     try:
-        with open(name_or_path, "rb") as fh:
-            raw = read_json_text(fh.read(2**20).decode("utf-8"))
-    except OSError as exc:
+        raw = read_json_file(name_or_path, MAX_FILE_BYTES)
+    except FileFormatError as exc:
+        if not exc.readable:
+            why = f"neither a built-in ({', '.join(BUILT_IN)}) nor a readable file ({exc.why})"
+        else:
+            why = f"not a scenario JSON file: {exc.why}"
+        raise InputError("scenario", name_or_path, why) from None
+    if not isinstance(raw, dict):
         raise InputError(
             "scenario",
             name_or_path,
-            f"neither a built-in ({', '.join(BUILT_IN)}) nor a readable file ({exc.strerror})",
-        ) from None
-    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        if isinstance(exc, json.JSONDecodeError):
-            why = f"{exc.msg} at line {exc.lineno} column {exc.colno}"
-        elif isinstance(exc, UnicodeDecodeError):
-            why = f"not UTF-8 text (byte {exc.start})"
-        elif isinstance(exc, RecursionError):
-            why = "nested too deeply"
-        else:  # a duplicate key, a NaN literal, an integer with too many digits
-            why = str(exc).splitlines()[0][:120]
-        raise InputError("scenario", name_or_path, f"not a scenario JSON file: {why}") from None
-    if not isinstance(raw, dict):  # name the file and what JSON has, not a Python type
-        kinds = {list: "an array", str: "a string", bool: "true or false", type(None): "null"}
-        got = kinds.get(type(raw), "a number")
-        allowed = f"expected a JSON object with knob names as keys, got {got}"
-        raise InputError("scenario", name_or_path, allowed)
+            f"expected a JSON object with knob names as keys, got {json_kind(raw)}",
+        )
     return spec_from_dict(raw)
 
 
