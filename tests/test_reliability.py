@@ -1464,3 +1464,166 @@ def test_an_edited_file_the_tool_reads_is_one_line_naming_the_file_and_the_field
     rc, _, err = call([command, *source, "--t1", "0.1", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and err.count("\n") == 1 and needle in err and str(f) in err, err
     assert not (tmp_path / "o").exists()
+
+
+# --- docs quote their sources --------------------------------------------------------------------
+
+_MC = "benchmarks/results/montecarlo_1e5_box3_float64_summary.json"
+_TUNED = "fxt_jax/params/data/tuned-case1.json"
+_BASELINES = "benchmarks/results/bench_baselines.json"
+_FRONT = "benchmarks/results/tuned_front.csv"
+_TUNE_WALL = "benchmarks/results/bench_tune_wall.json"
+
+
+def _row(controller: str, condition: str, key: str) -> tuple:
+    """The path of ``key`` in bench_baselines.json's row of ``controller`` under ``condition``."""
+    return ("rows", {"controller": controller, "condition": condition}, key)
+
+
+# (markdown file, the text quoted with {} for each number, [(source, path in it, format)])
+QUOTES = [
+    (
+        "README.md",
+        "{} on 10^5 states of the box",
+        [(_MC, ("fixed-time", "verdict", "failure_radius"), ".2f")],
+    ),
+    (
+        "README.md",
+        "settle {} / 400 (it checks both on its 400 held-out states over 10 s); the shipped "
+        "preset `tuned-case1`, tuned by gradient descent alone, settles {} / 400, worst {} s, "
+        "median effort {}.",
+        [
+            (_TUNED, ("provenance", "holdout_before", "settled"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "settled"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
+    (
+        "README.md",
+        "{} / 400 robust-arm draws with worst {} s (super-twisting {} / 400, {} s; PID {} / 400; "
+        "ADRC {} / 400), and fastest nominally ({} s; PID {} s)",
+        [
+            (
+                _BASELINES,
+                _row("fixed-time, tuned under robust-arm, 8 keys", "robust-arm", "settled"),
+                "d",
+            ),
+            (
+                _BASELINES,
+                _row(
+                    "fixed-time, tuned under robust-arm, 8 keys",
+                    "robust-arm",
+                    "worst_settling_time",
+                ),
+                ".2f",
+            ),
+            (
+                _BASELINES,
+                _row("super-twisting, tuned under robust-arm", "robust-arm", "settled"),
+                "d",
+            ),
+            (
+                _BASELINES,
+                _row("super-twisting, tuned under robust-arm", "robust-arm", "worst_settling_time"),
+                ".2f",
+            ),
+            (_BASELINES, _row("PID, tuned under robust-arm", "robust-arm", "settled"), "d"),
+            (_BASELINES, _row("ADRC, tuned under robust-arm", "robust-arm", "settled"), "d"),
+            (
+                _BASELINES,
+                _row(
+                    "fixed-time, tuned under robust-arm, 8 keys", "nominal", "worst_settling_time"
+                ),
+                ".2f",
+            ),
+            (_BASELINES, _row("PID, tuned", "nominal", "worst_settling_time"), ".2f"),
+        ],
+    ),
+    (
+        "docs/tuning.md",
+        "tuned by gradient descent alone from the paper's gains (400 / 400, worst {} s, median "
+        "effort {};",
+        [
+            (_TUNED, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
+    (
+        "docs/benchmarks.md",
+        "**{} s** from a cold start, **{} s** when the compiled programs are cached from an "
+        "earlier run; {}/400, worst {} s, median effort {} (the defaults of then",
+        [
+            (_TUNE_WALL, ("records", 0, "seconds"), ".1f"),
+            (_TUNE_WALL, ("records", 1, "seconds"), ".1f"),
+            (_TUNE_WALL, ("records", 0, "settled"), "d"),
+            (_TUNE_WALL, ("records", 0, "worst_settling_time"), ".3f"),
+            (_TUNE_WALL, ("records", 0, "median_effort"), ".1f"),
+        ],
+    ),
+    (
+        "docs/findings.md",
+        "| `tuned-case1`, the shipped preset (psi {}, ell {}, b {}, delta [{}, {}], k [{}, {}]) | "
+        "**{} / 400** | {} | **{} s** | {} s | **{}** |",
+        [
+            (_TUNED, ("psi",), ".2g"),
+            (_TUNED, ("ell",), ".3f"),
+            (_TUNED, ("b",), ".3f"),
+            (_TUNED, ("delta", 0), ".3f"),
+            (_TUNED, ("delta", 1), ".1f"),
+            (_TUNED, ("observer_damping", 0), ".2f"),
+            (_TUNED, ("observer_damping", 1), ".1f"),
+            (_TUNED, ("provenance", "holdout_after", "settled"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "diverged"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
+    *[
+        (
+            "docs/tuning.md",
+            f"| {label} | {{}} s | {{}} |",
+            [
+                (_FRONT, (weight, "worst_settling_time"), ".2f"),
+                (_FRONT, (weight, "median_effort"), ".1f"),
+            ],
+        )
+        for weight, label in (
+            ("0.0001", "1e-4"),
+            ("0.001", "1e-3 (`tuned-case1`'s)"),
+            ("0.01", "1e-2 (the default `auto` on the nominal plant; 6e-3 under ranged draws)"),
+        )
+    ],
+]
+
+
+def _quoted(root: str, source: str, path: tuple):
+    """The value at ``path`` of a result file: JSON keys (a dict picks the first row of a list
+    whose fields match it), or for a CSV (first column's value, column name)."""
+    full = os.path.join(root, source)
+    if source.endswith(".csv"):
+        import csv
+
+        with open(full, encoding="utf-8") as fh:
+            rows = {r[next(iter(r))]: r for r in csv.DictReader(fh)}
+        return float(rows[path[0]][path[1]])
+    value = json.loads(open(full, encoding="utf-8").read())
+    for key in path:
+        if isinstance(key, dict):
+            value = next(r for r in value if all(r[k] == v for k, v in key.items()))
+        else:
+            value = value[key]
+    return value
+
+
+@pytest.mark.parametrize("doc,text,sources", QUOTES, ids=[f"{d}: {t[:40]}" for d, t, _ in QUOTES])
+def test_the_docs_quote_their_sources(doc, text, sources):
+    """README and docs numbers that come from a result file in the repository say what that
+    file says (the README credited fxt tune with the preset's 2.08 s; a sweep row was
+    labelled the default)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    prose = " ".join(open(os.path.join(root, doc), encoding="utf-8").read().split())
+    numbers = [format(_quoted(root, src, path), fmt) for src, path, fmt in sources]
+    quote = " ".join(text.format(*numbers).split())
+    assert quote in prose, f"{doc} should say: {quote}"
