@@ -235,6 +235,20 @@ BAD_FLAGS = [
     (["region", "--preset", "paper-case1", "--r-max", "1e7"], "--r-max 10000000.0: must be <"),
     (["compare", "tuned-case1", "--box", "1e6"], "--box 1000000.0: must be < the blow-up"),
     (["tune", "--box", "1e9"], "--box 1000000000.0: must be < the blow-up level"),
+    # the fourth pass's hostile pass
+    (["montecarlo", "--preset", "paper-case1", "--grid", "3,inf"], "--grid 3,inf: expected 2"),
+    (["montecarlo", "--preset", "paper-case1", "--perturb", ""], "--perturb '': expected NAME"),
+    (["montecarlo", "--preset", "paper-case1", "--perturb", "m=nan"], "--perturb m=nan: must be"),
+    (
+        ["simulate", "--preset", "paper-case1", "--controller", "pid", "--set", "psi=1"],
+        "--set psi=1: a pid set has no psi",
+    ),
+    (["tune", "--t1", "1e9"], "--t1 1000000000.0: must be in (0, 100000] s at dt = 0.002"),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "0"],
+        "--rtol 0.0: must be in [1.1e-14, 1)",
+    ),
+    (["simulate", "--preset", "paper-case1", "--set", "=1"], "--set '=1': expected KEY=VALUE"),
     (
         ["simulate", "--preset", "paper-case1", "--set", "controller=pid", "--set", "gains.kq=1"],
         "gains: unknown key(s) kq for pid",

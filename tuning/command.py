@@ -238,7 +238,7 @@ def config_of(
     """The validated TuneConfig of the flags (InputError naming a bad field; CLIError a no-op)."""
     refuse_no_ops(args, scenario)
     objective = Objective(
-        sim=sim_options(args, D.objective.sim.replace(t1=horizon_for(args, controller))),
+        sim=sim_options(args, D.objective.sim, t1=horizon_for(args, controller)),
         effort_weight=effort_weight,
         peak_weight=args.peak_weight,
         distance_weight=args.distance_weight,

@@ -142,6 +142,7 @@ def load_params(args):
         if isinstance(target, str) and target in CONTROLLERS:  # --set controller= converts too
             source = {**changed, "controller": raw.get("controller")}
             changed = converted(source, target, input_gain_of(changed))
+            refuse_dropped(overrides, changed, target)
         changed = apply_overrides(changed, gain_overrides)
         if getattr(args, "dtype", None) == "float32" and beyond_float32(changed):
             raise CLIError(float32_message(beyond_float32(changed), args.overrides, origin))
@@ -150,6 +151,19 @@ def load_params(args):
         if str(exc).startswith("--set "):
             raise CLIError(str(exc)) from None
         raise CLIError(f"{set_blamed(str(exc), args.overrides) or origin}: {exc}") from None
+
+
+def refuse_dropped(overrides, converted_set: dict, controller: str) -> None:
+    """CLIError naming a ``--set KEY=VALUE`` whose key the conversion to ``controller`` left
+    out (``--controller pid --set psi=1``: a PID set has no psi, so it would do nothing)."""
+    for item in overrides:
+        key = item.split("=", 1)[0].strip()
+        if key.split(".")[0] not in converted_set:
+            keys = ", ".join(k for k in converted_set if k != "schema")
+            raise CLIError(
+                f"--set {item.strip()}: a {controller} set has no {key} (its keys: {keys}; "
+                "its gains are set with --set gains.KEY=VALUE), so it would do nothing"
+            )
 
 
 def source_label(args) -> str:
@@ -241,11 +255,12 @@ def given(args, dest: str) -> bool:
     return dest in getattr(args, "_given", ())
 
 
-def sim_options(args, base: SimOptions = SimOptions()) -> SimOptions:
-    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad).
+def sim_options(args, base: SimOptions = SimOptions(), t1: float | None = None) -> SimOptions:
+    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad);
+    ``t1`` is the horizon when the command picks it (else --t1, else ``base``'s).
 
     A horizon of too many steps names --t1 when --t1 was typed and --dt was not."""
-    t1 = base.t1 if args.t1 is None else args.t1
+    t1 = t1 if t1 is not None else (base.t1 if args.t1 is None else args.t1)
     if given(args, "t1") and not given(args, "dt"):
         check_horizon(t1, args.dt, base.t0)
     return base.replace(

@@ -66,6 +66,8 @@ def flag_message(exc: InputError, args=None) -> str:
     if flag in SWITCHES:  # a switch: it has no value to show
         return f"{flag}: {exc.allowed}"
     head, dot, knob = exc.field.partition(".")
+    if head == "perturb" and knob:  # the constant and its spread, as typed
+        return f"--perturb {knob}={exc.value}: {exc.allowed}"
     if head == "scenario" and dot and flag == "--scenario":  # a key of the file, even ""
         source = getattr(args, "scenario", None) or "(the scenario)"
         return f"--scenario {source}: key {json.dumps(knob)} = {_short(exc.value)}: {exc.allowed}"

@@ -3,6 +3,8 @@ figures."""
 
 from __future__ import annotations
 
+import math
+
 from fxt_jax.cli.common import (
     CLIError,
     add_output,
@@ -87,13 +89,15 @@ def add_sampling_flags(p, box_help: str, grid: bool = True, ball: bool = True) -
 
 
 def _numbers(flag, text, counts):
+    """The finite numbers of ``text`` (comma-separated), as many as one of ``counts``."""
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
         vals = []
-    if len(vals) not in counts:
+    if len(vals) not in counts or not all(math.isfinite(v) for v in vals):
         raise CLIError(
-            f"{flag} {text}: expected {' or '.join(map(str, counts))} comma-separated number(s)"
+            f"{flag} {text or repr('')}: expected {' or '.join(map(str, counts))} "
+            "comma-separated finite number(s)"
         )
     return vals
 
@@ -121,9 +125,12 @@ def sampling_of(args, default_box: float):
 
 
 def parse_spreads(text: str | None) -> dict | None:
-    """``m=0.2,L=0.1`` -> {"m": 0.2, "L": 0.1}; a name given twice is refused."""
-    if not text:
+    """``m=0.2,L=0.1`` -> {"m": 0.2, "L": 0.1}; a name given twice is refused, and so is an
+    empty ``--perturb ''`` (it would perturb nothing)."""
+    if text is None:
         return None
+    if not text.strip():
+        raise CLIError("--perturb '': expected NAME=SPREAD,... with SPREAD in [0, 1)")
     spreads = {}
     for item in text.split(","):
         key, sep, spread = (s.strip() for s in item.partition("="))

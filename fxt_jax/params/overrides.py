@@ -36,9 +36,9 @@ def apply_overrides(d: dict, assignments) -> dict:
     out = copy.deepcopy(d)
     seen = set()
     for item in assignments or ():
-        if "=" not in item:
+        key, eq, text = (s.strip() for s in item.partition("="))
+        if not eq or not key:
             raise ParamError(f"--set {item!r}: expected KEY=VALUE")
-        key, text = (s.strip() for s in item.split("=", 1))
         if key in seen:
             raise ParamError(f"--set {key}: given twice")
         seen.add(key)

@@ -109,11 +109,11 @@ class SimOptions:
         require(self.eps < self.blowup, "SimOptions.eps", self.eps, below)
         choice("SimOptions.integrator", self.integrator, INTEGRATOR_CHOICES)
         for name in ("rtol", "atol", "h_min"):
-            value = finite_number(f"SimOptions.{name}", getattr(self, name))
-            require(value > 0, f"SimOptions.{name}", value, "must be > 0")
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, finite_number(f"SimOptions.{name}", getattr(self, name)))
+        require(self.h_min > 0, "SimOptions.h_min", self.h_min, "must be > 0")
         choice("SimOptions.pair", self.pair, PAIRS)
-        if self.integrator == ADAPTIVE:  # a tolerance below the rounding cannot be met
+        # a tolerance of 1 or more accepts any step; an rtol below the rounding cannot be met
+        if self.integrator == ADAPTIVE:
             floor = 50 * float(jnp.finfo(self.resolved_dtype).eps)
             require(
                 floor <= self.rtol < 1,
@@ -122,9 +122,9 @@ class SimOptions:
                 f"must be in [{floor:.1e}, 1) in {self.resolved_dtype} (at least 50 times its "
                 "rounding)",
             )
-        for name in ("rtol", "atol"):  # a tolerance of 1 or more accepts any step
+        for name in ("rtol", "atol"):
             value = getattr(self, name)
-            require(value < 1, f"SimOptions.{name}", value, "must be in (0, 1)")
+            require(0 < value < 1, f"SimOptions.{name}", value, "must be in (0, 1)")
         whole_number("SimOptions.max_steps", self.max_steps, 16, MAX_STEPS)
         choice("SimOptions.settle", self.settle, SETTLE_MODES)
         if self.dtype is not None:
