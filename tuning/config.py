@@ -41,7 +41,8 @@ class TuneConfig:
       seed: seed of the batches and the held-out set (>= 0).
       fresh_batch: a fresh batch each step (else one fixed batch).
       patience: early stop after this many steps without improvement (>= 1).
-      holdout_n: held-out initial states for the exact before/after check (>= 1).
+      holdout_n: held-out initial states for the exact before/after check (>= 1), drawn
+        from a box or ball; from a file the check runs on its rows (``tuning.tuner.held_out``).
       holdout: horizon and step of the held-out check.
       objective: what is minimised (``tuning.objective.Objective``).
       keep_damping_ratio: observer damping follows delta (``tuning.space``).

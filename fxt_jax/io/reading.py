@@ -64,6 +64,7 @@ def json_kind(value) -> str:
 
 
 def _is(value, kind: str) -> bool:
+    """Whether ``value`` (parsed JSON) is of ``kind`` (:data:`KINDS`)."""
     if kind == "object":
         return isinstance(value, dict)
     if kind == "array":
