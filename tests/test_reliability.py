@@ -237,6 +237,7 @@ BAD_FLAGS = [
     (["tune", "--box", "1e9"], "--box 1000000000.0: must be < the blow-up level"),
     # the fourth pass's hostile pass
     (["montecarlo", "--preset", "paper-case1", "--grid", "3,inf"], "--grid 3,inf: expected 2"),
+    (["montecarlo", "--preset", "paper-case1", "--ball", ""], "--ball '': expected 1 or 2"),
     (["montecarlo", "--preset", "paper-case1", "--perturb", ""], "--perturb '': expected NAME"),
     (["montecarlo", "--preset", "paper-case1", "--perturb", "m=nan"], "--perturb m=nan: must be"),
     (

@@ -387,7 +387,8 @@ def scenario_of(args, params):
             sigma = [float(v) for v in args.noise.split(",")]
         except ValueError:
             raise CLIError(
-                f"--noise {args.noise}: expected one sigma or one per state, comma-separated"
+                f"--noise {args.noise or repr('')}: expected one sigma or one per state, "
+                "comma-separated"
             ) from None
         knobs["noise"] = sigma[0] if len(sigma) == 1 else sigma
     if spec is None and not knobs:

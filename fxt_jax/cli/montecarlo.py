@@ -109,13 +109,13 @@ def sampling_of(args, default_box: float):
     if getattr(args, "x0_file", None) is not None:
         args.sampling_flag = "--x0-file"
         return Sampling("file", path=args.x0_file)
-    if getattr(args, "grid", None):
+    if getattr(args, "grid", None) is not None:  # --grid '' is refused, not the default box
         args.sampling_flag = "--grid"
         r, per_axis = _numbers("--grid", args.grid, (2,))
         if per_axis != int(per_axis):
             raise CLIError(f"--grid {args.grid}: N must be a whole number of points per axis")
         return Sampling("grid", r1=r, per_axis=int(per_axis))
-    if getattr(args, "ball", None):
+    if getattr(args, "ball", None) is not None:
         args.sampling_flag = "--ball"
         vals = _numbers("--ball", args.ball, (1, 2))
         r0, r1 = (0.0, vals[0]) if len(vals) == 1 else vals
