@@ -152,7 +152,10 @@ BAD_FLAGS = [
     (["tune", "--sweep", ""], "--sweep '': expected comma-separated effort weights"),
     (["tune", "--temperature", "0.5"], "--temperature: only with --aggregate softmax"),
     (["tune", "--aggregate", "softmax", "--cvar-alpha", "0.5"], "--cvar-alpha: only with"),
-    (["tune", "--free-damping", "--tune", "psi,ell"], "--free-damping: only when delta is"),
+    (
+        ["tune", "--free-damping", "--tune", "psi,ell"],
+        "--free-damping: applies only to the paper's laws with delta tuned (delta is not among",
+    ),
     (
         ["montecarlo", "--preset", "paper-case1", "--controller", "finite-time"]
         + ["--compare-finite-time"],
@@ -203,12 +206,50 @@ BAD_FLAGS = [
         "--controller fixed-time with --set controller=finite-time: give one",
     ),
     (["tune", "--preset", "pid", "--tune", "kb"], "kb (back-calculation) acts only with"),
-    (["tune", "--preset", "pid", "--free-damping"], "--free-damping: only when delta is tuned"),
+    (
+        ["tune", "--preset", "pid", "--free-damping"],
+        "fxt tune: error: --free-damping: applies only to the paper's laws with delta tuned (this "
+        "set is pid, whose gains have no delta)\n",
+    ),
     (
         ["tune", "--scenario", "robust-arm", "--temperature", "0.3"],
         "--temperature: only with --aggregate softmax (a no-op with --aggregate auto, here cvar)",
     ),
     (["bound", "--preset", "tuned-finite-time"], "bounds the paper's fixed-time law only"),
+    (["tune", "--x0-file", "x.csv", "--holdout-n", "8"], "--holdout-n with --x0-file: give one"),
+    # the fourth pass: numbers that mean nothing, and rules that relate values to each other
+    (
+        ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "1e300"],
+        "--rtol 1e+300: must be in [",
+    ),
+    (["montecarlo", "--preset", "paper-case1", "--atol", "1"], "--atol 1.0: must be in (0, 1)"),
+    (
+        ["simulate", "--preset", "paper-case1", "--eps", "1e300"],
+        "--eps 1e+300: must be < the blow-up level 1e+06 (eps < blowup)",
+    ),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--ball", "1e200"],
+        "--ball 1e+200: must be < the blow-up level 1e+06",
+    ),
+    (["falsify", "--preset", "paper-case1", "--box", "2e6"], "--box 2000000.0: must be < the"),
+    (["region", "--preset", "paper-case1", "--r-max", "1e7"], "--r-max 10000000.0: must be <"),
+    (["compare", "tuned-case1", "--box", "1e6"], "--box 1000000.0: must be < the blow-up"),
+    (["tune", "--box", "1e9"], "--box 1000000000.0: must be < the blow-up level"),
+    # the fourth pass's hostile pass
+    (["montecarlo", "--preset", "paper-case1", "--grid", "3,inf"], "--grid 3,inf: expected 2"),
+    (["montecarlo", "--preset", "paper-case1", "--ball", ""], "--ball '': expected 1 or 2"),
+    (["montecarlo", "--preset", "paper-case1", "--perturb", ""], "--perturb '': expected NAME"),
+    (["montecarlo", "--preset", "paper-case1", "--perturb", "m=nan"], "--perturb m=nan: must be"),
+    (
+        ["simulate", "--preset", "paper-case1", "--controller", "pid", "--set", "psi=1"],
+        "--set psi=1: a pid set has no psi",
+    ),
+    (["tune", "--t1", "1e9"], "--t1 1000000000.0: must be in (0, 100000] s at dt = 0.002"),
+    (
+        ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "0"],
+        "--rtol 0.0: must be in [1.1e-14, 1)",
+    ),
+    (["simulate", "--preset", "paper-case1", "--set", "=1"], "--set '=1': expected KEY=VALUE"),
     (
         ["simulate", "--preset", "paper-case1", "--set", "controller=pid", "--set", "gains.kq=1"],
         "gains: unknown key(s) kq for pid",
@@ -307,12 +348,18 @@ def test_bad_output_paths_are_refused_before_the_run(tmp_path, capsys):
 def test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard(
     tmp_path, capsys
 ):
+    """Also: tuned on a file's rows, the check says it ran on those rows, not held out."""
     out = tmp_path / "new" / "t.json"
-    tiny = ["tune", "--box", "1", "--n", "2", "--steps", "1", "--t1", "0.5", "--holdout-n", "2"]
-    tiny += ["--population", "0"]
-    rc, _, err = call([*tiny, "--out", str(out)], capsys)
+    rows = tmp_path / "x0.csv"
+    rows.write_text("1,0\n0,-1\n")
+    tiny = ["tune", "--x0-file", str(rows), "--steps", "1", "--t1", "0.5", "--population", "0"]
+    tiny += ["--selection", "0"]
+    rc, stdout, err = call([*tiny, "--out", str(out)], capsys)
     assert rc == 0, err
-    strict_json(out)
+    line = f"the 2 rows of {rows} (the training states, not held out)"
+    assert f"check on {line}, 10 s" in stdout and "held-out" not in stdout, stdout
+    checked = strict_json(out)["provenance"]["holdout"]
+    assert checked["states"] == line and not checked["held_out"] and "seed" not in checked
     strict_json(tmp_path / "new" / "t.history.json")
     before = out.read_text()
     rc, _, err = call(
@@ -632,9 +679,13 @@ def test_bound_of_extreme_gains_is_a_report_not_an_overflow(capsys, sets):
     assert report["T"] is None or np.isfinite(report["T"])
 
 
-def test_montecarlo_of_a_huge_ball_reports_the_right_numbers(tmp_path, capsys):
+def test_montecarlo_of_huge_states_reports_the_right_numbers(tmp_path, capsys):
+    """States the user gives beyond the blow-up level (a region there is refused) are
+    diverged at t0, and the failure radius is their norm, not inf."""
     out = tmp_path / "mc"
-    argv = ["montecarlo", "--preset", "paper-case1", "--ball", "1e200", "--n", "3"]
+    rows = tmp_path / "x0.csv"
+    rows.write_text("1e200,0\n0,-1e200\n7e199,7e199\n")
+    argv = ["montecarlo", "--preset", "paper-case1", "--x0-file", str(rows)]
     rc, stdout, err = call([*argv, "--t1", "0.1", "--out", str(out)], capsys)
     assert rc == 0, err
     s = strict_json(out / "summary.json")["fixed-time"]
@@ -704,7 +755,7 @@ def test_a_refused_resume_names_resume_and_what_changed(tmp_path):
     z, opt = {"psi": jnp.zeros(())}, {"m": jnp.zeros(())}
     old = {"start": {"psi": 0.0625}, "config": {"lr": 0.05, "seed": 0}}
     best = {"loss": 1.0, "step": 0, "z": z}
-    checkpoint.save(path, old, 1, z, opt, [], best, 0)
+    checkpoint.save(path, old, 1, z, opt, [{"step": 0}], best, 0)
     assert checkpoint.load(path, old, z, opt)[0] == 1
     new = {"start": {"psi": 0.0625}, "config": {"lr": 0.1, "seed": 0}}
     with pytest.raises(InputError) as exc:
@@ -1010,7 +1061,11 @@ def _fake_tune_result():
         history=[{"step": 0}],
         holdout_results={},
         holdout=np.zeros((1, 2)),
-        config={"holdout": {"t1": 1.0}},
+        config={
+            "holdout": {"t1": 1.0, "dt": 1e-3},
+            "sampling": {"kind": "box", "r1": 3.0, "r0": 0.0, "per_axis": 0, "path": ""},
+            "seed": 0,
+        },
     )
 
 
@@ -1135,3 +1190,455 @@ def test_a_bound_beyond_the_float_range_names_the_gain_and_a_fix(capsys, key, va
     assert rc == 0 and f"{key} = {float(value):g}" in out, out
     fixes = out.split("what would fix it:")[1]
     assert (f"raise {key}" if key != "beta" else "move beta into") in fixes, out
+
+
+# --- the fourth pass ---------------------------------------------------------------------------
+
+# the fields the library names that no flag sets (the command line fixes them, or they are
+# arguments of a library call); every other field must map to a flag that exists
+LIBRARY_ONLY = {
+    "AdaptivePlan.grid",
+    "AdaptivePlan.pair",
+    "Falsify.lr",
+    "Falsify.random_fraction",
+    "Falsify.region",
+    "Objective.checkpoint",
+    "Plan.checkpoint",
+    "Plan.substeps",
+    "Sampling.kind",
+    "SimOptions.blowup",
+    "SimOptions.h_min",
+    "SimOptions.max_steps",
+    "SimOptions.pair",
+    "SimOptions.t0",
+    "TuneConfig.clip",
+    "plant_values",
+    "plant_values.*",
+    "segment",
+    "soft",
+    "worlds",
+    "x0s",
+}
+_FIELD_ARGUMENT = {
+    "InputError": 0,
+    "require": 1,
+    "finite_number": 0,
+    "whole_number": 0,
+    "choice": 0,
+}
+
+
+def _field_names(node, scope, loops) -> list:
+    """The field name(s) an argument of an error call spells: a string, an f-string over a
+    loop variable (one name per value of the loop's literal tuple, else ``*``), or a local
+    variable assigned one of those in the same function."""
+    import ast
+
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if isinstance(node, ast.Name):
+        for stmt in ast.walk(scope):
+            if isinstance(stmt, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == node.id for t in stmt.targets
+            ):
+                return _field_names(stmt.value, scope, loops)
+        return []  # a parameter of a helper: its callers name the field
+    if not isinstance(node, ast.JoinedStr):
+        return []
+    head = "".join(v.value for v in node.values if isinstance(v, ast.Constant))
+    names = [v.value.id for v in node.values if isinstance(v, ast.FormattedValue)]
+    values = loops.get(names[0], ["*"]) if len(names) == 1 else ["*"]
+    return [head + str(v) for v in values]
+
+
+def library_fields(*roots) -> set:
+    """Every field named by an InputError (or its helpers) under ``roots``."""
+    import ast
+    import pathlib
+
+    found = set()
+
+    def visit(node, scope, loops):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            scope = node
+        if isinstance(node, (ast.For, ast.comprehension)) and isinstance(node.target, ast.Name):
+            if isinstance(node.iter, (ast.Tuple, ast.List)):
+                literal = [e.value for e in node.iter.elts if isinstance(e, ast.Constant)]
+                loops = {**loops, node.target.id: literal}
+        if isinstance(node, ast.Call):
+            name = getattr(node.func, "id", getattr(node.func, "attr", None))
+            i = _FIELD_ARGUMENT.get(name)
+            if i is not None and len(node.args) > i:
+                found.update(_field_names(node.args[i], scope, loops))
+        for child in ast.iter_child_nodes(node):
+            visit(child, scope, loops)
+
+    for root in roots:
+        for path in sorted(pathlib.Path(root).rglob("*.py")):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            visit(tree, tree, {})
+    return {f for f in found if f and not f.isupper()}  # SET: fxt compare's positional
+
+
+def all_flags() -> set:
+    """Every option string of ``fxt`` and of each of its commands."""
+    from fxt_jax.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    parsers = [parser, *commands.choices.values()]
+    return {s for p in parsers for a in p._actions for s in a.option_strings}
+
+
+def test_every_field_an_error_names_maps_to_a_flag_that_exists():
+    """Messages that name what does not exist: each library field the command line can
+    surface is said as a flag the user can type (found by reading the sources, so a new
+    field is either mapped or declared library-only here)."""
+    from fxt_jax.cli.flags import flag_for
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    fields = library_fields(os.path.join(root, "fxt_jax"), os.path.join(root, "tuning"))
+    assert {"SimOptions.eps", "scenario.*", "TuneConfig.keep_damping_ratio"} <= fields
+    assert LIBRARY_ONLY <= fields, sorted(LIBRARY_ONLY - fields)  # no stale entry
+    flags = all_flags()
+    unmapped = {f: flag_for(f) for f in sorted(fields - LIBRARY_ONLY) if flag_for(f) not in flags}
+    assert not unmapped, unmapped
+
+
+PLANT_FILE_FAULTS = {  # (the plant's keyword arguments, what the one line says)
+    "complex drift": (
+        "drift=lambda x, c: jnp.stack([0j * x[0], -x[0] + 0j])",
+        "drift returned complex",
+    ),
+    "complex gain": (
+        "drift=lambda x, c: 0.0 * x, input_gain=lambda c: 1 + 1j",
+        "input_gain returned complex",
+    ),
+    "exit in drift": ("drift=lambda x, c: sys.exit(0)", "called sys.exit(0) under jax.jit"),
+    "exit in disturbance": (
+        "drift=lambda x, c: 0.0 * x, disturbance=lambda t, x, c: sys.exit(3)",
+        "called sys.exit(3)",
+    ),
+}
+
+
+@pytest.mark.parametrize("fault", sorted(PLANT_FILE_FAULTS))
+def test_a_plant_file_whose_functions_misbehave_is_one_line_naming_the_file(
+    tmp_path, capsys, fault
+):
+    """Tracebacks: a complex drift escaped as JAX's own error; a sys.exit() in a plant's
+    function ended the command with status 0 and no output."""
+    from fxt_jax.plants import registry
+
+    code, needle = PLANT_FILE_FAULTS[fault]
+    f = tmp_path / "faulty.py"
+    name = f"faulty-{tmp_path.name}"
+    f.write_text(
+        "import sys\nimport jax.numpy as jnp\nfrom fxt_jax import Plant\n"
+        f"P = Plant(name={name!r}, n=2, constants={{}}, {code})\n"
+    )
+    saved = dict(registry.PLANTS)
+    try:
+        rc, _, err = call(
+            ["simulate", "--preset", "paper-case1", "--plant-file", str(f), "--set"]
+            + [f"plant={name}", "--t1", "0.1", "--out", str(tmp_path / "o")],
+            capsys,
+        )
+    finally:
+        registry.PLANTS.clear()
+        registry.PLANTS.update(saved)
+    assert rc == 2 and err.count("\n") == 1 and needle in err, err
+    assert f"--plant-file {f}: plant {name!r}" in err and not (tmp_path / "o").exists()
+
+
+def _rewritten(path, meta=None, leaf=None):
+    """The checkpoint at ``path`` rewritten with ``meta`` (a function of its meta record)
+    and ``leaf`` (of its first array) applied."""
+    with np.load(path) as data:
+        arrays = {k: np.asarray(data[k]) for k in data.files}
+    record = json.loads(str(arrays.pop("meta")))
+    record = meta(record) if meta else record
+    if leaf:
+        arrays["leaf_0"] = leaf(arrays["leaf_0"])
+    np.savez(path, meta=np.array(json.dumps(record)), **arrays)
+
+
+CHECKPOINT_EDITS = {  # (edit of the meta record, of the first array; what the line says)
+    "meta an array": (lambda m: [m], None, "is not a tuner checkpoint: expected an object"),
+    "no fingerprint": (
+        lambda m: {k: v for k, v in m.items() if k != "fingerprint"},
+        None,
+        "fingerprint: missing",
+    ),
+    "step a string": (lambda m: m | {"step": "1"}, None, "step: expected an integer, got a"),
+    "history short": (lambda m: m | {"history": []}, None, "history: must hold one record"),
+    "best_loss null": (lambda m: m | {"best_loss": None}, None, "best_loss: expected a finite"),
+    "stale huge": (lambda m: m | {"stale": 10**30}, None, "stale: expected an integer"),
+    "stale beyond": (lambda m: m | {"stale": 7}, None, "stale: must be in [0, 1]"),
+    "a NaN array": (None, lambda a: np.full_like(a, np.nan), "holds values that are not finite"),
+    "a text array": (None, lambda a: np.array(["x"]), "other shapes"),
+}
+
+
+@pytest.mark.parametrize("edit", sorted(CHECKPOINT_EDITS))
+def test_an_edited_checkpoint_is_refused_naming_the_file_and_the_field(tmp_path, edit):
+    """One schema for every file read back: a checkpoint's meta record and arrays are
+    checked field by field (a list, a string step, a NaN array raised AttributeError,
+    TypeError or ran on), and the refusal names --resume, the file and the field."""
+    import jax.numpy as jnp
+
+    from fxt_jax.cli.flags import flag_message
+    from fxt_jax.errors import InputError
+    from tuning import checkpoint
+
+    path = str(tmp_path / "t.json.ckpt.npz")
+    z, opt = {"psi": jnp.zeros(())}, {"m": jnp.zeros(())}
+    stamp = {"start": {"psi": 0.0625}, "config": {"lr": 0.05}}
+    checkpoint.save(path, stamp, 1, z, opt, [{"step": 0}], {"loss": 1.0, "step": 0, "z": z}, 0)
+    meta, leaf, needle = CHECKPOINT_EDITS[edit]
+    _rewritten(path, meta, leaf)
+    with pytest.raises(InputError) as exc:
+        checkpoint.load(path, stamp, z, opt)
+    line = flag_message(exc.value)
+    assert line.startswith(f"--resume {path}: ") and needle in line, line
+
+
+def test_an_edited_stage_file_means_the_stage_runs_again(tmp_path):
+    """A finished curriculum stage's file is a cache: edited, it is not read (it raised
+    AttributeError for a list, ParamError for a set that is no longer valid)."""
+    from fxt_jax.io.files import to_json
+    from tuning.curriculum import _saved
+
+    stamp = {"start": {"psi": 0.0625}}
+    good = {
+        "fingerprint": stamp,
+        "params": presets.as_dict("paper-case1"),
+        "summary": {"accepted": True},
+        "next_horizon": 4.0,
+        "grows": True,
+    }
+    path = tmp_path / "t.json.ckpt.npz.stage1.json"
+    path.write_text(to_json(good))
+    assert _saved(str(path), stamp)["start"].plant == "one-link-arm"
+    for edited in (
+        [good],
+        good | {"params": {**good["params"], "psi": -1}},
+        good | {"summary": {}},
+        good | {"grows": "yes"},
+    ):
+        path.write_text(json.dumps(edited))
+        assert _saved(str(path), stamp) is None, edited
+    path.write_bytes(b"\x00\xff" * 10)
+    assert _saved(str(path), stamp) is None
+
+
+def _npy(array) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+_SET = presets.as_dict("paper-case1")
+READ_BACK = {  # (flag, file name, its bytes, what the one line says)
+    "set: provenance a number": (
+        "--params",
+        "p.json",
+        json.dumps(_SET | {"provenance": 3}).encode(),
+        "p.json: provenance: expected an object, got 3",
+    ),
+    "set: name an object": (
+        "--params",
+        "p.json",
+        json.dumps(_SET | {"name": {"a": 1}}).encode(),
+        "p.json: name: expected a string, got an object",
+    ),
+    "scenario: name a number": ("--scenario", "s.json", b'{"name": 3}', 'key "name" = 3'),
+    "scenario: the key empty": ("--scenario", "s.json", b'{"": 1}', 's.json: key "" = 1: not a'),
+    "scenario: over 1 MiB": ("--scenario", "s.json", b" " * 2**20 + b"{}", "larger than 1 MiB"),
+    "x0: complex": ("--x0-file", "x.npy", _npy(np.ones((1, 2)) * 1j), "holds complex values"),
+    "x0: true/false": ("--x0-file", "x.npy", _npy(np.ones((1, 2), bool)), "holds true/false"),
+    "x0: text named .npy": ("--x0-file", "x.npy", b"1,2\n", "not a .npy array of numbers"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(READ_BACK))
+def test_an_edited_file_the_tool_reads_is_one_line_naming_the_file_and_the_field(
+    tmp_path, capsys, case
+):
+    """One schema for every file read back: a set's provenance or name of another kind, a
+    scenario's name, a key "" (shown as if it were the file), a scenario beyond 1 MiB (cut
+    there and misread), a .npy of complex or true/false values (run, imaginary part
+    dropped)."""
+    flag, name, data, needle = READ_BACK[case]
+    f = tmp_path / name
+    f.write_bytes(data)
+    source = [flag, str(f)] if flag == "--params" else ["--preset", "paper-case1", flag, str(f)]
+    command = "montecarlo" if flag == "--x0-file" else "simulate"
+    rc, _, err = call([command, *source, "--t1", "0.1", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and err.count("\n") == 1 and needle in err and str(f) in err, err
+    assert not (tmp_path / "o").exists()
+
+
+# --- docs quote their sources --------------------------------------------------------------------
+
+_MC = "benchmarks/results/montecarlo_1e5_box3_float64_summary.json"
+_TUNED = "fxt_jax/params/data/tuned-case1.json"
+_BASELINES = "benchmarks/results/bench_baselines.json"
+_FRONT = "benchmarks/results/tuned_front.csv"
+_TUNE_WALL = "benchmarks/results/bench_tune_wall.json"
+
+
+def _row(controller: str, condition: str, key: str) -> tuple:
+    """The path of ``key`` in bench_baselines.json's row of ``controller`` under ``condition``."""
+    return ("rows", {"controller": controller, "condition": condition}, key)
+
+
+# (markdown file, the text quoted with {} for each number, [(source, path in it, format)])
+QUOTES = [
+    (
+        "README.md",
+        "{} on 10^5 states of the box",
+        [(_MC, ("fixed-time", "verdict", "failure_radius"), ".2f")],
+    ),
+    (
+        "README.md",
+        "settle {} / 400 (it checks both on its 400 held-out states over 10 s); the shipped "
+        "preset `tuned-case1`, tuned by gradient descent alone, settles {} / 400, worst {} s, "
+        "median effort {}.",
+        [
+            (_TUNED, ("provenance", "holdout_before", "settled"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "settled"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
+    (
+        "README.md",
+        "{} / 400 robust-arm draws with worst {} s (super-twisting {} / 400, {} s; PID {} / 400; "
+        "ADRC {} / 400), and fastest nominally ({} s; PID {} s)",
+        [
+            (
+                _BASELINES,
+                _row("fixed-time, tuned under robust-arm, 8 keys", "robust-arm", "settled"),
+                "d",
+            ),
+            (
+                _BASELINES,
+                _row(
+                    "fixed-time, tuned under robust-arm, 8 keys",
+                    "robust-arm",
+                    "worst_settling_time",
+                ),
+                ".2f",
+            ),
+            (
+                _BASELINES,
+                _row("super-twisting, tuned under robust-arm", "robust-arm", "settled"),
+                "d",
+            ),
+            (
+                _BASELINES,
+                _row("super-twisting, tuned under robust-arm", "robust-arm", "worst_settling_time"),
+                ".2f",
+            ),
+            (_BASELINES, _row("PID, tuned under robust-arm", "robust-arm", "settled"), "d"),
+            (_BASELINES, _row("ADRC, tuned under robust-arm", "robust-arm", "settled"), "d"),
+            (
+                _BASELINES,
+                _row(
+                    "fixed-time, tuned under robust-arm, 8 keys", "nominal", "worst_settling_time"
+                ),
+                ".2f",
+            ),
+            (_BASELINES, _row("PID, tuned", "nominal", "worst_settling_time"), ".2f"),
+        ],
+    ),
+    (
+        "docs/tuning.md",
+        "tuned by gradient descent alone from the paper's gains (400 / 400, worst {} s, median "
+        "effort {};",
+        [
+            (_TUNED, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
+    (
+        "docs/benchmarks.md",
+        "**{} s** from a cold start, **{} s** when the compiled programs are cached from an "
+        "earlier run; {}/400, worst {} s, median effort {} (the defaults of then",
+        [
+            (_TUNE_WALL, ("records", 0, "seconds"), ".1f"),
+            (_TUNE_WALL, ("records", 1, "seconds"), ".1f"),
+            (_TUNE_WALL, ("records", 0, "settled"), "d"),
+            (_TUNE_WALL, ("records", 0, "worst_settling_time"), ".3f"),
+            (_TUNE_WALL, ("records", 0, "median_effort"), ".1f"),
+        ],
+    ),
+    (
+        "docs/findings.md",
+        "| `tuned-case1`, the shipped preset (psi {}, ell {}, b {}, delta [{}, {}], k [{}, {}]) | "
+        "**{} / 400** | {} | **{} s** | {} s | **{}** |",
+        [
+            (_TUNED, ("psi",), ".2g"),
+            (_TUNED, ("ell",), ".3f"),
+            (_TUNED, ("b",), ".3f"),
+            (_TUNED, ("delta", 0), ".3f"),
+            (_TUNED, ("delta", 1), ".1f"),
+            (_TUNED, ("observer_damping", 0), ".2f"),
+            (_TUNED, ("observer_damping", 1), ".1f"),
+            (_TUNED, ("provenance", "holdout_after", "settled"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "diverged"), "d"),
+            (_TUNED, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_settling_time"), ".2f"),
+            (_TUNED, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
+    *[
+        (
+            "docs/tuning.md",
+            f"| {label} | {{}} s | {{}} |",
+            [
+                (_FRONT, (weight, "worst_settling_time"), ".2f"),
+                (_FRONT, (weight, "median_effort"), ".1f"),
+            ],
+        )
+        for weight, label in (
+            ("0.0001", "1e-4"),
+            ("0.001", "1e-3 (`tuned-case1`'s)"),
+            ("0.01", "1e-2 (the default `auto` on the nominal plant; 6e-3 under ranged draws)"),
+        )
+    ],
+]
+
+
+def _quoted(root: str, source: str, path: tuple):
+    """The value at ``path`` of a result file: JSON keys (a dict picks the first row of a list
+    whose fields match it), or for a CSV (first column's value, column name)."""
+    full = os.path.join(root, source)
+    if source.endswith(".csv"):
+        import csv
+
+        with open(full, encoding="utf-8") as fh:
+            rows = {r[next(iter(r))]: r for r in csv.DictReader(fh)}
+        return float(rows[path[0]][path[1]])
+    value = json.loads(open(full, encoding="utf-8").read())
+    for key in path:
+        if isinstance(key, dict):
+            value = next(r for r in value if all(r[k] == v for k, v in key.items()))
+        else:
+            value = value[key]
+    return value
+
+
+@pytest.mark.parametrize("doc,text,sources", QUOTES, ids=[f"{d}: {t[:40]}" for d, t, _ in QUOTES])
+def test_the_docs_quote_their_sources(doc, text, sources):
+    """README and docs numbers that come from a result file in the repository say what that
+    file says (the README credited fxt tune with the preset's 2.08 s; a sweep row was
+    labelled the default)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    prose = " ".join(open(os.path.join(root, doc), encoding="utf-8").read().split())
+    numbers = [format(_quoted(root, src, path), fmt) for src, path, fmt in sources]
+    quote = " ".join(text.format(*numbers).split())
+    assert quote in prose, f"{doc} should say: {quote}"

@@ -4,13 +4,26 @@ from __future__ import annotations
 
 import dataclasses
 
-from fxt_jax.analysis.initial_states import Sampling
-from fxt_jax.errors import choice, finite_number, require, whole_number
+from fxt_jax.analysis.initial_states import Sampling, check_below_blowup
+from fxt_jax.errors import InputError, choice, finite_number, require, whole_number
+from fxt_jax.model.registry import BASELINES
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
 from tuning.objective import EFFORT_WEIGHTS, Objective
 from tuning.space import check_names, keys_for
+
+
+def free_damping_rule(baseline: str | None = None) -> str:
+    """Why a free observer damping (``keep_damping_ratio=False``, ``--free-damping``) is a
+    no-op: it concerns the paper's laws, and only while delta is tuned (the damping follows
+    delta otherwise); ``baseline`` names the baseline a set is."""
+    why = (
+        f"this set is {baseline}, whose gains have no delta"
+        if baseline
+        else "delta is not among the tuned keys"
+    )
+    return f"applies only to the paper's laws with delta tuned ({why})"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,7 +41,8 @@ class TuneConfig:
       seed: seed of the batches and the held-out set (>= 0).
       fresh_batch: a fresh batch each step (else one fixed batch).
       patience: early stop after this many steps without improvement (>= 1).
-      holdout_n: held-out initial states for the exact before/after check (>= 1).
+      holdout_n: held-out initial states for the exact before/after check (>= 1), drawn
+        from a box or ball; from a file the check runs on its rows (``tuning.tuner.held_out``).
       holdout: horizon and step of the held-out check.
       objective: what is minimised (``tuning.objective.Objective``).
       keep_damping_ratio: observer damping follows delta (``tuning.space``).
@@ -82,6 +96,7 @@ class TuneConfig:
         whole_number("TuneConfig.adversarial", self.adversarial, 0, 100_000)
         whole_number("TuneConfig.population", self.population, 0, 100_000)
         whole_number("TuneConfig.selection", self.selection, 0, 100_000)
+        check_below_blowup(self.sampling, self.objective.sim.blowup)
         require(
             not self.adversarial or self.sampling.kind in ("box", "ball"),
             "TuneConfig.adversarial",
@@ -124,12 +139,12 @@ class TuneConfig:
             "kb (back-calculation) acts only with an actuator limit and anti-windup: its "
             "gradient would be 0 (give --u-max or a --scenario with one)",
         )
-        require(
-            self.keep_damping_ratio or "delta" in tune,
-            "TuneConfig.keep_damping_ratio",
-            self.keep_damping_ratio,
-            "--free-damping: only when delta is tuned (the damping follows delta)",
-        )
+        if not self.keep_damping_ratio and "delta" not in tune:
+            raise InputError(
+                "TuneConfig.keep_damping_ratio",
+                False,
+                free_damping_rule(base.controller if base.controller in BASELINES else None),
+            )
         return self.replace(tune=tune, objective=objective)
 
     def record(self) -> dict:

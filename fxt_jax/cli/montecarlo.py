@@ -3,6 +3,8 @@ figures."""
 
 from __future__ import annotations
 
+import math
+
 from fxt_jax.cli.common import (
     CLIError,
     add_output,
@@ -87,13 +89,15 @@ def add_sampling_flags(p, box_help: str, grid: bool = True, ball: bool = True) -
 
 
 def _numbers(flag, text, counts):
+    """The finite numbers of ``text`` (comma-separated), as many as one of ``counts``."""
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
         vals = []
-    if len(vals) not in counts:
+    if len(vals) not in counts or not all(math.isfinite(v) for v in vals):
         raise CLIError(
-            f"{flag} {text}: expected {' or '.join(map(str, counts))} comma-separated number(s)"
+            f"{flag} {text or repr('')}: expected {' or '.join(map(str, counts))} "
+            "comma-separated finite number(s)"
         )
     return vals
 
@@ -105,13 +109,13 @@ def sampling_of(args, default_box: float):
     if getattr(args, "x0_file", None) is not None:
         args.sampling_flag = "--x0-file"
         return Sampling("file", path=args.x0_file)
-    if getattr(args, "grid", None):
+    if getattr(args, "grid", None) is not None:  # --grid '' is refused, not the default box
         args.sampling_flag = "--grid"
         r, per_axis = _numbers("--grid", args.grid, (2,))
         if per_axis != int(per_axis):
             raise CLIError(f"--grid {args.grid}: N must be a whole number of points per axis")
         return Sampling("grid", r1=r, per_axis=int(per_axis))
-    if getattr(args, "ball", None):
+    if getattr(args, "ball", None) is not None:
         args.sampling_flag = "--ball"
         vals = _numbers("--ball", args.ball, (1, 2))
         r0, r1 = (0.0, vals[0]) if len(vals) == 1 else vals
@@ -121,9 +125,12 @@ def sampling_of(args, default_box: float):
 
 
 def parse_spreads(text: str | None) -> dict | None:
-    """``m=0.2,L=0.1`` -> {"m": 0.2, "L": 0.1}; a name given twice is refused."""
-    if not text:
+    """``m=0.2,L=0.1`` -> {"m": 0.2, "L": 0.1}; a name given twice is refused, and so is an
+    empty ``--perturb ''`` (it would perturb nothing)."""
+    if text is None:
         return None
+    if not text.strip():
+        raise CLIError("--perturb '': expected NAME=SPREAD,... with SPREAD in [0, 1)")
     spreads = {}
     for item in text.split(","):
         key, sep, spread = (s.strip() for s in item.partition("="))
@@ -141,13 +148,14 @@ def parse_spreads(text: str | None) -> dict | None:
 
 
 def run(args) -> None:
-    from fxt_jax.analysis.initial_states import MAX_SAMPLES
+    from fxt_jax.analysis.initial_states import MAX_SAMPLES, check_below_blowup
     from fxt_jax.analysis.montecarlo import check_request, montecarlo, with_perturbation
     from fxt_jax.errors import whole_number
     from fxt_jax.report.writers import write_montecarlo
 
     options = sim_options(args, DEFAULTS)
     sampling = sampling_of(args, default_box=1.0)
+    check_below_blowup(sampling, options.blowup)
     if given(args, "n") and sampling.kind in ("file", "grid"):
         what = "the file's rows" if sampling.kind == "file" else "N^n points"
         raise CLIError(f"--n with {args.sampling_flag}: give one ({what} are the samples)")
