@@ -21,13 +21,12 @@ from fxt_jax.cli.flags import (  # noqa: F401 (re-exported)
     float32_message,
     set_blamed,
 )
+from fxt_jax.cli.sim_flags import add_sim_options, given, sim_options  # noqa: F401 (re-exported)
 from fxt_jax.params import presets
 from fxt_jax.params.baseline_sets import converted, input_gain_of
 from fxt_jax.params.overrides import SETTABLE, apply_overrides  # noqa: F401 (re-exported)
 from fxt_jax.params.paramset import ParamError
 from fxt_jax.params.schema import CONTROLLERS, from_dict
-from fxt_jax.sim.integrators import INTEGRATORS
-from fxt_jax.sim.options import ADAPTIVE, DTYPES, SETTLE_MODES, SimOptions
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -181,100 +180,6 @@ def source_changes(args) -> dict:
     }
 
 
-# --- simulation options ---------------------------------------------------------------------------
-
-
-def add_sim_options(
-    p: argparse.ArgumentParser,
-    defaults: SimOptions = SimOptions(),
-    t1_help: str | None = None,
-    adaptive: bool = False,
-    dt_role: str = "the spacing of a stored trajectory",
-) -> None:
-    """--t1, --dt, --integrator, --eps, --dtype, --settle with the defaults of ``defaults``;
-    with ``adaptive`` also ``--integrator adaptive`` and its --rtol, --atol (``dt_role``: what
-    --dt is then)."""
-    p.add_argument(
-        "--t1",
-        type=float,
-        default=defaults.t1,
-        help=t1_help or f"horizon in seconds (default {defaults.t1:g})",
-    )
-    p.add_argument(
-        "--dt",
-        type=float,
-        default=defaults.dt,
-        help=f"fixed step in seconds; must divide t1 (default {defaults.dt:g})",
-    )
-    p.add_argument(
-        "--integrator",
-        choices=(*INTEGRATORS, ADAPTIVE) if adaptive else tuple(INTEGRATORS),
-        default=defaults.integrator,
-        help=f"default {defaults.integrator}"
-        + (
-            "; adaptive: error-controlled steps per trajectory (continuous control without "
-            "a limit, or sampled-data control, where every control instant is a step boundary; "
-            f"--dt is then {dt_role})"
-            if adaptive
-            else ""
-        ),
-    )
-    if adaptive:
-        p.add_argument(
-            "--rtol",
-            type=float,
-            default=defaults.rtol,
-            help=f"relative tolerance of --integrator adaptive (default {defaults.rtol:g})",
-        )
-        p.add_argument(
-            "--atol",
-            type=float,
-            default=defaults.atol,
-            help=f"absolute tolerance of --integrator adaptive (default {defaults.atol:g})",
-        )
-    p.add_argument(
-        "--eps",
-        type=float,
-        default=defaults.eps,
-        help=f"settling band for max_i |x_i| (default {defaults.eps:g})",
-    )
-    p.add_argument(
-        "--dtype", choices=DTYPES, default=defaults.dtype or DTYPES[0], help=f"default {DTYPES[0]}"
-    )
-    p.add_argument(
-        "--settle",
-        choices=SETTLE_MODES,
-        default=defaults.settle,
-        help="settling time at the first sample after the last one outside the band, or at the "
-        f"interpolated band crossing (steadier under a larger --dt; default {defaults.settle})",
-    )
-
-
-def given(args, dest: str) -> bool:
-    """Whether the flag of ``dest`` was typed (not its default): ``args._given``, the parser's."""
-    return dest in getattr(args, "_given", ())
-
-
-def sim_options(args, base: SimOptions = SimOptions(), t1: float | None = None) -> SimOptions:
-    """The validated SimOptions of the flags of :func:`add_sim_options` (InputError if bad);
-    ``t1`` is the horizon when the command picks it (else --t1, else ``base``'s).
-
-    A horizon of too many steps names --t1 when --t1 was typed and --dt was not."""
-    t1 = t1 if t1 is not None else (base.t1 if args.t1 is None else args.t1)
-    if given(args, "t1") and not given(args, "dt"):
-        check_horizon(t1, args.dt, base.t0)
-    return base.replace(
-        rtol=getattr(args, "rtol", base.rtol),
-        atol=getattr(args, "atol", base.atol),
-        t1=t1,
-        dt=args.dt,
-        integrator=args.integrator,
-        eps=args.eps,
-        dtype=args.dtype,
-        settle=args.settle,
-    )
-
-
 # --- outputs --------------------------------------------------------------------------------------
 
 
@@ -380,15 +285,15 @@ def scenario_of(args, params):
 
     spec = load_spec(args.scenario) if args.scenario else None
     knobs = dict(spec.knobs) if spec else {}
-    given = {
+    typed = {
         "u_max": args.u_max,
         "anti_windup": False if args.no_anti_windup else None,
         "control_period": args.control_period,
         "delay": args.delay,
         "actuator_lag": args.actuator_lag,
     }
-    args.knob_flags = {k for k, v in given.items() if v is not None}  # errors name the flag
-    knobs.update({k: v for k, v in given.items() if v is not None})
+    args.knob_flags = {k for k, v in typed.items() if v is not None}  # errors name the flag
+    knobs.update({k: v for k, v in typed.items() if v is not None})
     for knob, what in (("noise", "sigma"), ("quantization", "step")):
         text = getattr(args, knob)
         if text is None:

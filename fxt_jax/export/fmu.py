@@ -1,6 +1,6 @@
 """``DIR/<prefix>.fmu``: the exported controller as an FMI 2.0 Co-Simulation FMU.
 
-The FMU holds ``modelDescription.xml`` (:func:`model_description`), the sources
+The FMU holds ``modelDescription.xml`` (:mod:`fxt_jax.export.fmu_xml`), the sources
 (``sources/<prefix>_fmu.c``, the one generic wrapper of :mod:`fxt_jax.export.c_fmu`, and
 ``sources/<prefix>_controller.h``, listed in ``<SourceFiles>``) and, where a C compiler and
 the FMI 2 headers are found, a binary for this platform
@@ -35,67 +35,15 @@ import tempfile
 import uuid
 import zipfile
 from typing import NamedTuple
-from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
-from fxt_jax.export import golden
 from fxt_jax.export.c_fmu import fmu_source
-from fxt_jax.export.c_text import literal
-from fxt_jax.export.controller import BASELINE_KINDS
+from fxt_jax.export.fmu_xml import model_description, variables
 
 #: where FMI 2 puts a binary, per platform (64-bit only), and the library's suffix
 PLATFORMS = {"linux": ("linux64", ".so"), "darwin": ("darwin64", ".dylib")}
+
+
 #: units of the built-in plants: (unit of each y_i, unit of u), FMI unit names
-PLANT_UNITS = {"one-link-arm": (("rad", "rad/s"), "N.m")}
-#: FMI 2 base-unit exponents of every unit used
-UNIT_DEFINITIONS = {
-    "s": {"s": 1},
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-}
-#: what each number of a paper-law set is (the schema's words, fxt_jax.params.schema)
-PAPER_GAINS = {
-    "psi": "psi in (20), (52), (54)",
-    "ell": "ell in (20), (52), (54)",
-    "mu": "mu in (54), the leakage of chi_hat",
-    "b": "tau_(i+1) = tau_i + b, eq. (15)",
-    "beta": "eta = beta (2 - b), below (21)",
-    "chi_hat0": "chi_hat(0)",
-    "gamma": "gamma_{i} in (21)/(31)/(45)/(53)",
-    "delta": "delta_{i} of observer {i}, (22)/(32)/(43)/(51)",
-    "observer_damping": "damping k_{i} (y_{i} - phi_{i}) added to phi_{i}'",
-    "kappa": "step gain kappa_{i} on the feedback of virtual control {i} (of u for i = n)",
-    "psi_hat0": "Psi_hat_{i}(0)",
-    "fuzzy.width": "Gaussian membership width w: exp(-(y - c)^2 / (2 w^2))",
-    "fuzzy.centers": "Gaussian membership centre c_{i} (eq. 11)",
-}
-#: what each state column is
-STATE_MEANING = {
-    "psi_hat": "Psi_hat_{i}, the disturbance observer's estimate",
-    "phi": "phi_{i}, the observer's estimate of y_{i}",
-    "chi_hat": "chi_hat, the adaptive gain of (54)",
-    "theta_norm": "||theta_hat_{i}||, the norm of the fuzzy weights of layer {i}",
-    "z": "z, the integral of y_1",
-    "zhat": "zhat_{i}, the extended state observer (zhat_(n+1): the total disturbance)",
-    "v": "v, the super-twisting integral term",
-}
-
-
-class Variable(NamedTuple):
-    """One ScalarVariable of modelDescription.xml."""
-
-    name: str
-    vr: int
-    type: str  # "Real" or "Boolean"
-    causality: str
-    variability: str
-    description: str
-    start: object = None  # float, bool or None (initial="calculated")
-    unit: str | None = None
-
-
 class FMUBuild(NamedTuple):
     """What :func:`write_fmu` wrote: the FMU's path, its GUID, the platform folder of its
     binary (None: source-only) and one line on the binary (built, or why not)."""
@@ -124,204 +72,6 @@ def fmi2_headers() -> str | None:
         return None
     folder = os.path.join(list(spec.submodule_search_locations)[0], "c-code")
     return folder if os.path.isfile(os.path.join(folder, "fmi2Functions.h")) else None
-
-
-def parameters(params, control_period, u_max) -> list[tuple]:
-    """(name, value, unit, description) of the FMU's Real parameters, in value-reference
-    order: Tc, u_max (with a limit), then the set's gains under their keys."""
-    _, u_unit = PLANT_UNITS.get(params.plant, (None, None))
-    out = [("Tc", float(control_period), "s", "control period: the FMU's communication step")]
-    if u_max is not None:
-        out.append(("u_max", float(u_max), u_unit, "actuator limit: u = clip(u_command, +-u_max)"))
-    if params.controller in BASELINE_KINDS:
-        from fxt_jax.model.registry import get_controller
-
-        meaning = {g.key: g.meaning for g in get_controller(params.controller).gains(params.n)}
-        return out + [
-            (f"gains.{k}", float(v), None, meaning.get(k, k)) for k, v in params.gains.items()
-        ]
-    fields = {k: getattr(params, k) for k in PAPER_GAINS if not k.startswith("fuzzy.")}
-    fields["fuzzy.width"], fields["fuzzy.centers"] = params.width, params.centers
-    for key, value in fields.items():
-        values = np.asarray(value, np.float64)
-        if values.ndim == 0:
-            out.append((key, float(values), None, PAPER_GAINS[key]))
-        else:
-            out += [
-                (f"{key}[{i + 1}]", float(v), None, PAPER_GAINS[key].format(i=i + 1))
-                for i, v in enumerate(values)
-            ]
-    return out
-
-
-def variables(params, control_period, u_max, anti_windup) -> list[Variable]:
-    """The FMU's variables in value-reference order (module docstring)."""
-    n = params.n
-    y_units, u_unit = PLANT_UNITS.get(params.plant, ((None,) * n, None))
-    where = "the units of the plant model" if u_unit is None else None
-    out = [
-        Variable(
-            f"y[{i + 1}]",
-            1 + i,
-            "Real",
-            "input",
-            "continuous",
-            f"x_{i + 1} of {params.plant}, measured at the communication point"
-            + (f" ({where})" if where else ""),
-            float(np.asarray(params.x0, np.float64)[i]),
-            y_units[i],
-        )
-        for i in range(n)
-    ]
-    limit = "clipped at +-u_max" if u_max is not None else "no actuator limit"
-    out += [
-        Variable(
-            "u",
-            n + 1,
-            "Real",
-            "output",
-            "discrete",
-            f"the control to hold over [t, t + Tc) ({limit})",
-            unit=u_unit,
-        ),
-        Variable(
-            "u_command",
-            n + 2,
-            "Real",
-            "output",
-            "discrete",
-            "the commanded control before the limit",
-            unit=u_unit,
-        ),
-        Variable("saturated", n + 3, "Boolean", "output", "discrete", "|u_command| > u_max"),
-    ]
-    vr = n + 4
-    for name, value, unit, description in parameters(params, control_period, u_max):
-        out.append(Variable(name, vr, "Real", "parameter", "fixed", description, value, unit))
-        vr += 1
-    if u_max is not None:
-        out.append(
-            Variable(
-                "anti_windup",
-                vr,
-                "Boolean",
-                "parameter",
-                "fixed",
-                "anti-windup on while saturated",
-                bool(anti_windup),
-            )
-        )
-        vr += 1
-    for name, width in golden.state_layout(params.controller, n):
-        meaning = STATE_MEANING[name]
-        if width is None:
-            out.append(Variable(f"state.{name}", vr, "Real", "local", "discrete", meaning))
-            vr += 1
-            continue
-        for i in range(width):
-            unit = y_units[i] if name == "phi" else None  # phi_i estimates y_i
-            text = meaning.format(i=i + 1)
-            out.append(
-                Variable(
-                    f"state.{name}[{i + 1}]", vr, "Real", "local", "discrete", text, None, unit
-                )
-            )
-            vr += 1
-    return out
-
-
-def _scalar(v: Variable) -> str:
-    attrs = f'name={quoteattr(v.name)} valueReference="{v.vr}" causality="{v.causality}"'
-    attrs += f' variability="{v.variability}"'
-    if v.causality == "parameter":
-        attrs += ' initial="exact"'
-    elif v.causality in ("output", "local"):
-        attrs += ' initial="calculated"'
-    attrs += f" description={quoteattr(v.description)}"
-    inner = []
-    if v.unit:
-        inner.append(f"unit={quoteattr(v.unit)}")
-    if v.start is not None:
-        start = ("true" if v.start else "false") if v.type == "Boolean" else literal(v.start)
-        inner.append(f'start="{start}"')
-    return (
-        f"    <ScalarVariable {attrs}>\n      <{v.type} {' '.join(inner)}/>\n    </ScalarVariable>"
-    )
-
-
-def model_description(
-    variables_: list[Variable],
-    *,
-    model_identifier: str,
-    guid: str,
-    description: str,
-    version: str,
-    sources: list[str],
-    control_period: float,
-    stop_time: float,
-) -> str:
-    """modelDescription.xml (FMI 2.0, Co-Simulation only)."""
-    index = {v.name: k + 1 for k, v in enumerate(variables_)}
-    inputs = " ".join(str(index[v.name]) for v in variables_ if v.causality == "input")
-    outputs = [v for v in variables_ if v.causality == "output"]
-    unknowns = "\n".join(
-        f'      <Unknown index="{index[v.name]}" dependencies="{inputs}"/>' for v in outputs
-    )
-    units = sorted({v.unit for v in variables_ if v.unit})
-    unit_xml = "\n".join(
-        f"    <Unit name={quoteattr(u)}><BaseUnit "
-        + " ".join(f'{k}="{e}"' for k, e in UNIT_DEFINITIONS[u].items())
-        + "/></Unit>"
-        for u in units
-    )
-    files = "\n".join(f"      <File name={quoteattr(f)}/>" for f in sources)
-    scalars = "\n".join(_scalar(v) for v in variables_)
-    experiment = f'stopTime="{literal(stop_time)}" stepSize="{literal(control_period)}"'
-    return f"""<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription
-  fmiVersion="2.0"
-  modelName={quoteattr(model_identifier)}
-  guid="{guid}"
-  description={quoteattr(description)}
-  generationTool={quoteattr(f"fxt export (fxt-jax {version})")}
-  variableNamingConvention="structured"
-  numberOfEventIndicators="0">
-  <CoSimulation
-    modelIdentifier={quoteattr(model_identifier)}
-    needsExecutionTool="false"
-    canHandleVariableCommunicationStepSize="false"
-    canInterpolateInputs="false"
-    maxOutputDerivativeOrder="0"
-    canRunAsynchronuously="false"
-    canBeInstantiatedOnlyOncePerProcess="false"
-    canNotUseMemoryManagementFunctions="false"
-    canGetAndSetFMUstate="false"
-    canSerializeFMUstate="false"
-    providesDirectionalDerivative="false">
-    <SourceFiles>
-{files}
-    </SourceFiles>
-  </CoSimulation>
-  <UnitDefinitions>
-{unit_xml}
-  </UnitDefinitions>
-  <LogCategories>
-    <Category name="logStatusError" description="a call refused, with why"/>
-  </LogCategories>
-  <DefaultExperiment startTime="0" {experiment}/>
-  <ModelVariables>
-{scalars}
-  </ModelVariables>
-  <ModelStructure>
-    <Outputs>
-{unknowns}
-    </Outputs>
-    <InitialUnknowns>
-{unknowns}
-    </InitialUnknowns>
-  </ModelStructure>
-</fmiModelDescription>
-"""
 
 
 def fmu_guid(*texts: str) -> str:
