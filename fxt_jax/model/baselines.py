@@ -231,6 +231,10 @@ class STA(Controller):
     def record(self, y: STAState, signals) -> dict:
         return {"v": y.v, "s": signals.s}
 
+    def switching(self, y: STAState, signals):
+        """s: the argument of sig^(1/2) and of sign."""
+        return signals.s[None]
+
     def gains(self, n: int) -> tuple:
         return (
             *(Gain(key, f"surface coefficient c_{key[1:]}", 0.1, 100.0) for key in sta_keys(n)),

@@ -118,6 +118,13 @@ class Controller:
         """The controller's signals a stored trajectory keeps (besides t, x, u, effort)."""
         return {}
 
+    def switching(self, y, signals):
+        """Values whose sign changes where the loop's vector field stops being smooth (a
+        fractional power's or a sign's argument crossing 0), shape (k,); error-controlled
+        steps take a step across such a zero at the step floor, because there the embedded
+        error estimate does not hold (docs/numerics.md). None here."""
+        return jnp.zeros((0,), jnp.result_type(y.x))
+
     def gains(self, n: int) -> tuple:
         """The :class:`Gain` s of order ``n`` (empty for the paper's laws)."""
         return ()

@@ -126,6 +126,13 @@ class PaperLaw(Controller):
             "theta_norm": theta_norms(y),
         }
 
+    def switching(self, y: LoopState, signals):
+        """vartheta_i: the argument of sig^tau_(i+1) (tau < 1), whose derivative is infinite
+        at 0. (The powers sig^(1/tau_i) of x_i and sigma_i in (15) have a continuous
+        derivative; measured, bracketing their zeros too halves the error of a stored
+        trajectory again but doubles the steps of a Monte-Carlo run: docs/numerics.md.)"""
+        return signals.vartheta
+
 
 FIXED_TIME = PaperLaw("fixed-time")
 FINITE_TIME = PaperLaw("finite-time")

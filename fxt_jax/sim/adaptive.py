@@ -31,13 +31,14 @@ from jax.flatten_util import ravel_pytree
 
 from fxt_jax.errors import choice, require
 from fxt_jax.model.numerics import is_exploded
+from fxt_jax.model.registry import get_controller
 from fxt_jax.sim import embedded, metrics
+from fxt_jax.sim.adaptive_metrics import Acc, Cross, grid_band, summarized
 from fxt_jax.sim.diagnostics import component_magnitudes
 from fxt_jax.sim.loop import dynamics, initial_state
 from fxt_jax.sim.options import TAIL_FRACTION, SimOptions
 from fxt_jax.sim.results import Rollout
-
-BISECTIONS = 14  # halvings of a dense interval when locating the band crossing
+from fxt_jax.sim.scenario import nominal_world
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +55,9 @@ class AdaptivePlan:
       looped: the Runge-Kutta stages in a ``fori_loop``: one copy of the vector field to
         compile instead of one per stage (4.7 s against 8.6 s for Tsit5 on 4096 lanes), but
         twice the time per attempt, so off by default.
+      limited: continuous control with the actuator limit ``World.u_max`` (the saturation's
+        kink is a switching point, as the controller's own are).
+      anti_windup: with a limit, the controller's anti-windup acts (docs/scenarios.md).
     """
 
     pair: str = "dopri5"
@@ -62,6 +66,8 @@ class AdaptivePlan:
     grid: int = 8
     max_steps: int = 10_000
     looped: bool = False
+    limited: bool = False
+    anti_windup: bool = True
     substeps = 0  # no fixed-step periods for the batch driver (a SampledPlan has its own)
     adaptive = True
 
@@ -82,6 +88,7 @@ class AdaptiveClock(NamedTuple):
     atol: jnp.ndarray
     dt: jnp.ndarray  # the stored trajectory's sample spacing
     h_min: jnp.ndarray  # step floor: a step this small is taken whatever its error
+    # (and the step across a zero of a switching function, Controller.switching)
 
 
 def clock(options: SimOptions, dtype=None) -> AdaptiveClock:
@@ -100,51 +107,12 @@ def plan_for(options: SimOptions, **kw) -> AdaptivePlan:
     return AdaptivePlan(options.pair, options.resolved_dtype, max_steps=options.max_steps, **kw)
 
 
-class Cross(NamedTuple):
-    """The accepted step [t, t + h] in which max_i |x_i| was last seen above eps, its end
-    values and derivatives of x, and ``lo``, the last dense fraction of it outside the band
-    (1: outside at its end; t = -inf: never outside)."""
-
-    t: jnp.ndarray
-    h: jnp.ndarray
-    x0: jnp.ndarray
-    x1: jnp.ndarray
-    d0: jnp.ndarray
-    d1: jnp.ndarray
-    lo: jnp.ndarray
-
-
-def crossing_time(cross: Cross, eps, grid: int):
-    """The last time max_i |x_i| > eps: the end of the step when it is outside there, else
-    the band crossing after the last outside dense point, by bisection on the Hermite
-    interpolant (to 2^-BISECTIONS of a dense interval)."""
-    lo, hi = cross.lo, jnp.minimum(cross.lo + 1.0 / grid, 1.0)
-    for _ in range(BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        x = embedded.hermite(cross.x0, cross.x1, cross.d0, cross.d1, cross.h, mid)
-        out = jnp.max(jnp.abs(x)) > eps
-        lo, hi = jnp.where(out, mid, lo), jnp.where(out, hi, mid)
-    return jnp.where(cross.lo >= 1.0, cross.t + cross.h, cross.t + cross.h * 0.5 * (lo + hi))
-
-
-class Acc(NamedTuple):
-    """Running metrics of one adaptive trajectory."""
-
-    alive: jnp.ndarray
-    t_fail: jnp.ndarray
-    cross: Cross  # the accepted step in which max|x| was last above eps
-    peak_u: jnp.ndarray
-    tail_max: jnp.ndarray  # (n,)
-    final_abs: jnp.ndarray  # (n,)
-    variation_u: jnp.ndarray
-    accepted: jnp.ndarray  # int32
-    rejected: jnp.ndarray  # int32
-
-
 class Lane(NamedTuple):
     """What one trajectory carries between attempts: the flat state z = (loop state, effort)
     at t, f(t, z) (first-same-as-last), the applied control at t, the next step h, the
-    previous accepted error (PI memory), whether it started and whether it is done."""
+    previous accepted error (PI memory), whether it started and whether it is done, the
+    switching values at t (:meth:`~fxt_jax.model.controller.Controller.switching`), whether
+    the actuator saturates at t and the time it spent saturated."""
 
     z: jnp.ndarray
     t: jnp.ndarray
@@ -155,17 +123,41 @@ class Lane(NamedTuple):
     started: jnp.ndarray
     done: jnp.ndarray
     acc: Acc
+    s: jnp.ndarray
+    saturated: jnp.ndarray
+    t_saturated: jnp.ndarray
 
 
-def _field(p, blowup, unravel):
-    """f(t, z) -> (z', applied u) on the flat state; stage inputs clipped at the bound."""
+class Aux(NamedTuple):
+    """What the field reports beside z': the applied control, the switching values, and
+    whether the commanded control exceeds the limit."""
+
+    u: jnp.ndarray
+    s: jnp.ndarray
+    saturated: jnp.ndarray
+
+
+def _field(p, blowup, unravel, u_max=None, anti_windup: bool = True):
+    """f(t, z) -> (z', :class:`Aux`) on the flat state; stage inputs clipped at the bound.
+    With ``u_max`` the actuator saturates, and |u_command| - U joins the switching values."""
+    controller = get_controller(p.controller)
 
     def f(t, z):
         y = unravel(jnp.clip(z, -blowup, blowup))[0]
-        dy, signals = dynamics(t, y, p)
-        return ravel_pytree((dy, jnp.square(signals.u)))[0], signals.u
+        dy, signals = dynamics(t, y, p, u_max, anti_windup)
+        s = controller.switching(y, signals)
+        saturated = jnp.asarray(False)
+        if u_max is not None:
+            excess = jnp.abs(signals.u_command) - u_max
+            s, saturated = jnp.concatenate([s, excess[None]]), excess > 0
+        return ravel_pytree((dy, jnp.square(signals.u)))[0], Aux(signals.u, s, saturated)
 
     return f
+
+
+def crosses(s0, s1):
+    """Whether a switching value changed sign over a step (a zero at either end counts)."""
+    return jnp.any(jnp.sign(s0) != jnp.sign(s1))
 
 
 def _flat(p, dtype):
@@ -178,28 +170,6 @@ def _x(unravel, v):
     return unravel(v)[0].x
 
 
-def grid_band(grid: int, dtype):
-    """``band(acc, t, h, x0, x1, d0, d1, clk) -> (last-outside record, tail max)`` after the
-    accepted step (t, x0) -> (t + h, x1) with end derivatives d0, d1: the step and the last of
-    its ``grid + 1`` dense points outside the band, if any (the crossing is located by
-    :func:`crossing_time` once, at the end), and the tail maximum (the interpolant's exact
-    maximum over the step's part in the tail)."""
-    frac = jnp.arange(grid + 1, dtype=dtype) / grid
-
-    def band(acc, t, h, x0, x1, d0, d1, clk):
-        xs = jax.vmap(lambda s: embedded.hermite(x0, x1, d0, d1, h, s))(frac)  # (grid + 1, n)
-        outside = jnp.max(jnp.abs(xs), axis=1) > clk.eps
-        j = jnp.max(jnp.where(outside, jnp.arange(grid + 1), -1))
-        here = Cross(t, h, x0, x1, d0, d1, j.astype(dtype) / grid)
-        cross = jax.tree_util.tree_map(lambda a, b: jnp.where(j >= 0, a, b), here, acc.cross)
-        s_lo = jnp.clip((clk.tail_start - t) / h, 0.0, 1.0)
-        tail = embedded.hermite_max(x0, x1, d0, d1, h, s_lo)
-        tail = jnp.where(t + h >= clk.tail_start, tail, 0.0)
-        return cross, jnp.maximum(acc.tail_max, tail)
-
-    return band
-
-
 def make(plan: AdaptivePlan):
     """(start, advance, finish, solve) of one trajectory; see :func:`fxt_jax.sim.engine.engine`
     for the first three's contract (``advance``'s ``n_steps`` counts attempts, ``k0`` is
@@ -207,6 +177,12 @@ def make(plan: AdaptivePlan):
     dtype = jnp.dtype(plan.dtype)
     tab = embedded.PAIRS[plan.pair]
     ctrl = embedded.Controller()
+
+    def field(p, clk, world):
+        _, unravel, _ = _flat(p, dtype)
+        world = nominal_world(p.n, dtype) if world is None else world
+        u_max = world.u_max if plan.limited else None
+        return _field(p, clk.blowup, unravel, u_max, plan.anti_windup), unravel
 
     def start(p, soft=None) -> Lane:
         z0, _, y0 = _flat(p, dtype)
@@ -219,24 +195,27 @@ def make(plan: AdaptivePlan):
             jnp.zeros((n,), dtype), jnp.abs(y0.x), zero, jnp.asarray(0, jnp.int32),
             jnp.asarray(0, jnp.int32),
         )  # fmt: skip
+        s = jax.eval_shape(_switching_count(p, dtype, plan.limited))
         return Lane(z0, zero, zero, jnp.zeros_like(z0), zero, jnp.ones((), dtype),
-                    jnp.asarray(False), jnp.asarray(False), acc)  # fmt: skip
+                    jnp.asarray(False), jnp.asarray(False), acc, jnp.zeros(s.shape, dtype),
+                    jnp.asarray(False), zero)  # fmt: skip
 
     def first(f, c: Lane, clk) -> Lane:
         """The state at t0 observed and the first step chosen (where not yet started)."""
-        k0, u0 = f(clk.t0, c.z)
+        k0, aux = f(clk.t0, c.z)
         h0 = embedded.initial_step(c.z, k0, clk.rtol, clk.atol, clk.t1 - clk.t0)
         x0 = c.acc.final_abs
-        failed = metrics.failed_at(c.z, u0, clk)
+        failed = metrics.failed_at(c.z, aux.u, clk)
         acc = c.acc._replace(
             alive=~failed,
             t_fail=jnp.where(failed, clk.t0, jnp.inf).astype(dtype),
             cross=c.acc.cross._replace(
                 t=jnp.where(jnp.max(x0) > clk.eps, clk.t0, -jnp.inf).astype(dtype)
             ),
-            peak_u=jnp.where(failed, 0.0, jnp.abs(u0)),
+            peak_u=jnp.where(failed, 0.0, jnp.abs(aux.u)),
         )
-        new = Lane(c.z, clk.t0, h0, k0, u0, c.err_prev, jnp.asarray(True), failed, acc)
+        new = c._replace(t=clk.t0, h=h0, k=k0, u=aux.u, started=jnp.asarray(True), done=failed,
+                         acc=acc, s=aux.s, saturated=aux.saturated)  # fmt: skip
         return jax.tree_util.tree_map(lambda a, b: jnp.where(c.started, a, b), c, new)
 
     on_grid = grid_band(plan.grid, dtype)
@@ -245,7 +224,8 @@ def make(plan: AdaptivePlan):
         x0, x1 = _x(unravel, c.z), _x(unravel, z1)
         return on_grid(c.acc, c.t, h, x0, x1, _x(unravel, c.k), _x(unravel, k1), clk)
 
-    def attempt(f, unravel, c: Lane, clk) -> Lane:
+    def attempt(f, unravel, c: Lane, clk):
+        """One attempted step of every lane: (the new lane, the step's dense coefficients)."""
         active = ~c.done
         room = clk.t1 - c.t
         last = c.h >= room
@@ -257,12 +237,19 @@ def make(plan: AdaptivePlan):
         floor = h <= clk.h_min * (1.0 + 1e-6)
         t_new = jnp.where(last, clk.t1, c.t + h)
         h = t_new - c.t  # the step the clock really takes
-        step = embedded.attempt_looped if plan.looped else embedded.attempt
-        z1, err, k1, u1 = step(tab, f, c.t, c.z, c.k, h)
+        if plan.looped:
+            z1, err, k1, aux = embedded.attempt_looped(tab, f, c.t, c.z, c.k, h)
+            ks = None
+        else:
+            z1, err, k1, aux, ks = embedded.attempt_staged(tab, f, c.t, c.z, c.k, h)
         r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
-        accept = active & ((r <= 1.0) | floor)
+        # across a switching value's zero the field is not smooth and the error estimate does
+        # not hold (it undershoots the true error a hundredfold there): such a step is taken
+        # at the floor, a longer one is rejected and retried there
+        kink = crosses(c.s, aux.s) & ~floor
+        accept = active & ((r <= 1.0) | floor) & ~kink
         reject = active & ~accept
-        failed = is_exploded(z1[:-1], clk.blowup) | ~jnp.isfinite(z1[-1]) | ~jnp.isfinite(u1)
+        failed = is_exploded(z1[:-1], clk.blowup) | ~jnp.isfinite(z1[-1]) | ~jnp.isfinite(aux.u)
         take = accept & ~failed
         cross, tail = band(unravel, c, z1, k1, h, clk)
         a = c.acc
@@ -272,39 +259,48 @@ def make(plan: AdaptivePlan):
             cross=jax.tree_util.tree_map(lambda n, o: jnp.where(take, n, o), cross, a.cross),
             tail_max=jnp.where(take, tail, a.tail_max),
             final_abs=jnp.where(take, jnp.abs(_x(unravel, z1)), a.final_abs),
-            peak_u=jnp.where(take, jnp.maximum(a.peak_u, jnp.abs(u1)), a.peak_u),
-            variation_u=a.variation_u + jnp.where(take, jnp.abs(u1 - c.u), 0.0),
+            peak_u=jnp.where(take, jnp.maximum(a.peak_u, jnp.abs(aux.u)), a.peak_u),
+            variation_u=a.variation_u + jnp.where(take, jnp.abs(aux.u - c.u), 0.0),
             accepted=a.accepted + accept.astype(jnp.int32),
             rejected=a.rejected + reject.astype(jnp.int32),
         )
         h_next = jnp.maximum(h * embedded.step_factor(ctrl, tab.order, r, c.err_prev), clk.h_min)
+        # a step across a zero is retried at the floor (then the controller grows it again)
+        h_next = jnp.where(kink, clk.h_min, h_next)
         t = jnp.where(take, t_new, c.t)
-        return Lane(
+        # saturated time: the trapezoid of the indicator at the step's ends
+        sat_time = 0.5 * h * (c.saturated.astype(dtype) + aux.saturated.astype(dtype))
+        lane = Lane(
             z=jnp.where(take, z1, c.z),
             t=t,
             h=jnp.where(active, jnp.where(last & take, c.h, h_next), c.h),
             k=jnp.where(take, k1, c.k),
-            u=jnp.where(take, u1, c.u),
+            u=jnp.where(take, aux.u, c.u),
             err_prev=jnp.where(take, jnp.clip(r, 1e-4, 1.0), c.err_prev),
             started=c.started,
             done=c.done | ~acc.alive | (take & last),
             acc=acc,
+            s=jnp.where(take, aux.s, c.s),
+            saturated=jnp.where(take, aux.saturated, c.saturated),
+            t_saturated=c.t_saturated + jnp.where(take, sat_time, 0.0),
         )
+        q = None if ks is None or tab.dense is None else embedded.dense_coefficients(tab, ks, h)
+        return lane, q
 
     def advance(p, carry: Lane, k0, clk, soft=None, *, n_steps: int, world=None):
         require(soft is None, "soft", soft, "adaptive steps have no smooth surrogates")
-        _, unravel, _ = _flat(p, dtype)
-        f = _field(p, clk.blowup, unravel)
+        f, unravel = field(p, clk, world)
         carry = first(f, carry, clk)
-        carry = jax.lax.scan(lambda c, _: (attempt(f, unravel, c, clk), None), carry, None,
+        carry = jax.lax.scan(lambda c, _: (attempt(f, unravel, c, clk)[0], None), carry, None,
                              length=n_steps)[0]  # fmt: skip
         return carry, None
 
-    def solve(p, clk, buffer=None):
-        """Run to the end (while_loop); with ``buffer`` (T, Z, K) also record every accepted
-        step's end (rows from 1; row 0 is t0)."""
-        _, unravel, _ = _flat(p, dtype)
-        f = _field(p, clk.blowup, unravel)
+    def solve(p, clk, buffer=None, world=None):
+        """Run to the end (while_loop); with ``buffer`` (T, Z, Q) also record every accepted
+        step: row 0 holds t0 and z0, row i the end of accepted step i and, in Q, the step's
+        dense coefficients (:func:`~fxt_jax.sim.embedded.dense_coefficients`; for a pair
+        without them, f at the row's end, for the cubic Hermite interpolant)."""
+        f, unravel = field(p, clk, world)
         c = first(f, start(p), clk)
 
         def cond(state):
@@ -313,52 +309,45 @@ def make(plan: AdaptivePlan):
 
         def body(state):
             c, buf = state
-            new = attempt(f, unravel, c, clk)
+            new, q = attempt(f, unravel, c, clk)
             if buf is not None:
-                # row `accepted` holds the latest state: a rejected attempt rewrites the same
-                # values, a step that diverged repeats the frozen state at the same t (an
-                # empty interval the interpolation never selects); no read of the buffer
-                i = jnp.minimum(new.acc.accepted, plan.max_steps)
-                buf = tuple(b.at[i].set(v) for b, v in zip(buf, (new.t, new.z, new.k)))
+                # an accepted step's end goes to row `accepted`; a rejected or diverged attempt
+                # writes nothing (its index is past the end and dropped): no read of the buffer
+                took = new.acc.accepted > c.acc.accepted
+                took &= new.t > c.t
+                i = jnp.where(
+                    took, jnp.minimum(new.acc.accepted, plan.max_steps), plan.max_steps + 1
+                )
+                row = (new.t, new.z, new.k if q is None else q)
+                buf = tuple(b.at[i].set(v, mode="drop") for b, v in zip(buf, row))
             return new, buf
 
         if buffer is not None:
-            buffer = tuple(b.at[0].set(v) for b, v in zip(buffer, (c.t, c.z, c.k)))
+            first_row = (c.t, c.z, c.k if tab.dense is None or plan.looped else buffer[2][0])
+            buffer = tuple(b.at[0].set(v) for b, v in zip(buffer, first_row))
         return jax.lax.while_loop(cond, body, (c, buffer))
 
     def finish(p, carry: Lane, clk, soft=None, *, n_steps: int = 0, records=None, world=None):
         _, unravel, y0 = _flat(p, dtype)
         y_n, effort = unravel(carry.z)
         growth = component_magnitudes(y_n, p) / (1.0 + component_magnitudes(y0, p))
-        summary = summarized(carry.acc, carry.t, effort, growth, jnp.zeros((), dtype), clk, plan)
+        alive_for = jnp.minimum(carry.acc.t_fail, carry.t) - clk.t0
+        saturated = jnp.where(
+            alive_for > 0, carry.t_saturated / jnp.where(alive_for > 0, alive_for, 1.0), 0.0
+        )
+        summary = summarized(carry.acc, carry.t, effort, growth, saturated, clk, plan)
         return Rollout(summary, None, records)
 
     return start, advance, finish, solve
 
 
-def summarized(acc: Acc, t_end, effort, growth, saturation_fraction, clk, plan) -> metrics.Summary:
-    """The :class:`~fxt_jax.sim.metrics.Summary` of a finished lane (``t_end``: where its
-    clock stopped; before t1 and not failed, the step budget ran out: not settled, which
-    rollout and the batch driver refuse; ``growth``: each component's growth, for runaway)."""
-    stopped = acc.alive & (t_end < clk.t1)
-    t_out = crossing_time(acc.cross, clk.eps, plan.grid)
-    status = jnp.where(
-        ~acc.alive,
-        int(metrics.Status.DIVERGED),
-        jnp.where(t_out < clk.t1, int(metrics.Status.SETTLED), int(metrics.Status.NOT_SETTLED)),
-    ).astype(jnp.int32)
-    status = jnp.where(stopped, int(metrics.Status.NOT_SETTLED), status)
-    settled = status == int(metrics.Status.SETTLED)
-    return metrics.Summary(
-        status=status,
-        settling_time=jnp.where(settled, jnp.maximum(t_out, clk.t0), clk.t1),
-        effort=effort,
-        peak_u=acc.peak_u,
-        final_abs=acc.final_abs,
-        # a diverged trajectory's frozen state stands for the rest of the horizon
-        tail_max=jnp.where(acc.alive, acc.tail_max, jnp.maximum(acc.tail_max, acc.final_abs)),
-        t_fail=acc.t_fail,
-        runaway=jnp.where(acc.alive, -1, jnp.argmax(growth)).astype(jnp.int32),
-        saturation_fraction=saturation_fraction,
-        chattering=acc.variation_u / (clk.t1 - clk.t0),
-    )
+def _switching_count(p, dtype, limited: bool):
+    """A function of no arguments whose shape is that of the switching values of ``p``'s
+    loop (for ``jax.eval_shape``)."""
+
+    def values():
+        z0, unravel, _ = _flat(p, dtype)
+        u_max = jnp.asarray(1.0, dtype) if limited else None
+        return _field(p, jnp.asarray(1e6, dtype), unravel, u_max)(jnp.zeros((), dtype), z0)[1].s
+
+    return values

@@ -37,7 +37,8 @@ from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim import embedded, metrics, rig
-from fxt_jax.sim.adaptive import Acc, AdaptivePlan, Cross, grid_band, summarized
+from fxt_jax.sim.adaptive import AdaptivePlan
+from fxt_jax.sim.adaptive_metrics import Acc, Cross, grid_band, summarized
 from fxt_jax.sim.diagnostics import component_magnitudes
 from fxt_jax.sim.loop import initial_state
 from fxt_jax.sim.results import Rollout

@@ -3,8 +3,10 @@
 The pieces of an error-controlled step, as pure functions that vmap over lanes: the
 tableaus (Bogacki-Shampine 3(2), Tsitouras 5(4), Dormand-Prince 5(4); all first-same-as-last,
 so an accepted step's last stage is the next step's first), one attempted step with its error
-estimate, the scaled RMS error norm, the PI controller's step factor, the initial step guess
-and the cubic Hermite dense output between an accepted step's ends.
+estimate, the scaled RMS error norm, the PI controller's step factor, the initial step guess,
+the pairs' own fourth-order dense output (Dormand-Prince: Shampine's continuous extension, as
+scipy's RK45 has it; Tsitouras: his interpolant, as diffrax has it) and the cubic Hermite
+interpolant between an accepted step's ends (the band metrics, and BS3's dense output).
 """
 
 from __future__ import annotations
@@ -18,12 +20,15 @@ import jax.numpy as jnp
 class Tableau(NamedTuple):
     """An explicit FSAL pair: stages ``c``, rows ``a`` (stage j from stages < j; the last row
     is the solution weights), ``e`` = b - b_hat (the error weights, one per stage) and
-    ``order`` the lower order of the pair (the error estimate's)."""
+    ``order`` the lower order of the pair (the error estimate's); ``dense``, one row per
+    stage, the coefficients of theta^1..theta^4 of its weight in the continuous extension
+    z(t + theta h) = z + h sum_i b_i(theta) k_i (None: the cubic Hermite interpolant)."""
 
     c: tuple
     a: tuple
     e: tuple
     order: int
+    dense: tuple | None = None
 
 
 BS3 = Tableau(
@@ -66,6 +71,16 @@ TSIT5 = Tableau(
         1 / 66,
     ),
     order=4,
+    # Tsitouras (2011), b_i(theta) expanded in powers of theta (diffrax's _Tsit5Interpolation)
+    dense=(
+        (1.0, -2.763706197274826, 2.9132554618219126, -1.0530884977290216),
+        (0.0, 0.13169999999999998, -0.2234, 0.1017),
+        (0.0, 3.930296236894751, -5.941033872131505, 2.490627285651253),
+        (0.0, -12.411077166933676, 30.338188630282318, -16.548102889244902),
+        (0.0, 37.50931341651104, -88.1789048947664, 47.37952196281928),
+        (0.0, -27.896526289197286, 65.09189467479368, -34.87065786149661),
+        (0.0, 1.5, -4.0, 2.5),
+    ),
 )
 
 _DP5_B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
@@ -82,6 +97,21 @@ DP5 = Tableau(
     ),
     e=tuple(b - bh for b, bh in zip(_DP5_B, _DP5_BHAT)),
     order=4,
+    # Shampine's continuous extension (Hairer, Norsett & Wanner II.6; scipy's RK45.P)
+    dense=(
+        (1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432),
+        (0.0, 0.0, 0.0, 0.0),
+        (0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799),
+        (0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072),
+        (
+            0.0,
+            127303824393 / 49829197408,
+            -318862633887 / 49829197408,
+            701980252875 / 199316789632,
+        ),
+        (0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844),
+        (0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423),
+    ),
 )
 
 PAIRS = {"tsit5": TSIT5, "bs3": BS3, "dopri5": DP5}
@@ -92,6 +122,12 @@ def attempt(tableau: Tableau, f, t, z, k1, h):
 
     Returns (z_new, err, k_last, aux_last): the solution, the local error estimate (a vector
     like z), f at (t + h, z_new) and what f reported there (the controller's signals)."""
+    return attempt_staged(tableau, f, t, z, k1, h)[:4]
+
+
+def attempt_staged(tableau: Tableau, f, t, z, k1, h):
+    """:func:`attempt`, also returning the stages (a list of vectors like z) for the dense
+    output (:func:`dense_coefficients`)."""
     ks = [k1]
     aux = None
     for c, row in zip(tableau.c[1:], tableau.a):
@@ -100,7 +136,20 @@ def attempt(tableau: Tableau, f, t, z, k1, h):
         ks.append(k)
     z_new = zi  # FSAL: the last stage is evaluated at the solution
     err = h * sum(w * k for w, k in zip(tableau.e, ks) if w != 0.0)
-    return z_new, err, ks[-1], aux
+    return z_new, err, ks[-1], aux, ks
+
+
+def dense_coefficients(tableau: Tableau, ks, h):
+    """q, shape (4, len(z)): the step's continuous extension z(t + theta h) = z +
+    sum_p q_p theta^(p + 1) from its stages ``ks`` (``tableau.dense`` must be set)."""
+    rows = tableau.dense
+    return jnp.stack([h * sum(r[p] * k for r, k in zip(rows, ks) if r[p] != 0.0) for p in range(4)])
+
+
+def dense(z0, q, s):
+    """The continuous extension of a step from ``z0`` with coefficients ``q`` at fraction
+    ``s`` in [0, 1]."""
+    return z0 + s * (q[0] + s * (q[1] + s * (q[2] + s * q[3])))
 
 
 def attempt_looped(tableau: Tableau, f, t, z, k1, h):
