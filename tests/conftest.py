@@ -12,6 +12,14 @@ import tempfile
 
 import pytest
 
+# under pytest-xdist each worker is one process of its own: XLA's CPU thread pools would
+# otherwise put every worker on every core, two workers fighting over two cores
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "")
+        + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    ).strip()
+
 # the command line keeps compiled programs (fxt_jax.hostconfig.enable_compilation_cache): the
 # suite, and every process it starts, shares one fresh folder instead of the user's cache
 _CACHE = tempfile.mkdtemp(prefix="fxt-test-xla-cache-")
@@ -118,7 +126,7 @@ SLOW = {
         "test_step_gains_and_unseen_constants_match_reference",
     ),
     "test_reference.py": (
-        "test_default_step_is_within_2p5e5_of_reference",
+        "test_default_integrator_is_within_2e5_of_reference",
         "test_paper_cases_match_reference_over_20s",
         "test_random_unseen_parameters_match_reference",
         "test_third_order_plant_matches_reference",

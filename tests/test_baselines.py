@@ -47,12 +47,14 @@ def _sets(controller, x0, **gains):
 
 
 def _library(p, t1, dt, knobs=None, seed=0):
-    """(Trajectory, World) of the library's loop, under a scenario of fixed knobs if given."""
+    """(Trajectory, World) of the library's loop on RK4 at dt (the reference's own RK4 mode
+    checks its arithmetic), under a scenario of fixed knobs if given."""
     if not knobs:
-        return fxt_jax.simulate(p, t1=t1, dt=dt), None
+        return fxt_jax.simulate(p, t1=t1, dt=dt, integrator="rk4"), None
     spec = ScenarioSpec("test", knobs)
     q, world = fixed(spec, p, seed=seed)
-    out = rollout(q, SimOptions(t1=t1, dt=dt), save=True, scenario=spec, world=world)
+    options = SimOptions(t1=t1, dt=dt, integrator="rk4")
+    out = rollout(q, options, save=True, scenario=spec, world=world)
     return out.trajectory, world
 
 

@@ -37,7 +37,7 @@ def test_every_baseline_settles_the_arm_from_its_defaults_in_both_loops(name):
 def test_baseline_sets_round_trip_and_vmap_over_gains_without_retracing(name):
     p = presets.get(name)
     assert schema.to_dict(schema.from_dict(schema.to_dict(p))) == schema.to_dict(p)
-    options = SimOptions(t1=0.5)
+    options = SimOptions(t1=0.5, integrator="rk4")  # the fixed-step program's cache
     sim.rollout(p, options)
     before = sim._rollout._cache_size()
     doubled = p.replace(gains={k: v * 1.1 for k, v in p.gains.items()}, x0=np.array([1.0, -1.0]))

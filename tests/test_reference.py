@@ -26,10 +26,12 @@ CASES = [
 ]
 
 
-def _compare(p, t1, dt=5e-4, tol_x=1e-5, grid=1e-3):
+def _compare(p, t1, dt=5e-4, tol_x=1e-5, grid=1e-3, integrator="rk4"):
+    """The library's stored trajectory (RK4 at dt unless ``integrator`` says otherwise)
+    against the reference on the grid."""
     d = schema.to_dict(p)
     ref = reference.simulate(d, d["plant_constants"], t1, grid)
-    traj = simulate(p, t1=t1, dt=dt)
+    traj = simulate(p, t1=t1, dt=dt, integrator=integrator)
     assert int(traj.summary.status) != Status.DIVERGED, (
         "reference comparison needs a trajectory that does not diverge"
     )
@@ -57,10 +59,14 @@ def test_paper_cases_match_reference_over_20s(name, controller):
     _compare(presets.get(name).replace(controller=controller), t1=20.0)
 
 
-def test_default_step_is_within_2p5e5_of_reference():
-    _compare(
-        presets.get("paper-case2").replace(controller="finite-time"), t1=20.0, dt=1e-3, tol_x=2.5e-5
-    )
+def test_default_integrator_is_within_2e5_of_reference():
+    """simulate's defaults (integrator auto: error-controlled steps), the finite-time law and
+    the fixed-time law with the paper's case 2, whose sig^(1/5) makes the field rougher."""
+    for p in (
+        presets.get("paper-case2").replace(controller="finite-time"),
+        presets.get("paper-case2-damped"),
+    ):
+        _compare(p, t1=20.0, dt=1e-3, tol_x=2e-5, integrator="auto")
 
 
 def test_third_order_plant_matches_reference():

@@ -167,7 +167,7 @@ def test_knobs_at_their_defaults_change_nothing_and_the_rig_leaves_other_draws_a
         opts = SimOptions(t1=10.0, integrator=integrator)
         assert plan_for(opts, zeros) == plan_for(opts, arm) != plan_for(opts, rig)
     rig.check(ARM, 1e-3, 10.0)
-    plan = plan_for(SimOptions(t1=10.0), rig)
+    plan = plan_for(SimOptions(t1=10.0, integrator="rk4"), rig)
     assert (plan.delay_slots, plan.quantized, plan.lagged, plan.substeps) == (1, True, True, 10)
     nominal = presets.get("tuned-robust-arm").plant_constants
     a, b = (draw(s, ARM, nominal, 500, seed=4) for s in (arm, rig))

@@ -163,7 +163,7 @@ def test_divergence_is_detected_reported_and_kept_out_of_gradients():
 
 
 def test_in_scan_metrics_match_stored_trajectory():
-    tr = sim.simulate(BASE, 10.0, 1e-3)
+    tr = sim.simulate(BASE, 10.0, 1e-3, integrator="rk4")  # the sample rule on the fixed grid
     t, x, u = np.asarray(tr.t), np.asarray(tr.x), np.asarray(tr.u)
     outside = np.nonzero(np.max(np.abs(x), axis=1) > 0.02)[0]
     s = tr.summary

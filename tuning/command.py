@@ -186,11 +186,12 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--holdout-integrator",
-        choices=("rk4", "adaptive"),
+        choices=("auto", "rk4", "adaptive"),
         default=D.holdout.integrator,
-        help="integrator of the held-out check (10 s): rk4 at dt = 1e-3, or adaptive "
-        "(error-controlled steps at rtol = atol = 1e-7; not under a limit without a control "
-        f"period); the training always runs on fixed steps (default {D.holdout.integrator})",
+        help="integrator of the held-out check (10 s): auto (adaptive steps where they "
+        "apply, rk4 where they do not), rk4 at dt = 1e-3, or adaptive (error-controlled "
+        "steps at rtol = atol = 1e-7); the training always runs on fixed steps (default "
+        f"{D.holdout.integrator})",
     )
     p.add_argument(
         "--sweep",
@@ -308,11 +309,10 @@ def run(args) -> None:
     spec = scenario_of(args, params)
     configs = [config_of(args, w, spec, params.controller) for w in weights]
     configs = [c.resolved(params) for c in configs]
-    if args.holdout_integrator == "adaptive":  # refused before any work, naming its flag
-        try:
-            plan_for(configs[0].holdout, spec)
-        except InputError as exc:
-            raise CLIError(f"--holdout-integrator adaptive: {exc.allowed}") from None
+    try:  # the held-out check's integrator, refused before any work, naming its flag
+        plan_for(configs[0].holdout, spec)
+    except InputError as exc:
+        raise CLIError(f"--holdout-integrator {args.holdout_integrator}: {exc.allowed}") from None
     batch = f"batch {configs[0].n} from box {configs[0].sampling.r1:g}"
     if configs[0].sampling.kind == "file":  # read and checked once
         rows = len(sample_initial_states(configs[0].sampling, params.n, 1, 0))

@@ -55,7 +55,7 @@ class Objective:
       checkpoint: rematerialisation in the backward pass (``simulation.CHECKPOINTS``).
     """
 
-    sim: SimOptions = SimOptions(t1=4.0, dt=2e-3)
+    sim: SimOptions = SimOptions(t1=4.0, dt=2e-3, integrator="rk4")
     effort_weight: float | str = "auto"
     peak_weight: float = 0.0
     distance_weight: float = 0.1

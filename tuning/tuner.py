@@ -23,6 +23,7 @@ from fxt_jax.analysis.batch import run_batch
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.analysis.statistics import settled_statistics
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.choice import choose
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.resources import gradient_bytes, require_memory
@@ -353,12 +354,8 @@ def tune(
     tuned = from_unconstrained(start_set, best["z"], cfg.keep_damping_ratio)
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
-        f"check on {check_states(cfg.sampling, len(holdout))}, {cfg.holdout.t1:g} s "
-        + (
-            f"with adaptive steps (rtol {cfg.holdout.rtol:g}, atol {cfg.holdout.atol:g})"
-            if cfg.holdout.integrator == "adaptive"
-            else f"at dt = {cfg.holdout.dt:g}"
-        )
+        f"check on {check_states(cfg.sampling, len(holdout))}, {cfg.holdout.t1:g} s; "
+        + choose(cfg.holdout, None, batch=True).describe()
     )
     reference = base if reference is None else reference
     runs = {
@@ -367,7 +364,10 @@ def tune(
     }
     scenario_metrics = {"before_scenario": None, "after_scenario": None}
     if spec is not None:
-        progress(f"the check under scenario {spec.name}: a fresh draw per initial state")
+        progress(
+            f"the check under scenario {spec.name}: a fresh draw per initial state; "
+            + choose(cfg.holdout, spec, batch=True).describe()
+        )
         kw, _ = batch_inputs(
             spec, base, len(holdout), cfg.seed + 10_000, cfg.holdout.resolved_dtype
         )

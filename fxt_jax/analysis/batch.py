@@ -16,13 +16,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from fxt_jax.analysis.processes import across_processes
 from fxt_jax.errors import InputError, require, whole_number
 from fxt_jax.params.paramset import cast_params, for_sample
 from fxt_jax.sim.adaptive import clock as adaptive_clock
 from fxt_jax.sim.adaptive_sampled import SampledPlan
+from fxt_jax.sim.choice import FALLBACK, choose
 from fxt_jax.sim.engine import Plan, engine, plan_for
 from fxt_jax.sim.metrics import Summary
-from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, Clock, SimOptions, clock
+from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, AUTO, Clock, SimOptions, clock
 from fxt_jax.sim.resources import check_batch
 from fxt_jax.sim.scenario import nominal_world
 
@@ -40,6 +42,8 @@ class BatchResult(NamedTuple):
       devices: the devices the sample axis was sharded over.
       steps: with ``integrator="adaptive"``, per-sample ``{"accepted": (N,), "rejected":
         (N,)}`` step counts (``steps_simulated`` is then their total); else None.
+      integrator: what ran (``fxt_jax.sim.choice.Choice.record``, and ``"fixed_step_samples"``:
+        the samples ``auto`` finished on RK4 because their step budget ran out).
     """
 
     summary: Summary
@@ -48,6 +52,7 @@ class BatchResult(NamedTuple):
     seconds: float
     devices: tuple
     steps: dict | None = None
+    integrator: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready run information and per-sample arrays (as lists)."""
@@ -58,6 +63,7 @@ class BatchResult(NamedTuple):
             "steps_simulated": self.steps_simulated,
             "seconds": self.seconds,
             "devices": list(self.devices),
+            "integrator": self.integrator,
         }
 
 
@@ -226,11 +232,21 @@ def run_batch(
     require(bool(np.all(np.isfinite(x0s))), "x0s", "non-finite", "initial states must be finite")
     whole_number("chunk", chunk, 1)
     whole_number("segment", segment, 1)
-    check_batch(count, n, options.n_steps, progress, getattr(scenario, "delay_slots", 0))
+    chosen = choose(options, scenario, batch=True)
+    options = chosen.options
+    register = getattr(scenario, "delay_slots", 0)
+    check_batch(count, n, options.n_steps, progress, register, options.integrator == ADAPTIVE)
     if devices is None and jax.process_count() > 1:
-        return _across_processes(
-            params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress
-        )
+        _value_table(params, plant_values, count)  # validate before slicing
+
+        def local_run(x0s, plant_values, worlds, progress):
+            return run_batch(
+                params, x0s, options, chunk=chunk, segment=segment, devices=jax.local_devices(),
+                plant_values=plant_values, scenario=scenario, worlds=worlds, progress=progress,
+            )  # fmt: skip
+
+        fields = across_processes(local_run, x0s, plant_values, worlds, progress)
+        return BatchResult(**fields, integrator=chosen.record())
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(options.resolved_dtype)
     plan = plan_for(options, scenario)
@@ -315,17 +331,36 @@ def run_batch(
         parts.append(jax.tree_util.tree_map(lambda a, m=part.size: np.asarray(a)[:m], out))
     joined = Summary(*(np.concatenate([getattr(p, f) for p in parts]) for f in Summary._fields))
     steps = None
+    record = chosen.record()
     if adaptive:
-        stuck = int(np.sum(~carry.done))
+        stuck = np.flatnonzero(~carry.done)
         require(
-            stuck == 0,
+            stuck.size == 0 or chosen.requested == AUTO,
             "SimOptions.max_steps",
             options.max_steps,
-            f"{stuck} of {count} samples did not reach t1 within this many attempted steps; "
-            "raise it or loosen rtol/atol",
+            f"{stuck.size} of {count} samples did not reach t1 within this many attempted "
+            "steps; raise it, loosen rtol/atol, or let the integrator be auto (it finishes "
+            "such samples on fixed steps)",
         )
         steps = {"accepted": carry.acc.accepted.copy(), "rejected": carry.acc.rejected.copy()}
         simulated = int(steps["accepted"].sum() + steps["rejected"].sum())
+        if stuck.size:  # auto: the samples whose budget ran out, on fixed steps
+            if progress:
+                progress(f"  {stuck.size} samples ran out of adaptive steps: finished on rk4")
+            again = run_batch(
+                params,
+                x0s[stuck],
+                options.replace(integrator=FALLBACK),
+                chunk=chunk,
+                devices=devices,
+                plant_values={k: np.asarray(v)[stuck] for k, v in (plant_values or {}).items()},
+                scenario=scenario,
+                worlds=jax.tree_util.tree_map(lambda a: np.asarray(a)[stuck], worlds),
+            )
+            for field in Summary._fields:
+                getattr(joined, field)[stuck] = getattr(again.summary, field)
+            simulated += again.steps_simulated
+        record["fixed_step_samples"] = int(stuck.size)
     return BatchResult(
         summary=joined,
         n_steps=n_steps,
@@ -333,68 +368,5 @@ def run_batch(
         seconds=time.perf_counter() - start_time,
         devices=tuple(str(d) for d in devices),
         steps=steps,
+        integrator=record,
     )
-
-
-def _across_processes(
-    params, x0s, options, chunk, segment, plant_values, scenario, worlds, progress
-):
-    """run_batch under ``jax.distributed``: process p runs the p-th contiguous share of the
-    samples on its own devices; the shares are gathered with ``process_allgather``, so every
-    process returns the whole result (identical to one process's run: a sample's result does
-    not depend on its chunk or device, see :func:`run_batch`)."""
-    from jax.experimental import multihost_utils
-
-    count, processes, me = x0s.shape[0], jax.process_count(), jax.process_index()
-    _value_table(params, plant_values, count)  # validate before slicing
-    for leaf in jax.tree_util.tree_leaves(worlds):
-        require(
-            np.shape(leaf)[:1] == (count,), "worlds", f"{np.shape(leaf)}", f"leading axis {count}"
-        )
-    share = -(-count // processes)
-    mine = np.arange(me * share, min(count, (me + 1) * share))
-    valid = mine.size
-    index = mine if valid else np.zeros(1, np.int64)  # an empty share still joins the gather
-    local = run_batch(
-        params,
-        x0s[index],
-        options,
-        chunk=chunk,
-        segment=segment,
-        devices=jax.local_devices(),
-        plant_values={k: np.asarray(v)[index] for k, v in (plant_values or {}).items()},
-        scenario=scenario,
-        worlds=None
-        if worlds is None
-        else jax.tree_util.tree_map(lambda a: np.asarray(a)[index], worlds),
-        progress=(lambda line: progress(f"{line} [process 0 of {processes}: its share]"))
-        if progress and me == 0
-        else None,
-    )
-    padded = {k: _padded_rows(v[:valid], share) for k, v in local.summary._asdict().items()}
-    every = multihost_utils.process_allgather(padded)  # leaves (processes, share, ...)
-    joined = Summary(
-        **{
-            k: np.asarray(v).reshape((processes * share,) + v.shape[2:])[:count]
-            for k, v in every.items()
-        }
-    )
-    steps = int(local.steps_simulated) if valid else 0
-    totals = multihost_utils.process_allgather(  # int32 halves: x64 may be off (float32 runs)
-        {
-            "seconds": np.float32(local.seconds),
-            "steps": np.array(divmod(steps, 2**30), np.int32),
-        }
-    )
-    return BatchResult(
-        summary=joined,
-        n_steps=local.n_steps,
-        steps_simulated=sum(int(hi) * 2**30 + int(lo) for hi, lo in np.asarray(totals["steps"])),
-        seconds=float(np.max(totals["seconds"])),
-        devices=tuple(str(d) for d in jax.devices()),
-    )
-
-
-def _padded_rows(a, size):
-    """``a`` with zero rows appended up to ``size`` rows (every process gathers one shape)."""
-    return np.concatenate([a, np.zeros((size - a.shape[0],) + a.shape[1:], a.dtype)])

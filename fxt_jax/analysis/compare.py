@@ -15,6 +15,7 @@ from fxt_jax.analysis.initial_states import Sampling, check_below_blowup, sample
 from fxt_jax.analysis.statistics import settled_statistics
 from fxt_jax.analysis.verdict import verdict
 from fxt_jax.errors import InputError
+from fxt_jax.sim.choice import choose
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import batch_inputs
 
@@ -90,10 +91,13 @@ def compare(
     for label, p in sets.items():
         kw, _ = batch_inputs(scenario, p, len(x0s), seed, options.resolved_dtype)
         if progress:
-            progress(f"{label}: {len(x0s)} states")
+            progress(
+                f"{label}: {len(x0s)} states; {choose(options, scenario, batch=True).describe()}"
+            )
         res = results[label] = run_batch(p, x0s, options, **kw)
         rows[label] = settled_statistics(res.summary).to_dict() | {
-            "all_settled_radius": verdict(x0s, res.summary)["all_settled_radius"]
+            "all_settled_radius": verdict(x0s, res.summary)["all_settled_radius"],
+            "integrator": res.integrator,
         }
     return Comparison(
         rows=rows,

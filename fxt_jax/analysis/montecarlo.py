@@ -20,6 +20,7 @@ from fxt_jax.analysis.verdict import statistics, verdict
 from fxt_jax.errors import finite_number, require, whole_number
 from fxt_jax.model.theory import bound_summary
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.choice import choose
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
@@ -200,16 +201,13 @@ def montecarlo(
     if compare_finite_time and params.controller == "fixed-time":
         controllers["finite-time"] = params.replace(controller="finite-time")
     runs = {}
+    chosen = choose(options, spec, batch=True)
     for label, p in controllers.items():
         if progress:
             progress(
-                f"{label}: {len(x0s)} initial states, {options.t1:g} s "
-                + (
-                    f"with adaptive steps (rtol {options.rtol:g}, atol {options.atol:g})"
-                    if options.integrator == "adaptive"
-                    else f"at dt = {options.dt:g}"
-                )
+                f"{label}: {len(x0s)} initial states, {options.t1:g} s"
                 + (f", scenario {spec.name}" if spec else "")
+                + f"; {chosen.describe()}"
             )
         res = run_batch(p, x0s, options, chunk=chunk, devices=devices, progress=progress, **kw)
         summary = statistics(res.summary, label)
@@ -218,9 +216,12 @@ def montecarlo(
             summary["failure_by_knob"] = knob_breakdown(draws, res.summary.status)
         summary["devices"] = list(res.devices)
         summary["seconds"] = res.seconds
-        summary["trajectory_steps_per_second"] = len(x0s) * res.n_steps / res.seconds
+        summary["integrator"] = res.integrator
         if res.steps is not None:
             summary["steps"] = step_counts(res.steps)
+            summary["trajectory_steps_per_second"] = res.steps_simulated / res.seconds
+        else:
+            summary["trajectory_steps_per_second"] = len(x0s) * res.n_steps / res.seconds
         runs[label] = ControllerRun(res, summary)
     return MonteCarlo(
         x0=x0s,

@@ -113,17 +113,27 @@ def run_falsify(args) -> None:
     from fxt_jax.report.figures import falsify_figure
     from fxt_jax.search.falsify import describe, falsify
     from fxt_jax.search.knobs import as_fixed
-    from fxt_jax.sim.engine import rollout
+    from fxt_jax.sim.choice import choose
+    from fxt_jax.sim.engine import plan_for, rollout
+    from fxt_jax.sim.options import ADAPTIVE, AUTO
     from fxt_jax.sim.scenario import fixed
 
     cfg = _config(args, sampling_of(args, default_box=3.0))
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     params = load_params(args)
     spec = scenario_of(args, params)
+    # the worst case's stored trajectory (the figure): on adaptive steps where they apply to
+    # one stored trajectory, on RK4 where they do not (sampled-data control), checked before
+    # the search so that it cannot throw the search's result away
+    stored = cfg.options
+    if stored.integrator == ADAPTIVE:
+        stored = stored.replace(integrator=AUTO)
+    plan_for(stored, spec, save=True)
     print(
-        f"falsify: {cfg.budget} trajectory evaluations of {cfg.options.t1:g} s at dt = "
-        f"{cfg.options.dt:g}: {cfg.random_budget} random states, then {cfg.ascent_steps} ascent "
-        f"steps x {cfg.starts} starts, then random sampling at the same budget"
+        f"falsify: {cfg.budget} trajectory evaluations of {cfg.options.t1:g} s: "
+        f"{cfg.random_budget} random states, then {cfg.ascent_steps} ascent "
+        f"steps x {cfg.starts} starts (gradients on rk4 at dt = {cfg.options.dt:g}), then "
+        f"random sampling at the same budget; {choose(cfg.options, spec, batch=True).describe()}"
     )
     out = falsify(params, cfg, spec, progress=print)
     worst = out.worst
@@ -132,9 +142,7 @@ def run_falsify(args) -> None:
         p, world = fixed(as_fixed(spec, worst["scenario"]), p, args.seed)
     else:
         world = None
-    traj = rollout(
-        from_dict(to_dict(p)), cfg.options, save=True, scenario=spec, world=world
-    ).trajectory
+    traj = rollout(from_dict(to_dict(p)), stored, save=True, scenario=spec, world=world).trajectory
     with staged_output(args.out, force=args.force) as tmp:
         record = out.to_dict()
         write_json(os.path.join(tmp, "falsify.json"), record)

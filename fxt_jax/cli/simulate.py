@@ -43,6 +43,7 @@ def run(args) -> None:
     from fxt_jax.errors import whole_number
     from fxt_jax.params.schema import to_dict
     from fxt_jax.report.writers import write_simulation
+    from fxt_jax.sim.choice import choose
     from fxt_jax.sim.engine import rollout
     from fxt_jax.sim.metrics import summary_to_dict
     from fxt_jax.sim.resources import check_trajectory
@@ -66,6 +67,7 @@ def run(args) -> None:
         "params": to_dict(params),
         "scenario": None if spec is None else spec.as_dict() | {"seed": args.seed},
     }
+    record["integrator"] = out.integrator
     if out.steps is not None:
         record["steps"] = {k: int(v) for k, v in out.steps.items()}
     title = f"{args.preset or os.path.basename(args.params)} ({params.controller})"
@@ -82,5 +84,12 @@ def run(args) -> None:
             if out.steps is not None
             else ""
         )
+    )
+    chosen = choose(options, spec, save=True)
+    ran = out.integrator["integrator"]
+    print(
+        chosen.describe()
+        if ran == chosen.integrator
+        else f"integrator: {ran} ({out.integrator['reason']})"
     )
     print(f"wrote {args.out}/{', '.join(written)}")

@@ -22,6 +22,7 @@ import numpy as np
 from fxt_jax.errors import require
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.sim.choice import FALLBACK
 from fxt_jax.sim.integrators import INTEGRATORS
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
@@ -72,7 +73,9 @@ def close_loop(controller, params, control_period, options: SimOptions = SimOpti
       controller: the object to close the loop with (module docstring).
       params: the :class:`~fxt_jax.params.ParamSet` whose plant, constants and x0 are used.
       control_period: Tc, a whole multiple of ``options.dt``.
-      options: horizon, step, integrator, settling band and blow-up bound (float64).
+      options: horizon, step, integrator, settling band and blow-up bound (float64); the
+        plant takes fixed steps of dt (``auto`` and ``adaptive`` mean RK4 here, as a stored
+        sampled-data trajectory of the simulation has them, ``fxt_jax.sim.choice``).
 
     Returns:
       :class:`ClosedLoop`.
@@ -108,7 +111,7 @@ def close_loop(controller, params, control_period, options: SimOptions = SimOpti
                 dt,
                 options.blowup,
                 plant=params.plant,
-                integrator=options.integrator,
+                integrator=options.integrator if options.integrator in INTEGRATORS else FALLBACK,
                 m=m,
             )
         )

@@ -25,6 +25,8 @@ simulation counting 1 and a gradient (forward plus backward) counting 2.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import time
 
 import jax
@@ -36,11 +38,13 @@ from fxt_jax.analysis.batch import run_batch
 from fxt_jax.analysis.initial_states import Sampling, check_below_blowup, sample_initial_states
 from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.plants.registry import get_plant
-from fxt_jax.search.knobs import knob_space
+from fxt_jax.search.knobs import knob_space, world_function
+from fxt_jax.sim.choice import choose
 from fxt_jax.sim.engine import rollout
+from fxt_jax.sim.integrators import INTEGRATORS
 from fxt_jax.sim.metrics import SoftSettings, Status, surrogate_cost
 from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, SimOptions
-from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, nominal_world
+from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, nominal_world, spec_from_dict
 
 MAX_BUDGET = 10_000_000
 
@@ -154,13 +158,17 @@ def exact_score(status, settling_time, t_fail, t1):
 
 def project(x, region: Sampling):
     """The nearest point of the region (box: clip; ball or shell: radial)."""
-    if region.kind == "box":
-        return jnp.clip(x, -region.r1, region.r1)
+    return _projected(x, region.kind, region.r0, region.r1)
+
+
+def _projected(x, kind: str, r0, r1):
+    """:func:`project` onto a region given by its kind and radii (which may be traced)."""
+    if kind == "box":
+        return jnp.clip(x, -r1, r1)
     norm = jnp.linalg.norm(x, axis=-1, keepdims=True)
     safe = jnp.where(norm > 0, norm, 1.0)
-    radius = jnp.clip(norm, region.r0, region.r1)
     direction = jnp.where(norm > 0, x / safe, jnp.eye(x.shape[-1])[0])
-    return direction * radius
+    return direction * jnp.clip(norm, r0, r1)
 
 
 def _exact_batch(params, x0s, cfg, spec, names, seed):
@@ -228,6 +236,57 @@ def describe(case: dict) -> str:
     return f"not settled within {case['settling_time']:.3f} s"
 
 
+def _spec_key(spec: ScenarioSpec | None) -> str | None:
+    """A hashable stand-in for a scenario (its JSON), for the ascent programs' cache."""
+    return None if spec is None else json.dumps(spec.as_dict(), sort_keys=True)
+
+
+def _world(at, sigma, key, n, dtype):
+    """(plant constants, World) from ``to_world``'s (constants, u_max, rig fields)."""
+    constants, u_max, rig = at
+    rig = {k: v if k == "delay" else jnp.asarray(v, dtype) for k, v in rig.items()}
+    world = nominal_world(n, dtype)._replace(
+        u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key, **rig
+    )
+    return constants, world
+
+
+@functools.lru_cache(maxsize=16)
+def _ascent(opts: SimOptions, soft: SoftSettings, spec_key, plant: str, kind: str, lr: float):
+    """(grad, ascend, optimiser): the ascent's compiled programs for one structure (the
+    options, the scenario's knobs, the plant, the region's kind, the learning rate). The
+    parameter set, the region's radii and the knobs' ranges are arguments, so another search
+    of the same structure (``fxt region`` runs one per radius) reuses them."""
+    spec = None if spec_key is None else spec_from_dict(json.loads(spec_key))
+    model = get_plant(plant)
+    to_world = world_function(spec, model)
+    dtype = jnp.dtype(opts.resolved_dtype)
+
+    def surrogate(u, params, key, r1, lo, span, sigma):
+        knobs = lo + u["k"] * span
+        constants, world = _world(
+            to_world(knobs, params.plant_constants), sigma, key, model.n, dtype
+        )
+        p = params.replace(x0=u["x"] * r1, plant_constants=constants)
+        r = rollout(p, opts, soft=soft, checkpoint="step", scenario=spec, world=world)
+        return surrogate_cost(r.summary, r.soft, opts.t1, opts.dt, soft=soft), r.summary
+
+    per_start = jax.vmap(
+        jax.value_and_grad(surrogate, has_aux=True), in_axes=(0, None, 0, None, None, None, None)
+    )
+    grad = jax.jit(lambda params, u, keys, *numbers: per_start(u, params, keys, *numbers))
+    optimiser = optax.adam(lr)
+
+    @jax.jit
+    def ascend(u, state, g, ratio):
+        updates, state = optimiser.update(jax.tree_util.tree_map(jnp.negative, g), state, u)
+        u = optax.apply_updates(u, updates)
+        x = _projected(u["x"], kind, ratio, 1.0)  # the region scaled to r1 = 1
+        return {"x": x, "k": jnp.clip(u["k"], 0.0, 1.0)}, state
+
+    return grad, ascend, optimiser
+
+
 def falsify(
     params,
     cfg: FalsifyConfig = FalsifyConfig(),
@@ -244,8 +303,9 @@ def falsify(
     if scenario is not None:
         scenario.check(plant, cfg.options.dt)
     opts, n, t1 = cfg.options, params.n, cfg.options.t1
-    adaptive = opts.integrator == ADAPTIVE
-    ascent_opts = opts.replace(integrator="rk4") if adaptive else opts  # gradients: fixed steps
+    adaptive = choose(opts, scenario, batch=True).integrator == ADAPTIVE
+    # gradients: fixed steps (rk4 for auto and adaptive, else the fixed step asked for)
+    ascent_opts = opts if opts.integrator in INTEGRATORS else opts.replace(integrator="rk4")
     names, lo, hi, to_world = knob_space(scenario, plant, params.plant_constants)
     dtype = jnp.dtype(opts.resolved_dtype)
     started = time.perf_counter()
@@ -264,51 +324,34 @@ def falsify(
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), i))(
         jnp.arange(cfg.starts, dtype=jnp.uint32)
     )
+    grad, ascend, optimiser = _ascent(
+        ascent_opts, cfg.soft, _spec_key(scenario), params.plant, cfg.region.kind, cfg.lr
+    )
+    numbers = (jnp.asarray(lo, dtype), jnp.asarray(span, dtype), jnp.asarray(sigma, dtype))
 
     def world_of(knobs, key):
         """(plant constants, World) of a point with these knob values and noise key."""
-        constants, u_max, rig = to_world(knobs)
-        rig = {k: v if k == "delay" else jnp.asarray(v, dtype) for k, v in rig.items()}
-        world = nominal_world(n, dtype)._replace(
-            u_max=jnp.asarray(u_max, dtype), noise=jnp.asarray(sigma, dtype), key=key, **rig
-        )
-        return constants, world
+        return _world(to_world(knobs), sigma, key, n, dtype)
 
-    def surrogate(u, key):
-        x0 = u["x"] * cfg.region.r1
-        constants, world = world_of(jnp.asarray(lo, dtype) + u["k"] * jnp.asarray(span, dtype), key)
-        p = params.replace(x0=x0, plant_constants=constants)
-        r = rollout(
-            p, ascent_opts, soft=cfg.soft, checkpoint="step", scenario=scenario, world=world
-        )
-        return surrogate_cost(r.summary, r.soft, t1, opts.dt, soft=cfg.soft), r.summary
-
-    grad = jax.jit(jax.vmap(jax.value_and_grad(surrogate, has_aux=True)))
-    optimiser = optax.adam(cfg.lr)
     u = {
         "x": jnp.asarray(x_rand[order[: cfg.starts]] / cfg.region.r1, dtype),
         "k": jnp.asarray((knob_values[order[: cfg.starts]] - lo) / span, dtype),
     }
     state = optimiser.init(u)
     history = []
-
-    @jax.jit
-    def ascend(u, state, g):
-        updates, state = optimiser.update(jax.tree_util.tree_map(jnp.negative, g), state, u)
-        u = optax.apply_updates(u, updates)
-        unit = Sampling(cfg.region.kind, 1.0, cfg.region.r0 / cfg.region.r1)
-        return {"x": project(u["x"], unit), "k": jnp.clip(u["k"], 0.0, 1.0)}, state
+    r1 = jnp.asarray(cfg.region.r1, dtype)
+    ratio = jnp.asarray(cfg.region.r0 / cfg.region.r1, dtype)
 
     steps = []
     for _ in range(cfg.ascent_steps):
-        (sur, summary), g = grad(u, keys)
+        (sur, summary), g = grad(params, u, keys, r1, *numbers)
         evaluations += 2 * cfg.starts
         x0s = np.asarray(u["x"]) * cfg.region.r1
         knobs = lo + np.asarray(u["k"]) * span
         if "delay" in names:  # the whole periods the rollout used
             knobs[:, names.index("delay")] = np.round(knobs[:, names.index("delay")])
         steps.append((x0s, knobs, summary, float(np.mean(sur))))
-        u, state = ascend(u, state, g)
+        u, state = ascend(u, state, g, ratio)
     rescored = 0
     if adaptive and steps:
         steps = _rescored(params, steps, opts, scenario, world_of, keys, t1)

@@ -72,8 +72,9 @@ def as_fixed(spec: ScenarioSpec, found: dict) -> ScenarioSpec:
 
 def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
     """(names, lo, hi, to_world) for the scenario knobs drawn from ranges: the falsifier
-    searches their values inside the ranges; ``to_world(values)`` gives (constants, u_max,
-    the rig's World fields)."""
+    searches their values inside the ranges; ``to_world(values, nominal=None)`` gives
+    (constants, u_max, the rig's World fields), from the plant's ``nominal`` constants or
+    those given (traced ones too: :func:`world_function`)."""
     ranged = _searched(spec)
     names = sorted(ranged)
     lo, hi = [], []
@@ -82,17 +83,30 @@ def knob_space(spec: ScenarioSpec | None, plant, nominal: dict):
         scale = float(nominal[k]) if kind == "scale" else 1.0
         lo.append(a * scale)
         hi.append(b * scale)
+    at = world_function(spec, plant)
+
+    def to_world(values, constants=None):
+        return at(values, nominal if constants is None else constants)
+
+    return names, np.asarray(lo, np.float64), np.asarray(hi, np.float64), to_world
+
+
+def world_function(spec: ScenarioSpec | None, plant):
+    """``to_world(values, nominal)``: (plant constants, u_max, the rig's World fields) of a
+    point whose searched knobs (in :func:`knob_space`'s order) have ``values``, the plant's
+    nominal constants being ``nominal``; plain arithmetic, so both may be traced."""
+    names = sorted(_searched(spec))
     fixed = {
         k: jnp.asarray(float(v))
         for k, v in (spec.knobs if spec else {}).items()
         if k not in STRUCTURAL and k not in RIG_KNOBS and not isinstance(v, dict)
     }
 
-    def to_world(values):
+    def to_world(values, nominal):
         named = {k: values[j] for j, k in enumerate(names)}
         knobs = {**fixed, **named}
         nominal_j = {k: jnp.asarray(v) for k, v in nominal.items()}
         constants = constants_with_knobs(plant, nominal_j, knobs)
         return constants, knobs.get("u_max", jnp.inf), _rig_world(spec, plant.n, named)
 
-    return names, np.asarray(lo, np.float64), np.asarray(hi, np.float64), to_world
+    return to_world

@@ -12,7 +12,6 @@ the stored trajectory when asked for (``simulate``).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable
 from typing import NamedTuple
@@ -21,59 +20,33 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from fxt_jax.errors import choice, require
+from fxt_jax.errors import require
 from fxt_jax.params.paramset import cast_params
 from fxt_jax.sim import adaptive, adaptive_sampled, adaptive_solve, metrics, rig
 from fxt_jax.sim import sampled_data as sampled
+from fxt_jax.sim.choice import FALLBACK, choose, differentiated, traced
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
 from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
 from fxt_jax.sim.loop import dynamics, initial_state
 from fxt_jax.sim.options import ADAPTIVE, Clock, SimOptions, clock
+from fxt_jax.sim.plans import CHECKPOINTS, Plan, plan_for
+
+__all__ = [
+    "CHECKPOINTS",
+    "Carry",
+    "Engine",
+    "Plan",
+    "engine",
+    "plan_for",
+    "rollout",
+    "simulate",
+    "summarize",
+]
 from fxt_jax.sim.resources import check_trajectory
 from fxt_jax.sim.results import Rollout, Trajectory
 from fxt_jax.sim.results import record as _record
 from fxt_jax.sim.rig import RigState
 from fxt_jax.sim.scenario import ScenarioSpec, World, nominal_world
-
-CHECKPOINTS = ("none", "step", "nested")
-
-
-@dataclasses.dataclass(frozen=True)
-class Plan:
-    """The static structure of a scan (a hashable jit argument; numbers live in :class:`Clock`).
-
-    Attributes:
-      integrator: key of ``fxt_jax.sim.integrators.INTEGRATORS``.
-      dtype: ``"float64"`` or ``"float32"``.
-      save: store every sample (``Trajectory``) or only the in-scan metrics.
-      checkpoint: rematerialisation for reverse mode: ``"none"`` stores every step's
-        intermediates, ``"step"`` one carry per step, ``"nested"`` about 2 sqrt(N) carries.
-      limited: the actuator saturates at ``World.u_max`` (docs/scenarios.md).
-      anti_windup: with a limit, scale the adaptive laws' driving terms while saturated.
-      substeps: plant steps of dt per control period (sampled-data control,
-        ``fxt_jax.sim.sampled_data``); 0 is continuous control, the paper's loop.
-      delay_slots: the length D of the register of sent controls (the largest delay, in
-        periods, ``World.delay`` may take; 0: no delay), ``fxt_jax.sim.rig``.
-      quantized: the samples are quantized by ``World.quantization``.
-      lagged: the actuator lags with time constant ``World.actuator_lag``.
-    """
-
-    integrator: str = "rk4"
-    dtype: str = "float64"
-    save: bool = False
-    checkpoint: str = "none"
-    limited: bool = False
-    anti_windup: bool = True
-    substeps: int = 0
-    delay_slots: int = 0
-    quantized: bool = False
-    lagged: bool = False
-
-    def __post_init__(self):
-        choice("Plan.integrator", self.integrator, INTEGRATORS)
-        choice("Plan.checkpoint", self.checkpoint, CHECKPOINTS)
-        require(self.substeps >= 0, "Plan.substeps", self.substeps, "must be >= 0")
-        rig.check_structure(self)
 
 
 class Carry(NamedTuple):
@@ -249,89 +222,6 @@ def _rollout(p, clk: Clock, soft, world, *, plan: Plan, n_steps: int) -> Rollout
     return eng.finish(p, carry, clk, soft, n_steps=n_steps, records=records, world=world)
 
 
-def plan_for(options: SimOptions, scenario: ScenarioSpec | None = None, **kw) -> Plan:
-    """The Plan of ``options`` under ``scenario``'s structure (limit, anti-windup, period)."""
-    if options.integrator == ADAPTIVE:
-        require(
-            kw.get("checkpoint", "none") == "none",
-            "SimOptions.integrator",
-            ADAPTIVE,
-            "gradients (tuning, falsification) run on fixed steps; use rk4",
-        )
-        substeps = 0 if scenario is None else scenario.substeps(options.dt)
-        if substeps:  # sampled-data control: every control instant a step boundary
-            tc, periods = substeps * options.dt, options.n_steps // substeps
-            require(
-                "control_period" in scenario.knobs,
-                "SimOptions.integrator",
-                ADAPTIVE,
-                "noise without a control period samples every dt: give a control period, "
-                "or use rk4",
-            )
-            require(
-                tc > options.h_min,
-                "SimOptions.integrator",
-                ADAPTIVE,
-                f"a control period of {tc:g} s is no longer than the step floor h_min "
-                f"({options.h_min:g} s): every step would sit at the floor; use rk4",
-            )
-            require(
-                options.n_steps % substeps == 0,
-                "SimOptions.t1",
-                options.t1,
-                f"must be a whole number of control periods ({tc:g} s)",
-            )
-            require(
-                options.max_steps > periods,
-                "SimOptions.max_steps",
-                options.max_steps,
-                f"must exceed the {periods} control periods of the horizon (a step per period "
-                "at least)",
-            )
-            require(
-                not kw.get("save", False),
-                "SimOptions.integrator",
-                ADAPTIVE,
-                "a stored sampled-data trajectory runs on fixed steps; use rk4 (batches, "
-                "as fxt montecarlo and compare run them, take adaptive steps)",
-            )
-            return adaptive_sampled.SampledPlan(
-                options.pair,
-                options.resolved_dtype,
-                max_steps=options.max_steps,
-                period=tc,
-                limited=scenario.limited,
-                anti_windup=scenario.anti_windup,
-                **rig.structure(scenario),
-            )
-        require(
-            scenario is None or not scenario.limited,
-            "SimOptions.integrator",
-            ADAPTIVE,
-            "error-controlled steps take continuous control without an actuator limit, or "
-            "sampled-data control (a control period) with or without one; use rk4 here",
-        )
-        return adaptive.plan_for(options, save=kw.get("save", False))
-    if scenario is None:
-        return Plan(options.integrator, options.resolved_dtype, **kw)
-    substeps = scenario.substeps(options.dt)
-    require(
-        not substeps or options.n_steps % substeps == 0,
-        "SimOptions.t1",
-        options.t1,
-        f"must be a whole number of control periods ({substeps} steps of dt each)",
-    )
-    return Plan(
-        options.integrator,
-        options.resolved_dtype,
-        limited=scenario.limited,
-        anti_windup=scenario.anti_windup,
-        substeps=substeps,
-        **rig.structure(scenario),
-        **kw,
-    )
-
-
 def rollout(
     params,
     options: SimOptions = SimOptions(),
@@ -357,11 +247,22 @@ def rollout(
         sigma, noise key; default: no limit, no noise). Plant and disturbance constants are
         the parameter set's (``fxt_jax.sim.scenario.fixed`` draws a whole world).
 
+    The default integrator ``auto`` takes error-controlled steps where they apply and RK4 at
+    ``dt`` where they do not (:func:`fxt_jax.sim.choice.choose`: differentiated, by
+    ``jax.grad`` or with ``soft`` or ``checkpoint``; a single sampled-data trajectory); a
+    trajectory that exhausts the adaptive step budget is simulated on RK4 instead.
+
     Returns:
-      :class:`Rollout`. Differentiable in every float leaf of ``params``; vmappable.
+      :class:`Rollout` (``steps`` holds the accepted and rejected step counts where adaptive
+      steps ran). Differentiable in every float leaf of ``params`` on fixed steps; vmappable.
     """
     if save:
         check_trajectory(options, params.n)
+    is_traced = traced((params, world))
+    gradient = soft is not None or checkpoint != "none" or differentiated((params, world))
+    chosen = choose(options, scenario, save=save, gradient=gradient)
+    options = chosen.options
+    record = None if is_traced else chosen.record()
     plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
     if options.integrator == ADAPTIVE:
         require(soft is None, "SimOptions.integrator", ADAPTIVE, "no smooth surrogates; use rk4")
@@ -370,12 +271,19 @@ def rollout(
             "SimOptions.integrator",
             ADAPTIVE,
             "sampled-data control on adaptive steps runs in batches (fxt_jax.run_batch, "
-            "fxt montecarlo, fxt compare); use rk4 for one rollout",
+            "fxt montecarlo, fxt compare); use rk4 or auto for one rollout",
         )
-        return adaptive_solve.rollout(params, options, save=save)
+        out = adaptive_solve.rollout(params, options, plan, world, budget=chosen.requested)
+        if out is not None:
+            return out._replace(integrator=record)
+        # auto, and the step budget ran out: the trajectory on fixed steps instead
+        options = options.replace(integrator=FALLBACK)
+        plan = plan_for(options, scenario, save=save)
+        record = {**record, "integrator": FALLBACK, "reason": "the adaptive step budget ran out"}
     if world is None:
         world = nominal_world(params.n, options.resolved_dtype)
-    return _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)
+    out = _rollout(params, clock(options), soft, world, plan=plan, n_steps=options.n_steps)
+    return out._replace(integrator=record)
 
 
 def simulate(params, t1: float = 20.0, dt: float = 1e-3, **options) -> Trajectory:

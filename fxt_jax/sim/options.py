@@ -50,7 +50,8 @@ def n_steps_for(t1: float, dt: float, t0: float = 0.0) -> int:
 
 SETTLE_MODES = ("sample", "crossing")
 ADAPTIVE = "adaptive"  # error-controlled steps per trajectory (fxt_jax.sim.adaptive)
-INTEGRATOR_CHOICES = (*INTEGRATORS, ADAPTIVE)
+AUTO = "auto"  # adaptive where it applies, else rk4 (fxt_jax.sim.choice)
+INTEGRATOR_CHOICES = (AUTO, *INTEGRATORS, ADAPTIVE)
 PAIRS = ("tsit5", "bs3", "dopri5")  # the embedded pairs of fxt_jax.sim.embedded
 
 
@@ -63,10 +64,12 @@ class SimOptions:
       dt: fixed integration step [s].
       t0: start time [s].
       eps: settling band: settled once max_i |x_i| <= eps for the rest of the horizon.
-      integrator: ``"rk4"`` or ``"euler"`` (``fxt_jax.sim.integrators``), or ``"adaptive"``:
-        error-controlled steps per trajectory (``fxt_jax.sim.adaptive``; under sampled-data
-        control ``fxt_jax.sim.adaptive_sampled``, batches only; docs/numerics.md); ``dt`` is
-        then only the spacing of a stored trajectory and the unit of the control period.
+      integrator: ``"auto"`` (the default: ``"adaptive"`` wherever it applies, ``"rk4"``
+        where it does not, :func:`fxt_jax.sim.choice.choose`), ``"rk4"`` or ``"euler"``
+        (``fxt_jax.sim.integrators``), or ``"adaptive"``: error-controlled steps per
+        trajectory (``fxt_jax.sim.adaptive``; under sampled-data control
+        ``fxt_jax.sim.adaptive_sampled``, batches only; docs/numerics.md); ``dt`` is then only
+        the spacing of a stored trajectory and the unit of the control period.
       dtype: ``"float64"``, ``"float32"`` or None (float64 when x64 is enabled).
       blowup: a state component beyond this magnitude counts as divergence.
       settle: how the settling time is read off the samples: ``"sample"`` (the first sample
@@ -80,7 +83,8 @@ class SimOptions:
       h_min: with ``"adaptive"``, the step floor [s]: a step this small is taken whatever its
         error estimate (where a fractional power makes the field non-Lipschitz, near an error
         variable's zero, no step meets the tolerance; the fixed step is an upper bound on what
-        that costs).
+        that costs), and a step across a zero of the loop's switching values (an error
+        variable, the saturation's kink: ``Controller.switching``) is taken at this size.
       max_steps: with ``"adaptive"``, the most attempted steps of one stored or single
         trajectory (and the rows kept to interpolate a stored one).
     """
@@ -89,7 +93,7 @@ class SimOptions:
     dt: float = 1e-3
     t0: float = 0.0
     eps: float = 0.02
-    integrator: str = "rk4"
+    integrator: str = AUTO
     dtype: str | None = None
     blowup: float = 1e6
     settle: str = "sample"
@@ -150,7 +154,7 @@ class SimOptions:
     def as_dict(self) -> dict:
         """JSON-ready fields (dtype resolved; the adaptive-step fields only when adaptive)."""
         d = dataclasses.asdict(self) | {"dtype": self.resolved_dtype}
-        if self.integrator != ADAPTIVE:
+        if self.integrator not in (ADAPTIVE, AUTO):
             for name in ("rtol", "atol", "pair", "max_steps", "h_min"):
                 d.pop(name)
         return d

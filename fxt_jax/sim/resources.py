@@ -88,11 +88,16 @@ def gradient_bytes(batch: int, n_steps: int, n: int) -> int:
     return batch * n_steps * SAMPLE_BYTES_PER_STATE * max(n, 1)
 
 
-def check_batch(count: int, n: int, n_steps: int, announce=None, register: int = 0) -> None:
-    """Refuse a Monte-Carlo run whose per-sample state cannot fit; announce the work."""
+def check_batch(
+    count: int, n: int, n_steps: int, announce=None, register: int = 0, adaptive: bool = False
+) -> None:
+    """Refuse a Monte-Carlo run whose per-sample state cannot fit; announce the work (on
+    adaptive steps, where the step count is each sample's own, the number of states only)."""
     needed = batch_bytes(count, n, register)
     require_memory(needed, "count", count, "fewer initial states per run")
-    if announce:
+    if announce and adaptive:
+        announce(f"{count:,} initial states, each on its own error-controlled steps")
+    elif announce:
         announce(
             f"{count:,} initial states x {n_steps:,} steps = {count * n_steps:.3g} trajectory-steps"
         )

@@ -51,12 +51,15 @@ class Rollout(NamedTuple):
       trajectory: the stored :class:`Trajectory` when the plan saves, else None.
       steps: with error-controlled steps (``integrator="adaptive"``), the accepted and
         rejected step counts ``{"accepted": ..., "rejected": ...}``; else None.
+      integrator: what ran (``fxt_jax.sim.choice.Choice.record``); None inside a JAX
+        transformation (a traced result holds arrays only).
     """
 
     summary: metrics.Summary
     soft: metrics.SoftAccumulator | None = None
     trajectory: Trajectory | None = None
     steps: dict | None = None
+    integrator: dict | None = None
 
 
 def record(p, y, signals, effort, alive) -> dict:

@@ -69,8 +69,10 @@ class World(NamedTuple):
 
 
 def nominal_world(n: int, dtype) -> World:
-    """No limit, no noise, no rig."""
-    return World(jnp.asarray(jnp.inf, dtype), jnp.zeros((n,), dtype), jnp.zeros((2,), jnp.uint32))
+    """No limit, no noise, no rig (numpy leaves: building three JAX scalars one operation at
+    a time cost more than a short adaptive solve)."""
+    dtype = np.dtype(dtype)
+    return World(np.asarray(np.inf, dtype), np.zeros((n,), dtype), np.zeros((2,), np.uint32))
 
 
 def noise_keys(seed: int, indices) -> jnp.ndarray:
