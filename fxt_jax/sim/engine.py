@@ -228,7 +228,7 @@ def rollout(
     *,
     save: bool = False,
     soft=None,
-    checkpoint: str = "none",
+    checkpoint: str | None = None,
     scenario: ScenarioSpec | None = None,
     world: World | None = None,
 ) -> Rollout:
@@ -241,7 +241,9 @@ def rollout(
         O(1) in the horizon. A stored trajectory that cannot fit in memory is refused
         (InputError on ``SimOptions.t1``) before anything is allocated.
       soft: a :class:`metrics.SoftSettings` to also accumulate the smooth surrogates.
-      checkpoint: rematerialisation for reverse mode (:class:`Plan`).
+      checkpoint: rematerialisation for reverse mode (:class:`Plan`); None: ``"step"`` when
+        the call is differentiated (one carry per step kept for the backward pass, each step
+        recomputed there), ``"none"`` otherwise.
       scenario: the structure of the world (actuator limit, anti-windup, control period;
         docs/scenarios.md); ``world`` its traced values for this trajectory (limit, noise
         sigma, noise key; default: no limit, no noise). Plant and disturbance constants are
@@ -259,7 +261,10 @@ def rollout(
     if save:
         check_trajectory(options, params.n)
     is_traced = traced((params, world))
-    gradient = soft is not None or checkpoint != "none" or differentiated((params, world))
+    autodiff = differentiated((params, world))
+    if checkpoint is None:
+        checkpoint = "step" if autodiff else "none"
+    gradient = soft is not None or checkpoint != "none" or autodiff
     chosen = choose(options, scenario, save=save, gradient=gradient)
     options = chosen.options
     record = None if is_traced else chosen.record()
