@@ -33,7 +33,9 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # this process only reads that folder (its command-line tests would otherwise turn on writing
 # every program the rest of the suite compiles, hundreds; one such write aborted jaxlib once)
 jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs", float(os.environ.get("FXT_TEST_CACHE_MIN", "1e9"))
+)
 
 sys.path.insert(0, os.path.dirname(__file__))
 
@@ -208,6 +210,21 @@ def pytest_collection_modifyitems(config, items):
         stale = {f: names for f, names in stale.items() if names}
         if stale:
             raise pytest.UsageError(f"tests/conftest.py SLOW names no such test: {stale}")
+
+
+# FXT_TEST_CPU_LOG=path: each test's processor time (this process and the commands it ran) is
+# appended to path; unlike --durations it hardly moves when other work shares the cores
+_CPU_LOG = os.environ.get("FXT_TEST_CPU_LOG")
+if _CPU_LOG:
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        before = os.times()
+        yield
+        after = os.times()
+        cpu = sum(after[i] - before[i] for i in range(4))  # user, system, children's both
+        with open(_CPU_LOG, "a") as log:
+            log.write(f"{cpu:.2f}\t{item.nodeid}\n")
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -21,7 +21,7 @@ STATES = np.random.default_rng(7).uniform(-3, 3, (24, 2))
 
 @pytest.fixture(scope="module")
 def runs():
-    fine = batch.run_batch(P, STATES, SimOptions(t1=4.0, dt=2e-4))
+    fine = batch.run_batch(P, STATES, SimOptions(t1=4.0, dt=2e-4, integrator="rk4"))
     return fine, batch.run_batch(P, STATES, ADAPTIVE)
 
 
@@ -77,7 +77,7 @@ def test_vmapped_lanes_equal_single_trajectories(runs):
 def test_divergence_is_detected_per_lane():
     x0s = np.array([[0.5, -1.5], [3.0, 3.0], [-0.2, 0.4], [-3.0, -2.5]])
     ad = batch.run_batch(P, x0s, SimOptions(t1=2.0, integrator="adaptive"))
-    fixed = batch.run_batch(P, x0s, SimOptions(t1=2.0))
+    fixed = batch.run_batch(P, x0s, SimOptions(t1=2.0, integrator="rk4"))
     np.testing.assert_array_equal(ad.summary.status, fixed.summary.status)
     bad = fixed.summary.status == Status.DIVERGED
     assert bad.tolist() == [False, True, False, True]
@@ -210,7 +210,7 @@ def test_sampled_data_steps_stop_at_every_control_instant_and_match_fixed_rk4(pr
     p, spec = presets.get(preset), load_spec("robust-arm")
     x0s = np.random.default_rng(4).uniform(-3, 3, (24, 2))
     kw, _ = batch_inputs(spec, p, len(x0s), 9, "float64")
-    fixed = batch.run_batch(p, x0s, SimOptions(t1=6.0), **kw)
+    fixed = batch.run_batch(p, x0s, SimOptions(t1=6.0, integrator="rk4"), **kw)
     ad = batch.run_batch(p, x0s, SimOptions(t1=6.0, integrator="adaptive"), **kw)
     f, a = fixed.summary, ad.summary
     np.testing.assert_array_equal(a.status, f.status)
@@ -236,9 +236,38 @@ def test_sampled_data_steps_end_on_t1_in_float32():
     p = presets.get("tuned-case1")
     x0s = np.random.default_rng(5).uniform(-3, 3, (8, 2))
     kw, _ = batch_inputs(spec, p, len(x0s), 2, "float32")
-    o = SimOptions(t1=1.2, dtype="float32")
+    o = SimOptions(t1=1.2, dtype="float32", integrator="rk4")
     fixed = batch.run_batch(p, x0s, o, **kw).summary
     ad = batch.run_batch(p, x0s, o.replace(integrator="adaptive", rtol=1e-5, atol=1e-6), **kw)
     np.testing.assert_allclose(ad.summary.chattering, fixed.chattering, rtol=1e-3)
     np.testing.assert_allclose(ad.summary.peak_u, fixed.peak_u, rtol=1e-4)
     assert np.all(ad.steps["accepted"] >= 120)
+
+
+def test_auto_takes_adaptive_steps_where_they_pay_and_says_why_not_elsewhere():
+    from fxt_jax.sim.choice import SMALL_BATCH_STEPS, choose
+    from fxt_jax.sim.scenario import load_spec
+
+    o, arm = SimOptions(t1=10.0), load_spec("robust-arm")  # 10^4 steps; Tc = 10 ms
+    big = SMALL_BATCH_STEPS // o.n_steps
+    assert choose(o).integrator == "adaptive"  # a single continuous trajectory
+    assert choose(o, batch=True, samples=big).integrator == "adaptive"
+    small = choose(o, batch=True, samples=big - 1)
+    assert small.integrator == "rk4" and f"{big - 1} x {o.n_steps} steps" in small.reason
+    assert choose(o, arm, batch=True, samples=big).integrator == "adaptive"
+    for chosen, why in (
+        (choose(o, arm, batch=True, samples=big, save=True), "single sampled-data"),
+        (choose(o, arm), "single sampled-data"),
+        (choose(o, gradient=True), "gradients"),
+        (choose(o.replace(dtype="float32")), "resolution"),
+        (choose(o.replace(max_steps=999), arm, batch=True, samples=big), "step budget"),
+    ):
+        assert chosen.integrator == "rk4" and why in chosen.reason
+        assert chosen.record() == {
+            "integrator": "rk4",
+            "requested": "auto",
+            "reason": chosen.reason,
+        }
+    asked = choose(o.replace(integrator="adaptive"), batch=True, samples=1)
+    assert (asked.integrator, asked.reason) == ("adaptive", "as asked")
+    assert "auto" not in asked.describe() and "dopri5" in asked.describe()

@@ -13,7 +13,8 @@ from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.cli import main
 from fxt_jax.errors import InputError
 from fxt_jax.params import presets, schema
-from fxt_jax.search.falsify import FalsifyConfig, describe, exact_score, falsify, project
+from fxt_jax.search.falsify import FalsifyConfig, describe, exact_score, falsify
+from fxt_jax.search.geometry import project
 from fxt_jax.search.region import region
 from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.metrics import Status

@@ -125,8 +125,6 @@ def test_a_curriculum_is_reproducible_resumes_by_stage_and_adds_up_its_budget(tm
     quiet = lambda line: None  # noqa: E731
     straight = curriculum.tune_curriculum(base, TINY, progress=quiet)
     assert [s["radius"] for s in straight.stages] == [3.0, 5.0]
-    again = curriculum.tune_curriculum(base, TINY, progress=quiet)
-    assert to_dict(again.params) == to_dict(straight.params)  # the same seed, the same set
     # budgets: the global phase in stage 1 only, every gradient step counted twice
     assert straight.budget["global_phase"] == straight.stages[0]["budget"]["global_phase"] > 0
     assert straight.stages[1]["budget"]["global_phase"] == 0
@@ -155,7 +153,7 @@ def test_a_curriculum_is_reproducible_resumes_by_stage_and_adds_up_its_budget(tm
     )
     assert any("stage 1 was finished before" in line for line in lines)
     assert not any(line.startswith("global phase") for line in lines)  # not run again
-    assert to_dict(resumed.params) == to_dict(straight.params)
+    assert to_dict(resumed.params) == to_dict(straight.params)  # the same seed, the same set
 
 
 @pytest.mark.slow

@@ -120,7 +120,7 @@ ADVERSARY_STEP = 0.05  # of the region's size r1, per tuning step
 
 def _ascend_states(states, grad_x, sampling: Sampling):
     """One normalised ascent step of each adversarial state, projected onto the region."""
-    from fxt_jax.search.falsify import project
+    from fxt_jax.search.geometry import project
 
     norm = np.linalg.norm(grad_x, axis=1, keepdims=True)
     step = (
@@ -355,7 +355,7 @@ def tune(
     tuned = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), tuned)
     progress(
         f"check on {check_states(cfg.sampling, len(holdout))}, {cfg.holdout.t1:g} s; "
-        + choose(cfg.holdout, None, batch=True).describe()
+        + choose(cfg.holdout, None, batch=True, samples=len(holdout)).describe()
     )
     reference = base if reference is None else reference
     runs = {
@@ -366,7 +366,7 @@ def tune(
     if spec is not None:
         progress(
             f"the check under scenario {spec.name}: a fresh draw per initial state; "
-            + choose(cfg.holdout, spec, batch=True).describe()
+            + choose(cfg.holdout, spec, batch=True, samples=len(holdout)).describe()
         )
         kw, _ = batch_inputs(
             spec, base, len(holdout), cfg.seed + 10_000, cfg.holdout.resolved_dtype

@@ -232,7 +232,7 @@ def run_batch(
     require(bool(np.all(np.isfinite(x0s))), "x0s", "non-finite", "initial states must be finite")
     whole_number("chunk", chunk, 1)
     whole_number("segment", segment, 1)
-    chosen = choose(options, scenario, batch=True)
+    chosen = choose(options, scenario, batch=True, samples=count)
     options = chosen.options
     register = getattr(scenario, "delay_slots", 0)
     check_batch(count, n, options.n_steps, progress, register, options.integrator == ADAPTIVE)

@@ -91,9 +91,8 @@ def compare(
     for label, p in sets.items():
         kw, _ = batch_inputs(scenario, p, len(x0s), seed, options.resolved_dtype)
         if progress:
-            progress(
-                f"{label}: {len(x0s)} states; {choose(options, scenario, batch=True).describe()}"
-            )
+            chosen = choose(options, scenario, batch=True, samples=len(x0s))
+            progress(f"{label}: {len(x0s)} states; {chosen.describe()}")
         res = results[label] = run_batch(p, x0s, options, **kw)
         rows[label] = settled_statistics(res.summary).to_dict() | {
             "all_settled_radius": verdict(x0s, res.summary)["all_settled_radius"],

@@ -201,7 +201,7 @@ def montecarlo(
     if compare_finite_time and params.controller == "fixed-time":
         controllers["finite-time"] = params.replace(controller="finite-time")
     runs = {}
-    chosen = choose(options, spec, batch=True)
+    chosen = choose(options, spec, batch=True, samples=len(x0s))
     for label, p in controllers.items():
         if progress:
             progress(

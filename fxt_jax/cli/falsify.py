@@ -129,11 +129,12 @@ def run_falsify(args) -> None:
     if stored.integrator == ADAPTIVE:
         stored = stored.replace(integrator=AUTO)
     plan_for(stored, spec, save=True)
+    chosen = choose(cfg.options, spec, batch=True, samples=cfg.random_budget)
     print(
         f"falsify: {cfg.budget} trajectory evaluations of {cfg.options.t1:g} s: "
         f"{cfg.random_budget} random states, then {cfg.ascent_steps} ascent "
         f"steps x {cfg.starts} starts (gradients on rk4 at dt = {cfg.options.dt:g}), then "
-        f"random sampling at the same budget; {choose(cfg.options, spec, batch=True).describe()}"
+        f"random sampling at the same budget; {chosen.describe()}"
     )
     out = falsify(params, cfg, spec, progress=print)
     worst = out.worst

@@ -38,6 +38,7 @@ from fxt_jax.analysis.batch import run_batch
 from fxt_jax.analysis.initial_states import Sampling, check_below_blowup, sample_initial_states
 from fxt_jax.errors import choice, finite_number, require, whole_number
 from fxt_jax.plants.registry import get_plant
+from fxt_jax.search.geometry import projected
 from fxt_jax.search.knobs import knob_space, world_function
 from fxt_jax.sim.choice import choose
 from fxt_jax.sim.engine import rollout
@@ -131,6 +132,8 @@ class Falsification:
       config: the search's settings.
       rescored: ascent points (each step's worst) scored again by the adaptive solver (0 on
         fixed steps; not in ``evaluations``: the budget already paid for those points).
+      integrator: the exact scores' integrator, what was asked and why
+        (:meth:`fxt_jax.sim.choice.Choice.record`).
     """
 
     worst: dict
@@ -141,6 +144,7 @@ class Falsification:
     seconds: float
     config: dict
     rescored: int = 0
+    integrator: dict | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -156,31 +160,16 @@ def exact_score(status, settling_time, t_fail, t1):
     )
 
 
-def project(x, region: Sampling):
-    """The nearest point of the region (box: clip; ball or shell: radial)."""
-    return _projected(x, region.kind, region.r0, region.r1)
-
-
-def _projected(x, kind: str, r0, r1):
-    """:func:`project` onto a region given by its kind and radii (which may be traced)."""
-    if kind == "box":
-        return jnp.clip(x, -r1, r1)
-    norm = jnp.linalg.norm(x, axis=-1, keepdims=True)
-    safe = jnp.where(norm > 0, norm, 1.0)
-    direction = jnp.where(norm > 0, x / safe, jnp.eye(x.shape[-1])[0])
-    return direction * jnp.clip(norm, r0, r1)
-
-
-def _exact_batch(params, x0s, cfg, spec, names, seed):
-    """Exact scores of a batch (a draw of the ranged knobs per state); (scores, knob values,
-    per-sample summary)."""
-    kw, drawn = batch_inputs(spec, params, len(x0s), seed, cfg.options.resolved_dtype)
+def _exact_batch(params, x0s, options, spec, names, seed):
+    """Exact scores of a batch on ``options`` (a draw of the ranged knobs per state); (scores,
+    knob values, per-sample summary)."""
+    kw, drawn = batch_inputs(spec, params, len(x0s), seed, options.resolved_dtype)
     knob_values = np.zeros((len(x0s), len(names)))
     for j, k in enumerate(names):
         knob_values[:, j] = np.asarray(kw["worlds"].u_max) if k == "u_max" else drawn[k]
-    res = run_batch(params, x0s, cfg.options, **kw).summary
+    res = run_batch(params, x0s, options, **kw).summary
     return (
-        exact_score(res.status, res.settling_time, res.t_fail, cfg.options.t1),
+        exact_score(res.status, res.settling_time, res.t_fail, options.t1),
         knob_values,
         res,
     )
@@ -281,7 +270,7 @@ def _ascent(opts: SimOptions, soft: SoftSettings, spec_key, plant: str, kind: st
     def ascend(u, state, g, ratio):
         updates, state = optimiser.update(jax.tree_util.tree_map(jnp.negative, g), state, u)
         u = optax.apply_updates(u, updates)
-        x = _projected(u["x"], kind, ratio, 1.0)  # the region scaled to r1 = 1
+        x = projected(u["x"], kind, ratio, 1.0)  # the region scaled to r1 = 1
         return {"x": x, "k": jnp.clip(u["k"], 0.0, 1.0)}, state
 
     return grad, ascend, optimiser
@@ -303,7 +292,10 @@ def falsify(
     if scenario is not None:
         scenario.check(plant, cfg.options.dt)
     opts, n, t1 = cfg.options, params.n, cfg.options.t1
-    adaptive = choose(opts, scenario, batch=True).integrator == ADAPTIVE
+    # one integrator for every exact score (random phase, re-scoring, baseline): the one auto
+    # picks for the random phase's batch
+    chosen = choose(opts, scenario, batch=True, samples=cfg.random_budget)
+    adaptive = chosen.integrator == ADAPTIVE
     # gradients: fixed steps (rk4 for auto and adaptive, else the fixed step asked for)
     ascent_opts = opts if opts.integrator in INTEGRATORS else opts.replace(integrator="rk4")
     names, lo, hi, to_world = knob_space(scenario, plant, params.plant_constants)
@@ -312,7 +304,9 @@ def falsify(
     say = progress or (lambda s: None)
 
     x_rand = sample_initial_states(cfg.region, n, cfg.random_budget, cfg.seed)
-    score, knob_values, res = _exact_batch(params, x_rand, cfg, scenario, names, cfg.seed)
+    score, knob_values, res = _exact_batch(
+        params, x_rand, chosen.options, scenario, names, cfg.seed
+    )
     order = np.argsort(-score, kind="stable")
     best = _record(x_rand[order[0]], knob_values[order[0]], names, res, order[0], score[order[0]])
     random_phase = dict(best)
@@ -354,7 +348,7 @@ def falsify(
         u, state = ascend(u, state, g, ratio)
     rescored = 0
     if adaptive and steps:
-        steps = _rescored(params, steps, opts, scenario, world_of, keys, t1)
+        steps = _rescored(params, steps, chosen.options, scenario, world_of, keys, t1)
         rescored = cfg.ascent_steps
     for step, (x0s, knobs, summary, sur) in enumerate(steps):
         s = exact_score(summary.status, summary.settling_time, summary.t_fail, t1)
@@ -380,7 +374,9 @@ def falsify(
     random_baseline = None
     if baseline:
         x_base = sample_initial_states(cfg.region, n, cfg.budget, cfg.seed)
-        s_base, k_base, r_base = _exact_batch(params, x_base, cfg, scenario, names, cfg.seed)
+        s_base, k_base, r_base = _exact_batch(
+            params, x_base, chosen.options, scenario, names, cfg.seed
+        )
         j = int(np.argmax(s_base))
         random_baseline = {
             **_record(x_base[j], k_base[j], names, r_base, j, s_base[j]),
@@ -396,4 +392,5 @@ def falsify(
         seconds=time.perf_counter() - started,
         config=config,
         rescored=rescored,
+        integrator=chosen.record(),
     )

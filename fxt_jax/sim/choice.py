@@ -11,7 +11,8 @@ ran can be printed and stored beside every result (docs/numerics.md, "Which inte
   through the step-size controller's loop), a stored or single sampled-data trajectory,
   noise without a control period (it samples every dt: no stretch to stride), a control period
   no longer than the step floor, a tolerance below the dtype's resolution (float32 at the
-  default 1e-7), and a horizon with more control periods than the step budget.
+  default 1e-7), a horizon with more control periods than the step budget, and a batch too
+  small to repay the adaptive solver's compilation (:data:`SMALL_BATCH_STEPS`).
 
 A run that exhausts the step budget on ``auto`` is finished on RK4 (``run_batch``: just the
 samples that ran out; ``rollout``: the trajectory), and says so; under ``jit`` or ``vmap``,
@@ -28,6 +29,11 @@ import jax.numpy as jnp
 from fxt_jax.sim.options import ADAPTIVE, AUTO, SimOptions
 
 FALLBACK = "rk4"  # what ``auto`` runs where error-controlled steps do not apply
+# A batch of fewer RK4 step-samples (trajectories x t1 / dt) than this runs on RK4: on 2 CPU
+# cores the adaptive batch takes about 8 s longer to compile and saves about 7.5 us per
+# step-sample (paper-case1-damped, 16 states x 10 s: 23.1 s of processor time cold, 0.3 s
+# warm, against RK4's 16.3 s and 1.5 s), so it pays from about 10^6 (100 states x 10 s)
+SMALL_BATCH_STEPS = 1_000_000
 
 
 class Choice(NamedTuple):
@@ -91,6 +97,7 @@ def choose(
     batch: bool = False,
     save: bool = False,
     gradient: bool = False,
+    samples: int | None = None,
 ) -> Choice:
     """The :class:`Choice` for ``options`` under ``scenario`` (module docstring's rule).
 
@@ -100,6 +107,8 @@ def choose(
       save: a stored trajectory is asked for.
       gradient: the run is differentiated (smooth surrogates or checkpointing asked for, or
         the parameters are autodiff tracers, :func:`differentiated`).
+      samples: the batch's size where it is known: below :data:`SMALL_BATCH_STEPS` step-samples
+        RK4 finishes sooner (None: not counted, as for validating a plan).
     """
     if options.integrator != AUTO:
         return Choice(options, options.integrator, "as asked")
@@ -112,6 +121,11 @@ def choose(
     floor = 50 * float(jnp.finfo(options.resolved_dtype).eps)
     if options.rtol < floor:
         return fixed(f"rtol {options.rtol:g} is below {options.resolved_dtype}'s resolution")
+    if batch and samples is not None and samples * options.n_steps < SMALL_BATCH_STEPS:
+        return fixed(
+            f"{samples} x {options.n_steps} steps: a batch this small finishes on RK4 before "
+            f"adaptive steps would compile (they pay from {SMALL_BATCH_STEPS:.0e} step-samples)"
+        )
     substeps = 0 if scenario is None else scenario.substeps(options.dt)
     if substeps:
         tc = substeps * options.dt
