@@ -167,8 +167,17 @@ def test_short_saturated_run_matches_the_reference_and_its_same_step_rk4(control
     )
 
 
-@pytest.mark.parametrize("controller", ["pid", "adrc", "sta"])
-@pytest.mark.parametrize("x0", [[0.5, -1.5], [0.0, 0.0], [2.5, -2.8], [1.0, -5.0]])
+# super-twisting's reference costs 25-30 s of processor time a state (the switching holds
+# solve_ivp to tiny steps): two states for it, rest and the far corner, four for the others
+CONTINUOUS_CASES = [
+    (controller, x0)
+    for x0 in ([0.0, 0.0], [2.5, -2.8], [0.5, -1.5], [1.0, -5.0])
+    for controller in ("pid", "adrc", "sta")
+    if controller != "sta" or x0 in ([0.0, 0.0], [2.5, -2.8])
+]
+
+
+@pytest.mark.parametrize("controller,x0", CONTINUOUS_CASES)
 def test_continuous_loop_matches_the_reference(controller, x0):
     d, p = _sets(controller, x0)
     t1 = 5.0
