@@ -203,7 +203,8 @@ def engine(plan: Plan) -> Engine:
         summary = metrics.finalize(acc, effort_n, n_steps, growth, clk)
         trajectory = None
         if records is not None:
-            last = _record(p, y_n, signals_n, effort_n, acc.alive)
+            sent = fresh if plan.delay_slots else None  # the command sent at t_N
+            last = _record(p, y_n, signals_n, effort_n, acc.alive, sent)
             stacked = jax.tree_util.tree_map(
                 lambda a, b: jnp.concatenate([a, b[None]]), records, last
             )

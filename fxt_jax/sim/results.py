@@ -19,6 +19,8 @@ class Trajectory(NamedTuple):
     (``Controller.record``), also readable as attributes. The paper's laws store chi_hat
     (N+1,), psi_hat, phi, vartheta and theta_norm (||theta_hat_i||), each (N+1, n); PID its
     integral ``z``, ADRC its observer ``zhat`` (N+1, n+1), super-twisting ``v`` and ``s``.
+    u_sent (N+1,): with a rig's delay (docs/rig.md), the command sent at each step's period
+    start (limited), which acts d periods later; ``u`` is the one acting. None without a delay.
     """
 
     t: jnp.ndarray
@@ -28,6 +30,7 @@ class Trajectory(NamedTuple):
     alive: jnp.ndarray
     summary: metrics.Summary
     signals: dict
+    u_sent: jnp.ndarray | None = None
 
     def __getattr__(self, name):
         signals = tuple.__getitem__(self, 6)
@@ -38,7 +41,8 @@ class Trajectory(NamedTuple):
     def arrays(self) -> dict:
         """Every stored array by name (t, x, u, effort, alive and the controller's signals)."""
         fixed = {k: getattr(self, k) for k in ("t", "x", "u", "effort", "alive")}
-        return {**fixed, **self.signals}
+        sent = {} if self.u_sent is None else {"u_sent": self.u_sent}
+        return {**fixed, **sent, **self.signals}
 
 
 class Rollout(NamedTuple):
@@ -62,12 +66,14 @@ class Rollout(NamedTuple):
     integrator: dict | None = None
 
 
-def record(p, y, signals, effort, alive) -> dict:
-    """One stored sample of a :class:`Trajectory` (every field but t and summary)."""
-    return {
+def record(p, y, signals, effort, alive, sent=None) -> dict:
+    """One stored sample of a :class:`Trajectory` (every field but t and summary; ``u_sent``
+    only where ``sent``, the command sent at the period's sample under a delay, is given)."""
+    out = {
         "x": y.x,
         "u": signals.u,
         "effort": effort,
         "alive": alive,
         "signals": get_controller(p.controller).record(y, signals),
     }
+    return out if sent is None else {**out, "u_sent": sent}

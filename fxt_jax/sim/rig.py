@@ -258,10 +258,16 @@ def delayed(plan, rig: RigState | None, u_now, world):
 
 def plant_input(plan, u_held, u_start, tau, since):
     """The control the plant sees ``since`` seconds into a period: ``u_held``, or through the
-    lag the closed form u_h + (u_a(t_j) - u_h) exp(-since / tau) (module docstring); a World
-    value tau = 0 is no lag (double ``where``: since / tau is only formed with tau > 0)."""
+    lag :func:`lag_output` where the plan lags."""
     if not plan.lagged:
         return u_held
+    return lag_output(u_held, u_start, tau, since)
+
+
+def lag_output(u_held, u_start, tau, since):
+    """The lag's output ``since`` seconds into a period that started at ``u_start`` with
+    ``u_held`` held: the closed form u_h + (u_a(t_j) - u_h) exp(-since / tau) (module
+    docstring); tau = 0 is no lag (double ``where``: since / tau is only formed with tau > 0)."""
     on = tau > 0
     decay = jnp.exp(-since / jnp.where(on, tau, 1.0))
     return jnp.where(on, u_held + (u_start - u_held) * decay, u_held)

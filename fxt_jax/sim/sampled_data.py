@@ -85,9 +85,10 @@ def final_command(plan, p, t_n, y_n, world, n_steps: int, state=None) -> Command
 def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, record=None):
     """Steps k0 .. k0 + n_steps - 1 (whole control periods) of the sampled-data loop.
 
-    With ``record`` (``(y, signals, effort, alive) -> dict``, when the plan saves) it also
-    returns one record per dt step, as the continuous loop does; the controller's quantities
-    in it are those of the period's sample.
+    With ``record`` (``(y, signals, effort, alive, sent) -> dict``, when the plan saves) it
+    also returns one record per dt step, as the continuous loop does; the controller's
+    quantities in it are those of the period's sample (``sent``: the command sent at it, with
+    a delay; None without one).
     """
     m = plan.substeps
     carry_type = type(carry)
@@ -131,7 +132,8 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
                 acc, sacc, k, tk, x, magnitude, u_applied, saturated, clk, soft
             )
             xe_next, _ = step(plant_f, tk, jnp.where(acc.alive, xe, 0.0), clk.dt)
-            out = record(y._replace(x=x), signals, xe[-1], acc.alive) if record else None
+            sent = cmd.fresh if plan.delay_slots else None
+            out = record(y._replace(x=x), signals, xe[-1], acc.alive, sent) if record else None
             xe, acc = metrics.commit_step(acc, xe, xe_next, tk + clk.dt, clk)
             return (xe, acc, sacc), out
 
