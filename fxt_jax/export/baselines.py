@@ -7,7 +7,8 @@ Written line by line after :mod:`fxt_jax.model.baselines` and the sampled-data l
 measures y, commands u_c, applies u_a = clip(u_c, -U, U), then its state advances by one
 period. "Saturated" for anti-windup is the loop's ``Actuation.saturated`` (w = U / |u_c| < 1),
 and anti-windup acts only with a limit that is not switched off (``Actuation.weight`` None
-otherwise):
+otherwise). With a delay of d periods, u_c and u_a in the laws below are the command acting
+in the period (sent d periods earlier, 0 before) and it limited (docs/rig.md):
 
 * ``pid``: u_c = -(k_i z + sum_j k_j y_j); z += Tc z' with z' = y_1, or 0 while saturated and
   -y_1 u_c > 0 (kb = 0), or y_1 - (kb / k_i)(u_a - u_c) (kb > 0);
@@ -122,34 +123,28 @@ class BaselineController(Controller):
     :class:`~fxt_jax.export.controller.Controller` from a baseline parameter set, with its
     arguments, ``reset(y0)``, ``step(y) -> u``, ``state``, ``u_command`` and ``saturated``."""
 
-    def __init__(self, params, control_period, u_max=None, anti_windup=True, dtype=np.float64):
-        self._setup(control_period, u_max, anti_windup, dtype)
+    def __init__(
+        self, params, control_period, u_max=None, anti_windup=True, dtype=np.float64, delay=0
+    ):
+        self._setup(control_period, u_max, anti_windup, dtype, delay)
         self.gains = baseline_gains(params, self.control_period)
 
     def reset(self, y0) -> None:
         """The state from the first measurement y0 (``initial_state`` of the controller)."""
         self.state = self._initial(self._vector(y0, "y0"))
-        self.u_command, self.saturated = None, False
+        self._forget()
 
     def step(self, y) -> float:
-        """The control to apply for the period starting now, from measurement ``y`` (n,); the
-        state then advances by one period (module docstring)."""
+        """The command to send now, from measurement ``y`` (n,); the state then advances by
+        one period fed the control acting in it (module docstring)."""
         if self.state is None:
             raise RuntimeError("Controller.step before reset(y0)")
-        r = self.real
         y = self._vector(y, "y")
-        u_command = self._command(y)
-        u, windup = u_command, None  # windup: None where no anti-windup acts, else saturated
-        if self.u_max is not None:
-            limit = r(self.u_max)
-            u = np.clip(u_command, -limit, limit)
-            if self.anti_windup:
-                over = np.abs(u_command) > limit
-                windup = bool(over and limit / np.abs(u_command) < r(1.0))
-        self.state = self._advance(y, u_command, u, windup)
-        self.u_command = float(u_command)
-        self.saturated = self.u_max is not None and bool(np.abs(u_command) > self.u_max)
-        return float(u)
+        acting, u, weight = self._actuate(self._command(y))
+        # windup: None where no anti-windup acts, else whether the acting command saturates
+        windup = None if weight is None else bool(weight < self.real(1.0))
+        self.state = self._advance(y, acting, u, windup)
+        return self._sent()
 
     def _initial(self, y0):
         raise NotImplementedError
@@ -157,7 +152,9 @@ class BaselineController(Controller):
     def _command(self, y):
         raise NotImplementedError
 
-    def _advance(self, y, u_command, u, windup):
+    def _advance(self, y, commanded, u, windup):
+        """The next state from the sample ``y`` and the control acting in the period: as
+        commanded (``commanded``), limited (``u``), saturated for anti-windup (``windup``)."""
         raise NotImplementedError
 
 
@@ -169,13 +166,13 @@ class PIDController(BaselineController):
         r, g = self.real, self.gains
         return -(r(g.gains["ki"]) * self.state.z + r(np.dot(g.k.astype(r), y)))
 
-    def _advance(self, y, u_command, u, windup):
+    def _advance(self, y, commanded, u, windup):
         r, g = self.real, self.gains
         rate = y[0]
         if windup is not None:
             if g.gains["kb"] > 0:
-                rate = y[0] - r(g.kb_over_ki) * (u - u_command)
-            elif windup and -y[0] * u_command > 0:
+                rate = y[0] - r(g.kb_over_ki) * (u - commanded)
+            elif windup and -y[0] * commanded > 0:
                 rate = r(0.0)
         return PIDState(self.state.z + r(self.control_period) * rate)
 
@@ -189,9 +186,9 @@ class ADRCController(BaselineController):
         n = g.n
         return (-r(np.dot(g.k.astype(r), zhat[:n])) - zhat[n]) / r(g.gains["b0"])
 
-    def _advance(self, y, u_command, u, windup):
+    def _advance(self, y, commanded, u, windup):
         r, g = self.real, self.gains
-        fed = u_command if windup is None else u
+        fed = commanded if windup is None else u
         inputs = np.asarray([fed, y[0]], r)
         return ADRCState(g.ad.astype(r) @ self.state.zhat + g.bd.astype(r) @ inputs)
 
@@ -213,10 +210,10 @@ class STAController(BaselineController):
         self._s = self.surface(y)
         return -r(self.gains.gains["k1"]) * sig(self._s, 0.5, r) + self.state.v
 
-    def _advance(self, y, u_command, u, windup):
+    def _advance(self, y, commanded, u, windup):
         r = self.real
         rate = -r(self.gains.gains["k2"]) * r(np.sign(self._s))
-        if windup and rate * u_command > 0:
+        if windup and rate * commanded > 0:
             rate = r(0.0)
         return STAState(self.state.v + r(self.control_period) * rate)
 

@@ -14,7 +14,11 @@ control"), written line by line after the JAX functions so that the two agree to
   (:func:`fxt_jax.sim.loop.saturate`);
 * theta_hat, Psi_hat, phi, chi_hat advance by one explicit Euler step of Tc from the sample
   and the applied control (:func:`fxt_jax.sim.loop.controller_rates`,
-  :func:`fxt_jax.sim.sampled_data.advance`).
+  :func:`fxt_jax.sim.sampled_data.advance`);
+* with a delay of d periods (docs/rig.md, :func:`fxt_jax.sim.rig.delayed`) the control
+  applied in a period is the one sent d periods earlier (0 before any has arrived): the
+  controller keeps its last d commands, and its laws are fed the one acting, limited and
+  weighted as above, while ``step`` returns the command to send now.
 
 The constants every step needs (tau_i, 1/tau_i, the powers, 2^(3 beta - 2)) are computed once
 here, by the same float64 arithmetic as the JAX code, and are the numbers the C export bakes
@@ -29,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fxt_jax.errors import InputError
+from fxt_jax.sim.rig import MAX_DELAY
 
 #: the baseline controllers, whose sets :class:`Controller` hands to fxt_jax.export.baselines
 BASELINE_KINDS = ("pid", "adrc", "sta")
@@ -149,22 +154,32 @@ class Controller:
     ``state`` is ``PIDState(z)``, ``ADRCState(zhat)`` or ``STAState(v)``).
 
     Every control period Tc: ``u = controller.step(y)`` with ``y`` the measured state (n,);
-    apply ``u`` (already clipped at ``u_max`` when a limit is set) and hold it until the next
-    period. ``reset(y0)`` starts it from the first measurement, as the simulation starts
-    phi(0) = x(0); the first ``step`` takes that same measurement.
+    send ``u`` (already clipped at ``u_max`` when a limit is set) to the actuator now. Without a
+    delay it is the control for the period starting now, held until the next call. With
+    ``delay`` d the rig takes d periods to apply it (the period starting d calls later):
+    ``u_acting`` is the control the controller counts on for the period starting now, the u
+    it returned d calls earlier (0 for the first d calls). ``reset(y0)`` starts it from the
+    first measurement, as the simulation starts phi(0) = x(0); the first ``step`` takes that
+    same measurement.
 
     Args:
       params: a :class:`~fxt_jax.params.ParamSet` (gains, fuzzy layout, controller kind; its
         plant and x0 are not used).
       control_period: Tc in seconds (> 0), the period ``step`` is called at.
       u_max: actuator limit U (> 0), or None for none.
-      anti_windup: with a limit, scale the adaptive laws' driving terms by w = min(1, U/|u|).
+      anti_windup: with a limit, scale the adaptive laws' driving terms by w = min(1, U/|u|)
+        (of the control acting).
       dtype: ``numpy.float64`` (the simulation's arithmetic) or ``numpy.float32``.
+      delay: d, the whole control periods from ``step``'s return to the actuator applying it
+        (docs/rig.md); 0 (none) by default.
 
     Attributes:
       state: the :class:`ControllerState` (before the next step).
       u_command: the last commanded control (before the limit); ``saturated``: whether it
         exceeded the limit. A non-finite ``u`` means the controller itself diverged.
+      u_acting: the control acting in the period of the last ``step`` (equal to its return
+        value without a delay); ``in_flight``: the commands sent and not yet acting, oldest
+        first (d of them).
     """
 
     def __new__(cls, params=None, *args, **kwargs):
@@ -173,12 +188,21 @@ class Controller:
             cls = BASELINE_LAWS[params.controller]
         return super().__new__(cls)
 
-    def __init__(self, params, control_period, u_max=None, anti_windup=True, dtype=np.float64):
-        self._setup(control_period, u_max, anti_windup, dtype)
+    def __init__(
+        self, params, control_period, u_max=None, anti_windup=True, dtype=np.float64, delay=0
+    ):
+        self._setup(control_period, u_max, anti_windup, dtype, delay)
         self.gains = gains(params)
 
-    def _setup(self, control_period, u_max, anti_windup, dtype) -> None:
+    def _setup(self, control_period, u_max, anti_windup, dtype, delay) -> None:
         """Check and keep the arguments every controller shares."""
+        if not (
+            isinstance(delay, (int, np.integer))
+            and not isinstance(delay, bool)
+            and 0 <= delay <= MAX_DELAY
+        ):
+            why = f"must be a whole number of control periods in [0, {MAX_DELAY}]"
+            raise InputError("delay", delay, why)
         tc = float(control_period)
         if not (math.isfinite(tc) and tc > 0):
             raise InputError("control_period", control_period, "must be a number > 0")
@@ -190,9 +214,46 @@ class Controller:
         self.u_max = None if u_max is None else float(u_max)
         self.anti_windup = bool(anti_windup)
         self.real = np.dtype(dtype).type
+        self.delay = int(delay)
         self.state: ControllerState | None = None
-        self.u_command = None
-        self.saturated = False
+        self._forget()
+
+    def _forget(self) -> None:
+        """Nothing commanded, nothing sent yet."""
+        self.u_command, self.saturated, self.u_acting = None, False, None
+        self._queue = [self.real(0.0)] * self.delay
+
+    @property
+    def in_flight(self) -> tuple:
+        """The commands sent and not yet acting, oldest first (before the limit)."""
+        return tuple(float(v) for v in self._queue)
+
+    def _actuate(self, u_command):
+        """(the commanded control acting in this period, it limited, its anti-windup weight
+        w = min(1, U / |u|), None where anti-windup does not act) for the command
+        ``u_command`` computed now, which is queued: the one acting is the command of d calls
+        ago (0 for the first d; ``u_command`` itself without a delay). Records ``u_command``,
+        ``saturated`` and ``u_acting``."""
+        r = self.real
+        self._queue.append(u_command)
+        acting = self._queue.pop(0)
+        u, weight = acting, None
+        if self.u_max is not None:
+            limit = r(self.u_max)
+            u = np.clip(acting, -limit, limit)
+            if self.anti_windup:
+                weight = limit / np.abs(acting) if np.abs(acting) > limit else r(1.0)
+        self.u_command = float(u_command)
+        self.saturated = self.u_max is not None and bool(np.abs(u_command) > self.u_max)
+        self.u_acting = float(u)
+        return acting, u, weight
+
+    def _sent(self) -> float:
+        """The command to send: the last ``u_command``, limited."""
+        if self.u_max is None:
+            return self.u_command
+        limit = self.real(self.u_max)
+        return float(np.clip(self.real(self.u_command), -limit, limit))
 
     @property
     def n(self) -> int:
@@ -214,7 +275,7 @@ class Controller:
             phi=self._vector(y0, "y0").copy(),
             chi_hat=r(g.chi_hat0),
         )
-        self.u_command, self.saturated = None, False
+        self._forget()
 
     def _law(self, i, vartheta, chi_hat, theta_phi, psi_hat_i, last):
         """sigma_(i+1) of (20)/(30)/(44), or u of (52) when ``last``."""
@@ -230,8 +291,9 @@ class Controller:
         return -r(g.kappa[i]) * feedback - compensation
 
     def step(self, y) -> float:
-        """The control to apply for the period starting now, from measurement ``y`` (n,); the
-        state then advances by one Euler step of Tc (the sampled-data law)."""
+        """The command to send now, from measurement ``y`` (n,) (class docstring); the state
+        then advances by one Euler step of Tc fed the control acting in this period (the
+        sampled-data law)."""
         if self.state is None:
             raise RuntimeError("Controller.step before reset(y0)")
         g, r, s = self.gains, self.real, self.state
@@ -249,13 +311,8 @@ class Controller:
             bases.append(basis_i)
             theta_phis.append(theta_phi)
             sigma = self._law(i, vartheta, s.chi_hat, theta_phi, s.psi_hat[i], i == g.n - 1)
-        u_command = sigma
-        u, weight = u_command, r(1.0)
-        if self.u_max is not None:
-            limit = r(self.u_max)
-            u = np.clip(u_command, -limit, limit)
-            if self.anti_windup and np.abs(u_command) > limit:
-                weight = limit / np.abs(u_command)
+        _, u, weight = self._actuate(sigma)
+        weight = r(1.0) if weight is None else weight
         tc = r(self.control_period)
         theta_hat = tuple(
             th + tc * (weight * (sig(v, g.drive_power[i], r) * b) - r(g.gamma[i]) * th)
@@ -273,6 +330,4 @@ class Controller:
             phi=s.phi + tc * dphi,
             chi_hat=s.chi_hat + tc * dchi,
         )
-        self.u_command = float(u_command)
-        self.saturated = self.u_max is not None and bool(np.abs(u_command) > self.u_max)
-        return float(u)
+        return self._sent()

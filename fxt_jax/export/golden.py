@@ -6,6 +6,13 @@ controller's measurement y_j = x(t_j), the applied control u_j, and the controll
 c_j before that period's Euler step (docs/scenarios.md, "Sampled-data control"). The rows
 are what a re-implementation must reproduce when it is driven by the same measurements.
 
+With a rig (:class:`~fxt_jax.export.rig.Rig`, docs/rig.md) the runs are the rig's: with a
+delay d, u_j is the command the controller sends at t_j (``Trajectory.u_sent``) and
+``u_acting`` the one acting over the period (the trajectory's u, sent d periods earlier);
+with quantization, y_j is what the encoder reports, Q(x(t_j)), and every run starts on the
+encoder's grid (x0 rounded to it), so the first measurement is the state itself and a
+controller started from it starts as the simulation's does; a lag only moves the plant.
+
 Runs: the parameter set's own x0 and, when that run never reaches the limit, a second one
 from x0 scaled up until the actuator saturates and the loop still does not diverge
 (:func:`saturating_run`: the scales :data:`SATURATION_SCALES`, then a bisection between the
@@ -24,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fxt_jax.errors import InputError
+from fxt_jax.export.rig import Rig
 from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.metrics import Status, summary_to_dict
 from fxt_jax.sim.options import SimOptions
@@ -54,12 +62,15 @@ class GoldenRun(NamedTuple):
       label: ``"x0"`` or ``"x0 * S"`` (the saturating run).
       x0: its initial state (n,).
       t: period start times (J+1,).
-      y: measurements (J+1, n); u: applied controls (J+1,); saturated: |u| at the limit.
+      y: measurements (J+1, n); u: applied controls (J+1,) (with a delay: the commands sent,
+        limited); saturated: |u| at the limit.
       state: the controller's state at the sample, before the period's update, by name
         (:func:`state_layout`; also readable as attributes): for the paper's laws psi_hat,
         phi (J+1, n), chi_hat (J+1,), theta_norm (J+1, n) (||theta_hat_i||); for ``pid`` z,
         for ``adrc`` zhat (J+1, n+1), for ``sta`` v.
       summary: the run's metrics (``summary_to_dict``: status, settling_time, ...).
+      u_acting: with a delay, the control acting over each period (J+1,) (0 for the first d,
+        then u of d periods earlier); None without one.
     """
 
     label: str
@@ -70,6 +81,7 @@ class GoldenRun(NamedTuple):
     saturated: np.ndarray
     state: dict
     summary: dict
+    u_acting: np.ndarray | None = None
 
     def __getattr__(self, name):
         state = tuple.__getitem__(self, 6)
@@ -78,43 +90,49 @@ class GoldenRun(NamedTuple):
         raise AttributeError(f"GoldenRun has no field or state {name!r}")
 
 
-def scenario(control_period: float, u_max=None, anti_windup: bool = True) -> ScenarioSpec:
-    """The scenario of an export: the control period, the limit (if any), no noise."""
+def scenario(
+    control_period: float, u_max=None, anti_windup: bool = True, rig: Rig = Rig()
+) -> ScenarioSpec:
+    """The scenario of an export: the control period, the limit (if any), the rig's knobs
+    (if any), no noise."""
     knobs = {"control_period": float(control_period)}
     if u_max is not None:
         knobs["u_max"] = float(u_max)
         if not anti_windup:
             knobs["anti_windup"] = False
-    return ScenarioSpec("export", knobs)
+    return ScenarioSpec("export", {**knobs, **rig.knobs()})
 
 
-def sampled_run(params, control_period, u_max=None, anti_windup=True, options=None):
-    """(trajectory, substeps m) of the JAX sampled-data loop of ``params`` (float64, noise 0)."""
+def sampled_run(params, control_period, u_max=None, anti_windup=True, options=None, rig=Rig()):
+    """(trajectory, substeps m) of the JAX sampled-data loop of ``params`` (float64, noise 0)
+    on ``rig``."""
     from fxt_jax.plants.registry import get_plant
 
     options = options or SimOptions(t1=10.0, dtype="float64")
-    spec = scenario(control_period, u_max, anti_windup)
-    spec.check(get_plant(params.plant), options.dt)
+    spec = scenario(control_period, u_max, anti_windup, rig)
+    spec.check(get_plant(params.plant), options.dt, options.t1)
     world = nominal_world(params.n, options.resolved_dtype)
     if u_max is not None:
         world = world._replace(u_max=np.asarray(u_max, options.resolved_dtype))
+    world = world._replace(**rig.world(options.resolved_dtype))
     traj = rollout(params, options, save=True, scenario=spec, world=world).trajectory
     return traj, spec.substeps(options.dt)
 
 
-def _run(params, label, control_period, u_max, anti_windup, options) -> GoldenRun:
-    traj, m = sampled_run(params, control_period, u_max, anti_windup, options)
+def _run(params, label, control_period, u_max, anti_windup, options, rig=Rig()) -> GoldenRun:
+    traj, m = sampled_run(params, control_period, u_max, anti_windup, options, rig)
     pick = lambda name: np.asarray(getattr(traj, name), np.float64)[::m]  # noqa: E731
-    u = pick("u")
+    u = pick("u_sent") if rig.delay else pick("u")
     return GoldenRun(
         label=label,
         x0=np.asarray(params.x0, np.float64),
         t=pick("t"),
-        y=pick("x"),
+        y=rig.measured(pick("x")),
         u=u,
         saturated=(np.abs(u) >= u_max) if u_max is not None else np.zeros(u.shape, bool),
         state={name: pick(name) for name, _ in state_layout(params.controller, params.n)},
         summary=summary_to_dict(traj.summary),
+        u_acting=pick("u") if rig.delay else None,
     )
 
 
@@ -134,22 +152,21 @@ class Saturation(NamedTuple):
         return {"exercised": self.exercised, "note": self.note}
 
 
-def saturating_run(params, first, control_period, u_max, anti_windup, options):
+def saturating_run(params, first, control_period, u_max, anti_windup, options, rig=Rig()):
     """(the saturating run from x0 * s, or None; the :class:`Saturation`), after ``first``
     (the run from x0) stayed below the limit: the scales :data:`SATURATION_SCALES` in order,
     and after the first that diverges :data:`BISECTIONS` halvings between it and the largest
-    that stayed below the limit."""
+    that stayed below the limit (each start on the encoder's grid, with quantization)."""
     if not np.any(first.x0):
         return None, Saturation(False, "x0 = 0: no start to scale up until |u| reaches the limit")
     tried: dict = {}
 
     def attempt(scale):
-        x0 = first.x0 * scale
+        x0 = rig.measured(first.x0 * scale)
         if not all(math.isfinite(v) for v in x0):
             return None
-        run = _run(
-            params.replace(x0=x0), f"x0 * {scale:g}", control_period, u_max, anti_windup, options
-        )
+        label = f"x0 * {scale:g}"
+        run = _run(params.replace(x0=x0), label, control_period, u_max, anti_windup, options, rig)
         tried[scale] = run
         return run
 
@@ -204,7 +221,9 @@ class GoldenSet(NamedTuple):
     saturation: Saturation | None
 
 
-def golden_set(params, control_period, u_max=None, anti_windup=True, options=None) -> GoldenSet:
+def golden_set(
+    params, control_period, u_max=None, anti_windup=True, options=None, rig: Rig = Rig()
+) -> GoldenSet:
     """The golden runs of an export (module docstring): from x0, and a saturating one.
 
     Args:
@@ -213,9 +232,11 @@ def golden_set(params, control_period, u_max=None, anti_windup=True, options=Non
       u_max: the actuator limit, or None.
       anti_windup: with a limit, the anti-windup weight (docs/scenarios.md).
       options: :class:`~fxt_jax.sim.options.SimOptions` of the runs (default 10 s, dt 1e-3).
+      rig: the rig's delay, quantization and actuator lag (:class:`~fxt_jax.export.rig.Rig`).
     """
     options = (options or SimOptions(t1=10.0)).replace(dtype="float64")
-    first = _run(params, "x0", control_period, u_max, anti_windup, options)
+    params = params.replace(x0=rig.measured(params.x0))  # on the encoder's grid
+    first = _run(params, "x0", control_period, u_max, anti_windup, options, rig)
     if first.summary["status"] == Status.DIVERGED.label:
         raise InputError(
             "",
@@ -228,15 +249,17 @@ def golden_set(params, control_period, u_max=None, anti_windup=True, options=Non
         return GoldenSet([first], None)
     if first.saturated.any():
         return GoldenSet([first], _found(first))
-    run, saturation = saturating_run(params, first, control_period, u_max, anti_windup, options)
+    run, saturation = saturating_run(
+        params, first, control_period, u_max, anti_windup, options, rig
+    )
     return GoldenSet([first] if run is None else [first, run], saturation)
 
 
 def golden_runs(
-    params, control_period, u_max=None, anti_windup=True, options=None
+    params, control_period, u_max=None, anti_windup=True, options=None, rig: Rig = Rig()
 ) -> list[GoldenRun]:
     """The runs of :func:`golden_set`."""
-    return golden_set(params, control_period, u_max, anti_windup, options).runs
+    return golden_set(params, control_period, u_max, anti_windup, options, rig).runs
 
 
 def state_columns(state: dict) -> list[str]:
@@ -247,13 +270,19 @@ def state_columns(state: dict) -> list[str]:
     return names
 
 
-def columns(n: int, controller: str = "fixed-time") -> list[str]:
+def columns(n: int, controller: str = "fixed-time", delay: int = 0) -> list[str]:
     """The column names of a golden file for order n and ``controller``: run, t, y_1..y_n, u,
-    saturated, then the state of :func:`state_layout`."""
+    saturated, u_acting (with a delay), then the state of :func:`state_layout`."""
     state = []
     for name, width in state_layout(controller, n):
         state += [name] if width is None else [f"{name}_{i + 1}" for i in range(width)]
-    return ["run", "t", *(f"y_{i + 1}" for i in range(n)), "u", "saturated", *state]
+    return [*signal_columns(n, delay), *state]
+
+
+def signal_columns(n: int, delay: int = 0) -> list[str]:
+    """The columns before the state: run, t, y_1..y_n, u, saturated, u_acting (with a delay)."""
+    acting = ["u_acting"] if delay else []
+    return ["run", "t", *(f"y_{i + 1}" for i in range(n)), "u", "saturated", *acting]
 
 
 def to_text(runs: list[GoldenRun], header_lines=()) -> str:
@@ -268,15 +297,16 @@ def to_text(runs: list[GoldenRun], header_lines=()) -> str:
             f"{int(run.saturated.sum())} saturated; JAX: {s['status']}, settling time "
             f"{s['settling_time']:.6g} s, peak |u| {s['peak_u']:.6g}"
         )
-    state_names = state_columns(runs[0].state)
-    y_names = [f"y_{i + 1}" for i in range(n)]
-    lines.append("# columns: " + " ".join(["run", "t", *y_names, "u", "saturated", *state_names]))
+    delayed = runs[0].u_acting is not None
+    names = [*signal_columns(n, delayed), *state_columns(runs[0].state)]
+    lines.append("# columns: " + " ".join(names))
     for k, run in enumerate(runs):
         state = np.concatenate(
             [np.asarray(v, np.float64).reshape(len(run.t), -1) for v in run.state.values()], 1
         )
         for j in range(len(run.t)):
-            values = [run.t[j], *run.y[j], run.u[j], float(run.saturated[j]), *state[j]]
+            acting = [run.u_acting[j]] if delayed else []
+            values = [run.t[j], *run.y[j], run.u[j], float(run.saturated[j]), *acting, *state[j]]
             lines.append(f"{k} " + " ".join(f"{float(v):.17g}" for v in values))
     return "\n".join(lines) + "\n"
 
@@ -340,7 +370,8 @@ def _rows(path, columns):
 
 def read_text(path, columns=None) -> dict:
     """A golden file as arrays: {"run": (R,), "t": (R,), "y": (R, n), "u": (R,), "saturated":
-    (R,), then each state of the file by name: (R,) for a scalar, (R, k) for name_1..name_k}.
+    (R,), "u_acting": (R,) where the file has it (a delayed export's), then each state of the
+    file by name: (R,) for a scalar, (R, k) for name_1..name_k}.
 
     Every row is checked (:class:`GoldenError` naming the file, the line and what is wrong):
     as many finite numbers as columns, runs numbered 0, 1, ... in order, saturated 0 or 1;
@@ -355,8 +386,12 @@ def read_text(path, columns=None) -> dict:
         "u": table[:, 2 + n],
         "saturated": table[:, 3 + n] > 0,
     }
+    first = 4 + n
+    if names[first : first + 1] == ["u_acting"]:
+        out["u_acting"] = table[:, first]
+        first += 1
     groups: dict = {}
-    for k, name in enumerate(names[4 + n :], start=4 + n):
+    for k, name in enumerate(names[first:], start=first):
         stem, _, index = name.rpartition("_")
         key = stem if index.isdigit() and stem else name
         groups.setdefault(key, []).append((k, key != name))
