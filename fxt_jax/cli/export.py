@@ -36,6 +36,10 @@ _EXPORT_ONLY = (
     ("control_period", "--control-period"),
     ("u_max", "--u-max"),
     ("no_anti_windup", "--no-anti-windup"),
+    ("scenario", "--scenario"),
+    ("delay", "--delay"),
+    ("quantization", "--quantization"),
+    ("actuator_lag", "--actuator-lag"),
     ("prefix", "--prefix"),
     ("t1", "--t1"),
     ("dt", "--dt"),
@@ -55,7 +59,8 @@ def register(sub) -> None:
         "--control-period",
         type=float,
         metavar="TC",
-        help="the period [s] fxt_step is called at (required; a whole multiple of --dt)",
+        help="the period [s] fxt_step is called at (required unless --scenario gives one; a "
+        "whole multiple of --dt)",
     )
     g.add_argument("--u-max", type=float, metavar="U", help="actuator limit: u is clipped to +-U")
     g.add_argument(
@@ -64,6 +69,38 @@ def register(sub) -> None:
         help="with --u-max, switch anti-windup off (the paper's law: no weight on its adaptive "
         "laws; pid, sta: no conditional integration or back-calculation; adrc: the observer "
         "is fed the commanded control)",
+    )
+    from fxt_jax.sim.scenario import BUILT_IN
+
+    r = p.add_argument_group("the rig it is exported for (docs/rig.md)")
+    r.add_argument(
+        "--scenario",
+        metavar="NAME|FILE",
+        help=f"take the control period, the limit and the rig (delay, quantization, actuator "
+        f"lag) from a scenario (built-in {', '.join(BUILT_IN)} or a JSON file) where no flag "
+        "gives them; its plant, disturbance and noise knobs are not the controller's and are "
+        "not used",
+    )
+    r.add_argument(
+        "--delay",
+        type=float,
+        metavar="D",
+        help="the rig's delay in whole control periods: fxt_step returns the command to send "
+        "now, the rig applies it D periods later, and the controller's laws are fed the one "
+        "acting (FXT_DELAY; default 0)",
+    )
+    r.add_argument(
+        "--quantization",
+        metavar="Q|Q1,...",
+        help="the encoder's quantization steps (one, or one per state) in the golden runs; the "
+        "controller does nothing about it",
+    )
+    r.add_argument(
+        "--actuator-lag",
+        type=float,
+        metavar="TAU",
+        help="a first-order actuator lag [s] after the limit in the golden runs; the controller "
+        "does nothing about it",
     )
     g.add_argument(
         "--real",
@@ -142,23 +179,28 @@ def export(args) -> None:
 
     if not (args.preset or args.params):
         raise CLIError("one of --preset NAME or --params FILE is required (or --check DIR)")
-    if args.control_period is None:
-        raise CLIError("--control-period TC is required: the period [s] fxt_step is called at")
-    if args.no_anti_windup and args.u_max is None:
-        raise CLIError("--no-anti-windup: needs --u-max (without a limit nothing winds up)")
     args.out = DEFAULT_OUT if args.out is None else args.out
     options = SimOptions(
         t1=10.0 if args.t1 is None else args.t1, dt=1e-3 if args.dt is None else args.dt
     )
-    real, anti_windup = args.real or "double", not args.no_anti_windup
+    real = args.real or "double"
     prefix = check_prefix("fxt" if args.prefix is None else args.prefix)  # '' is no C name
-    # every knob of the export's world comes from its own flag: errors name that flag
-    args.knob_flags = {"control_period", "u_max", "anti_windup"}
+    knobs = world_knobs(args)  # errors name the flag that gave a knob, or the scenario's key
+    if "control_period" not in knobs:
+        raise CLIError(
+            "--control-period TC is required (or a --scenario that has one): the period [s] "
+            "fxt_step is called at"
+        )
+    anti_windup = knobs.get("anti_windup", True)
+    if not anti_windup and "u_max" not in knobs:
+        raise CLIError("--no-anti-windup: needs --u-max (without a limit nothing winds up)")
     check_knob_flags(args)  # the cheap checks come before a plant file is imported
     guard_output_dir(args)
     params = load_params(args)
+    rig, notes = export_rig(args, knobs, params, options)
+    control_period, u_max = knobs["control_period"], knobs.get("u_max")
     try:
-        validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
+        validate(params, control_period, u_max, anti_windup, real, prefix, options, rig)
     except InputError as exc:
         if not exc.field.startswith("params."):
             raise
@@ -170,8 +212,8 @@ def export(args) -> None:
         done = write_export(
             args.out,
             params,
-            args.control_period,
-            u_max=args.u_max,
+            control_period,
+            u_max=u_max,
             anti_windup=anti_windup,
             real=real,
             prefix=prefix,
@@ -181,6 +223,7 @@ def export(args) -> None:
             force=args.force,
             fmu=args.fmu,
             compiler=args.cc,
+            rig=rig,
         )
     except CheckFailed as exc:  # the FMU's wrapper did not compile: nothing was written
         raise CommandFailed(f"--fmu: {exc} (nothing written)") from None
@@ -193,10 +236,90 @@ def export(args) -> None:
         )
     if done.fmu is not None:
         print(f"FMU {os.path.basename(done.fmu.path)} (FMI 2.0 Co-Simulation): {done.fmu.note}")
+    if rig.delay:
+        print(
+            f"delay: {rig.delay} control period{'s' if rig.delay > 1 else ''}: fxt_step returns "
+            "the command to send now; the rig applies it that much later (README.md)"
+        )
+    for note in notes:
+        print(f"fxt export: note: {note}", file=sys.stderr)
     if done.saturation is not None and not done.saturation.exercised:
         print(f"fxt export: warning: {done.saturation.note}", file=sys.stderr)
     print(f"wrote {args.out}/{', '.join(done.files)}")
     print(f"check it: fxt export --check {args.out}")
+
+
+#: the scenario knobs an export takes: its world (the period, the limit) and the rig's
+EXPORT_KNOBS = ("control_period", "u_max", "anti_windup", "delay", "quantization", "actuator_lag")
+
+
+def world_knobs(args) -> dict:
+    """The export's knobs: a flag's value, else the scenario's (``--scenario``); a drawn limit
+    is refused (the controller is built for one). Sets ``args.knob_flags`` to the knobs a
+    flag gave, so an error names that flag, or else the scenario's key."""
+    from fxt_jax.errors import InputError
+    from fxt_jax.sim.scenario import load_spec
+
+    scenario = load_spec(args.scenario).knobs if args.scenario else {}
+    knobs = {k: v for k, v in scenario.items() if k in EXPORT_KNOBS}
+    given = {
+        "control_period": args.control_period,
+        "u_max": args.u_max,
+        "anti_windup": False if args.no_anti_windup else None,
+        "delay": args.delay,
+        "actuator_lag": args.actuator_lag,
+    }
+    if args.quantization is not None:
+        try:
+            steps = [float(v) for v in args.quantization.split(",")]
+        except ValueError:
+            raise CLIError(
+                f"--quantization {args.quantization or repr('')}: expected one step or one per "
+                "state, comma-separated"
+            ) from None
+        given["quantization"] = steps[0] if len(steps) == 1 else steps
+    args.knob_flags = {k for k, v in given.items() if v is not None}
+    knobs.update({k: v for k, v in given.items() if v is not None})
+    if isinstance(knobs.get("u_max"), dict):
+        raise InputError(
+            "scenario.u_max",
+            knobs["u_max"],
+            "the exported controller is built for one limit: give --u-max U",
+        )
+    return knobs
+
+
+def export_rig(args, knobs: dict, params, options):
+    """(the Rig of the export's ``knobs``, notes on what of the scenario it does not use or
+    where it took one value of a range), after ``ScenarioSpec.check`` (InputError naming the
+    flag or the scenario's key)."""
+    from fxt_jax.export.rig import rig_of
+    from fxt_jax.plants.registry import get_plant
+    from fxt_jax.sim.scenario import ScenarioSpec, load_spec
+
+    ScenarioSpec("export", knobs).check(get_plant(params.plant), options.dt, options.t1)
+    rig = rig_of(knobs, params.n)
+    notes = []
+    if args.scenario:
+        unused = sorted(set(load_spec(args.scenario).knobs) - set(EXPORT_KNOBS))
+        if unused:
+            notes.append(
+                f"--scenario {args.scenario}: {', '.join(unused)} not used: the golden runs are "
+                "the set's own plant, noise-free (the export takes the period, the limit and "
+                "the rig)"
+            )
+    for knob, taken in (("quantization", rig.quantization), ("actuator_lag", rig.actuator_lag)):
+        value = knobs.get(knob)
+        drawn = isinstance(value, dict) or (
+            isinstance(value, list) and any(isinstance(v, dict) for v in value)
+        )
+        if drawn:
+            shown = list(taken) if knob == "quantization" else f"{taken:g} s"
+            notes.append(
+                f"{knob} is drawn in the scenario: the golden runs take {shown}, the upper end "
+                "of its range"
+            )
+    return rig, notes
 
 
 def check(args) -> None:

@@ -11,7 +11,14 @@ float64 literals. Written with the default prefix (``fxt_``, ``FXT_``) and renam
 from __future__ import annotations
 
 from fxt_jax.export.baselines import baseline_gains
-from fxt_jax.export.c_text import literal, real_array, renamed
+from fxt_jax.export.c_text import (
+    ACTUATION,
+    ACTUATION_FIELDS,
+    delay_text,
+    literal,
+    real_array,
+    renamed,
+)
 
 TITLE = {
     "pid": "PID with anti-windup",
@@ -25,11 +32,13 @@ TOP = r"""/* @FILE@: the @TITLE@ baseline controller of fxt-jax, exported.
  * Controller `@CONTROLLER@`, order n = @N@, control period Tc = @TC@ s, @LIMIT_TEXT@.
  *
  * Header-only C99: no allocation, no I/O, no globals, only <math.h>. Per control period:
- *     u = fxt_step(&c, y);   -- y: the measured state (n values), u: the control to hold
+ *     u = fxt_step(&c, y);   -- y: the measured state (n values), u: the command to send now
  * after fxt_init(&c, y0) with the first measurement (the first fxt_step takes y0 too).
+ * @DELAY_TEXT@
  * This is the sampled-data law of docs/baselines.md ("In the loop"): the controller
  * commands u_c from y, applies u_a = clip(u_c, -U, U), then its state advances by one
- * period:
+ * period (with a delay, u_c and u_a below are the command acting in the period and it
+ * clipped):
 @LAW@
  * "saturated" is |u_c| > U; anti-windup acts only with a limit that is not switched off.
  * A non-finite return value means the controller itself diverged: stop the actuator.
@@ -63,107 +72,84 @@ TOP = r"""/* @FILE@: the @TITLE@ baseline controller of fxt-jax, exported.
 #define FXT_LIMITED @LIMITED@           /* 1: the control is clipped at +-FXT_U_MAX */
 #define FXT_U_MAX FXT__K(@U_MAX_LIT@)
 #define FXT_ANTI_WINDUP @ANTI_WINDUP@       /* 1: anti-windup acts while saturated */
+#define FXT_DELAY @DELAY@             /* control periods from fxt_step's return to the actuator */
 #define FXT_CONTROLLER "@CONTROLLER@"
 @CONSTANTS@
-/* The controller's state (docs/baselines.md) and the last commanded control, before the
- * limit. */
+/* The controller's state (docs/baselines.md); the last commanded control, before the limit,
+ * the control acting, and with a delay the commands sent and not yet acting. */
 typedef struct fxt_controller {
 @FIELDS@
-    FXT_REAL u_command;
-    int saturated;
+@ACTUATION_FIELDS@
 } fxt_controller;
-
-/* u = u_c clipped at +-FXT_U_MAX (u_c itself without a limit); records u_c and whether
- * |u_c| > FXT_U_MAX; returns 1 where anti-windup acts and the actuator saturates
- * (U / |u_c| < 1, the simulation's test), else 0 */
-static inline int fxt__actuate(fxt_controller *c, FXT_REAL uc, FXT_REAL *u) {
-    int windup = 0;
-    c->u_command = uc;
-    c->saturated = 0;
-    *u = uc;
-#if FXT_LIMITED
-    if (uc > FXT_U_MAX) {
-        *u = FXT_U_MAX;
-    } else if (uc < -FXT_U_MAX) {
-        *u = -FXT_U_MAX;
-    }
-    if (FXT__FABS(uc) > FXT_U_MAX) {
-        c->saturated = 1;
-#if FXT_ANTI_WINDUP
-        windup = FXT_U_MAX / FXT__FABS(uc) < FXT__K(1.0);
-#endif
-    }
-#endif
-    return windup;
-}
-"""
+@ACTUATION@"""
 
 PID = r"""
-/* Start from the first measurement: z = 0. */
+/* Start from the first measurement: z = 0; nothing sent yet. */
 static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     (void)y0;
     c->z = FXT__K(0.0);
-    c->u_command = FXT__K(0.0);
-    c->saturated = 0;
+    fxt__actuation_init(c);
 }
 
-/* The control to apply (and hold) for the control period starting now, from the measured
- * state y; z advances by one Euler step of Tc. */
+@STEP_DOC@
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     static const FXT_REAL k[FXT_N] = {@K@}; /* k_1 = kp, k_2 = kd, ... on y_1..y_n */
-    FXT_REAL feedback = FXT__K(0.0), u, rate;
-    int i, windup;
+    FXT_REAL feedback = FXT__K(0.0), acting, w, rate;
+    int i;
     for (i = 0; i < FXT_N; ++i) {
         feedback += k[i] * y[i];
     }
-    windup = fxt__actuate(c, -(FXT__KI * c->z + feedback), &u);
+    acting = fxt__actuate(c, -(FXT__KI * c->z + feedback), &w);
     rate = y[0];
 @WINDUP@
     c->z = c->z + FXT_TC * rate;
-    return u;
+    return fxt__clip(c->u_command);
 }
 """
 
 CONDITIONAL = r"""    /* conditional integration: z stops while it pushes u into the limit */
-    if (windup && -y[0] * c->u_command > FXT__K(0.0)) {
+    if (w < FXT__K(1.0) && -y[0] * acting > FXT__K(0.0)) {
         rate = FXT__K(0.0);
     }"""
 
-BACK_CALCULATION = r"""    (void)windup;
+BACK_CALCULATION = r"""    (void)w;
 #if FXT_ANTI_WINDUP
-    rate = y[0] - FXT__KB_OVER_KI * (u - c->u_command); /* back-calculation */
+    rate = y[0] - FXT__KB_OVER_KI * (c->u_acting - acting); /* back-calculation */
+#else
+    (void)acting;
 #endif"""
 
 ADRC = r"""
-/* Start from the first measurement: zhat = (y0_1, ..., y0_n, 0). */
+/* Start from the first measurement: zhat = (y0_1, ..., y0_n, 0); nothing sent yet. */
 static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     int i;
     for (i = 0; i < FXT_N; ++i) {
         c->zhat[i] = y0[i];
     }
     c->zhat[FXT_N] = FXT__K(0.0);
-    c->u_command = FXT__K(0.0);
-    c->saturated = 0;
+    fxt__actuation_init(c);
 }
 
-/* The control to apply (and hold) for the control period starting now, from the observer;
- * zhat then advances by the exact zero-order hold of the observer with (u_o, y_1) held:
- * zhat = Ad zhat + Bd (u_o, y_1), u_o the applied control under anti-windup, else u_c. */
+@STEP_DOC@
+ * zhat advances by the exact zero-order hold of the observer with (u_o, y_1) held:
+ * zhat = Ad zhat + Bd (u_o, y_1), u_o the acting control limited under anti-windup, else as
+ * commanded. */
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     static const FXT_REAL k[FXT_N] = {@K@}; /* k_i = C(n, i-1) w_c^(n-i+1) */
     static const FXT_REAL ad[FXT_N + 1][FXT_N + 1] = {@AD@};
     static const FXT_REAL bd[FXT_N + 1][2] = {@BD@};
-    FXT_REAL feedback = FXT__K(0.0), u, fed, next[FXT_N + 1];
-    int i, j, windup;
+    FXT_REAL feedback = FXT__K(0.0), acting, w, fed, next[FXT_N + 1];
+    int i, j;
     for (i = 0; i < FXT_N; ++i) {
         feedback += k[i] * c->zhat[i];
     }
-    windup = fxt__actuate(c, (-feedback - c->zhat[FXT_N]) / FXT__B0, &u);
-    (void)windup;
+    acting = fxt__actuate(c, (-feedback - c->zhat[FXT_N]) / FXT__B0, &w);
+    (void)w;
 #if FXT_ANTI_WINDUP
-    fed = u;
+    fed = c->u_acting;
+    (void)acting;
 #else
-    fed = c->u_command;
+    fed = acting;
 #endif
     for (i = 0; i <= FXT_N; ++i) {
         FXT_REAL acc = FXT__K(0.0);
@@ -175,7 +161,7 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     for (i = 0; i <= FXT_N; ++i) {
         c->zhat[i] = next[i];
     }
-    return u;
+    return fxt__clip(c->u_command);
 }
 """
 
@@ -198,33 +184,38 @@ static inline FXT_REAL fxt__surface(const FXT_REAL y[FXT_N]) {
     return y[FXT_N - 1] + total;
 }
 
-/* Start from the first measurement: v = 0. */
+/* Start from the first measurement: v = 0; nothing sent yet. */
 static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     (void)y0;
     c->v = FXT__K(0.0);
     c->s = FXT__K(0.0);
-    c->u_command = FXT__K(0.0);
-    c->saturated = 0;
+    fxt__actuation_init(c);
 }
 
-/* The control to apply (and hold) for the control period starting now, from the measured
- * state y; v advances by one Euler step of Tc. sign(0) = 0, sig^(1/2)(0) = 0. */
+@STEP_DOC@
+ * v advances by one Euler step of Tc. sign(0) = 0, sig^(1/2)(0) = 0. */
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     const FXT_REAL s = fxt__surface(y);
     const FXT_REAL sign = s > FXT__K(0.0) ? FXT__K(1.0) : (s < FXT__K(0.0) ? FXT__K(-1.0) : s - s);
-    FXT_REAL u, rate = -FXT__K2 * sign;
-    const int windup = fxt__actuate(c, -FXT__K1 * fxt__sig(s, FXT__K(0.5)) + c->v, &u);
+    FXT_REAL w, rate = -FXT__K2 * sign;
+    const FXT_REAL acting = fxt__actuate(c, -FXT__K1 * fxt__sig(s, FXT__K(0.5)) + c->v, &w);
     /* conditional integration: v stops while its change drives u further into the limit */
-    if (windup && rate * c->u_command > FXT__K(0.0)) {
+    if (w < FXT__K(1.0) && rate * acting > FXT__K(0.0)) {
         rate = FXT__K(0.0);
     }
     c->s = s;
     c->v = c->v + FXT_TC * rate;
-    return u;
+    return fxt__clip(c->u_command);
 }
 """
 
 BOTTOM = "\n#endif /* FXT__CONTROLLER_H */\n"
+TOP = TOP.replace("@ACTUATION_FIELDS@", ACTUATION_FIELDS).replace("@ACTUATION@", ACTUATION)
+#: the opening of every baseline's fxt_step comment (ADRC's and STA's go on)
+STEP_DOC = """/* The command to send now, clipped at +-FXT_U_MAX: the control for the period
+ * starting FXT_DELAY periods from now (now, without a delay), from the state y measured now.
+ * The state advances by one period fed the control acting in this one (c->u_acting: the
+ * command sent FXT_DELAY calls ago, clipped; 0 before)"""
 
 LAW = {
     "pid": (
@@ -269,6 +260,7 @@ def header(
     prefix="fxt",
     source="a parameter set",
     version="unknown",
+    delay=0,
 ) -> str:
     """The text of ``<prefix>_controller.h`` for a baseline set (arguments as
     :func:`fxt_jax.export.c_code.header`, which calls this one for ``pid``, ``adrc``, ``sta``)."""
@@ -320,11 +312,14 @@ def header(
         "LIMITED": "1" if limited else "0",
         "U_MAX_LIT": literal(u_max if limited else 0.0),
         "ANTI_WINDUP": "1" if (limited and anti_windup) else "0",
+        "DELAY": str(int(delay)),
+        "DELAY_TEXT": delay_text(delay),
         "CONSTANTS": constants,
         "FIELDS": fields,
     }
+    body = body.replace("@STEP_DOC@", STEP_DOC + (". */" if kind == "pid" else ";"))
     text = renamed(TOP + body + BOTTOM, prefix)  # the symbols first: a value is never renamed
     for key, value in values.items():
-        code = key in ("CONSTANTS", "FIELDS")
+        code = key in ("CONSTANTS", "FIELDS", "DELAY_TEXT")
         text = text.replace(f"@{key}@", renamed(value, prefix) if code else value)
     return text

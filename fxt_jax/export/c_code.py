@@ -25,6 +25,7 @@ from fxt_jax.export.c_programs import STATE_READERS, TEST_SOURCE, TIME_SOURCE
 from fxt_jax.export.c_text import (  # noqa: F401 (re-exported)
     PREFIX_RULE,
     check_prefix,
+    delay_text,
     literal,
     real_array,
     renamed,
@@ -100,7 +101,9 @@ def int_array(values) -> str:
     return ", ".join(str(int(v)) for v in values)
 
 
-_ARRAYS = (
+#: the values that hold symbols of the default prefix (renamed with the template)
+_CODE = (
+    "DELAY_TEXT",
     "TAU",
     "INV_TAU",
     "DRIVE_POWER",
@@ -124,6 +127,7 @@ def header(
     prefix="fxt",
     source="a parameter set",
     version="unknown",
+    delay=0,
 ) -> str:
     """The text of ``<prefix>_controller.h`` for ``params`` (module docstring).
 
@@ -135,6 +139,8 @@ def header(
       real: ``"double"`` or ``"float"``, the default of ``FXT_REAL``.
       prefix: the symbol prefix (``fxt``: ``fxt_step``, ``FXT_N``, ...).
       source, version: recorded in the header's comment.
+      delay: d, the control periods from ``fxt_step``'s return to the actuator (``FXT_DELAY``;
+        docs/rig.md).
     """
     if real not in REALS:
         raise InputError("real", real, f"must be one of {', '.join(REALS)}")
@@ -151,6 +157,7 @@ def header(
             prefix=prefix,
             source=source,
             version=version,
+            delay=delay,
         )
     g = gains(params)
     offsets = np.concatenate([[0], np.cumsum(g.rules)[:-1]])
@@ -174,6 +181,8 @@ def header(
         "LIMITED": "1" if limited else "0",
         "U_MAX_LIT": literal(u_max if limited else 0.0),
         "ANTI_WINDUP": "1" if (limited and anti_windup) else "0",
+        "DELAY": str(int(delay)),
+        "DELAY_TEXT": delay_text(delay),
         "FIXED_TIME": "1" if g.fixed_time else "0",
         "GRID": "1" if g.grid else "0",
         "CENTERS": str(len(g.centers)),
@@ -199,7 +208,7 @@ def header(
     }
     text = renamed(HEADER, prefix)  # the symbols first: a value (a path) is never renamed
     for key, value in values.items():
-        text = text.replace(f"@{key}@", renamed(value, prefix) if key in _ARRAYS else value)
+        text = text.replace(f"@{key}@", renamed(value, prefix) if key in _CODE else value)
     return text
 
 

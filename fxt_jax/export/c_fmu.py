@@ -9,9 +9,11 @@ program's own reader, :data:`fxt_jax.export.c_programs.STATE_READERS`, so the FM
 the state the golden file records).
 
 The semantics (docs/fmu.md): at a communication point t_k = t_0 + k Tc the importer sets
-y, reads u (``fxt_step``'s return for [t_k, t_k + Tc): direct feedthrough), ``u_command``
-and ``saturated``, and ``fmi2DoStep(t_k, Tc)`` advances the controller's state by that one
-period. ``fxt_step`` computes u and the next state together, so reading u steps a copy of
+y, reads u (``fxt_step``'s return, for [t_k, t_k + Tc), or with a delay of d periods the
+command to send, for [t_(k+d), t_(k+d+1)): direct feedthrough), ``u_command``, ``saturated``
+and, with a delay, ``u_acting`` (the control for [t_k, t_k + Tc), no direct feedthrough),
+and ``fmi2DoStep(t_k, Tc)`` advances the controller's state by that one period.
+``fxt_step`` computes u and the next state together, so reading u steps a copy of
 the state; ``fmi2DoStep`` keeps the copy. The y of initialisation (or the start values)
 initialise the controller as ``fxt_init`` does. A communication step other than Tc is
 refused with ``fmi2Error`` and a log message. The source is ``templates/fmu.c``, written

@@ -1,7 +1,11 @@
 """The C template of an exported controller header (:func:`fxt_jax.export.c_code.header`).
 
-Written with the default prefix (``fxt_``, ``FXT_``); ``@NAME@`` marks a value.
+Written with the default prefix (``fxt_``, ``FXT_``); ``@NAME@`` marks a value. The
+actuation (the limit, the delay's queue, the anti-windup weight) is the one every exported
+controller shares (:data:`fxt_jax.export.c_text.ACTUATION`).
 """
+
+from fxt_jax.export.c_text import ACTUATION, ACTUATION_FIELDS
 
 HEADER = r"""/* @FILE@: the adaptive fuzzy fixed-time controller of fxt-jax, exported.
  *
@@ -10,12 +14,13 @@ HEADER = r"""/* @FILE@: the adaptive fuzzy fixed-time controller of fxt-jax, exp
  * @LIMIT_TEXT@.
  *
  * Header-only C99: no allocation, no I/O, no globals, only <math.h>. Per control period:
- *     u = fxt_step(&c, y);   -- y: the measured state (n values), u: the control to hold
+ *     u = fxt_step(&c, y);   -- y: the measured state (n values), u: the command to send now
  * after fxt_init(&c, y0) with the first measurement (the first fxt_step takes y0 too).
+ * @DELAY_TEXT@
  * This is the sampled-data law of docs/scenarios.md ("Sampled-data control"): the state
  * theta_hat, Psi_hat, phi, chi_hat advances by one explicit Euler step of Tc per call, from
- * the measurement and the applied (saturated) control. A non-finite return value means the
- * controller itself diverged: stop the actuator.
+ * the measurement and the control acting in the period (saturated). A non-finite return
+ * value means the controller itself diverged: stop the actuator.
  *
  * FXT_REAL is double by default@REAL_NOTE@; define FXT_USE_FLOAT to 1 (0) before including
  * this file for float (double) arithmetic.
@@ -46,6 +51,7 @@ HEADER = r"""/* @FILE@: the adaptive fuzzy fixed-time controller of fxt-jax, exp
 #define FXT_LIMITED @LIMITED@           /* 1: the control is clipped at +-FXT_U_MAX */
 #define FXT_U_MAX FXT__K(@U_MAX_LIT@)
 #define FXT_ANTI_WINDUP @ANTI_WINDUP@       /* 1: adaptive drives scaled by min(1, U/|u|) */
+#define FXT_DELAY @DELAY@             /* control periods from fxt_step's return to the actuator */
 #define FXT_FIXED_TIME @FIXED_TIME@        /* 1: fixed-time law (52); 0: finite-time (Sec. 4) */
 #define FXT_GRID_RULES @GRID@       /* 1: every combination of memberships; 0: shared */
 #define FXT__CENTERS @CENTERS@             /* Gaussian memberships per input */
@@ -58,14 +64,14 @@ HEADER = r"""/* @FILE@: the adaptive fuzzy fixed-time controller of fxt-jax, exp
 #define FXT__CHI_HAT0 FXT__K(@CHI_HAT0@)
 
 /* The controller's state (docs/scenarios.md): theta_hat_1..n concatenated (l_i weights
- * each), Psi_hat, phi, chi_hat; and the last commanded control, before the limit. */
+ * each), Psi_hat, phi, chi_hat; the last commanded control, before the limit, the control
+ * acting, and with a delay the commands sent and not yet acting. */
 typedef struct fxt_controller {
     FXT_REAL theta_hat[FXT_RULES_TOTAL];
     FXT_REAL psi_hat[FXT_N];
     FXT_REAL phi[FXT_N];
     FXT_REAL chi_hat;
-    FXT_REAL u_command;
-    int saturated;
+@ACTUATION_FIELDS@
 } fxt_controller;
 
 /* tau_1..tau_(n+1) of (15) (index 0..n), 1/tau_i, 2 - tau_(i+1), eta + tau_(i+1) - 2 */
@@ -188,8 +194,9 @@ static inline FXT_REAL fxt__law(int i, FXT_REAL v, FXT_REAL chi_hat, FXT_REAL th
     return -fxt__kappa(i) * feedback - compensation;
 }
 
+@ACTUATION@
 /* Start from the first measurement y0: theta_hat = 0, Psi_hat = Psi_hat(0), phi = y0,
- * chi_hat = chi_hat(0). */
+ * chi_hat = chi_hat(0); nothing sent yet. */
 static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
     static const FXT_REAL psi_hat0[FXT_N] = {@PSI_HAT0@};
     int i;
@@ -201,15 +208,16 @@ static inline void fxt_init(fxt_controller *c, const FXT_REAL y0[FXT_N]) {
         c->phi[i] = y0[i];
     }
     c->chi_hat = FXT__CHI_HAT0;
-    c->u_command = FXT__K(0.0);
-    c->saturated = 0;
+    fxt__actuation_init(c);
 }
 
-/* The control to apply (and hold) for the control period starting now, from the measured
- * state y; advances the controller's state by one period. */
+/* The command to send now, from the state y measured now, clipped at +-FXT_U_MAX: the
+ * control for the period starting FXT_DELAY periods from now (now, without a delay).
+ * Advances the controller's state by one period fed the control acting in this one,
+ * c->u_acting (the command sent FXT_DELAY calls ago, clipped; 0 before). */
 static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
     FXT_REAL vartheta[FXT_N], theta_phi[FXT_N], basis[FXT_RULES_TOTAL];
-    FXT_REAL sigma = FXT__K(0.0), u, w = FXT__K(1.0), squares = FXT__K(0.0);
+    FXT_REAL sigma = FXT__K(0.0), u, w, squares = FXT__K(0.0);
     int i, j;
     for (i = 0; i < FXT_N; ++i) {
         const int off = fxt__offset(i);
@@ -225,22 +233,8 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
         theta_phi[i] = tp;
         sigma = fxt__law(i, vartheta[i], c->chi_hat, tp, c->psi_hat[i]);
     }
-    c->u_command = sigma;
-    u = sigma;
-    c->saturated = 0;
-#if FXT_LIMITED
-    if (sigma > FXT_U_MAX) {
-        u = FXT_U_MAX;
-    } else if (sigma < -FXT_U_MAX) {
-        u = -FXT_U_MAX;
-    }
-    if (FXT__FABS(sigma) > FXT_U_MAX) {
-        c->saturated = 1;
-#if FXT_ANTI_WINDUP
-        w = FXT_U_MAX / FXT__FABS(sigma);
-#endif
-    }
-#endif
+    (void)fxt__actuate(c, sigma, &w);
+    u = c->u_acting;
     /* one Euler step of Tc: adaptive laws (21)/(31)/(45)/(53), (54); observers (22)-(51) */
     for (i = 0; i < FXT_N; ++i) {
         const int off = fxt__offset(i);
@@ -260,8 +254,9 @@ static inline FXT_REAL fxt_step(fxt_controller *c, const FXT_REAL y[FXT_N]) {
         squares += vartheta[i] * vartheta[i];
     }
     c->chi_hat = c->chi_hat + FXT_TC * (w * (FXT__ELL * squares) - FXT__MU_PSI * c->chi_hat);
-    return u;
+    return fxt__clip(sigma);
 }
 
 #endif /* FXT__CONTROLLER_H */
 """
+HEADER = HEADER.replace("@ACTUATION_FIELDS@", ACTUATION_FIELDS).replace("@ACTUATION@", ACTUATION)

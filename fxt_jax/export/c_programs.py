@@ -6,7 +6,8 @@ header itself does no I/O. Written with the default prefix and renamed like the 
 
 * ``test_<prefix>_controller.c GOLDEN [TOL [STATE_TOL]]``: drives ``fxt_step`` with the
   golden measurements (``fxt_init`` at each run's first row) and compares, per period, the
-  control and the state before the step (Psi_hat, phi, chi_hat, ||theta_hat_i||). A
+  control (with a delay, the command sent and ``u_acting``, the control acting) and the
+  state before the step (Psi_hat, phi, chi_hat, ||theta_hat_i||). A
   difference is relative to the largest magnitude of that quantity over the run (the
   max-norm relative error ||v - v_golden||_inf / ||v_golden||_inf, so that a control passing
   through 0 is not divided by about 0). Exit 0 when the controls are within TOL and the states
@@ -33,7 +34,9 @@ TEST_SOURCE = r"""/* test_fxt_controller.c: the exported controller against the 
 #include "fxt_controller.h"
 
 #define FXT__TEST_STATES @STATES@
-#define FXT__TEST_COLUMNS (4 + FXT_N + FXT__TEST_STATES)
+#define FXT__TEST_ACTING (FXT_DELAY > 0) /* 1: a u_acting column after saturated */
+#define FXT__TEST_STATE0 (4 + FXT_N + FXT__TEST_ACTING) /* the first state column */
+#define FXT__TEST_COLUMNS (FXT__TEST_STATE0 + FXT__TEST_STATES)
 #define FXT__TEST_LINE 16384
 #define FXT__TEST_RUNS 64
 
@@ -122,12 +125,16 @@ int main(int argc, char **argv) {
             fxt_init(&c, y);
         }
         fxt__test_state(&c, state); /* the state at the sample, before the step */
-        for (k = 0; k < FXT__TEST_STATES; ++k) {
-            r = fxt__test_rel(state[k], row[4 + FXT_N + k], peak[run][4 + FXT_N + k]);
+        for (k = FXT__TEST_STATE0; k < FXT__TEST_COLUMNS; ++k) {
+            r = fxt__test_rel(state[k - FXT__TEST_STATE0], row[k], peak[run][k]);
             rel_state = r > rel_state ? r : rel_state;
         }
         u = fxt_step(&c, y);
         rel_u = fxt__test_rel(u, row[2 + FXT_N], peak[run][2 + FXT_N]);
+#if FXT__TEST_ACTING
+        r = fxt__test_rel(c.u_acting, row[4 + FXT_N], peak[run][4 + FXT_N]);
+        rel_u = r > rel_u ? r : rel_u;
+#endif
         saturated += row[3 + FXT_N] > 0.0;
         flags_differ += (row[3 + FXT_N] > 0.0) != (c.saturated != 0);
         if (rel_u > worst_u) {
@@ -140,15 +147,16 @@ int main(int argc, char **argv) {
     }
     fclose(f);
     status = rows > 0 && worst_u <= tolerance && worst_state <= state_tolerance;
-    printf("fxt test (%s): %ld periods in %d runs, %ld saturated (%ld flags differ); max "
-           "relative difference u %.3e (run %d, t = %g s; tolerance %.0e), state %.3e "
+    printf("fxt test (%s, delay %d): %ld periods in %d runs, %ld saturated (%ld flags differ); "
+           "max relative difference u %.3e (run %d, t = %g s; tolerance %.0e), state %.3e "
            "(tolerance %.0e): %s\n",
-           FXT_USE_FLOAT ? "float" : "double", rows, runs, saturated, flags_differ, worst_u,
-           worst_run, worst_t, tolerance, worst_state, state_tolerance, status ? "PASS" : "FAIL");
-    printf("RESULT real=%s periods=%ld runs=%d saturated=%ld flags_differ=%ld max_rel_u=%.6e "
-           "max_rel_state=%.6e tolerance=%.6e state_tolerance=%.6e pass=%d\n",
-           FXT_USE_FLOAT ? "float" : "double", rows, runs, saturated, flags_differ, worst_u,
-           worst_state, tolerance, state_tolerance, status);
+           FXT_USE_FLOAT ? "float" : "double", FXT_DELAY, rows, runs, saturated, flags_differ,
+           worst_u, worst_run, worst_t, tolerance, worst_state, state_tolerance,
+           status ? "PASS" : "FAIL");
+    printf("RESULT real=%s delay=%d periods=%ld runs=%d saturated=%ld flags_differ=%ld "
+           "max_rel_u=%.6e max_rel_state=%.6e tolerance=%.6e state_tolerance=%.6e pass=%d\n",
+           FXT_USE_FLOAT ? "float" : "double", FXT_DELAY, rows, runs, saturated, flags_differ,
+           worst_u, worst_state, tolerance, state_tolerance, status);
     return status ? 0 : 1;
 }
 """

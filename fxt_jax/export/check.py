@@ -36,15 +36,18 @@ from fxt_jax.export.controller import ControllerState
 from fxt_jax.export.manifest import (  # noqa: F401 (read_manifest: re-exported)
     MANIFEST,
     ManifestError,
+    delay,
     promised,
     read_manifest,
 )
 
 
 class TestResult(NamedTuple):
-    """What the golden test program printed (``RESULT`` line)."""
+    """What the golden test program printed (``RESULT`` line); ``delay``: the header's
+    ``FXT_DELAY``."""
 
     real: str
+    delay: int
     periods: int
     runs: int
     saturated: int
@@ -155,6 +158,7 @@ def check_export(
         f = _result_fields(done.stdout)
         test = TestResult(
             real=f["real"],
+            delay=int(f["delay"]),
             periods=int(f["periods"]),
             runs=int(f["runs"]),
             saturated=int(f["saturated"]),
@@ -166,6 +170,11 @@ def check_export(
             passed=f["pass"] == "1" and done.returncode == 0,
             line=done.stdout.splitlines()[0],
         )
+        if test.delay != delay(manifest):
+            raise CheckFailed(
+                f"the header's delay is {test.delay} periods (FXT_DELAY); {MANIFEST} promises "
+                f"{delay(manifest)}"
+            )
         covered = (test.runs, test.periods, test.saturated)
         if covered != promised(manifest):
             raise CheckFailed(
@@ -209,11 +218,13 @@ def _coverage(counts) -> str:
 def check_golden(path, manifest) -> dict:
     """The golden file ``path`` read row by row (GoldenError, a ValueError naming the file and
     the line, for a malformed one) and compared with what the manifest promises: each run's
-    periods and saturated periods (CheckFailed when it holds less, or more). Returns its
-    table (``golden.read_text``)."""
+    periods and saturated periods, and with a delay d that each run's acting control is 0
+    for its first d periods and then exactly the command sent d periods earlier (CheckFailed
+    otherwise). Returns its table (``golden.read_text``)."""
     from fxt_jax.export import golden
 
-    columns = ["run", "t", *(f"y_{i + 1}" for i in range(manifest["n"])), "u", "saturated"]
+    d = delay(manifest)
+    columns = golden.signal_columns(manifest["n"], d)
     try:
         table = golden.read_text(path, [*columns, *manifest["state_columns"]])
     except FileNotFoundError:
@@ -229,6 +240,13 @@ def check_golden(path, manifest) -> dict:
             f"{os.path.basename(path)} holds {_runs(held)}; {MANIFEST} promises {_runs(want)}: "
             "a check of this file would not cover the export's golden vectors"
         )
+    for k in range(len(held) if d else 0):
+        sent, acting = table["u"][table["run"] == k], table["u_acting"][table["run"] == k]
+        if np.any(acting[:d] != 0) or np.any(acting[d:] != sent[:-d]):
+            raise CheckFailed(
+                f"{os.path.basename(path)}: run {k}'s u_acting is not u delayed by {d} periods: "
+                f"the golden vectors are not of the delay {MANIFEST} promises"
+            )
     return table
 
 
@@ -246,6 +264,7 @@ void fxt__abi_init(void *c, const FXT_REAL *y0) { fxt_init((fxt_controller *)c, 
 FXT_REAL fxt__abi_step(void *c, const FXT_REAL *y) { return fxt_step((fxt_controller *)c, y); }
 int fxt__abi_saturated(const void *c) { return ((const fxt_controller *)c)->saturated; }
 FXT_REAL fxt__abi_u_command(const void *c) { return ((const fxt_controller *)c)->u_command; }
+FXT_REAL fxt__abi_u_acting(const void *c) { return ((const fxt_controller *)c)->u_acting; }
 void fxt__abi_state(const void *c, FXT_REAL *out) {
     const fxt_controller *s = (const fxt_controller *)c;
 @STATE@
@@ -302,12 +321,13 @@ class CController:
             self._lib = ctypes.CDLL(library)  # loaded: the file may go
         fn = lambda name: getattr(self._lib, f"{prefix}__abi_{name}")  # noqa: E731
         self._size, self._init, self._step = fn("size"), fn("init"), fn("step")
-        self._saturated, self._u_command, self._state = (
+        self._saturated, self._u_command, self._u_acting, self._state = (
             fn("saturated"),
             fn("u_command"),
+            fn("u_acting"),
             fn("state"),
         )
-        self._step.restype = self._u_command.restype = self._ctype
+        self._step.restype = self._u_command.restype = self._u_acting.restype = self._ctype
         self._buffer = ctypes.create_string_buffer(int(self._size()))
         self._ready = False
 
@@ -335,6 +355,10 @@ class CController:
     @property
     def u_command(self) -> float:
         return float(self._u_command(self._buffer))
+
+    @property
+    def u_acting(self) -> float:
+        return float(self._u_acting(self._buffer))
 
     @property
     def state(self):

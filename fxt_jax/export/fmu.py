@@ -15,8 +15,10 @@ Variables (value references in parentheses; n the order):
 
 * inputs ``y[1]`` .. ``y[n]`` (1..n), the measured state, start values the set's x0;
 * outputs ``u`` (n+1), ``u_command`` (n+2), ``saturated`` (n+3, Boolean), each depending on
-  every y (direct feedthrough);
-* fixed parameters (n+4 ...): ``Tc``, ``u_max`` (with a limit), the gains of the set under
+  every y (direct feedthrough); with a delay of d periods ``u`` is the command to send, and
+  ``u_acting`` (n+4) the control acting over the current period, which depends on no input;
+* fixed parameters (n+4 ..., n+5 ... with a delay): ``Tc``, ``u_max`` (with a limit), the
+  gains of the set under
   their keys (``psi``, ``kappa[1]``, ``fuzzy.width``; ``gains.kp``), then ``anti_windup``
   (Boolean, with a limit). They are baked into the controller: setting one to another value
   is refused;
@@ -103,6 +105,7 @@ def write_fmu(
     version: str = "unknown",
     stop_time: float = 10.0,
     compiler: str | None = None,
+    delay: int = 0,
 ) -> FMUBuild:
     """Write the FMU of an export to ``path`` (module docstring).
 
@@ -113,6 +116,7 @@ def write_fmu(
       source, version: for the model's description.
       stop_time: the default experiment's stop time (the golden runs' horizon).
       compiler: the C compiler (:func:`fxt_jax.export.cc.find_compiler`'s rules).
+      delay: the header's ``FXT_DELAY`` (with one, the output ``u_acting``).
 
     Raises:
       CheckFailed: the compiler refused the wrapper (a bug of this package: nothing is
@@ -120,15 +124,17 @@ def write_fmu(
     """
     from fxt_jax.export.cc import NoCompiler, find_compiler
 
-    variables_ = variables(params, control_period, u_max, anti_windup)
+    variables_ = variables(params, control_period, u_max, anti_windup, delay)
     params_ = [(v.name, v.start) for v in variables_ if v.causality == "parameter"]
     real_params = [(name, value) for name, value in params_ if not isinstance(value, bool)]
     y_start = [v.start for v in variables_ if v.causality == "input"]
     files = [f"{prefix}_fmu.c", f"{prefix}_controller.h"]
     kind = params.controller
     limit = f"|u| <= {float(u_max):g}" if u_max is not None else "no actuator limit"
+    latency = f", delay {delay} periods" if delay else ""
     description = (
-        f"fxt-jax {kind} controller from {source}: Tc = {float(control_period):g} s, {limit}"
+        f"fxt-jax {kind} controller from {source}: Tc = {float(control_period):g} s, "
+        f"{limit}{latency}"
     )
 
     def wrapper(guid):

@@ -4,14 +4,16 @@ export has one; ``pip install -e ".[fmu]"`` installs FMPy).
 * :func:`validate`: FMPy's validator on the FMU (``fmpy.validation.validate_fmu``: the XML
   schema, variable names, the model structure, start values, units).
 * :class:`FMUController`: the FMU as a controller object (``reset(y0)``, ``step(y) -> u``,
-  ``state``, ``saturated``, ``u_command``) driven through FMPy's ``FMU2Slave``: per period
-  set y, get u, u_command, saturated, then ``doStep(t_k, Tc)``. It closes with the plant
+  ``state``, ``saturated``, ``u_command``, ``u_acting``) driven through FMPy's
+  ``FMU2Slave``: per period set y, get u, u_command, saturated (and with a delay u_acting),
+  then ``doStep(t_k, Tc)``. It closes with the plant
   (:func:`fxt_jax.export.closed_loop.close_loop`) as the numpy and C controllers do.
 * :func:`replay`: the golden measurements through an :class:`FMUController`, controls and
   states compared as the golden test program compares them (the max-norm difference
   relative to the run's largest |value| of each quantity).
 * :func:`closed_loop`: the FMU closed with the plant of the export's set, integrated as the
-  JAX sampled-data loop does, against the first golden run.
+  JAX sampled-data loop does (on the export's rig: its delay, quantization and lag outside
+  the FMU), against the first golden run.
 * :func:`check_fmu`: all three, with the export's tolerance, as one :class:`FMUCheck`.
 """
 
@@ -72,6 +74,8 @@ class FMUController:
         self.n = sum(v.causality == "input" for v in self.model.modelVariables)
         self._y = [byname[f"y[{i + 1}]"].valueReference for i in range(self.n)]
         self._u = [byname["u"].valueReference, byname["u_command"].valueReference]
+        if "u_acting" in byname:  # an export with a delay
+            self._u.append(byname["u_acting"].valueReference)
         self._sat = [byname["saturated"].valueReference]
         self.state_names = [v.name for v in self.model.modelVariables if v.causality == "local"]
         self._state = [byname[name].valueReference for name in self.state_names]
@@ -94,7 +98,7 @@ class FMUController:
             instanceName=instance_name,
         )
         self._slave.instantiate(callbacks=self._callbacks)
-        self._k, self._started, self._last = 0, False, (np.nan, np.nan, False)
+        self._k, self._started, self._last = 0, False, (np.nan, np.nan, False, np.nan)
 
     def reset(self, y0) -> None:
         s = self._slave
@@ -111,8 +115,8 @@ class FMUController:
             raise RuntimeError("FMUController.step before reset(y0)")
         s = self._slave
         s.setReal(self._y, [float(v) for v in np.ravel(y)])
-        u, u_command = s.getReal(self._u)
-        self._last = (u, u_command, bool(s.getBoolean(self._sat)[0]))
+        u, u_command, *acting = s.getReal(self._u)
+        self._last = (u, u_command, bool(s.getBoolean(self._sat)[0]), (acting or [u])[0])
         if np.isfinite(u):
             s.doStep(
                 currentCommunicationPoint=self._k * self.control_period,
@@ -128,6 +132,11 @@ class FMUController:
     @property
     def saturated(self) -> bool:
         return self._last[2]
+
+    @property
+    def u_acting(self) -> float:
+        """The control acting in the last step's period (its u without a delay)."""
+        return float(self._last[3])
 
     @property
     def state(self) -> np.ndarray:
@@ -168,7 +177,8 @@ def _rel(got, want) -> float:
 def replay(controller: FMUController, table: dict, state_columns) -> Replay:
     """Drive ``controller`` with a golden file's measurements (``golden.read_text``): a reset
     at each run's first row, the state read before each step. Differences per run relative
-    to that run's largest |value| of each quantity, the worst over the runs."""
+    to that run's largest |value| of each quantity (u, and with a delay u_acting: the worst
+    of the two), the worst over the runs."""
     state_want = np.column_stack(
         [
             np.asarray(table[name]).reshape(len(table["t"]), -1)
@@ -180,13 +190,16 @@ def replay(controller: FMUController, table: dict, state_columns) -> Replay:
     runs = np.unique(table["run"])
     for run in runs:
         rows = np.flatnonzero(table["run"] == run)
-        us, states, sats = [], [], []
+        us, acting, states, sats = [], [], [], []
         controller.reset(table["y"][rows[0]])
         for j in rows:
             states.append(controller.state)
             us.append(controller.step(table["y"][j]))
+            acting.append(controller.u_acting)
             sats.append(controller.saturated)
         worst_u = max(worst_u, _rel(us, table["u"][rows]))
+        if "u_acting" in table:
+            worst_u = max(worst_u, _rel(acting, table["u_acting"][rows]))
         got, want = np.asarray(states), state_want[rows]
         worst_state = max(
             worst_state, max(_rel(got[:, k], want[:, k]) for k in range(want.shape[1]))
@@ -220,15 +233,19 @@ class Loop(NamedTuple):
 
 
 def closed_loop(controller, params, manifest: dict, table: dict) -> Loop:
-    """Close ``controller`` with the plant of ``params`` (the export's set) over the golden
-    runs' horizon; compare with golden run 0 at the period starts."""
+    """Close ``controller`` with the plant of ``params`` (the export's set) from golden run
+    0's start over the golden runs' horizon, on the export's rig; compare with golden run 0
+    at the period starts: the control acting, and the state as the controller measured it."""
     from fxt_jax.export.closed_loop import close_loop
+    from fxt_jax.export.rig import Rig
     from fxt_jax.sim.options import SimOptions
 
     options = SimOptions(**{**manifest["golden_options"], "dtype": "float64"})
     tc = manifest["control_period"]
     m = round(tc / options.dt)
-    loop = close_loop(controller, params, tc, options)
+    rig = Rig.from_dict(manifest.get("rig"))
+    start = params.replace(x0=np.asarray(manifest["runs"][0]["x0"], np.float64))
+    loop = close_loop(controller, start, tc, options, rig)
     rows = table["run"] == 0
     first = manifest["runs"][0]["jax"]
     return Loop(
@@ -236,8 +253,8 @@ def closed_loop(controller, params, manifest: dict, table: dict) -> Loop:
         loop.settling_time,
         first["status"],
         first["settling_time"],
-        _rel(loop.u[::m], table["u"][rows]),
-        _rel(loop.x[::m], table["y"][rows]),
+        _rel(loop.u[::m], table.get("u_acting", table["u"])[rows]),
+        _rel(rig.measured(loop.x[::m]), table["y"][rows]),
     )
 
 

@@ -59,6 +59,7 @@ class Variable(NamedTuple):
     description: str
     start: object = None  # float, bool or None (initial="calculated")
     unit: str | None = None
+    feedthrough: bool = True  # an output that depends on every input (else on none)
 
 
 def parameters(params, control_period, u_max) -> list[tuple]:
@@ -89,7 +90,7 @@ def parameters(params, control_period, u_max) -> list[tuple]:
     return out
 
 
-def variables(params, control_period, u_max, anti_windup) -> list[Variable]:
+def variables(params, control_period, u_max, anti_windup, delay=0) -> list[Variable]:
     """The FMU's variables in value-reference order (module docstring)."""
     n = params.n
     y_units, u_unit = PLANT_UNITS.get(params.plant, ((None,) * n, None))
@@ -109,16 +110,14 @@ def variables(params, control_period, u_max, anti_windup) -> list[Variable]:
         for i in range(n)
     ]
     limit = "clipped at +-u_max" if u_max is not None else "no actuator limit"
+    when = (
+        f"the command to send at t, for [t + {delay} Tc, t + {delay + 1} Tc) after the rig's "
+        f"delay of {delay} periods"
+        if delay
+        else "the control to hold over [t, t + Tc)"
+    )
     out += [
-        Variable(
-            "u",
-            n + 1,
-            "Real",
-            "output",
-            "discrete",
-            f"the control to hold over [t, t + Tc) ({limit})",
-            unit=u_unit,
-        ),
+        Variable("u", n + 1, "Real", "output", "discrete", f"{when} ({limit})", unit=u_unit),
         Variable(
             "u_command",
             n + 2,
@@ -130,7 +129,12 @@ def variables(params, control_period, u_max, anti_windup) -> list[Variable]:
         ),
         Variable("saturated", n + 3, "Boolean", "output", "discrete", "|u_command| > u_max"),
     ]
-    vr = n + 4
+    if delay:
+        what = f"the control acting over [t, t + Tc): u of {delay} periods earlier (0 before)"
+        out.append(
+            Variable("u_acting", n + 4, "Real", "output", "discrete", what, None, u_unit, False)
+        )
+    vr = n + 4 + bool(delay)
     for name, value, unit, description in parameters(params, control_period, u_max):
         out.append(Variable(name, vr, "Real", "parameter", "fixed", description, value, unit))
         vr += 1
@@ -200,7 +204,8 @@ def model_description(
     inputs = " ".join(str(index[v.name]) for v in variables_ if v.causality == "input")
     outputs = [v for v in variables_ if v.causality == "output"]
     unknowns = "\n".join(
-        f'      <Unknown index="{index[v.name]}" dependencies="{inputs}"/>' for v in outputs
+        f'      <Unknown index="{index[v.name]}" dependencies="{inputs if v.feedthrough else ""}"/>'
+        for v in outputs
     )
     units = sorted({v.unit for v in variables_ if v.unit})
     unit_xml = "\n".join(

@@ -39,6 +39,10 @@ def _is_positive(v) -> bool:
     return _is_number(v) and v > 0
 
 
+def _is_step(v) -> bool:
+    return _is_number(v) and v >= 0
+
+
 def _is_file_name(v) -> bool:
     return isinstance(v, str) and v not in ("", ".", "..") and os.path.basename(v) == v
 
@@ -99,6 +103,17 @@ def _rules(manifest) -> list:
         ]
     if "controller" in manifest:
         rules.append(("controller", lambda v: v in CONTROLLERS, f"one of {', '.join(CONTROLLERS)}"))
+    if "rig" in manifest:  # exports written before it have no rig
+        rules += [
+            ("rig", lambda v: isinstance(v, dict), "the rig (delay, quantization, actuator_lag)"),
+            ("rig.delay", lambda v: _is_int(v, 0), "a whole number of control periods >= 0"),
+            (
+                "rig.quantization",
+                lambda v: v is None or (isinstance(v, list) and all(_is_step(q) for q in v)),
+                "null or a list of quantization steps (numbers >= 0)",
+            ),
+            ("rig.actuator_lag", lambda v: v is None or _is_positive(v), "null or a number > 0"),
+        ]
     files = manifest.get("files")
     if isinstance(files, dict) and "fmu" in files:  # the FMU's check reads these too
         rules += [
@@ -107,6 +122,11 @@ def _rules(manifest) -> list:
             ("golden_options", lambda v: isinstance(v, dict), "the golden runs' options"),
             ("golden_options.t1", _is_positive, "the horizon [s], a number > 0"),
             ("golden_options.dt", _is_positive, "the plant step [s], a number > 0"),
+            (
+                "runs[0].x0",
+                lambda v: isinstance(v, list) and v and all(_is_number(x) for x in v),
+                "the first golden run's initial state (a list of numbers)",
+            ),
             ("runs[0].jax.status", lambda v: isinstance(v, str), "the JAX run's status"),
             ("runs[0].jax.settling_time", _is_number, "the JAX run's settling time [s]"),
         ]
@@ -133,7 +153,17 @@ def problem(manifest) -> str | None:
     paper_law = manifest.get("controller", "fixed-time") not in BASELINE_KINDS
     if paper_law and len(manifest["rules"]) != manifest["n"]:
         return f'"rules": {len(manifest["rules"])} entries, expected n = {manifest["n"]}'
+    steps = _get(manifest, "rig.quantization")
+    n = manifest["n"]
+    if isinstance(steps, list) and len(steps) != n:
+        return f'"rig.quantization": {len(steps)} steps, expected one per state (n = {n})'
     return None
+
+
+def delay(manifest) -> int:
+    """The control periods from the controller's return to the actuator (0 for an export
+    written before the manifest recorded its rig)."""
+    return int((manifest.get("rig") or {}).get("delay", 0))
 
 
 def _short(value) -> str:

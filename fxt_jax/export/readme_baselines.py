@@ -48,9 +48,15 @@ STATE = {"pid": "`c.z`", "adrc": "`c.zhat[0..n]`", "sta": "`c.v` (and the last s
 NAME = {"pid": "PID", "adrc": "linear ADRC", "sta": "super-twisting"}
 
 
-def files_and_api(f: dict, p: str, up: str) -> str:
+def files_and_api(f: dict, p: str, up: str, delay: int = 0) -> str:
     """The files table and the API section every export's README shares (``f``: the file
-    names, ``p``/``up``: the symbol prefix in lower and upper case)."""
+    names, ``p``/``up``: the symbol prefix in lower and upper case; ``delay``: the
+    export's)."""
+    when = (
+        "hold u until the next call."
+        if not delay
+        else f"send u at once: the rig applies it {_periods(delay)} later (below)."
+    )
     return f"""| file | what |
 |---|---|
 | `{f["header"]}` | the controller: no allocation, no I/O, no globals, only `<math.h>` |
@@ -70,7 +76,91 @@ void {p}_init({p}_controller *c, const {up}_REAL y0[{up}_N]);  /* from the first
 
 Call `{p}_init` with the first measurement y0, then every Tc: `u = {p}_step(&c, y)` with
 the measurement y taken at the start of the period (the first call takes y0 again), and
-hold u until the next call."""
+{when}"""
+
+
+def _periods(d: int) -> str:
+    return "one period" if d == 1 else f"{d} periods"
+
+
+def step_returns(p: str, clip: str, delay: int) -> str:
+    """What `<prefix>_step` returns, in the README's words."""
+    if not delay:
+        return f"`{p}_step` returns the control for the period starting now\n({clip})"
+    return (
+        f"`{p}_step` returns the command to send now ({clip}), which acts over the period\n"
+        f"starting {_periods(delay)} later,"
+    )
+
+
+def timing_diagram(d: int, p: str) -> str:
+    """Which u is sent and which acts at each tick, for a delay of ``d`` periods."""
+    ticks = list(range(d + 3)) if d <= 2 else [0, 1, None, d, d + 1]
+    cells = [
+        ("tick (every Tc)", lambda k: f"t{k}"),
+        ("sample", lambda k: f"y{k}"),
+        (f"u = {p}_step(&c, y)", lambda k: f"u{k}"),
+        ("acting: c.u_acting", lambda k: "0" if k < d else f"u{k - d}"),
+    ]
+    width = max(len(name) for name, _ in cells) + 2
+    rows = [
+        name.ljust(width) + "".join(("..." if k is None else cell(k)).ljust(9) for k in ticks)
+        for name, cell in cells
+    ]
+    rows[2] += "  send each one at once"
+    rows[3] += "  the plant's input (0 until the first command arrives)"
+    return "\n".join(row.rstrip() for row in rows)
+
+
+def rig_section(manifest: dict) -> str:
+    """The README's section on the rig the controller was exported for (empty without one):
+    which u acts when under its delay, and what its quantization and lag are (the plant's)."""
+    rig = manifest.get("rig") or {}
+    d, q, tau = rig.get("delay", 0), rig.get("quantization"), rig.get("actuator_lag")
+    if not (d or q or tau):
+        return ""
+    p = manifest["prefix"]
+    parts = ["\n## The rig\n"]
+    if d:
+        s_ = "s" if d > 1 else ""
+        parts.append(
+            f"Exported for a rig that applies a command {_periods(d)} after it is sent (a "
+            f"delay of\nd = {d}: computation, a bus, the drive's cycle; `{p.upper()}_DELAY`). "
+            f"`{p}_step` returns the\ncommand to **send now**; the rig makes it act over the "
+            f"period starting {_periods(d)} later.\nThe controller's own laws (observers, "
+            "adaptive laws, integrators, anti-windup) are fed the\ncommand acting in each "
+            f"period: the one it returned {d} call{s_} earlier, clipped, `c.u_acting`\n(0 until "
+            "the first command arrives). `c.u_command` and `c.saturated` are of the command\n"
+            f"computed now.\n\n```text\n{timing_diagram(d, p)}\n```\n\n"
+            "* On the rig it was exported for: send the return value at once, every tick; the "
+            "rig's\n  own latency delays it. Delaying it again yourself would make the delay 2d.\n"
+            "* On a rig without that latency: export again without `--delay`, or apply\n"
+            "  `c.u_acting` instead of the return value (the controller then adds the delay "
+            "itself).\n"
+        )
+    if q or tau:
+        plant = []
+        if q:
+            plant.append(
+                f"the encoder's quantization q = {q} (y_i = q_i round(x_i / q_i), round half to "
+                "even; 0: none)"
+            )
+        if tau:
+            plant.append(f"the actuator's lag tau = {tau:g} s (after the limit)")
+        both = bool(q and tau)
+        them = "them" if both else "it"
+        grid = (
+            ", and start on the encoder's grid (x0 rounded to it), so the first measurement is "
+            "the state itself"
+            if q
+            else ""
+        )
+        parts.append(
+            f"\n{'; '.join(plant)[0].upper()}{'; '.join(plant)[1:]} {'are' if both else 'is'} the "
+            f"rig's own, in the plant's world: the\ncontroller does nothing about {them} (y is "
+            f"used as given). The golden runs apply {them}\nto the plant{grid}.\n"
+        )
+    return "".join(parts)
 
 
 def fmu_row(f: dict) -> str:
@@ -122,6 +212,8 @@ def baseline_readme(manifest: dict, params, golden_rows: str) -> str:
     flags = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
     clip = f"clipped at +-{up}_U_MAX" if limited else "no limit"
     dt = manifest["golden_options"]["dt"]
+    delay = (manifest.get("rig") or {}).get("delay", 0)
+    returns = f"{step_returns(p, clip, delay)} and advances the state ({STATE[kind]}) by {update}"
     return f"""# Exported controller: {manifest["source"]}
 
 `fxt export` (fxt-jax {manifest["version"]}) wrote the baseline controller `{kind}`
@@ -139,8 +231,7 @@ only with a limit that is not switched off.
 
 {equations}
 
-{files_and_api(f, p, up)} `{p}_step` returns the control for the period starting now
-({clip}) and advances the state ({STATE[kind]}) by {update}: the sampled-data law of
+{files_and_api(f, p, up, delay)} {returns}: the sampled-data law of
 docs/baselines.md, the one `fxt simulate --control-period` simulates.
 `c.u_command` is the commanded control before the limit, `c.saturated` whether it exceeded
 it. A non-finite return value means the controller diverged: stop the actuator.

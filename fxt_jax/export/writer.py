@@ -22,13 +22,14 @@ from fxt_jax.export.readme_baselines import (
     baseline_readme,
     files_and_api,
     fmu_section,
+    rig_section,
+    step_returns,
 )
+from fxt_jax.export.rig import Rig
 from fxt_jax.io.files import staged_output, write_atomic, write_json
 from fxt_jax.params.schema import to_dict
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.options import SimOptions
-
-#: the state and input of the built-in plants, for the README's units
 
 
 class Export(NamedTuple):
@@ -57,15 +58,16 @@ def file_names(prefix: str, fmu: bool = False) -> dict:
     return {**names, "fmu": f"{prefix}.fmu"} if fmu else names
 
 
-def validate(params, control_period, u_max, anti_windup, real, prefix, options=None):
+def validate(params, control_period, u_max, anti_windup, real, prefix, options=None, rig=Rig()):
     """The golden runs' SimOptions (float64) when every export argument is usable; InputError
-    naming the field otherwise (nothing computed, nothing written)."""
+    naming the field otherwise (nothing computed, nothing written): a rig's knobs as a
+    scenario's (``scenario.delay``: a whole number of periods, fewer than the horizon has)."""
     options = (options or SimOptions(t1=10.0)).replace(dtype="float64")
     c_code.check_prefix(prefix)
     if real not in c_code.REALS:
         raise InputError("real", real, f"must be one of {', '.join(c_code.REALS)}")
-    spec = golden.scenario(control_period, u_max, anti_windup)
-    spec.check(get_plant(params.plant), options.dt)
+    spec = golden.scenario(control_period, u_max, anti_windup, rig)
+    spec.check(get_plant(params.plant), options.dt, options.t1)
     c_code.check_real_range(params, control_period, u_max, real)
     m = spec.substeps(options.dt)
     if options.n_steps % m:
@@ -90,6 +92,7 @@ def write_export(
     force: bool = False,
     fmu: bool = False,
     compiler: str | None = None,
+    rig: Rig = Rig(),
 ) -> Export:
     """Export the controller of ``params`` at control period Tc into ``out_dir``.
 
@@ -105,12 +108,16 @@ def write_export(
       fmu: also write ``<prefix>.fmu`` (:mod:`fxt_jax.export.fmu`), with a binary for this
         platform built by ``compiler`` (:func:`fxt_jax.export.cc.find_compiler`'s rules)
         where one and FMPy's FMI headers are found, source-only otherwise.
+      rig: the rig the controller is exported for (:class:`~fxt_jax.export.rig.Rig`): its
+        delay is baked in (``FXT_DELAY``: the controller feeds its laws the command it sent
+        that many periods earlier); its quantization and lag are the plant's, applied in the
+        golden runs only.
 
     Raises:
       InputError: a bad value, named by field, before anything is written.
       CheckFailed: the compiler refused the FMU's wrapper (nothing is written).
     """
-    options = validate(params, control_period, u_max, anti_windup, real, prefix, options)
+    options = validate(params, control_period, u_max, anti_windup, real, prefix, options, rig)
     names = file_names(prefix, fmu)
     header = c_code.header(
         params,
@@ -121,8 +128,9 @@ def write_export(
         prefix=prefix,
         source=source,
         version=version,
+        delay=rig.delay,
     )
-    runs, saturation = golden.golden_set(params, control_period, u_max, anti_windup, options)
+    runs, saturation = golden.golden_set(params, control_period, u_max, anti_windup, options, rig)
     baseline = params.controller in BASELINE_KINDS
     n, rules = (params.n, []) if baseline else (gains(params).n, list(gains(params).rules))
     manifest = {
@@ -138,6 +146,9 @@ def write_export(
         "control_period": float(control_period),
         "u_max": None if u_max is None else float(u_max),
         "anti_windup": bool(anti_windup and u_max is not None),
+        # the rig the controller is exported for: its delay is the controller's (FXT_DELAY),
+        # its quantization and lag the plant's (the golden runs)
+        "rig": rig.as_dict(),
         # with a limit: whether a golden run reaches it (else the clip is never compared)
         "saturation": None if saturation is None else saturation.as_dict(),
         "golden_options": options.as_dict(),
@@ -158,7 +169,9 @@ def write_export(
     }
     text = {
         names["header"]: header,
-        names["golden"]: golden.to_text(runs, [f"fxt export golden vectors: {source}"]),
+        names["golden"]: golden.to_text(
+            runs, [f"fxt export golden vectors: {source}", *golden_rig_lines(rig)]
+        ),
         names["test"]: c_code.golden_test_source(prefix, params.controller),
         names["timing"]: c_code.time_source(prefix),
     }
@@ -179,6 +192,7 @@ def write_export(
                 version=version,
                 stop_time=options.t1,
                 compiler=compiler,
+                delay=rig.delay,
             )
             manifest["fmu"] = {
                 "fmi_version": "2.0",
@@ -195,13 +209,34 @@ def write_export(
     return Export(os.fspath(out_dir), files, runs, manifest, saturation, built)
 
 
+def golden_rig_lines(rig: Rig) -> list[str]:
+    """The golden file's comment lines on the rig (none without one)."""
+    lines = []
+    d = rig.delay
+    if d:
+        lines.append(
+            f"delay: {d} control period{'s' if d > 1 else ''}: u is the command sent at t (it acts "
+            f"over [t + {d} Tc, t + {d + 1} Tc)), u_acting the one acting over [t, t + Tc)"
+        )
+    if rig.quantization is not None:
+        lines.append(
+            f"quantization: y = q round(x / q) with q = {list(rig.quantization)} (round half to "
+            "even; 0: none); every run starts on that grid"
+        )
+    if rig.actuator_lag is not None:
+        lines.append(
+            f"actuator lag: tau = {rig.actuator_lag:g} s between the acting control and the plant"
+        )
+    return lines
+
+
 def readme(manifest: dict, params) -> str:
     """``DIR/README.md`` of an export (and its FMU's section, with one)."""
     if manifest["controller"] in BASELINE_KINDS:
         text = baseline_readme(manifest, params, golden_table(manifest))
     else:
         text = paper_readme(manifest, params)
-    return text + fmu_section(manifest)
+    return text + rig_section(manifest) + fmu_section(manifest)
 
 
 def paper_readme(manifest: dict, params) -> str:
@@ -222,6 +257,12 @@ def paper_readme(manifest: dict, params) -> str:
     stack = (2 * n + sum(manifest["rules"]) + n * len(params.centers)) * 8
     dt = manifest["golden_options"]["dt"]
     rules = f"{manifest['fuzzy_rules']} ({' + '.join(map(str, manifest['rules']))} weights)"
+    delay = manifest["rig"]["delay"]
+    applied = "the acting u (below)" if delay else "the applied u"
+    returns = (
+        f"{step_returns(p, clip, delay)} and advances the state by one explicit Euler step of "
+        f"Tc\nfrom y and {applied}"
+    )
     return f"""# Exported controller: {manifest["source"]}
 
 `fxt export` (fxt-jax {manifest["version"]}) wrote the seed paper's controller with this
@@ -231,9 +272,7 @@ parameter set as a header-only C99 file:
 * control period Tc = {manifest["control_period"]:g} s, {limit};
 * `{up}_REAL` is {manifest["real"]} by default.
 
-{files_and_api(f, p, up)} `{p}_step` returns the control for the period starting now
-({clip}) and advances the state by one explicit Euler step of Tc
-from y and the applied u: the sampled-data law of docs/scenarios.md, the one
+{files_and_api(f, p, up, delay)} {returns}: the sampled-data law of docs/scenarios.md, the one
 `fxt simulate --control-period` simulates.
 `c.u_command` is the commanded control before the limit, `c.saturated` whether it exceeded
 it. A non-finite return value means the controller diverged: stop the actuator.

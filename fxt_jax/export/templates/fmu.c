@@ -3,13 +3,16 @@
  * and fxt_step.
  *
  * At each communication point t_k = t_0 + k Tc the importer sets y[1..n] (the measured
- * state), reads u (the control for [t_k, t_k + Tc), what fxt_step returns: y feeds u
- * directly), u_command and saturated, then calls fmi2DoStep(t_k, Tc), which advances the
- * controller's state by that period. When initialisation ends, the controller starts from
- * the y set during it (the start values otherwise) as fxt_init does. A communication step
- * other than Tc is refused (fmi2Error, and a log message): the importer holds the u it read
- * over its whole step, so advancing the controller by several periods would feed its
- * observers controls that were never applied. Get/set FMU state, directional derivatives,
+ * state), reads u (what fxt_step returns: the control for [t_k, t_k + Tc), or with a delay
+ * of FXT_DELAY periods the command to send, for the period FXT_DELAY periods on; y feeds u
+ * directly), u_command, saturated and, with a delay, u_acting (the control for
+ * [t_k, t_k + Tc), sent FXT_DELAY periods earlier: no direct feedthrough), then calls
+ * fmi2DoStep(t_k, Tc), which advances the controller's state by that period. When
+ * initialisation ends, the controller starts from the y set during it (the start values
+ * otherwise) as fxt_init does. A communication step other than Tc is refused (fmi2Error,
+ * and a log message): the importer holds the u it read over its whole step, so advancing
+ * the controller by several periods would feed its observers controls that were never
+ * applied. Get/set FMU state, directional derivatives,
  * input and output derivatives and asynchronous steps are not supported (fmi2Error).
  */
 #include <math.h>
@@ -28,7 +31,9 @@
 #define FXT__FMU_VR_U (FXT_N + 1)
 #define FXT__FMU_VR_U_COMMAND (FXT_N + 2)
 #define FXT__FMU_VR_SATURATED (FXT_N + 3) /* Boolean */
-#define FXT__FMU_VR_PARAM (FXT_N + 4)
+#define FXT__FMU_ACTING (FXT_DELAY > 0) /* 1: the output u_acting */
+#define FXT__FMU_VR_U_ACTING (FXT_N + 4)
+#define FXT__FMU_VR_PARAM (FXT_N + 4 + FXT__FMU_ACTING)
 #define FXT__FMU_VR_ANTI_WINDUP (FXT__FMU_VR_PARAM + FXT__FMU_PARAMS) /* Boolean, limited */
 #define FXT__FMU_VR_STATE (FXT__FMU_VR_ANTI_WINDUP + FXT_LIMITED)
 #define FXT__FMU_TEXT 400
@@ -248,6 +253,12 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             }
             fxt__fmu_compute(m);
             value[i] = (fmi2Real)(r == FXT__FMU_VR_U ? m->u : m->next.u_command);
+        } else if (FXT__FMU_ACTING && r == FXT__FMU_VR_U_ACTING) {
+            if (!fxt__fmu_in(m, "fmi2GetReal of u_acting", known)) {
+                return fmi2Error;
+            }
+            fxt__fmu_compute(m);
+            value[i] = (fmi2Real)m->next.u_acting;
         } else if (r >= FXT__FMU_VR_PARAM && r < FXT__FMU_VR_PARAM + FXT__FMU_PARAMS) {
             value[i] = fxt__fmu_param_values[r - FXT__FMU_VR_PARAM];
         } else if (r >= FXT__FMU_VR_STATE && r < FXT__FMU_VR_STATE + FXT__FMU_STATES) {
@@ -296,7 +307,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         } else {
             return FXT__FMU_ERROR(m,
                                   "fmi2SetReal: value reference %u is not an input or a "
-                                  "parameter (u, u_command and the state are computed)",
+                                  "parameter (the outputs and the state are computed)",
                                   (unsigned)r);
         }
     }
