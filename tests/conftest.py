@@ -90,6 +90,8 @@ SLOW = {
     ),
     "test_export.py": (
         "test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written",
+        "test_an_export_with_a_delay_reproduces_the_jax_loop_and_passes_its_check",
+        "test_cli_export_for_a_rig_scenario_and_a_check_that_holds_it_to_its_delay",
         "test_baseline_c_header_reproduces_the_jax_run",
         "test_baseline_headers_compile_warning_free_beside_the_paper_law_any_prefixes",
         "test_cli_export_and_check_a_baseline_double_and_float",

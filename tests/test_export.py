@@ -20,6 +20,7 @@ from fxt_jax.cli import main
 from fxt_jax.errors import InputError
 from fxt_jax.export import Controller, c_code, golden
 from fxt_jax.export.closed_loop import close_loop
+from fxt_jax.export.rig import Rig, rig_of
 from fxt_jax.export.writer import write_export
 from fxt_jax.params import presets
 from fxt_jax.sim.options import SimOptions
@@ -153,25 +154,28 @@ def test_two_prefixes_never_share_a_symbol():
             c_code.check_prefix(bad)
 
 
-def _fake_export(folder, periods=(6, 4)):
+def _fake_export(folder, periods=(6, 4), delay=0):
     """An export folder without C files: export.json and a golden.txt of two short runs
-    (made-up numbers, in the paper law's columns), as consistent as fxt export writes them."""
+    (made-up numbers, in the paper law's columns; with a delay, u_acting is u delayed), as
+    consistent as fxt export writes them."""
     folder.mkdir()
     runs = []
     for k, count in enumerate(periods):
         t = np.arange(count) * TC
         state = {"psi_hat": np.ones((count, 2)), "phi": np.ones((count, 2))}
         state |= {"chi_hat": np.full(count, 0.04), "theta_norm": np.zeros((count, 2))}
+        u = np.sin(t + k)
         runs.append(
             golden.GoldenRun(
                 label="x0",
                 x0=np.array([0.5, -1.5]),
                 t=t,
                 y=np.stack([np.cos(t), -np.sin(t)], 1),
-                u=np.sin(t + k),
+                u=u,
                 saturated=np.arange(count) == 1,
                 state=state,
                 summary={"status": "settled", "settling_time": 1.0, "peak_u": 1.0},
+                u_acting=np.concatenate([np.zeros(delay), u[: count - delay]]) if delay else None,
             )
         )
     files = {"header": "fxt_controller.h", "golden": "golden.txt", "test": "t.c", "timing": "x.c"}
@@ -186,6 +190,7 @@ def _fake_export(folder, periods=(6, 4)):
         "files": files,
         "state_columns": golden.state_columns(runs[0].state),
         "runs": [{"periods": count, "saturated_periods": 1} for count in periods],
+        "rig": Rig(delay).as_dict(),
     }
     (folder / "export.json").write_text(json.dumps(manifest))
     (folder / "golden.txt").write_text(golden.to_text(runs))
@@ -248,6 +253,125 @@ def test_check_compares_the_golden_file_with_what_the_manifest_promises(tmp_path
         assert message in err, err
 
 
+def test_check_holds_a_delayed_golden_file_to_the_delay_the_manifest_promises(tmp_path, capsys):
+    """A delayed export's golden file keeps u_acting beside u (read back exactly); the check
+    refuses one whose u_acting is not u delayed by the manifest's d (exit 1), and columns
+    that are not the manifest's delay's (exit 2), before anything compiles."""
+    from fxt_jax.export.check import check_golden
+
+    folder = _fake_export(tmp_path / "exp", delay=2)
+    path = os.path.join(folder, "golden.txt")
+    manifest = json.loads(open(os.path.join(folder, "export.json")).read())
+    table = check_golden(path, manifest)
+    rows = table["run"] == 0
+    np.testing.assert_array_equal(table["u_acting"][rows][2:], table["u"][rows][:-2])
+    whole = open(path).read().splitlines()
+    first = next(i for i, line in enumerate(whole) if not line.startswith("#"))
+    late = whole[first + 3].split()
+    late[6] = "0.5"  # run 0's u_acting at t_3: not u at t_1
+    open(path, "w").write("\n".join([*whole[: first + 3], " ".join(late), *whole[first + 4 :]]))
+    rc, out, err = run_cli(["export", "--check", folder], capsys)
+    assert rc == 1 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert "golden.txt: run 0's u_acting is not u delayed by 2 periods" in err, err
+    manifest["rig"]["delay"] = 0  # a manifest without the delay its golden file has
+    open(os.path.join(folder, "export.json"), "w").write(json.dumps(manifest))
+    rc, out, err = run_cli(["export", "--check", folder], capsys)
+    assert rc == 2 and "the columns" in err and "u_acting" in err, err
+
+
+def test_numpy_controller_sends_now_and_feeds_its_laws_the_command_of_d_calls_ago():
+    """With delay d, step returns the command to send (clipped), u_acting is the one sent d
+    calls earlier (0 before), and the laws are fed it: the paper law's last observer takes
+    u = 0 in its first period under a delay, the command itself without one."""
+    p = presets.get("tuned-case1")
+    y0 = np.asarray(p.x0, float)
+    ys = [y0 * (1 + 0.1 * j) for j in range(6)]
+    ctl = Controller(p, TC, u_max=1.0, delay=2)
+    ctl.reset(y0)
+    sent, acting = [], []
+    for y in ys:
+        sent.append(ctl.step(y))
+        acting.append(ctl.u_acting)
+        assert abs(sent[-1]) <= 1.0
+    assert acting == [0.0, 0.0, *sent[:-2]] and len(ctl.in_flight) == 2
+    assert np.clip(ctl.in_flight, -1, 1).tolist() == sent[-2:]
+    for d, u_first in ((1, 0.0), (0, None)):
+        c = Controller(p, TC, u_max=1.0, delay=d)
+        c.reset(y0)
+        phi, psi = c.state.phi[-1], c.state.psi_hat[-1]
+        u = c.step(y0)  # theta_hat = 0 and phi = y0: phi_n' = u_acting + Psi_hat_n
+        assert c.state.phi[-1] == phi + TC * ((u if u_first is None else u_first) + psi)
+    with pytest.raises(InputError, match="delay"):
+        Controller(p, TC, delay=1.5)
+
+
+def test_the_rig_quantizes_half_to_even_and_a_scenario_gives_one_world():
+    """The encoder rounds half to even (as numpy's and jax's round, not C's round); a
+    scenario's drawn lag is taken at its range's upper end, a drawn delay is refused (the
+    controller is built for one)."""
+    from fxt_jax.sim.scenario import BUILT_IN
+
+    rig = Rig(quantization=(1.0, 0.0))
+    got = rig.measured([[0.5, 0.3], [1.5, -0.7], [-2.5, 2.5]])
+    np.testing.assert_array_equal(got, [[0.0, 0.3], [2.0, -0.7], [-2.0, 2.5]])
+    assert rig_of(BUILT_IN["robust-arm-rig"], 2) == Rig(1, (2 * np.pi / 4096, 0.0), 0.01)
+    assert rig_of({"quantization": 0.5}, 2) == Rig(0, (0.5, 0.5), None)
+    with pytest.raises(InputError, match="one delay"):
+        rig_of({"delay": {"uniform": [0, 2]}}, 2)
+
+
+def test_a_delayed_export_says_which_u_acts_when():
+    """The header bakes the delay in and keeps a queue only with one; the README's timing
+    diagram shows the returned command acting d ticks later and says to send it at once;
+    quantization and the lag are said to be the plant's."""
+    from fxt_jax.export.readme_baselines import rig_section
+
+    for name in ("tuned-case1", "pid"):
+        p = presets.get(name)
+        assert "#define FXT_DELAY 0 " in c_code.header(p, TC, u_max=20.0)
+        text = c_code.header(p, TC, u_max=20.0, delay=2, prefix="arm")
+        assert "#define ARM_DELAY 2 " in text and "queue[ARM_DELAY]" in text
+        assert "return arm__clip(c->u_command);" in text or "return arm__clip(sigma);" in text
+    rig = {"delay": 1, "quantization": [0.001, 0.0], "actuator_lag": 0.005}
+    text = rig_section({"prefix": "arm", "rig": rig})
+    acting = next(line for line in text.splitlines() if line.startswith("acting"))
+    assert acting.split()[2:5] == ["0", "u0", "u1"], acting
+    assert "**send now**" in text and "send the return value at once" in text
+    assert "the plant's world" in text and "tau = 0.005 s" in text
+    assert rig_section({"prefix": "arm", "rig": Rig().as_dict()}) == ""
+
+
+def test_a_delayed_fmu_shows_the_acting_control_without_direct_feedthrough():
+    """With a delay the FMU has the output u_acting (no input feeds it: it was sent d periods
+    ago), after saturated, and the parameters move up by one value reference."""
+    from xml.etree import ElementTree
+
+    from fxt_jax.export import fmu
+
+    p = presets.get("pid")
+    plain = fmu.variables(p, TC, 20.0, True)
+    variables = fmu.variables(p, TC, 20.0, True, delay=1)
+    by_name = {v.name: v for v in variables}
+    assert "u_acting" not in {v.name for v in plain}
+    assert by_name["u_acting"].vr == p.n + 4 and by_name["u_acting"].causality == "output"
+    assert by_name["Tc"].vr == p.n + 5 == {v.name: v for v in plain}["Tc"].vr + 1
+    assert "the command to send at t" in by_name["u"].description
+    xml = fmu.model_description(
+        variables,
+        model_identifier="fxt",
+        guid="{0}",
+        description="",
+        version="",
+        sources=["fxt_fmu.c"],
+        control_period=TC,
+        stop_time=1.0,
+    )
+    index = {v.name: k + 1 for k, v in enumerate(variables)}
+    outputs = ElementTree.fromstring(xml).find("ModelStructure/Outputs")
+    deps = {int(u.get("index")): u.get("dependencies") for u in outputs}
+    assert deps[index["u_acting"]] == "" and deps[index["u"]] == "1 2"
+
+
 def test_check_without_a_compiler_exits_2_with_a_clear_message(tmp_path, capsys, monkeypatch):
     folder = _fake_export(tmp_path / "exp")
     monkeypatch.delenv("CC", raising=False)
@@ -286,6 +410,14 @@ def test_check_without_a_compiler_exits_2_with_a_clear_message(tmp_path, capsys,
             "--set gains.kp=1e39: gains.kp = 1e+39 is beyond --real float",
         ),
         (["--preset", "nope", "--control-period", "0.01"], "--preset"),
+        (
+            ["--preset", "pid", "--control-period", "0.01", "--delay", "1.5"],
+            "--delay 1.5: must be a whole number of control periods",
+        ),
+        (
+            ["--preset", "pid", "--scenario", "robust-arm-rig", "--delay", "1000"],
+            "--delay 1000.0: must be shorter than the horizon",
+        ),
     ],
 )
 def test_export_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, argv, message):
@@ -312,6 +444,7 @@ def test_export_refuses_a_full_folder_and_check_refuses_what_is_not_an_export(tm
         # more timed steps than the timing program can hold is bad input naming --steps
         (["--check", str(full), "--steps", str(10**12)], "--steps 1000000000000: must be in [1,"),
         (["--check", str(full), "--prefix", ""], "takes no --prefix"),
+        (["--check", str(full), "--delay", "1"], "takes no --delay"),
     ):
         rc, _, err = run_cli(["export", *argv], capsys)
         assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
@@ -506,8 +639,8 @@ def test_header_compiles_warning_free_and_two_prefixes_share_a_program(compiler,
     p_arm = presets.get("tuned-case1")
     p_chain = presets.get("chain3").replace(controller="finite-time")
     (tmp_path / "fxt_controller.h").write_text(c_code.header(p_arm, TC, u_max=20.0))
-    (tmp_path / "chain_controller.h").write_text(
-        c_code.header(p_chain, 0.005, real="float", prefix="chain")
+    (tmp_path / "chain_controller.h").write_text(  # with a delay's queue (the first u is
+        c_code.header(p_chain, 0.005, real="float", prefix="chain", delay=2)  # the same)
     )
     (tmp_path / "main.c").write_text(
         """#include <stdio.h>
@@ -855,9 +988,9 @@ def test_baseline_headers_compile_warning_free_beside_the_paper_law_any_prefixes
     sets = {"a": presets.get("tuned-case1")}
     sets.update({q: presets.get(name) for q, name in (("a_mu", "pid"), ("a_u", "adrc"))})
     sets["a_mu_psi"] = presets.get("sta")
-    for prefix, p in sets.items():
+    for k, (prefix, p) in enumerate(sets.items()):  # delays 0, 1, 2, 0: the queue compiles too
         (tmp_path / f"{prefix}_controller.h").write_text(
-            c_code.header(p, TC, u_max=5.0, prefix=prefix)
+            c_code.header(p, TC, u_max=5.0, prefix=prefix, delay=k % 3)
         )
     calls = "\n".join(
         f"    {{ {q}_controller c; {q.upper()}_REAL y[2] = {{0.5, -1.5}}; {q}_init(&c, y);\n"
@@ -920,3 +1053,74 @@ def test_cli_export_and_check_a_baseline_double_and_float(tmp_path, capsys):
         assert rc == 0, err
         found = re.search(r"max relative difference (\S+) \(u\), (\S+) \(state\)", stdout)
         assert found and max(float(found[1]), float(found[2])) <= tolerance, stdout
+
+
+# --- slow: an export for a rig's delay ------------------------------------------------------
+
+#: (preset, x0, limit, whether its export also writes and checks the FMU)
+DELAY_KINDS = {
+    "tuned-case1": ([2.0, -2.0], 5.0, True),
+    "pid": (None, 20.0, True),
+    "adrc": (None, 20.0, False),
+    "sta": (None, 20.0, False),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(DELAY_KINDS))
+def test_an_export_with_a_delay_reproduces_the_jax_loop_and_passes_its_check(kind, tmp_path):
+    """Delay 1, the paper's law and every baseline: the numpy Controller replays the golden
+    runs (the command sent and the one acting) to 1e-12, the header passes --check in double
+    (and float, with the FMU, where it has one), and the C controller closed with the plant
+    through the rig's delay reproduces the JAX run."""
+    from fxt_jax.export.check import CController, check_export
+
+    x0, u_max, with_fmu = DELAY_KINDS[kind]
+    p = presets.get(kind) if x0 is None else presets.get(kind).replace(x0=np.asarray(x0))
+    rig = Rig(delay=1)
+    done = write_export(tmp_path / kind, p, TC, u_max=u_max, options=SHORT, fmu=with_fmu, rig=rig)
+    assert done.manifest["rig"]["delay"] == 1 and any(r.saturated.any() for r in done.runs)
+    for run in done.runs:
+        ctl = Controller(p, TC, u_max, delay=1)
+        sent, states, flags = replay(ctl, run.y)
+        acting = np.concatenate([[0.0], sent[:-1]])  # what the controller counts on
+        assert max_norm_rel(sent, run.u) < 1e-12 and max_norm_rel(acting, run.u_acting) < 1e-12
+        np.testing.assert_array_equal(flags, run.saturated)
+        for name, values in run.state.items():
+            got = np.asarray([getattr(s, name, None) for s in states], float)
+            if name != "theta_norm":
+                assert max_norm_rel(got, values) < 1e-11, name
+    for real, tolerance in (("double", 1e-9), ("float", 1e-4))[: 2 if with_fmu else 1]:
+        result = check_export(tmp_path / kind, real, timing=False, fmu=real == "double")
+        assert result.test.passed and result.test.delay == 1, result.test.line
+        assert max(result.test.max_rel_u, result.test.max_rel_state) <= tolerance
+        if with_fmu and real == "double":
+            assert_fmu_checked(result, tolerance)
+    traj, _ = golden.sampled_run(p, TC, u_max, options=SHORT, rig=rig)
+    loop = close_loop(CController(tmp_path / kind), p, TC, SHORT, rig)
+    assert loop.status == done.runs[0].summary["status"]
+    assert max_norm_rel(loop.u, np.asarray(traj.u)) <= 1e-9
+
+
+@needs_cc
+def test_cli_export_for_a_rig_scenario_and_a_check_that_holds_it_to_its_delay(tmp_path, capsys):
+    """--scenario robust-arm-rig: the delay, the encoder and the lag (a range: its upper end)
+    from the scenario, said on stderr with what is not used; --check passes (the FMU closed
+    with the plant through the rig too); a header whose delay is not the manifest's fails."""
+    out = str(tmp_path / "rig")
+    argv = ["export", "--preset", "tuned-case1", "--scenario", "robust-arm-rig", "--t1", "5"]
+    rc, stdout, err = run_cli([*argv, "--fmu", "--out", out], capsys)
+    assert rc == 0, err
+    assert "delay: 1 control period: fxt_step returns the command to send now" in stdout
+    assert "disturbance_scale" in err and "the golden runs take 0.01 s, the upper end" in err
+    manifest = json.loads(open(os.path.join(out, "export.json")).read())
+    assert manifest["rig"] == Rig(1, (2 * np.pi / 4096, 0.0), 0.01).as_dict()
+    assert manifest["u_max"] == 20.0 and manifest["control_period"] == 0.01
+    x0 = np.asarray(manifest["runs"][0]["x0"])
+    np.testing.assert_array_equal(x0, Rig(quantization=(2 * np.pi / 4096, 0.0)).measured(x0))
+    rc, stdout, err = run_cli(["export", "--check", out, "--steps", "1000"], capsys)
+    assert rc == 0 and stdout.count(": pass") == 3, stdout + err
+    header = os.path.join(out, "fxt_controller.h")
+    text = open(header).read().replace("#define FXT_DELAY 1 ", "#define FXT_DELAY 2 ")
+    open(header, "w").write(text)
+    rc, stdout, err = run_cli(["export", "--check", out], capsys)
+    assert rc == 1 and "the header's delay is 2 periods (FXT_DELAY); export.json promises 1" in err
