@@ -763,9 +763,9 @@ def test_a_set_that_diverges_at_the_period_is_refused_and_nothing_written(tmp_pa
     assert not out.exists()
 
 
-def _made_up_run(params, label, control_period, u_max, anti_windup, options):
-    """A golden run without JAX: from x0 = s x0_set, the peak |u| is 150 s and the loop
-    diverges beyond s = 19.4 (as tuned-case1's does near there)."""
+def _made_up_run(params, label, control_period, u_max, anti_windup, options, rig=None):
+    """A golden run without JAX (no rig): from x0 = s x0_set, the peak |u| is 150 s and the
+    loop diverges beyond s = 19.4 (as tuned-case1's does near there)."""
     scale = float(params.x0[0]) / 0.5
     t = np.arange(11) * control_period
     u = np.clip(150.0 * scale * np.exp(-t), -u_max, u_max)
