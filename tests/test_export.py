@@ -1119,6 +1119,7 @@ def test_cli_export_for_a_rig_scenario_and_a_check_that_holds_it_to_its_delay(tm
     np.testing.assert_array_equal(x0, Rig(quantization=(2 * np.pi / 4096, 0.0)).measured(x0))
     rc, stdout, err = run_cli(["export", "--check", out, "--steps", "1000"], capsys)
     assert rc == 0 and stdout.count(": pass") == 3, stdout + err
+    assert "golden test (delay 1 period: u sent, u_acting): " in stdout, stdout
     header = os.path.join(out, "fxt_controller.h")
     text = open(header).read().replace("#define FXT_DELAY 1 ", "#define FXT_DELAY 2 ")
     open(header, "w").write(text)

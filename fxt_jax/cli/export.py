@@ -271,8 +271,13 @@ def check(args) -> None:
         "no warnings"
     )
     verdict = "pass" if t.passed else "FAIL"
+    delay = (
+        f" (delay {t.delay} period{'s' if t.delay > 1 else ''}: u sent, u_acting)"
+        if t.delay
+        else ""
+    )
     print(
-        f"golden test: {t.periods} periods in {t.runs} runs ({t.saturated} saturated): max "
+        f"golden test{delay}: {t.periods} periods in {t.runs} runs ({t.saturated} saturated): max "
         f"relative difference {t.max_rel_u:.3g} (u), {t.max_rel_state:.3g} (state); tolerance "
         f"{t.tolerance:g}: {verdict}"
     )
