@@ -1057,10 +1057,11 @@ def test_cli_export_and_check_a_baseline_double_and_float(tmp_path, capsys):
 
 # --- slow: an export for a rig's delay ------------------------------------------------------
 
-#: (preset, x0, limit, whether its export also writes and checks the FMU)
+#: (preset, x0, limit, whether its export also writes and checks the FMU: one wrapper for
+#: every controller, so one law here and the rig's CLI test below)
 DELAY_KINDS = {
     "tuned-case1": ([2.0, -2.0], 5.0, True),
-    "pid": (None, 20.0, True),
+    "pid": (None, 20.0, False),
     "adrc": (None, 20.0, False),
     "sta": (None, 20.0, False),
 }
