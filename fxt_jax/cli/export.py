@@ -16,6 +16,7 @@ from fxt_jax.cli.common import (
     load_params,
     source_label,
 )
+from fxt_jax.cli.export_rig import export_rig, world_knobs
 
 HELP = "the controller as header-only C99 code, checked against the simulation"
 DESCRIPTION = (
@@ -36,6 +37,10 @@ _EXPORT_ONLY = (
     ("control_period", "--control-period"),
     ("u_max", "--u-max"),
     ("no_anti_windup", "--no-anti-windup"),
+    ("scenario", "--scenario"),
+    ("delay", "--delay"),
+    ("quantization", "--quantization"),
+    ("actuator_lag", "--actuator-lag"),
     ("prefix", "--prefix"),
     ("t1", "--t1"),
     ("dt", "--dt"),
@@ -55,7 +60,8 @@ def register(sub) -> None:
         "--control-period",
         type=float,
         metavar="TC",
-        help="the period [s] fxt_step is called at (required; a whole multiple of --dt)",
+        help="the period [s] fxt_step is called at (required unless --scenario gives one; a "
+        "whole multiple of --dt)",
     )
     g.add_argument("--u-max", type=float, metavar="U", help="actuator limit: u is clipped to +-U")
     g.add_argument(
@@ -64,6 +70,38 @@ def register(sub) -> None:
         help="with --u-max, switch anti-windup off (the paper's law: no weight on its adaptive "
         "laws; pid, sta: no conditional integration or back-calculation; adrc: the observer "
         "is fed the commanded control)",
+    )
+    from fxt_jax.sim.scenario import BUILT_IN
+
+    r = p.add_argument_group("the rig it is exported for (docs/rig.md)")
+    r.add_argument(
+        "--scenario",
+        metavar="NAME|FILE",
+        help=f"take the control period, the limit and the rig (delay, quantization, actuator "
+        f"lag) from a scenario (built-in {', '.join(BUILT_IN)} or a JSON file) where no flag "
+        "gives them; its plant, disturbance and noise knobs are not the controller's and are "
+        "not used",
+    )
+    r.add_argument(
+        "--delay",
+        type=float,
+        metavar="D",
+        help="the rig's delay in whole control periods: fxt_step returns the command to send "
+        "now, the rig applies it D periods later, and the controller's laws are fed the one "
+        "acting (FXT_DELAY; default 0)",
+    )
+    r.add_argument(
+        "--quantization",
+        metavar="Q|Q1,...",
+        help="the encoder's quantization steps (one, or one per state) in the golden runs; the "
+        "controller does nothing about it",
+    )
+    r.add_argument(
+        "--actuator-lag",
+        type=float,
+        metavar="TAU",
+        help="a first-order actuator lag [s] after the limit in the golden runs; the controller "
+        "does nothing about it",
     )
     g.add_argument(
         "--real",
@@ -142,23 +180,28 @@ def export(args) -> None:
 
     if not (args.preset or args.params):
         raise CLIError("one of --preset NAME or --params FILE is required (or --check DIR)")
-    if args.control_period is None:
-        raise CLIError("--control-period TC is required: the period [s] fxt_step is called at")
-    if args.no_anti_windup and args.u_max is None:
-        raise CLIError("--no-anti-windup: needs --u-max (without a limit nothing winds up)")
     args.out = DEFAULT_OUT if args.out is None else args.out
     options = SimOptions(
         t1=10.0 if args.t1 is None else args.t1, dt=1e-3 if args.dt is None else args.dt
     )
-    real, anti_windup = args.real or "double", not args.no_anti_windup
+    real = args.real or "double"
     prefix = check_prefix("fxt" if args.prefix is None else args.prefix)  # '' is no C name
-    # every knob of the export's world comes from its own flag: errors name that flag
-    args.knob_flags = {"control_period", "u_max", "anti_windup"}
+    knobs = world_knobs(args)  # errors name the flag that gave a knob, or the scenario's key
+    if "control_period" not in knobs:
+        raise CLIError(
+            "--control-period TC is required (or a --scenario that has one): the period [s] "
+            "fxt_step is called at"
+        )
+    anti_windup = knobs.get("anti_windup", True)
+    if not anti_windup and "u_max" not in knobs:
+        raise CLIError("--no-anti-windup: needs --u-max (without a limit nothing winds up)")
     check_knob_flags(args)  # the cheap checks come before a plant file is imported
     guard_output_dir(args)
     params = load_params(args)
+    rig, notes = export_rig(args, knobs, params, options)
+    control_period, u_max = knobs["control_period"], knobs.get("u_max")
     try:
-        validate(params, args.control_period, args.u_max, anti_windup, real, prefix, options)
+        validate(params, control_period, u_max, anti_windup, real, prefix, options, rig)
     except InputError as exc:
         if not exc.field.startswith("params."):
             raise
@@ -170,8 +213,8 @@ def export(args) -> None:
         done = write_export(
             args.out,
             params,
-            args.control_period,
-            u_max=args.u_max,
+            control_period,
+            u_max=u_max,
             anti_windup=anti_windup,
             real=real,
             prefix=prefix,
@@ -181,6 +224,7 @@ def export(args) -> None:
             force=args.force,
             fmu=args.fmu,
             compiler=args.cc,
+            rig=rig,
         )
     except CheckFailed as exc:  # the FMU's wrapper did not compile: nothing was written
         raise CommandFailed(f"--fmu: {exc} (nothing written)") from None
@@ -193,6 +237,13 @@ def export(args) -> None:
         )
     if done.fmu is not None:
         print(f"FMU {os.path.basename(done.fmu.path)} (FMI 2.0 Co-Simulation): {done.fmu.note}")
+    if rig.delay:
+        print(
+            f"delay: {rig.delay} control period{'s' if rig.delay > 1 else ''}: fxt_step returns "
+            "the command to send now; the rig applies it that much later (README.md)"
+        )
+    for note in notes:
+        print(f"fxt export: note: {note}", file=sys.stderr)
     if done.saturation is not None and not done.saturation.exercised:
         print(f"fxt export: warning: {done.saturation.note}", file=sys.stderr)
     print(f"wrote {args.out}/{', '.join(done.files)}")
@@ -220,8 +271,13 @@ def check(args) -> None:
         "no warnings"
     )
     verdict = "pass" if t.passed else "FAIL"
+    delay = (
+        f" (delay {t.delay} period{'s' if t.delay > 1 else ''}: u sent, u_acting)"
+        if t.delay
+        else ""
+    )
     print(
-        f"golden test: {t.periods} periods in {t.runs} runs ({t.saturated} saturated): max "
+        f"golden test{delay}: {t.periods} periods in {t.runs} runs ({t.saturated} saturated): max "
         f"relative difference {t.max_rel_u:.3g} (u), {t.max_rel_state:.3g} (state); tolerance "
         f"{t.tolerance:g}: {verdict}"
     )
