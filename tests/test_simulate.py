@@ -67,27 +67,34 @@ def test_gradients_finite_when_an_error_variable_is_exactly_zero():
 
 
 def test_vmap_over_x0_equals_loop():
+    # the fixed step, exactly; adaptive lanes agree to their tolerance (tests/test_adaptive.py)
     x0s = jnp.array([[0.5, -1.5], [-0.3, 0.8], [0.0, 0.0], [1.0, 0.2]])
-    batched = jax.vmap(lambda x0: sim.summarize(BASE.replace(x0=x0), 2.0, 1e-3))(x0s)
+    batched = jax.vmap(lambda x0: sim.summarize(BASE.replace(x0=x0), 2.0, 1e-3, integrator="rk4"))(
+        x0s
+    )
     for i, x0 in enumerate(x0s):
-        one = sim.summarize(BASE.replace(x0=x0), 2.0, 1e-3)
+        one = sim.summarize(BASE.replace(x0=x0), 2.0, 1e-3, integrator="rk4")
         for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(batched)):
             np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=1e-12, atol=1e-14)
 
 
 def test_vmap_over_parameters_equals_loop():
     psis = jnp.array([0.05, 0.1, 0.3])
-    batched = jax.vmap(lambda psi: sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1])(psis)
+    batched = jax.vmap(
+        lambda psi: sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3, integrator="rk4").x[-1]
+    )(psis)
     for i, psi in enumerate(psis):
         np.testing.assert_allclose(
-            batched[i], sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3).x[-1], rtol=1e-12
+            batched[i],
+            sim.simulate(BASE.replace(psi=psi), 1.0, 1e-3, integrator="rk4").x[-1],
+            rtol=1e-12,
         )
 
 
 def test_jit_equals_no_jit():
-    jitted = sim.simulate(BASE, 0.03, 1e-3)
+    jitted = sim.simulate(BASE, 0.03, 1e-3, integrator="rk4")
     with jax.disable_jit():
-        plain = sim.simulate(BASE, 0.03, 1e-3)
+        plain = sim.simulate(BASE, 0.03, 1e-3, integrator="rk4")
     np.testing.assert_allclose(np.asarray(plain.x), np.asarray(jitted.x), rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(np.asarray(plain.u), np.asarray(jitted.u), rtol=1e-12, atol=1e-14)
 
@@ -106,14 +113,14 @@ def test_float32_close_to_float64_and_dtype_preserved():
 
 
 def test_no_retracing_for_same_shape_new_values():
-    sim.summarize(BASE, 0.5, 1e-3)
+    sim.summarize(BASE, 0.5, 1e-3, integrator="rk4")
     before = sim._rollout._cache_size()  # compiled programs of the one jitted rollout
     sim.summarize(
-        BASE.replace(psi=np.float64(0.2), x0=np.array([0.1, 0.2])), 1.0, 2e-3
+        BASE.replace(psi=np.float64(0.2), x0=np.array([0.1, 0.2])), 1.0, 2e-3, integrator="rk4"
     )  # new dt, same 500 steps
-    sim.summarize(presets.get("paper-case2-damped"), 0.5, 1e-3)
+    sim.summarize(presets.get("paper-case2-damped"), 0.5, 1e-3, integrator="rk4")
     assert sim._rollout._cache_size() == before
-    sim.summarize(BASE, 0.6, 1e-3)  # another number of steps is another shape
+    sim.summarize(BASE, 0.6, 1e-3, integrator="rk4")  # another number of steps is another shape
     assert sim._rollout._cache_size() == before + 1
 
 

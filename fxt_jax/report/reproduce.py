@@ -51,7 +51,8 @@ def run_all(t1: float = 20.0, dt: float = 1e-3, progress=print):
     for case in (1, 2):
         base = presets.get(f"paper-case{case}")
         for variant, make in VARIANTS.items():
-            traj = simulate(make(base), t1=t1, dt=dt)
+            # the fixed step the report states (RK4 at dt), as the paper's figures
+            traj = simulate(make(base), t1=t1, dt=dt, integrator="rk4")
             out[(case, variant)] = traj
             s = summary_to_dict(traj.summary)
             if progress:
