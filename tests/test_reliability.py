@@ -118,6 +118,7 @@ BAD_FLAGS = [
     (["region", "--preset", "paper-case1", "--r-max", "inf"], "--r-max inf: must be finite"),
     (["region", "--preset", "paper-case1", "--tol", "0"], "--tol 0.0: must be > 0"),
     (["region", "--preset", "paper-case1", "--r-max", "1e300", "--tol", "1"], "bisection"),
+    (["region", "--preset", "paper-case1", "--tol", "10"], "--tol 10.0: must be < r_max = 10"),
     (["tune", "--sweep", "1e-3,nan"], "--sweep 1e-3,nan: weight nan"),
     (["tune", "--sweep", "1e-3,-1"], "--sweep 1e-3,-1: weight -1"),
     (["tune", "--sweep", "1e-3,1e-2", "--effort-weight", "1"], "give one"),

@@ -63,6 +63,12 @@ def check_bracket(r_max, tol, blame: str = "tol") -> tuple[float, float]:
     require(r_max > 0, "Region.r_max", r_max, "must be > 0")
     tol = finite_number("Region.tol", tol)
     require(tol > 0, "Region.tol", tol, "must be > 0")
+    require(  # else the bracket [0, r_max] is already narrower: nothing would be bisected
+        tol < r_max,
+        "Region.tol",
+        tol,
+        f"must be < r_max = {r_max:g} (the bisection stops once [lo, hi] is narrower)",
+    )
     steps = math.ceil(max(0.0, math.log2(r_max) - math.log2(tol)))
     why = f"at most {MAX_BISECTIONS} bisection steps, each a search; this would take {steps}"
     if blame == "r_max":
