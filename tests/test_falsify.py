@@ -121,6 +121,8 @@ def test_region_brackets_the_failure_radius_and_its_counterexample_fails():
     ref = reference.simulate({**d, "x0": out.counterexample["x0"]}, d["plant_constants"], 5.0, 1e-3)
     assert reference.settling(ref, 5.0)[0] != Status.SETTLED.label
     assert "no counterexample in" in out.statement
+    # what the searches ran on is stored, as falsify.json and summary.json store it
+    assert out.integrator["requested"] == "auto" and out.to_dict()["integrator"]["reason"]
 
 
 @pytest.mark.parametrize(

@@ -168,6 +168,7 @@ def run_region(args) -> None:
     from fxt_jax.model.theory import bound_summary
     from fxt_jax.report.figures import region_search_figure
     from fxt_jax.search.region import check_bracket, region
+    from fxt_jax.sim.choice import choose
 
     # too long a bisection: blame --r-max when it is the one typed beside the default --tol
     blame = "r_max" if given(args, "r_max") and not given(args, "tol") else "tol"
@@ -177,6 +178,7 @@ def run_region(args) -> None:
     guard_output_dir(args)  # the cheap checks come before a plant file is imported
     params = load_params(args)
     spec = scenario_of(args, params)
+    print(f"region: {choose(cfg.options, spec, batch=True, samples=cfg.random_budget).describe()}")
     out = region(params, cfg, r_max=args.r_max, tol=args.tol, scenario=spec, progress=print)
     bound = bound_summary(params)
     record = out.to_dict() | {"theorem1": bound}

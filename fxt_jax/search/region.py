@@ -36,6 +36,8 @@ class RegionCertificate:
       statement: the result in words.
       searches: every shell searched, with its worst case.
       config: the search's settings.
+      integrator: what the searches' exact scores ran on, what was asked and why (every
+        search's random phase is the same size, so auto picks the same for each).
     """
 
     radius: float
@@ -47,6 +49,7 @@ class RegionCertificate:
     statement: str
     searches: list
     config: dict
+    integrator: dict | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -121,7 +124,7 @@ def region(
         "evaluations each"
     )
     t1 = cfg.options.t1
-    evaluations, searches = 0, []
+    evaluations, searches, ran = 0, [], []
 
     def search(radius, inner=0.0):
         """The falsifier on the shell inner <= ||x0|| <= radius (the inside is already searched)."""
@@ -129,6 +132,7 @@ def region(
         shell = dataclasses.replace(cfg, region=Sampling("ball", radius, inner))
         out = falsify(params, shell, scenario, baseline=False)
         evaluations += out.evaluations
+        ran.append(out.integrator)
         searches.append({"radius": radius, "inner": inner, "worst": out.worst})
         w = out.worst
         say(f"  {inner:.4g} <= ||x0|| <= {radius:.4g}: worst {describe(w)}")
@@ -180,4 +184,5 @@ def region(
             "seed": cfg.seed,
             "options": cfg.options.as_dict(),
         },
+        integrator=ran[0],
     )
