@@ -497,6 +497,39 @@ def test_fmu_model_description_and_a_source_only_fmu_without_the_fmi_headers(tmp
     assert skipped.passed and skipped.replay is None and "FMPy is not installed" in skipped.skipped
 
 
+def test_a_damaged_fmu_is_a_failed_check_naming_what_is_wrong(tmp_path, monkeypatch):
+    """An FMU that is empty, cut short, not a zip or damaged inside, or whose
+    modelDescription.xml lacks a variable the check drives, fails the check with a reason
+    (CheckFailed, one line from the CLI) rather than zipfile's or FMPy's exception."""
+    import io
+    import zipfile
+
+    from fxt_jax.export import fmu, fmu_check
+    from fxt_jax.export.cc import CheckFailed
+
+    monkeypatch.setattr(fmu, "fmi2_headers", lambda: None)  # source-only: nothing compiled
+    p = presets.get("tuned-case1")
+    path = tmp_path / "ctl.fmu"
+    header = c_code.header(p, TC, u_max=20.0, prefix="ctl")
+    fmu.write_fmu(path, header=header, params=p, control_period=TC, u_max=20.0, prefix="ctl")
+    whole = path.read_bytes()
+    flipped = bytearray(whole)
+    flipped[len(whole) // 3] ^= 0xFF
+    manifest = {"files": {"fmu": "ctl.fmu"}, "real": "double", "control_period": TC}
+    damaged = {b"": "not a readable zip", whole[: len(whole) // 2]: "not a readable zip"}
+    damaged |= {b"hello": "not a readable zip", bytes(flipped): "zip archive"}
+    for data, words in damaged.items():
+        path.write_bytes(data)
+        with pytest.raises(CheckFailed, match=words):
+            fmu_check.check_fmu(tmp_path, manifest, {})
+    md = zipfile.ZipFile(io.BytesIO(whole)).read("modelDescription.xml").decode()
+    with zipfile.ZipFile(path, "w") as zf:  # a binary folder, so the variables are read
+        zf.writestr("modelDescription.xml", md.replace('name="u"', 'name="u_out"'))
+        zf.writestr("binaries/linux64/ctl.so", b"")
+    with pytest.raises(ValueError, match="no variable 'u'"):
+        fmu_check.FMUController(path)
+
+
 # --- slow: compiling C ----------------------------------------------------------------------
 
 

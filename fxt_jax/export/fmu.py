@@ -205,3 +205,15 @@ def _zip(path, contents: dict, binary) -> None:
             info = zipfile.ZipInfo(binary[0], (1980, 1, 1, 0, 0, 0))
             info.compress_type, info.external_attr = zipfile.ZIP_DEFLATED, 0o755 << 16
             zf.writestr(info, binary[1])
+
+
+def archive_problem(path) -> str | None:
+    """Why the file at ``path`` is no readable zip archive (an FMU is one), or None."""
+    import zlib
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, EOFError, OSError, zlib.error) as exc:
+        return f"not a readable zip archive (empty, cut short or not an FMU: {exc})"
+    return f"a damaged zip archive ({bad} fails its CRC)" if bad else None

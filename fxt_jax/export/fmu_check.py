@@ -71,15 +71,22 @@ class FMUController:
             shutil.rmtree(self._dir, ignore_errors=True)
             raise FileNotFoundError(f"{path}: no binary for this platform (a source-only FMU)")
         byname = {v.name: v for v in self.model.modelVariables}
+
+        def var(name):  # a variable the controller needs, or why the FMU is not usable
+            if name not in byname:
+                shutil.rmtree(self._dir, ignore_errors=True)
+                raise ValueError(f"modelDescription.xml has no variable {name!r}")
+            return byname[name]
+
         self.n = sum(v.causality == "input" for v in self.model.modelVariables)
-        self._y = [byname[f"y[{i + 1}]"].valueReference for i in range(self.n)]
-        self._u = [byname["u"].valueReference, byname["u_command"].valueReference]
+        self._y = [var(f"y[{i + 1}]").valueReference for i in range(self.n)]
+        self._u = [var("u").valueReference, var("u_command").valueReference]
         if "u_acting" in byname:  # an export with a delay
             self._u.append(byname["u_acting"].valueReference)
-        self._sat = [byname["saturated"].valueReference]
+        self._sat = [var("saturated").valueReference]
         self.state_names = [v.name for v in self.model.modelVariables if v.causality == "local"]
         self._state = [byname[name].valueReference for name in self.state_names]
-        self.control_period = float(byname["Tc"].start)
+        self.control_period = float(var("Tc").start)
 
         def logger(env, name, status, category, message):
             self.log.append(message.decode("utf-8", "replace"))
@@ -304,6 +311,7 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
     source-only FMU is built from its own sources into a temporary copy for the check when
     a compiler is found."""
     from fxt_jax.export.cc import CheckFailed
+    from fxt_jax.export.fmu import archive_problem
     from fxt_jax.export.manifest import ManifestError
     from fxt_jax.export.readme_baselines import TOLERANCES
     from fxt_jax.params.schema import from_dict
@@ -314,6 +322,9 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
     period = float(manifest["control_period"])
     if not os.path.isfile(path):
         raise ManifestError(f'{path}: missing (export.json names it in "files.fmu")')
+    broken = archive_problem(path)
+    if broken:
+        raise CheckFailed(f"the FMU {name} is {broken}")
     if not have_fmpy():
         why = f"FMPy is not installed ({INSTALL}): its validation, golden replay and closed loop"
         return FMUCheck(name, why, [], None, None, None, tolerance, period)
@@ -329,6 +340,13 @@ def check_fmu(directory, manifest: dict, table: dict, compiler=None) -> FMUCheck
         except Exception as exc:  # FMPy's own: a library that does not load, no instance
             raise CheckFailed(f"FMPy could not load or instantiate the FMU {name}: {exc}") from None
         with fmu:
+            columns = manifest["state_columns"]
+            if fmu.n != manifest["n"] or len(fmu.state_names) != len(columns):
+                raise CheckFailed(
+                    f"the FMU {name} has {fmu.n} inputs and {len(fmu.state_names)} state "
+                    f"variables; export.json promises n = {manifest['n']} and {len(columns)} "
+                    "(modelDescription.xml is not the export's)"
+                )
             try:
                 rep = replay(fmu, table, manifest["state_columns"])
                 loop, loop_skipped = None, None
