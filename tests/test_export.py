@@ -749,6 +749,8 @@ def test_fmu_keeps_the_fmi_contract(tmp_path):
         refused(lambda: s.doStep(0.0, 2 * TC), "step of 0.02 s is refused", "Tc = 0.01 s")
         refused(lambda: s.doStep(0.0, TC / 2), "step of 0.005 s")
         refused(lambda: s.doStep(0.05, TC), "0.05 s is not the next control instant")
+        refused(lambda: s.doStep(0.0, float("nan")), "step of nan s is refused")  # NaN too
+        refused(lambda: s.doStep(float("nan"), TC), "point nan s is not the next")
         refused(lambda: s.setReal([var["u"]], [1.0]), "not an input or a parameter")
         refused(lambda: s.getFMUstate(), "fmi2GetFMUstate", "not supported")
         refused(lambda: s.getDirectionalDerivative([var["u"]], [1], [1.0]), "not supported")

@@ -489,14 +489,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (!m || !fxt__fmu_in(m, "fmi2DoStep", FXT__FMU_STEP)) {
         return fmi2Error;
     }
-    if (fabs(communicationStepSize - FXT__FMU_TC) > 1e-6 * FXT__FMU_TC) {
+    /* written as !(... <= ...) so that a NaN step or point is refused too */
+    if (!(fabs(communicationStepSize - FXT__FMU_TC) <= 1e-6 * FXT__FMU_TC)) {
         return FXT__FMU_ERROR(m,
                               "fmi2DoStep: a communication step of %.12g s is refused: this "
                               "controller takes one control period, Tc = %.12g s, per step "
                               "(the importer holds the u it read over its whole step)",
                               communicationStepSize, FXT__FMU_TC);
     }
-    if (fabs(currentCommunicationPoint - expected) > 1e-3 * FXT__FMU_TC) {
+    if (!(fabs(currentCommunicationPoint - expected) <= 1e-3 * FXT__FMU_TC)) {
         return FXT__FMU_ERROR(m,
                               "fmi2DoStep: the communication point %.12g s is not the next "
                               "control instant, t0 + %lu Tc = %.12g s",
