@@ -113,6 +113,7 @@ BAD_FLAGS = [
     (["tune", "--gradient", "reverse", "--n", "100000", "--t1", "100"], "memory"),
     (["tune", "--out", "t.png"], ".json"),
     (["tune", "--sweep", "1e-3,0.001"], "repeated"),
+    (["tune", "--holdout-integrator", "adaptive", "--dtype", "float32"], "--holdout-integrator"),
     (["bound", "--preset", "paper-case1", "--eta0", "nan"], "--eta0"),
     # the second pass: the flag that was typed, the rule that applies
     (["region", "--preset", "paper-case1", "--r-max", "inf"], "--r-max inf: must be finite"),

@@ -24,7 +24,7 @@ from fxt_jax.cli.common import (
     source_label,
 )
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
-from tuning.command_checks import effort_weights, refuse_no_ops, weight
+from tuning.command_checks import effort_weights, holdout_options, refuse_no_ops, weight
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, EFFORT_WEIGHTS, Objective
 from tuning.space import DEFAULT_TUNE, TUNABLE
@@ -257,7 +257,7 @@ def config_of(
         fresh_batch=not args.fixed_batch,
         patience=args.patience,
         holdout_n=args.holdout_n,
-        holdout=D.holdout.replace(integrator=args.holdout_integrator),
+        holdout=holdout_options(D.holdout, args.holdout_integrator),
         objective=objective,
         keep_damping_ratio=not args.free_damping,
         scenario=scenario,

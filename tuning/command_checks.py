@@ -18,6 +18,18 @@ def weight(text: str):
     return text if text == "auto" else float(text)
 
 
+def holdout_options(base, integrator: str):
+    """The held-out check's SimOptions on ``integrator`` (--holdout-integrator); a refusal
+    names that flag, not a tolerance tune has no flag for (its rtol = atol are fixed)."""
+    try:
+        return base.replace(integrator=integrator)
+    except InputError as exc:
+        raise CLIError(
+            f"--holdout-integrator {integrator}: the held-out check's {exc}; use auto or rk4"
+            + (" (or --dtype float64)" if "float32" in exc.allowed else "")
+        ) from None
+
+
 def effort_weights(args) -> list:
     """The effort weight of each run: --effort-weight, or the --sweep list (checked)."""
     if args.sweep is None:  # (an empty --sweep is refused below, not ignored)
