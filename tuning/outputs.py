@@ -134,7 +134,8 @@ def provenance(result: TuneResult, origin: str, changes: dict | None = None) -> 
 def check_record(result: TuneResult) -> dict:
     """What the before/after check ran on (provenance ``holdout``): its states in words,
     whether they were held out (a box or a ball: drawn with ``seed``, apart from training)
-    or are the training states themselves (a file's rows), their count, horizon and step."""
+    or are the training states themselves (a file's rows), their count, horizon and step,
+    and per run what its integrator was (what ran, what was asked and why)."""
     cfg = result.config
     sampling = Sampling(**cfg["sampling"])
     drawn = held_out(sampling)
@@ -145,6 +146,7 @@ def check_record(result: TuneResult) -> dict:
         "t1": cfg["holdout"]["t1"],
         "dt": cfg["holdout"]["dt"],
         **({"seed": cfg["seed"] + 10_000} if drawn else {}),
+        "integrator": {label: run.integrator for label, run in result.holdout_results.items()},
     }
 
 
