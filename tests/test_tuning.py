@@ -494,10 +494,12 @@ def test_cli_holdout_integrator_runs_the_check_on_adaptive_steps(tmp_path, capsy
     out = tmp_path / "a.json"
     argv = ["tune", *TINY, "--steps", "1", "--selection", "0", "--out", str(out)]
     assert main([*argv, "--holdout-integrator", "adaptive"]) == 0
-    assert "with adaptive steps (rtol 1e-07, atol 1e-07)" in capsys.readouterr().out
+    assert "integrator: adaptive (dopri5, rtol 1e-07, atol 1e-07" in capsys.readouterr().out
     prov = json.loads(out.read_text())["provenance"]
     assert prov["config"]["holdout"]["integrator"] == "adaptive"
+    ran = prov["holdout"]["integrator"]  # what ran, per run of the check, as summary.json's
+    assert ran["after"]["integrator"] == "adaptive" and ran["before"]["requested"] == "adaptive"
     assert prov["holdout_after"]["count"] == 4
     # refused before any work where adaptive steps do not apply, naming the flag
-    assert main([*argv, "--force", "--holdout-integrator", "adaptive", "--u-max", "5"]) == 2
-    assert "--holdout-integrator adaptive: error-controlled steps" in capsys.readouterr().err
+    assert main([*argv, "--force", "--holdout-integrator", "adaptive", "--noise", "1e-3"]) == 2
+    assert "--holdout-integrator adaptive: noise without a control" in capsys.readouterr().err
