@@ -113,11 +113,13 @@ BAD_FLAGS = [
     (["tune", "--gradient", "reverse", "--n", "100000", "--t1", "100"], "memory"),
     (["tune", "--out", "t.png"], ".json"),
     (["tune", "--sweep", "1e-3,0.001"], "repeated"),
+    (["tune", "--holdout-integrator", "adaptive", "--dtype", "float32"], "--holdout-integrator"),
     (["bound", "--preset", "paper-case1", "--eta0", "nan"], "--eta0"),
     # the second pass: the flag that was typed, the rule that applies
     (["region", "--preset", "paper-case1", "--r-max", "inf"], "--r-max inf: must be finite"),
     (["region", "--preset", "paper-case1", "--tol", "0"], "--tol 0.0: must be > 0"),
     (["region", "--preset", "paper-case1", "--r-max", "1e300", "--tol", "1"], "bisection"),
+    (["region", "--preset", "paper-case1", "--tol", "10"], "--tol 10.0: must be < r_max = 10"),
     (["tune", "--sweep", "1e-3,nan"], "--sweep 1e-3,nan: weight nan"),
     (["tune", "--sweep", "1e-3,-1"], "--sweep 1e-3,-1: weight -1"),
     (["tune", "--sweep", "1e-3,1e-2", "--effort-weight", "1"], "give one"),
