@@ -312,10 +312,10 @@ def test_order_three_plant_through_run_batch_equals_single_rollouts():
 
     p3 = presets.get("chain3")
     x0s = sample_initial_states(Sampling("box", 0.3), 3, 5, seed=2)
-    res = run_batch(p3, x0s, SimOptions(t1=0.5), chunk=4, segment=200)
+    res = run_batch(p3, x0s, SimOptions(t1=0.5, integrator="rk4"), chunk=4, segment=200)
     assert res.summary.final_abs.shape == (5, 3)
     for i, x0 in enumerate(x0s):
-        one = rollout(p3.replace(x0=x0), SimOptions(t1=0.5)).summary
+        one = rollout(p3.replace(x0=x0), SimOptions(t1=0.5, integrator="rk4")).summary
         assert int(one.status) == res.summary.status[i]
         np.testing.assert_allclose(np.asarray(one.final_abs), res.summary.final_abs[i], rtol=1e-12)
 

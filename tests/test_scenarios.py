@@ -88,7 +88,8 @@ def test_scenario_semantics_agree_with_the_independent_reference(seed):
 
 
 def test_an_actuator_limit_that_never_binds_changes_nothing_beyond_rounding():
-    options = SimOptions(t1=5.0)
+    # on the fixed step (adaptive steps feed the ulps back into the step size: 3e-14 here)
+    options = SimOptions(t1=5.0, integrator="rk4")
     nominal = rollout(P, options, save=True)
     spec = ScenarioSpec("loose", {"u_max": 1e9})
     q, world = fixed(spec, P)
