@@ -166,8 +166,11 @@ def test_cli_falsify_writes_json_and_figure(tmp_path, capsys):
     assert f"worst: {describe(w)}" in stdout and (out / "falsify.png").exists()
     assert d["evaluations"] <= 48 and np.all(np.abs(w["x0"]) <= 2.0 + 1e-12)
     assert d["random_baseline"]["evaluations"] == 48
-    # the worst case written is what a fresh rollout of its x0 gives
-    r = rollout(TUNED.replace(x0=np.asarray(w["x0"])), SimOptions(t1=2.0)).summary
+    # the worst case written is what a fresh rollout of its x0 gives on the integrator stored
+    ran = d["integrator"]
+    assert ran["requested"] == "auto" and ran["integrator"] == "rk4"  # a small batch
+    r = rollout(TUNED.replace(x0=np.asarray(w["x0"])), SimOptions(t1=2.0, integrator="rk4"))
+    r = r.summary
     assert Status(int(r.status)).label == w["status"]
     assert float(r.settling_time) == pytest.approx(w["settling_time"], abs=1e-12)
 
