@@ -129,8 +129,6 @@ def test_every_pair_converges_on_a_smooth_problem():
 
 def test_refused_where_it_does_not_apply():
     options = SimOptions(t1=1.0, integrator="adaptive")
-    with pytest.raises(InputError, match="SimOptions.integrator"):
-        rollout(P, options, scenario=ScenarioSpec("limit", {"u_max": 5.0}))  # continuous
     sampled = ScenarioSpec("sampled", {"u_max": 5.0, "control_period": 0.01})
     with pytest.raises(InputError, match="runs in batches"):
         rollout(P, options, scenario=sampled)
@@ -152,7 +150,7 @@ def test_refused_where_it_does_not_apply():
         SimOptions(integrator="adaptive", rtol=0.0)
     with pytest.raises(InputError, match="SimOptions.max_steps"):
         rollout(P, options.replace(max_steps=20, rtol=1e-10, atol=1e-12))
-    assert "rtol" not in SimOptions().as_dict() and "rtol" in options.as_dict()
+    assert "rtol" not in SimOptions(integrator="rk4").as_dict() and "rtol" in SimOptions().as_dict()
 
 
 def test_float32_takes_floor_steps_to_t1():

@@ -17,7 +17,8 @@ BASE = presets.get("paper-case1-damped")
 
 
 def _scalar_of(p, t1=0.1, dt=1e-3):
-    tr = sim.simulate(p, t1=t1, dt=dt)
+    # rk4 named: check_grads' finite differences are plain calls, which auto runs adaptive
+    tr = sim.simulate(p, t1=t1, dt=dt, integrator="rk4")
     return jnp.sum(tr.x[-1] ** 2) + 0.1 * tr.effort[-1] + tr.chi_hat[-1]
 
 
