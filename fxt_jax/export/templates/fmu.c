@@ -362,44 +362,37 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
+/* fmi2Get/SetInteger and String: no such variables, so only an empty request succeeds */
+static fmi2Status fxt__fmu_no_variables(fmi2Component c, size_t nvr, const char *why) {
+    return !c ? fmi2Error : nvr == 0 ? fmi2OK : FXT__FMU_ERROR((fxt__fmu *)c, "%s", why);
+}
+
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[]) {
     (void)vr;
     (void)value;
-    return !c ? fmi2Error
-           : nvr == 0
-               ? fmi2OK
-               : FXT__FMU_ERROR((fxt__fmu *)c, "fmi2GetInteger: this FMU has no Integer variables");
+    return fxt__fmu_no_variables(c, nvr, "fmi2GetInteger: this FMU has no Integer variables");
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
     (void)vr;
     (void)value;
-    return !c ? fmi2Error
-           : nvr == 0
-               ? fmi2OK
-               : FXT__FMU_ERROR((fxt__fmu *)c, "fmi2SetInteger: this FMU has no Integer variables");
+    return fxt__fmu_no_variables(c, nvr, "fmi2SetInteger: this FMU has no Integer variables");
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[]) {
     (void)vr;
     (void)value;
-    return !c ? fmi2Error
-           : nvr == 0
-               ? fmi2OK
-               : FXT__FMU_ERROR((fxt__fmu *)c, "fmi2GetString: this FMU has no String variables");
+    return fxt__fmu_no_variables(c, nvr, "fmi2GetString: this FMU has no String variables");
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[]) {
     (void)vr;
     (void)value;
-    return !c ? fmi2Error
-           : nvr == 0
-               ? fmi2OK
-               : FXT__FMU_ERROR((fxt__fmu *)c, "fmi2SetString: this FMU has no String variables");
+    return fxt__fmu_no_variables(c, nvr, "fmi2SetString: this FMU has no String variables");
 }
 
 /* what modelDescription.xml says this FMU cannot do: fmi2Error and one line */
