@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     )
     record["goal_met"] = bool(goal)
     write_json(args.json, record)
-    return 0
+    return 0 if goal else 1  # a missed goal is not a result to build on
 
 
 if __name__ == "__main__":
