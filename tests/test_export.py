@@ -504,7 +504,7 @@ def test_a_damaged_fmu_is_a_failed_check_naming_what_is_wrong(tmp_path, monkeypa
     import io
     import zipfile
 
-    from fxt_jax.export import fmu, fmu_check
+    from fxt_jax.export import fmu, fmu_check, fmu_xml
     from fxt_jax.export.cc import CheckFailed
 
     monkeypatch.setattr(fmu, "fmi2_headers", lambda: None)  # source-only: nothing compiled
@@ -528,6 +528,17 @@ def test_a_damaged_fmu_is_a_failed_check_naming_what_is_wrong(tmp_path, monkeypa
         zf.writestr("binaries/linux64/ctl.so", b"")
     with pytest.raises(ValueError, match="no variable 'u'"):
         fmu_check.FMUController(path)
+    # two variables on one value reference (FMPy's validator passes it): a problem of the check
+    (tmp_path / "whole.fmu").write_bytes(whole)
+    assert fmu_xml.reference_clashes(tmp_path / "whole.fmu") == []
+    vr_u = re.search(r'name="u" valueReference="(\d+)"', md).group(1)
+    twin = re.sub(r'(name="u_command" valueReference=")\d+', rf"\g<1>{vr_u}", md)
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("modelDescription.xml", twin)
+    assert fmu_xml.reference_clashes(path) == [
+        f"variable 'u_command' has the valueReference {vr_u} of 'u' (Real): the wrapper "
+        "declares no aliases"
+    ]
 
 
 # --- slow: compiling C ----------------------------------------------------------------------

@@ -262,3 +262,26 @@ def model_description(
   </ModelStructure>
 </fmiModelDescription>
 """
+
+
+def reference_clashes(fmu_path) -> list[str]:
+    """The variables of the FMU's ``modelDescription.xml`` that share a value reference with
+    another variable of their type (empty: none). FMI 2.0 reads such a pair as aliases, one
+    value; this wrapper declares none, so each is a description that is not the export's
+    (FMPy's validator accepts it)."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    with zipfile.ZipFile(fmu_path) as zf:
+        root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    seen, clashes = {}, []
+    for var in root.iter("ScalarVariable"):
+        kind = next((child.tag for child in var), "?")
+        key = (kind, var.get("valueReference"))
+        if key in seen:
+            clashes.append(
+                f"variable {var.get('name')!r} has the valueReference {key[1]} of "
+                f"{seen[key]!r} ({kind}): the wrapper declares no aliases"
+            )
+        seen.setdefault(key, var.get("name"))
+    return clashes
