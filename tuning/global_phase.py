@@ -16,6 +16,7 @@ log-distance when it diverged. Aggregated over the batch like the objective.
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import NamedTuple
 
@@ -26,6 +27,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from fxt_jax.model.registry import get_controller
 from fxt_jax.sim.metrics import Status
+from fxt_jax.sim.scenario import spec_key, spec_of_key
 from tuning.objective import Objective, aggregate, per_sample
 from tuning.space import assign, from_unconstrained, to_unconstrained
 
@@ -138,17 +140,15 @@ def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
     )
 
 
-def scores(base, names, obj, zs, x0s, world, keep_ratio):
-    """(scores (P,), settled counts (P,)) of the candidates ``zs`` on the states ``x0s``."""
-    count = next(iter(zs.values())).shape[0]
-    devices = jax.local_devices() if jax.process_count() == 1 else jax.local_devices()[:1]
-    used = max(d for d in range(1, len(devices) + 1) if CHUNK % d == 0)
-    spread = NamedSharding(Mesh(np.asarray(devices[:used]), ("c",)), PartitionSpec("c"))
-
-    spec = None if world is None else world[0]  # static: the scenario's structure
+@functools.lru_cache(maxsize=8)
+def _scores_program(obj: Objective, keep_ratio: bool, scenario: str | None):
+    """The compiled scoring of a chunk of candidates for one structure (the objective, the
+    scenario's JSON); the start set, the states and their draws are arguments, so the global
+    phase's rounds, the selection phase and later runs of the same structure share it."""
+    spec = spec_of_key(scenario)
 
     @jax.jit
-    def scores_of(z_chunk, states, w_arrays):
+    def scores_of(z_chunk, states, w_arrays, base):
         w = None if w_arrays is None else (spec, *w_arrays)
 
         def one(z):
@@ -159,6 +159,17 @@ def scores(base, names, obj, zs, x0s, world, keep_ratio):
 
         return jax.vmap(one)(z_chunk)
 
+    return scores_of
+
+
+def scores(base, names, obj, zs, x0s, world, keep_ratio):
+    """(scores (P,), settled counts (P,)) of the candidates ``zs`` on the states ``x0s``."""
+    count = next(iter(zs.values())).shape[0]
+    devices = jax.local_devices() if jax.process_count() == 1 else jax.local_devices()[:1]
+    used = max(d for d in range(1, len(devices) + 1) if CHUNK % d == 0)
+    spread = NamedSharding(Mesh(np.asarray(devices[:used]), ("c",)), PartitionSpec("c"))
+
+    scores_of = _scores_program(obj, keep_ratio, spec_key(None if world is None else world[0]))
     costs, settled = [], []
     for lo in range(0, count, CHUNK):
         part = {k: v[lo : lo + CHUNK] for k, v in zs.items()}
@@ -167,7 +178,7 @@ def scores(base, names, obj, zs, x0s, world, keep_ratio):
             k: np.concatenate([v, np.repeat(v[:1], CHUNK - size, axis=0)]) for k, v in part.items()
         }
         arrays = None if world is None else world[1:]
-        s, m = scores_of(jax.device_put(padded, spread), jnp.asarray(x0s), arrays)
+        s, m = scores_of(jax.device_put(padded, spread), jnp.asarray(x0s), arrays, base)
         costs.append(np.asarray(s)[:size])
         settled.append(np.asarray(m)[:size])
     costs = np.concatenate(costs)

@@ -69,7 +69,7 @@ def value_and_forward_grad(fun):
 
 
 def value_and_gradient(fun, mode: str, with_states: bool = False):
-    """Jitted ``((value, aux), gradient)`` of ``fun(z, x0s, world) -> (value, aux)``: in
+    """Jitted ``((value, aux), gradient)`` of ``fun(z, x0s, *rest) -> (value, aux)``: in
     forward mode with respect to z, in reverse mode with respect to z (and to the states
     x0s as well when ``with_states``, for the adversarial states)."""
     if mode == "forward":

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import time
 
 import jax
@@ -45,7 +44,7 @@ from fxt_jax.sim.engine import rollout
 from fxt_jax.sim.integrators import INTEGRATORS
 from fxt_jax.sim.metrics import SoftSettings, Status, surrogate_cost
 from fxt_jax.sim.options import ADAPTIVE, ANALYSIS_OPTIONS, SimOptions
-from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, nominal_world, spec_from_dict
+from fxt_jax.sim.scenario import ScenarioSpec, batch_inputs, nominal_world, spec_key, spec_of_key
 
 MAX_BUDGET = 10_000_000
 
@@ -225,11 +224,6 @@ def describe(case: dict) -> str:
     return f"not settled within {case['settling_time']:.3f} s"
 
 
-def _spec_key(spec: ScenarioSpec | None) -> str | None:
-    """A hashable stand-in for a scenario (its JSON), for the ascent programs' cache."""
-    return None if spec is None else json.dumps(spec.as_dict(), sort_keys=True)
-
-
 def _world(at, sigma, key, n, dtype):
     """(plant constants, World) from ``to_world``'s (constants, u_max, rig fields)."""
     constants, u_max, rig = at
@@ -246,7 +240,7 @@ def _ascent(opts: SimOptions, soft: SoftSettings, spec_key, plant: str, kind: st
     options, the scenario's knobs, the plant, the region's kind, the learning rate). The
     parameter set, the region's radii and the knobs' ranges are arguments, so another search
     of the same structure (``fxt region`` runs one per radius) reuses them."""
-    spec = None if spec_key is None else spec_from_dict(json.loads(spec_key))
+    spec = spec_of_key(spec_key)
     model = get_plant(plant)
     to_world = world_function(spec, model)
     dtype = jnp.dtype(opts.resolved_dtype)
@@ -319,7 +313,7 @@ def falsify(
         jnp.arange(cfg.starts, dtype=jnp.uint32)
     )
     grad, ascend, optimiser = _ascent(
-        ascent_opts, cfg.soft, _spec_key(scenario), params.plant, cfg.region.kind, cfg.lr
+        ascent_opts, cfg.soft, spec_key(scenario), params.plant, cfg.region.kind, cfg.lr
     )
     numbers = (jnp.asarray(lo, dtype), jnp.asarray(span, dtype), jnp.asarray(sigma, dtype))
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 from typing import NamedTuple
 
@@ -236,6 +237,18 @@ def spec_from_dict(d: dict) -> ScenarioSpec:
         field = f"scenario.{exc.field}" if exc.field else "scenario"
         raise InputError(field, exc.value, exc.why) from None
     return ScenarioSpec(d.get("name", "scenario"), {k: v for k, v in d.items() if k != "name"})
+
+
+def spec_key(spec: ScenarioSpec | None) -> str | None:
+    """A hashable stand-in for a scenario (its JSON), for caches of compiled programs keyed by
+    structure (a spec holds a dict, so it is not hashable itself); :func:`spec_of_key`
+    inverts it."""
+    return None if spec is None else json.dumps(spec.as_dict(), sort_keys=True)
+
+
+def spec_of_key(key: str | None) -> ScenarioSpec | None:
+    """The scenario :func:`spec_key` stands for."""
+    return None if key is None else spec_from_dict(json.loads(key))
 
 
 MAX_FILE_BYTES = 2**20  # a scenario is a few lines; a larger file is not one
