@@ -184,8 +184,6 @@ SLOW = {
         "test_cli_tune_never_presents_a_failure_as_a_result",
         "test_cli_tune_writes_a_parameter_set_simulate_accepts",
         "test_forward_mode_gradient_equals_reverse_mode",
-        "test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges",
-        "test_loss_and_gradient_finite_with_diverging_samples",
         "test_resume_continues_where_it_stopped",
         "test_resume_with_patience_equals_an_uninterrupted_run",
         "test_soft_settling_tracks_exact_settling_at_the_shipped_band",

@@ -112,23 +112,15 @@ def test_aggregates():
     assert float(aggregate(c, Objective(aggregate="cvar", cvar_alpha=0.25))) == pytest.approx(10.0)
 
 
-def test_loss_and_gradient_finite_with_diverging_samples():
-    x0s = jnp.array([[2.5, 2.5], [0.5, -1.5], [0.0, 0.0]])  # the first one diverges in ~20 ms
-    z = {k: jnp.asarray(v) for k, v in to_unconstrained(BASE, ("psi", "ell", "b", "delta")).items()}
-    (value, (summary, _)), g = jax.value_and_grad(
-        lambda zz: loss(zz, BASE, x0s, SMALL), has_aux=True
-    )(z)
-    assert int(summary.status[0]) == Status.DIVERGED and np.isfinite(float(value))
-    assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
-    assert any(float(jnp.abs(v).sum()) > 0 for v in g.values())
-
-
 @pytest.mark.parametrize(
     "x0s,z",
     [
-        # a diverging sample, a plain one and the origin (sig's derivative convention at 0)
+        # a diverging sample (in ~20 ms), a plain one and the origin (sig's derivative
+        # convention at 0)
         ([[2.5, 2.5], [0.5, -1.5], [0.0, 0.0]], None),
-        # the sample whose RK4 stages overflow in the step that diverges (regression below)
+        # regression: this sample blows up at t = 0.018 s; without clipping the RK4 stage
+        # inputs, the discarded step's intermediates overflowed and d loss / d ell was
+        # 0 * inf = NaN
         (
             [[2.7586708156255764, 1.5495781036179146]],
             {
@@ -141,12 +133,15 @@ def test_loss_and_gradient_finite_with_diverging_samples():
     ],
 )
 def test_forward_mode_gradient_equals_reverse_mode(x0s, z):
+    """Both modes give one finite loss and gradient where the first sample diverges."""
     x0s = jnp.asarray(x0s)
     z = to_unconstrained(BASE, ("psi", "ell", "b", "delta")) if z is None else z
     z = {k: jnp.asarray(v, jnp.float64) for k, v in z.items()}
     f = lambda zz: loss(zz, BASE, x0s, SMALL)  # noqa: E731
     (v_r, (s_r, _)), g_r = jax.value_and_grad(f, has_aux=True)(z)
     (v_f, (s_f, _)), g_f = jax.jit(value_and_forward_grad(f))(z)
+    assert int(s_r.status[0]) == Status.DIVERGED and np.isfinite(float(v_r))
+    assert any(float(jnp.abs(v).sum()) > 0 for v in g_r.values())
     assert float(v_f) == pytest.approx(float(v_r), rel=1e-12)
     np.testing.assert_array_equal(np.asarray(s_f.status), np.asarray(s_r.status))
     for k in z:
@@ -319,24 +314,6 @@ def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
     assert main(["tune", *argv, "--steps", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not out.exists()
-
-
-def test_gradient_finite_when_rk4_stages_overflow_in_the_step_that_diverges():
-    """Regression: this sample blows up at t = 0.018 s; without clipping the stage inputs,
-    the discarded step's intermediates overflowed and d loss / d ell was 0 * inf = NaN."""
-    z = {
-        "b": jnp.float64(0.2376820738257888),
-        "delta": jnp.array([0.643149935192055, 0.7431469748243194]),
-        "ell": jnp.float64(-0.7431471800231355),
-        "psi": jnp.float64(-2.822588580879477),
-    }
-    x0 = jnp.array([[2.7586708156255764, 1.5495781036179146]])
-    obj = Objective(aggregate="mean", effort_weight=1e-3)
-    (value, (summary, _)), g = jax.value_and_grad(lambda zz: loss(zz, BASE, x0, obj), has_aux=True)(
-        z
-    )
-    assert int(summary.status[0]) == Status.DIVERGED and np.isfinite(float(value))
-    assert all(np.all(np.isfinite(np.asarray(v))) for v in g.values())
 
 
 @pytest.mark.parametrize("aggregate_name", ["softmax", "cvar"])
