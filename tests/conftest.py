@@ -147,7 +147,6 @@ SLOW = {
         "test_montecarlo_of_huge_states_reports_the_right_numbers",
         "test_parameter_files_keep_the_contract",
         "test_sampled_data_state_beyond_the_bound_at_t0_diverges_at_t0",
-        "test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one",
         "test_tune_into_a_new_folder_and_resume_without_checkpoint_keeps_the_force_guard",
     ),
     "test_rig.py": (

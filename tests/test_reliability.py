@@ -496,20 +496,6 @@ def test_parameter_files_keep_the_contract(tmp_path_factory, capsys, changes, dr
 LAUNCH = "from fxt_jax.cli import console; console()"
 
 
-def test_tune_force_replaces_files_but_never_a_good_set_with_a_rejected_one(tmp_path, capsys):
-    """Data loss: --force means replace files; accepting a rejected set is its own flag."""
-    out = tmp_path / "good.json"
-    out.write_text('{"a good set": true}\n')
-    rc, _, err = call([*TUNE_FAILS, "--out", str(out), "--force"], capsys)
-    assert rc == 1 and "settles none" in err and err.count("\n") == 1, err
-    assert out.read_text() == '{"a good set": true}\n'  # untouched
-    assert (tmp_path / "good.rejected.json").exists()
-    with pytest.warns(UserWarning, match="settles none.*--accept-rejected"):
-        rc, _, err = call([*TUNE_FAILS, "--out", str(out), "--force", "--accept-rejected"], capsys)
-    assert rc == 0 and "a good set" not in out.read_text()
-    strict_json(out)
-
-
 @pytest.mark.parametrize(
     "argv,needle",
     [

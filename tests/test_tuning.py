@@ -446,7 +446,8 @@ TUNE_FAILS = [
 
 def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
     """chain3 without its step gains (kappa = 1, ell = 0.5: the paper's gains) settles
-    nothing, in training or held out: the tuned set is rejected, exit 1."""
+    nothing, in training or held out: the tuned set is rejected, exit 1; --force means
+    replace files, accepting a rejected set is its own flag."""
     out = tmp_path / "c.json"
     argv = [*TUNE_FAILS, "--out", str(out)]
     assert main(argv) == 1
@@ -458,13 +459,16 @@ def test_cli_tune_never_presents_a_failure_as_a_result(tmp_path, capsys):
         and "docs/tuning.md" in captured.err
     )
     assert not out.exists() and (tmp_path / "c.rejected.json").exists()
-    # --force only replaces files: the rejected set still is not the result
-    assert main(argv + ["--force"]) == 1 and not out.exists()
-    capsys.readouterr()
+    # --force only replaces files: the rejected set still is not the result, and a good set
+    # already at --out is left as it was (data loss)
+    out.write_text('{"a good set": true}\n')
+    assert main(argv + ["--force"]) == 1 and out.read_text() == '{"a good set": true}\n'
+    assert capsys.readouterr().err.count("\n") == 1
     # --accept-rejected writes it as the result, with a warning
     with pytest.warns(UserWarning, match="settles none.*--accept-rejected"):
-        assert main(argv + ["--accept-rejected"]) == 0
-    assert out.exists()
+        assert main(argv + ["--force", "--accept-rejected"]) == 0
+    written = json.loads(out.read_text(), parse_constant=pytest.fail)  # no NaN, no Infinity
+    assert "a good set" not in written and written["provenance"]["steps_run"] == 1
 
 
 def test_cli_holdout_integrator_runs_the_check_on_adaptive_steps(tmp_path, capsys):
