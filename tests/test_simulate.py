@@ -157,16 +157,15 @@ def test_divergence_is_detected_reported_and_kept_out_of_gradients():
     assert s["status"] == "diverged" and 0.0 < s["diverged_at"] < 0.1
     assert np.all(np.isfinite(np.asarray(tr.x))) and not bool(tr.alive[-1]) and bool(tr.alive[0])
     assert all(np.isfinite(v) for v in (s["effort"], s["peak_u"], s["settling_time"]))
-    g = jax.grad(lambda q: sim.summarize(q, 1.0, 1e-3).effort)(p)
-    assert _all_finite(g)
-    # a batch with a diverged sample still has a finite gradient
+    # a batch with a diverged sample: the gradient with respect to the whole set is finite
+    # (the diverged sample's part included) and the live sample's part is not lost
     x0s = jnp.array([[2.0, 2.0], [0.5, -1.5]])
-    gb = jax.grad(
-        lambda psi: jnp.sum(
-            jax.vmap(lambda x0: sim.summarize(p.replace(psi=psi, x0=x0), 1.0, 1e-3).effort)(x0s)
+    g = jax.grad(
+        lambda q: jnp.sum(
+            jax.vmap(lambda x0: sim.summarize(q.replace(x0=x0), 1.0, 1e-3).effort)(x0s)
         )
-    )(p.psi)
-    assert np.isfinite(float(gb)) and float(gb) != 0.0
+    )(p)
+    assert _all_finite(g) and float(g.psi) != 0.0
     assert int(sim.summarize(p, 1.0, 1e-3).status) == Status.DIVERGED
 
 
