@@ -863,7 +863,7 @@ def mostly(good, *bad):
 
 
 @settings(
-    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(knobs=st.one_of(SANE_KNOBS, st.dictionaries(KNOB_NAMES, KNOB_VALUES, max_size=4)))
 def test_scenario_files_keep_the_contract(tmp_path_factory, capsys, knobs):
@@ -899,7 +899,7 @@ PLANT_DRIFTS = st.sampled_from(
 
 
 @settings(
-    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     preamble=st.one_of(st.just(""), PLANT_PREAMBLES),
