@@ -316,13 +316,14 @@ def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
     assert message in err and err.count("\n") == 1 and not out.exists()
 
 
-@pytest.mark.parametrize("aggregate_name", ["softmax", "cvar"])
-def test_tune_runs_with_worst_case_aggregates(aggregate_name):
-    cfg = CFG.replace(steps=2, objective=SMALL.replace(aggregate=aggregate_name))
+def test_tune_runs_with_worst_case_aggregates():
+    """CVaR (the default under a ranged scenario) through the whole loop; softmax is the same
+    loop with another aggregate, whose value test_aggregates checks."""
+    cfg = CFG.replace(steps=2, objective=SMALL.replace(aggregate="cvar"))
     out = tune(BASE, cfg, progress=lambda s: None)
     losses = [h["loss"] for h in out.history]
     assert len(losses) == 2 and all(np.isfinite(losses))
-    # the aggregate is above the mean of the per-sample costs (softmax, CVaR > mean) on the
+    # the aggregate is above the mean of the per-sample costs (CVaR > mean) on the
     # same first batch, and it is the aggregate of that batch's costs
     mean_cfg = cfg.replace(objective=SMALL)
     mean_loss = tune(BASE, mean_cfg.replace(steps=1), progress=lambda s: None).history[0]["loss"]
