@@ -539,6 +539,8 @@ def test_a_damaged_fmu_is_a_failed_check_naming_what_is_wrong(tmp_path, monkeypa
         f"variable 'u_command' has the valueReference {vr_u} of 'u' (Real): the wrapper "
         "declares no aliases"
     ]
+    with pytest.raises(CheckFailed, match="is not the export's: variable 'u_command' has"):
+        fmu_check.check_fmu(tmp_path, manifest, {})
 
 
 # --- slow: compiling C ----------------------------------------------------------------------

@@ -39,7 +39,7 @@ import zipfile
 from typing import NamedTuple
 
 from fxt_jax.export.c_fmu import fmu_source
-from fxt_jax.export.fmu_xml import model_description, variables
+from fxt_jax.export.fmu_xml import model_description, reference_clashes, variables
 
 #: where FMI 2 puts a binary, per platform (64-bit only), and the library's suffix
 PLATFORMS = {"linux": ("linux64", ".so"), "darwin": ("darwin64", ".dylib")}
@@ -208,7 +208,9 @@ def _zip(path, contents: dict, binary) -> None:
 
 
 def archive_problem(path) -> str | None:
-    """Why the file at ``path`` is no readable zip archive (an FMU is one), or None."""
+    """Why the file at ``path`` is no readable zip archive (an FMU is one), or why its model
+    description is not the export's (variables sharing a value reference:
+    :func:`fxt_jax.export.fmu_xml.reference_clashes`, which FMPy's validator passes), or None."""
     import zlib
 
     try:
@@ -216,4 +218,7 @@ def archive_problem(path) -> str | None:
             bad = zf.testzip()
     except (zipfile.BadZipFile, EOFError, OSError, zlib.error) as exc:
         return f"not a readable zip archive (empty, cut short or not an FMU: {exc})"
-    return f"a damaged zip archive ({bad} fails its CRC)" if bad else None
+    if bad:
+        return f"a damaged zip archive ({bad} fails its CRC)"
+    clashes = reference_clashes(path)
+    return f"not the export's: {'; '.join(clashes)}" if clashes else None

@@ -40,13 +40,10 @@ def have_fmpy() -> bool:
 
 
 def validate(path) -> list[str]:
-    """The problems FMPy's validator finds in the FMU at ``path``, and value references
-    shared between variables (:func:`fxt_jax.export.fmu_xml.reference_clashes`); empty: none."""
+    """The problems FMPy's validator finds in the FMU at ``path`` (empty: none)."""
     from fmpy.validation import validate_fmu
 
-    from fxt_jax.export.fmu_xml import reference_clashes
-
-    return list(validate_fmu(os.fspath(path))) + reference_clashes(path)
+    return list(validate_fmu(os.fspath(path)))
 
 
 class FMUController:

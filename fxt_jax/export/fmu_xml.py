@@ -273,7 +273,10 @@ def reference_clashes(fmu_path) -> list[str]:
     from xml.etree import ElementTree
 
     with zipfile.ZipFile(fmu_path) as zf:
-        root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+        try:
+            root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+        except (KeyError, ElementTree.ParseError):  # none, or no XML: FMPy's checks say so
+            return []
     seen, clashes = {}, []
     for var in root.iter("ScalarVariable"):
         kind = next((child.tag for child in var), "?")
