@@ -4,16 +4,23 @@ Forward mode (``jax.jvp`` pushed along each tuned scalar, vmapped: the primal ru
 nothing is stored for a backward pass, so memory does not grow with the horizon) when few
 scalars are tuned; reverse mode (``jax.value_and_grad`` through the checkpointed scan) when
 many are, or when adversarial states need the gradient with respect to every initial state.
-Both give the same gradient to rounding (tests/test_tuning.py).
+Both give the same gradient to rounding (tests/test_tuning.py). :func:`step_programs` are
+the step's compiled programs, cached by structure.
 """
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from jax.flatten_util import ravel_pytree
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from fxt_jax.sim.scenario import spec_of_key
+from tuning.objective import loss
 
 GRADIENT_MODES = ("auto", "forward", "reverse")
 FORWARD_MAX_SCALARS = 16  # forward mode costs one tangent per tuned scalar
@@ -75,3 +82,29 @@ def value_and_gradient(fun, mode: str, with_states: bool = False):
     if mode == "forward":
         return jax.jit(value_and_forward_grad(fun))
     return jax.jit(jax.value_and_grad(fun, argnums=(0, 1) if with_states else 0, has_aux=True))
+
+
+def optimiser(clip: float, lr: float):
+    """Adam on the unconstrained parameters, after clipping the gradient's global norm."""
+    return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
+
+
+@functools.lru_cache(maxsize=8)
+def step_programs(mode: str, with_states: bool, obj, keep_ratio: bool, scenario, clip, lr):
+    """(value_and_grad, apply): the gradient step's compiled programs for one structure (the
+    gradient mode, the objective, the scenario's JSON, the optimiser). The start set, the
+    states and their draws are arguments, so another run of the same structure (a resumed
+    run, a sweep's next weight, a test's second run) reuses them instead of compiling anew."""
+    spec = spec_of_key(scenario)
+    adam = optimiser(clip, lr)
+
+    def objective(zz, x0s, w, start_set):
+        world = None if w is None else (spec, *w)
+        return loss(zz, start_set, x0s, obj, keep_ratio, world)
+
+    @jax.jit
+    def apply(zz, state, grads):
+        updates, state = adam.update(grads, state, zz)
+        return optax.apply_updates(zz, updates), state
+
+    return value_and_gradient(objective, mode, with_states), apply

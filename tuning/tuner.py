@@ -10,7 +10,6 @@ forward or reverse mode (``tuning.gradient``).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 import time
 
@@ -28,7 +27,7 @@ from fxt_jax.sim.choice import choose
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.resources import gradient_bytes, require_memory
-from fxt_jax.sim.scenario import batch_inputs, draw, spec_key, spec_of_key, worlds
+from fxt_jax.sim.scenario import batch_inputs, draw, spec_key, worlds
 from tuning import global_phase, selection
 from tuning.checkpoint import fingerprint as _fingerprint
 from tuning.checkpoint import load as _load_checkpoint
@@ -37,11 +36,11 @@ from tuning.config import TuneConfig
 from tuning.gradient import (
     batch_mesh,
     gradient_mode,
+    optimiser,
     placed,
     scalar_count,
-    value_and_gradient,
+    step_programs,
 )
-from tuning.objective import loss
 from tuning.space import from_unconstrained, to_unconstrained
 
 
@@ -162,32 +161,6 @@ def _progress_line(record, steps, batch) -> str:
         f"{record['grad_norm']:.3g}  "
         f"{record['seconds']:.2f}s"
     )
-
-
-def _optimiser(clip: float, lr: float):
-    """Adam on the unconstrained parameters, after clipping the gradient's global norm."""
-    return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
-
-
-@functools.lru_cache(maxsize=8)
-def _programs(mode: str, with_states: bool, obj, keep_ratio: bool, scenario, clip, lr):
-    """(value_and_grad, apply): the gradient step's compiled programs for one structure (the
-    gradient mode, the objective, the scenario's JSON, the optimiser). The start set, the
-    states and their draws are arguments, so another run of the same structure (a resumed
-    run, a sweep's next weight, a test's second run) reuses them instead of compiling anew."""
-    spec = spec_of_key(scenario)
-    optimiser = _optimiser(clip, lr)
-
-    def objective(zz, x0s, w, start_set):
-        world = None if w is None else (spec, *w)
-        return loss(zz, start_set, x0s, obj, keep_ratio, world)
-
-    @jax.jit
-    def apply(zz, state, grads):
-        updates, state = optimiser.update(grads, state, zz)
-        return optax.apply_updates(zz, updates), state
-
-    return value_and_gradient(objective, mode, with_states), apply
 
 
 def _selection(start_set, cfg: TuneConfig, obj, best_z, last_z, drawn, progress):
@@ -311,7 +284,7 @@ def tune(
     z = {k: jnp.asarray(v) for k, v in to_unconstrained(start_set, cfg.tune).items()}
     mesh = batch_mesh(len(_batch(cfg, base.n, 0)) + cfg.adversarial)  # a file has its own rows
     z = placed(z, mesh)
-    opt_state = placed(_optimiser(cfg.clip, cfg.lr).init(z), mesh)
+    opt_state = placed(optimiser(cfg.clip, cfg.lr).init(z), mesh)
     history, start, stale = [], 0, 0
     best = {"loss": float("inf"), "step": -1, "z": z}
     fingerprint = _fingerprint(start_set, cfg)
@@ -322,7 +295,7 @@ def tune(
         z, opt_state = placed((z, opt_state), mesh)
         progress(f"resumed from {checkpoint_path} at step {start}")
 
-    value_and_grad, apply = _programs(
+    value_and_grad, apply = step_programs(
         mode, bool(cfg.adversarial), obj, cfg.keep_damping_ratio, spec_key(spec), cfg.clip, cfg.lr
     )
     progress(f"gradient: {mode} mode over {scalar_count(z)} tuned scalars")
