@@ -22,7 +22,14 @@ from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from tuning.gradient import gradient_mode, value_and_forward_grad
 from tuning.objective import Objective, aggregate, loss, per_sample
-from tuning.space import TUNABLE, check_names, from_unconstrained, to_unconstrained
+from tuning.space import (
+    DEFAULT_TUNE,
+    PAPER_TUNE,
+    TUNABLE,
+    check_names,
+    from_unconstrained,
+    to_unconstrained,
+)
 from tuning.tuner import TuneConfig, _batch, exact_metrics, tune
 
 BASE = presets.get("paper-case1-damped")
@@ -52,6 +59,11 @@ def test_reparameterisation_round_trip_and_constraints():
         check_names(["psi", "zeta"])
     with pytest.raises(ValueError, match="repeated"):
         check_names(["psi", "psi"])
+    assert check_names(["paper"]) == ("psi", "ell", "b", "delta")  # a name for a list
+    assert check_names(["paper", "kappa"]) == ("psi", "ell", "b", "delta", "kappa")
+    # the paper's laws tune eight keys unless told otherwise; a baseline all its gains but kb
+    assert TuneConfig().resolved(p).tune == DEFAULT_TUNE and len(DEFAULT_TUNE) == 8
+    assert TuneConfig().resolved(presets.get("pid")).tune == ("kp", "kd", "ki")
 
 
 def test_observer_damping_follows_delta_at_the_starting_ratio():
@@ -163,6 +175,7 @@ def test_gradient_mode_resolution_and_refusal():
 
 
 CFG = TuneConfig(
+    tune=PAPER_TUNE,  # the four of the paper: the tests' runs stay as small as they were
     sampling=Sampling("box", 1.5),
     n=4,
     steps=4,
@@ -247,6 +260,8 @@ def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
     out = tmp_path / "t.json"
     argv = [
         "tune",
+        "--tune",
+        "paper",
         "--box",
         "1.5",
         "--n",
@@ -364,7 +379,8 @@ def test_truncated_checkpoint_is_refused(tmp_path):
         tune(BASE, CFG, checkpoint_path=str(ckpt), resume=True, progress=lambda s: None)
 
 
-TINY = ["--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4", "--population", "0"]
+TINY = ["--tune", "paper", "--box", "1.5", "--n", "4", "--t1", "1", "--holdout-n", "4"]
+TINY += ["--population", "0"]
 
 
 def test_cli_sweep_writes_one_set_per_weight_and_the_front(tmp_path, capsys):
@@ -424,6 +440,8 @@ def test_cli_resume_continues_an_interrupted_run(tmp_path, capsys, monkeypatch):
 # no global phase to find it a better one: the tuned set is rejected (also test_reliability.py)
 TUNE_FAILS = [
     "tune",
+    "--tune",
+    "paper",
     "--preset",
     "chain3",
     "--set",

@@ -15,7 +15,7 @@ from tuning import curriculum, global_phase, selection
 from tuning.config import TuneConfig
 from tuning.gradient import value_and_forward_grad
 from tuning.objective import Objective, loss
-from tuning.space import DEFAULT_TUNE, to_unconstrained
+from tuning.space import PAPER_TUNE, to_unconstrained
 
 
 def _duffing():
@@ -32,9 +32,9 @@ def test_latin_hypercube_has_one_point_per_stratum_and_the_start_comes_first():
     for column in u.T:  # every axis: exactly one point in each of the 16 strata
         assert sorted(np.floor(column * 16).astype(int)) == list(range(16))
     base = presets.get("paper-case1-damped")
-    zs = global_phase.candidates(base, DEFAULT_TUNE, 16, seed=3)
-    start = to_unconstrained(base, DEFAULT_TUNE)
-    for k in DEFAULT_TUNE:
+    zs = global_phase.candidates(base, PAPER_TUNE, 16, seed=3)
+    start = to_unconstrained(base, PAPER_TUNE)
+    for k in PAPER_TUNE:
         assert zs[k].shape[0] == 16
         np.testing.assert_array_equal(zs[k][0], start[k])
     psi = np.exp(zs["psi"][1:])
@@ -69,7 +69,7 @@ def test_the_cost_points_towards_the_band_where_nothing_settles():
     gradient is not, and it raises the observer gain of the actuated channel, the one that
     must cancel Duffing's forcing."""
     base = _duffing()
-    z = to_unconstrained(base, DEFAULT_TUNE)
+    z = to_unconstrained(base, PAPER_TUNE)
     states = sample_initial_states(Sampling("box", 1.0), 2, 8, 0)
     sim = SimOptions(t1=4.0, dt=2e-3)
     grads = {}
@@ -87,7 +87,7 @@ def test_the_cost_points_towards_the_band_where_nothing_settles():
     flat = lambda g: np.concatenate([np.ravel(np.asarray(v)) for v in g.values()])  # noqa: E731
     g0, g1 = flat(grads[0.0]), flat(grads[1.0])
     assert np.all(np.isfinite(g1))
-    direction = {k: np.asarray(grads[1.0][k]) - np.asarray(grads[0.0][k]) for k in DEFAULT_TUNE}
+    direction = {k: np.asarray(grads[1.0][k]) - np.asarray(grads[0.0][k]) for k in PAPER_TUNE}
     assert np.linalg.norm(g1 - g0) > 2 * np.linalg.norm(g0)  # not flat
     # descent raises the observer gain of the actuated channel, where Duffing's forcing acts
     assert direction["delta"][1] < 0
@@ -97,7 +97,7 @@ def test_the_cost_points_towards_the_band_where_nothing_settles():
 def test_the_global_phase_finds_a_settling_start_where_the_default_settles_nothing():
     base = _duffing()
     obj = Objective(sim=SimOptions(t1=4.0, dt=2e-3))
-    phase = global_phase.search(base, DEFAULT_TUNE, obj, STATES, None, 16, seed=0)
+    phase = global_phase.search(base, PAPER_TUNE, obj, STATES, None, 16, seed=0)
     record = phase.record(len(STATES))
     assert record["start_settled"] == "0/8"  # the paper's gains settle none of them
     best = phase.final_index
@@ -169,10 +169,10 @@ def test_the_global_phase_scores_candidates_under_a_scenario():
     consts = {k: jnp.asarray(v) for k, v in values["constants"].items()}
     world = (spec, consts, worlds(values, 5, "float64"))
     obj = Objective(sim=SimOptions(t1=1.0, dt=2e-3))
-    phase = global_phase.search(base, DEFAULT_TUNE, obj, STATES, world, 8, seed=1, rounds=1)
+    phase = global_phase.search(base, PAPER_TUNE, obj, STATES, world, 8, seed=1, rounds=1)
     assert phase.scores.size == 2 and np.all(np.isfinite(phase.scores))
     assert phase.scores[0] == pytest.approx(
-        global_phase.search(base, DEFAULT_TUNE, obj, STATES, world, 1, seed=1).scores[0]
+        global_phase.search(base, PAPER_TUNE, obj, STATES, world, 1, seed=1).scores[0]
     )
 
 

@@ -1,8 +1,7 @@
 """``fxt tune``: the command-line mapping of :func:`tuning.tuner.tune`.
 
 Registered under the ``fxt_jax.commands`` entry-point group (pyproject.toml), so ``fxt_jax``
-offers the command without importing this package. Defaults and choices come from
-``TuneConfig`` and ``Objective``.
+offers it without importing this package. Defaults come from ``TuneConfig`` and ``Objective``.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
 from tuning.command_checks import effort_weights, holdout_options, refuse_no_ops, weight
 from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
 from tuning.objective import AGGREGATES, EFFORT_WEIGHTS, Objective
-from tuning.space import DEFAULT_TUNE, TUNABLE
+from tuning.space import DEFAULT_TUNE, PAPER_TUNE, TUNABLE
 from tuning.tuner import TuneConfig
 
 D = TuneConfig()
@@ -102,11 +101,12 @@ def register(sub) -> None:
         default=o.cvar_alpha,
         help=f"CVaR fraction of worst samples (default {o.cvar_alpha:g})",
     )
+    keys = f"of the paper's laws {','.join(TUNABLE)} (default {','.join(DEFAULT_TUNE)}; 'paper'"
     p.add_argument(
         "--tune",
         default=None,
-        help=f"keys to tune: of the paper's laws {','.join(TUNABLE)} (default "
-        f"{','.join(DEFAULT_TUNE)}); of a baseline its gains (default all but kb)",
+        help=f"keys to tune: {keys}: {','.join(PAPER_TUNE)});"
+        " of a baseline its gains (default all but kb)",
     )
     p.add_argument(
         "--seed",

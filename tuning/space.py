@@ -44,7 +44,10 @@ from fxt_jax.errors import InputError
 from fxt_jax.model.registry import BASELINES, get_controller
 
 TUNABLE = ("psi", "ell", "b", "delta", "observer_damping", "beta", "gamma", "mu", "kappa")
-DEFAULT_TUNE = ("psi", "ell", "b", "delta")
+PAPER_TUNE = ("psi", "ell", "b", "delta")  # the four the paper's design discussion names
+# the paper's laws' defaults: the paper's four and the keys that measurably help (docs/tuning.md)
+DEFAULT_TUNE = ("psi", "ell", "b", "delta", "gamma", "mu", "beta", "kappa")
+NAMED_TUNES = {"paper": PAPER_TUNE, "default": DEFAULT_TUNE, "all": TUNABLE}
 # every baseline gain of orders 1..8, for a first check before the plant is known
 GAIN_KEYS = tuple(
     dict.fromkeys(g.key for c in BASELINES for n in range(1, 9) for g in get_controller(c).gains(n))
@@ -55,10 +58,11 @@ Z_CLIP = 30.0  # |z| bound for b and beta (module docstring)
 
 
 def check_names(names) -> tuple | None:
-    """Validate a list of tunable keys (None: the controller's defaults); returns a tuple."""
+    """Validate a list of tunable keys (None: the controller's defaults); returns a tuple. A
+    name of :data:`NAMED_TUNES` (``paper``: psi, ell, b, delta) stands for its keys."""
     if names is None:
         return None
-    names = tuple(names)
+    names = tuple(k for name in names for k in NAMED_TUNES.get(name, (name,)))
     unknown = [k for k in names if k not in TUNABLE + GAIN_KEYS]
     if unknown or not names:
         raise InputError(
