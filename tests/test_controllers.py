@@ -18,7 +18,7 @@ from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec, fixed
 from tuning.config import TuneConfig
-from tuning.space import from_unconstrained, keys_for, to_unconstrained
+from tuning.space import DEFAULT_TUNE, from_unconstrained, keys_for, to_unconstrained
 
 LIMITED = ScenarioSpec("limited", {"u_max": 5.0, "control_period": 0.01, "noise": 1e-3})
 
@@ -123,7 +123,7 @@ def test_cli_controller_switch_and_gain_override(tmp_path, capsys):
 def test_tuner_keys_follow_the_controller():
     pid = presets.get("pid")
     assert keys_for(pid, None) == ("kp", "kd", "ki")
-    assert keys_for(presets.get("tuned-case1"), None) == ("psi", "ell", "b", "delta")
+    assert keys_for(presets.get("tuned-case1"), None) == DEFAULT_TUNE  # the eight
     with pytest.raises(Exception, match="not a key of the pid controller"):
         keys_for(pid, ("psi",))
     z = to_unconstrained(pid, ("kp", "kb"))  # kb = 0 starts from the floor, not log 0
