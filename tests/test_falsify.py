@@ -237,23 +237,23 @@ def test_adversarial_states_climb_and_stay_in_the_box(monkeypatch):
     )
     # record each step's parameters and batch, and each ascent of the adversarial states
     steps, ascents = [], []
-    real_gradient, real_ascend = tuner.value_and_gradient, tuner._ascend_states
+    real_programs, real_ascend = tuner.step_programs, tuner._ascend_states
 
-    def recording_gradient(*a, **kw):
-        f = real_gradient(*a, **kw)
+    def recording_programs(*a, **kw):
+        f, apply = real_programs(*a, **kw)
 
-        def g(z, x0s, world):
+        def g(z, x0s, world, start_set):
             steps.append((jax.tree_util.tree_map(np.asarray, z), np.asarray(x0s)))
-            return f(z, x0s, world)
+            return f(z, x0s, world, start_set)
 
-        return g
+        return g, apply
 
     def recording_ascend(states, grad_x, sampling):
         moved = real_ascend(states, grad_x, sampling)
         ascents.append((np.array(states), np.array(moved)))
         return moved
 
-    monkeypatch.setattr(tuner, "value_and_gradient", recording_gradient)
+    monkeypatch.setattr(tuner, "step_programs", recording_programs)
     monkeypatch.setattr(tuner, "_ascend_states", recording_ascend)
     out = tune(base, cfg, progress=lambda s: None)
     assert len(out.history) == 3 and len(steps) == len(ascents) == 3
