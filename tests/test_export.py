@@ -416,7 +416,7 @@ def test_check_without_a_compiler_exits_2_with_a_clear_message(tmp_path, capsys,
         ),
         (
             ["--preset", "pid", "--scenario", "robust-arm-rig", "--delay", "1000"],
-            "--delay 1000.0: must be shorter than the horizon",
+            "--delay 1000: must be shorter than the horizon",
         ),
     ],
 )
@@ -439,6 +439,7 @@ def test_export_refuses_a_full_folder_and_check_refuses_what_is_not_an_export(tm
     for argv, message in (
         (["--check", str(full)], "not an fxt export folder"),
         (["--check", str(tmp_path / "none")], "no such folder"),
+        (["--check", str(full / "keep.txt")], "a file, not a folder: give the folder fxt export"),
         (["--check", str(full), "--preset", "tuned-case1"], "takes no --preset"),
         (["--check", str(full), "--steps", "0"], "--steps"),
         # more timed steps than the timing program can hold is bad input naming --steps

@@ -316,7 +316,8 @@ def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv,message",
     [
-        (["--tune", "psi,zeta"], "choose from"),
+        (["--tune", "psi,zeta"], "--tune psi,zeta: zeta: choose from paper, default, all"),
+        (["--tune", "paper,psi"], "--tune paper,psi: psi named twice (a named set included)"),
         (["--n", "0"], "--n"),
         (["--lr", "-1"], "--lr"),
         (["--sweep", "a,b"], "--sweep"),

@@ -62,17 +62,22 @@ def check_names(names) -> tuple | None:
     name of :data:`NAMED_TUNES` (``paper``: psi, ell, b, delta) stands for its keys."""
     if names is None:
         return None
+    given = ",".join(names)
     names = tuple(k for name in names for k in NAMED_TUNES.get(name, (name,)))
     unknown = [k for k in names if k not in TUNABLE + GAIN_KEYS]
     if unknown or not names:
         raise InputError(
             "TuneConfig.tune",
-            ",".join(names),
-            f"choose from {', '.join(TUNABLE)} (the paper's laws) or a baseline's gains "
+            given,
+            f"{', '.join(unknown) or 'nothing'}: choose from {', '.join(NAMED_TUNES)} (named "
+            f"sets), {', '.join(TUNABLE)} (the paper's laws) or a baseline's gains "
             f"({', '.join(GAIN_KEYS)})",
         )
-    if len(set(names)) != len(names):
-        raise InputError("TuneConfig.tune", ",".join(names), "a key is repeated")
+    repeated = sorted({k for k in names if names.count(k) > 1})
+    if repeated:
+        raise InputError(
+            "TuneConfig.tune", given, f"{', '.join(repeated)} named twice (a named set included)"
+        )
     return names
 
 

@@ -19,6 +19,7 @@ from fxt_jax.cli.flags import (  # noqa: F401 (re-exported)
     flag_for,
     flag_message,
     float32_message,
+    periods,
     set_blamed,
 )
 from fxt_jax.cli.sim_flags import add_sim_options, given, sim_options  # noqa: F401 (re-exported)
@@ -256,7 +257,7 @@ def add_scenario_flags(p: argparse.ArgumentParser) -> None:
         help="Gaussian measurement noise sigma (one, or one per state)",
     )
     for flag, metavar, kind, what in (  # a rig's realities (docs/rig.md)
-        ("--delay", "D", float, "transport delay of D whole control periods: u from t_(j+D)"),
+        ("--delay", "D", periods, "transport delay of D whole control periods: u from t_(j+D)"),
         ("--quantization", "Q|Q1,...", str, "sample quantization steps (one, or one per state)"),
         ("--actuator-lag", "TAU", float, "first-order actuator lag [s] after the limit"),
     ):

@@ -14,6 +14,7 @@ from fxt_jax.cli.common import (
     given,
     guard_output_dir,
     load_params,
+    periods,
     source_label,
 )
 from fxt_jax.cli.export_rig import export_rig, world_knobs
@@ -84,7 +85,7 @@ def register(sub) -> None:
     )
     r.add_argument(
         "--delay",
-        type=float,
+        type=periods,
         metavar="D",
         help="the rig's delay in whole control periods: fxt_step returns the command to send "
         "now, the rig applies it D periods later, and the controller's laws are fed the one "
@@ -256,7 +257,11 @@ def check(args) -> None:
 
     whole_number("steps", args.steps, 1, MAX_TIMED_STEPS)  # bad input: exit 2, naming --steps
     if not os.path.isdir(args.check):
-        raise CLIError(f"--check {args.check!r}: no such folder")
+        what = "a file, not a folder" if os.path.exists(args.check) else "no such folder"
+        raise CLIError(
+            f"--check {args.check!r}: {what}: give the folder fxt export wrote (export.json and "
+            "its files)"
+        )
     try:
         result = check_export(args.check, args.real, args.cc, steps=args.steps)
     except NoCompiler as exc:

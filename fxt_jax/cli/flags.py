@@ -29,6 +29,14 @@ _FLAG_OF_FIELD = {
 SWITCHES = ("--no-anti-windup", "--free-damping")
 
 
+def periods(text: str):
+    """argparse type of a count of control periods (``--delay``): a whole number as an int, so
+    that a message echoes what was typed (``101``, not ``101.0``); anything else as a float,
+    which the rig's check refuses naming the flag."""
+    value = float(text)
+    return int(value) if value.is_integer() and abs(value) < 2**53 else value
+
+
 # the scenario knobs a flag of its own sets (add_scenario_flags)
 KNOB_FLAGS = {
     "u_max": "--u-max",

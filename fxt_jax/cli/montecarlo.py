@@ -213,6 +213,12 @@ def run(args) -> None:
                 f"max {a['max']}; rejected mean {r['mean']:.1f}; {s['seconds']:.1f} s on "
                 f"{len(s['devices'])} device(s)"
             )
+            fell_back = s["integrator"].get("fixed_step_samples", 0)
+            if fell_back:
+                print(
+                    f"  {fell_back} of {len(out.x0)} samples ran out of adaptive steps: their "
+                    f"numbers are rk4's at dt = {options.dt:g}"
+                )
         else:
             print(
                 f"  {s['trajectory_steps_per_second']:.3g} trajectory-steps/s on "
