@@ -6,8 +6,11 @@
 Every controller (the paper's fixed-time law tuned nominally and under robust-arm, its
 finite-time law, PID, ADRC and super-twisting, each a shipped preset made by ``fxt tune``
 with its default budget from its default start; ``tuned-robust-arm`` alone came from a
-hand-run recipe, docs/findings.md) runs from the same ``--n`` initial states in [-3, 3]^2
-and, under a scenario, the same draws, under three conditions:
+hand-run recipe, docs/findings.md), and the best point of each baseline's textbook grid
+(``tuning.textbook``: PID by pole placement, ADRC by its bandwidths, super-twisting by k1, k2
+over L; the best per condition, most settled then the lowest worst case) runs from the same
+``--n`` initial states in [-3, 3]^2 and, under a scenario, the same draws, under three
+conditions:
 
 * (a) ``nominal``: the paper's continuous loop, no actuator limit;
 * (b) ``limited``: the nominal plant with |u| <= 20, Tc = 10 ms, noise sigma 1e-3;
@@ -45,6 +48,8 @@ from fxt_jax.params import presets  # noqa: E402
 from fxt_jax.search.falsify import FalsifyConfig, falsify  # noqa: E402
 from fxt_jax.sim.metrics import Status  # noqa: E402
 from fxt_jax.sim.scenario import ScenarioSpec, load_spec  # noqa: E402
+from tuning import textbook  # noqa: E402
+from tuning.space import assign  # noqa: E402
 
 CONTROLLERS = {
     "fixed-time, tuned nominally": "tuned-case1",
@@ -59,6 +64,8 @@ CONTROLLERS = {
     "super-twisting, tuned": "tuned-sta",
     "super-twisting, tuned under robust-arm": "tuned-sta-robust-arm",
 }
+# each baseline's textbook grid (tuning.textbook), its best point a row of its own per condition
+TEXTBOOK = {"PID": "pid", "ADRC": "adrc", "super-twisting": "sta"}
 LIMITED = ScenarioSpec("limited", {"u_max": 20.0, "control_period": 0.01, "noise": 1e-3})
 CONDITIONS = {"nominal": None, "limited": LIMITED, "robust-arm": load_spec("robust-arm")}
 NORMS = np.logspace(-2, 2, 17)
@@ -88,6 +95,18 @@ def row_of(res, count: int) -> dict:
         else None,
         "max_peak_u": float(np.max(np.asarray(s.peak_u)[~diverged])) if np.any(~diverged) else None,
     }
+
+
+def textbook_best(preset: str, spec, count: int, seed: int) -> tuple:
+    """(label, set, row) of the best point of a baseline's textbook grid on the benchmark's
+    states and draws: most settled, then the lowest worst settling time (as the tuner ranks)."""
+    base = presets.get(preset)
+    sets = {textbook.label(f): assign(base, g, False) for f, g in textbook.gain_sets(base)}
+    out = compare(sets, count=count, seed=seed, scenario=spec)
+    rows = {label: row_of(res, count) for label, res in out.results.items()}
+    key = lambda k: (-rows[k]["settled"], rows[k]["worst_settling_time"] or np.inf)  # noqa: E731
+    label = min(rows, key=key)
+    return label, sets[label], rows[label]
 
 
 def worst_case(p, spec, budget: int) -> dict:
@@ -255,6 +274,12 @@ def main() -> None:
         for label, res in out.results.items():
             row = row_of(res, args.n)
             row["falsifier"] = worst_case(sets[label], spec, args.budget)
+            rows[(label, cond)] = row
+            print(f"{cond:>10}  {label}: {row['settled']}/{args.n} settled", flush=True)
+        for name, preset in TEXTBOOK.items():
+            point, p, row = textbook_best(preset, spec, args.n, args.seed)
+            row["falsifier"] = worst_case(p, spec, args.budget)
+            label = f"{name}, textbook grid's best ({point.removeprefix('textbook ')})"
             rows[(label, cond)] = row
             print(f"{cond:>10}  {label}: {row['settled']}/{args.n} settled", flush=True)
     cells = [

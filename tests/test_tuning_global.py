@@ -15,7 +15,7 @@ from tuning import curriculum, global_phase, selection
 from tuning.config import TuneConfig
 from tuning.gradient import value_and_forward_grad
 from tuning.objective import Objective, loss
-from tuning.space import PAPER_TUNE, to_unconstrained
+from tuning.space import PAPER_TUNE, from_unconstrained, keys_for, to_unconstrained
 
 
 def _duffing():
@@ -32,7 +32,8 @@ def test_latin_hypercube_has_one_point_per_stratum_and_the_start_comes_first():
     for column in u.T:  # every axis: exactly one point in each of the 16 strata
         assert sorted(np.floor(column * 16).astype(int)) == list(range(16))
     base = presets.get("paper-case1-damped")
-    zs = global_phase.candidates(base, PAPER_TUNE, 16, seed=3)
+    zs, grid = global_phase.candidates(base, PAPER_TUNE, 16, seed=3)
+    assert grid == ()  # the paper's laws have no textbook family
     start = to_unconstrained(base, PAPER_TUNE)
     for k in PAPER_TUNE:
         assert zs[k].shape[0] == 16
@@ -41,6 +42,29 @@ def test_latin_hypercube_has_one_point_per_stratum_and_the_start_comes_first():
     assert np.all((psi >= 1e-3) & (psi <= 1e2)) and psi.max() / psi.min() > 100
     b = -1 / (1 + np.exp(-zs["b"][1:])) / base.n
     assert np.all((b > -1 / base.n) & (b < 0))
+
+
+def test_a_baseline_population_holds_its_textbook_grid_after_the_start():
+    from fxt_jax.params.baseline_sets import textbook_gains
+    from tuning import textbook
+
+    base = presets.get("pid")
+    names = keys_for(base, None)
+    zs, grid = global_phase.candidates(base, names, 8, seed=3)
+    assert len(grid) == 32 and grid[0] == "textbook w=3, r=0.5"
+    assert all(v.shape[0] == 1 + 32 + 7 for v in zs.values())
+    g = float(get_plant(base.plant).input_gain(base.plant_constants))
+    # (s + 7)^2 (s + 14) on the arm, y'' = g u: kp = 245/g, kd = 28/g, ki = 686/g
+    want = textbook_gains("pid", 2, g, w=7.0, r=2.0)
+    np.testing.assert_allclose([want["kp"], want["kd"], want["ki"]], np.array([245, 28, 686]) / g)
+    i = 1 + grid.index("textbook w=7, r=2")
+    got = from_unconstrained(base, {k: v[i] for k, v in zs.items()})
+    for k in names:
+        assert float(got.gains[k]) == pytest.approx(want[k], rel=1e-12), k
+    # super-twisting: k1 = 1.5 sqrt(L)/g, k2 = 1.1 L/g over its Lipschitz bound L
+    sta = textbook_gains("sta", 2, 2.0, w=5.0, L=100.0)
+    assert sta == pytest.approx({"c1": 5.0, "k1": 7.5, "k2": 55.0})
+    assert textbook.candidates(presets.get("paper-case1"), PAPER_TUNE) == (None, ())
 
 
 def test_curriculum_plans_a_growing_box_and_a_hardening_world():

@@ -6,7 +6,10 @@ Latin-hypercube population over wide ranges of the tuned keys (several decades f
 positive gains; observer damping follows delta at the start's damping ratio, as in the
 gradient phase) is simulated on the training batch, vmapped over candidates and states, and
 scored by an exact cost; the best candidate, the start included, is where gradient descent
-begins. Everything is reproducible from the seed.
+begins. A baseline's textbook family (``tuning.textbook``: PID pole placement, ADRC
+bandwidths, super-twisting over a Lipschitz bound) joins the population whole, right after the
+start, so the search begins no worse than the grid an engineer would try first. Everything is
+reproducible from the seed.
 
 Exact cost of one trajectory (lower is better): its settling time plus w_e times its effort
 when it settled; t1 plus its mean log-distance to the band when it did not (so candidates
@@ -28,6 +31,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from fxt_jax.model.registry import get_controller
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.scenario import spec_key, spec_of_key
+from tuning import textbook
 from tuning.objective import Objective, aggregate, per_sample
 from tuning.space import assign, from_unconstrained, to_unconstrained
 
@@ -62,7 +66,8 @@ class GlobalPhase(NamedTuple):
     Attributes:
       best: the unconstrained parameters of the best candidate (dict of arrays).
       candidates: how many were drawn (the start included).
-      best_index: its index among the candidates (0 is the start itself).
+      best_index: its index among the candidates (0 is the start itself, then the textbook
+        grid's points, then the Latin hypercube).
       final_index: its index among the finalists (``scores``, ``settled``).
       scores: the exact score of each finalist on the whole batch (the first is the start).
       settled: how many batch states each finalist settled.
@@ -78,14 +83,19 @@ class GlobalPhase(NamedTuple):
     settled: np.ndarray
     evaluations: int
     seconds: float
+    textbook: tuple = ()
 
     def record(self, batch: int) -> dict:
         """JSON-ready summary for provenance and the report."""
+        i, grid = self.best_index, self.textbook
         return {
             "candidates": self.candidates,
+            "textbook_points": len(grid),
             "finalists": int(self.scores.size),
-            "best_index": self.best_index,
-            "chosen": "the start" if self.best_index == 0 else f"candidate {self.best_index}",
+            "best_index": i,
+            "chosen": "the start"
+            if i == 0
+            else (grid[i - 1] if i <= len(grid) else f"candidate {i}"),
             "best_score": float(self.scores[self.final_index]),
             "start_score": float(self.scores[0]),
             "best_settled": f"{int(self.settled[self.final_index])}/{batch}",
@@ -110,9 +120,10 @@ def _value(u, scale, lo, hi, n):
     return 1.0 + np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo)))  # beta
 
 
-def candidates(base, names, count: int, seed: int) -> dict:
-    """Unconstrained parameters of ``count`` candidates (leading axis), the first being
-    ``base`` itself and the rest a Latin hypercube over :data:`RANGES`."""
+def candidates(base, names, count: int, seed: int) -> tuple:
+    """(unconstrained parameters of the candidates with a leading axis, the textbook grid's
+    labels): ``base`` itself first, then a baseline's textbook grid (``tuning.textbook``; none
+    for the paper's laws), then ``count - 1`` points of a Latin hypercube over :data:`RANGES`."""
     start = to_unconstrained(base, names)
     sizes = {k: int(np.size(start[k])) for k in names}
     u = latin_hypercube(max(count - 1, 1), sum(sizes.values()), seed)
@@ -125,7 +136,10 @@ def candidates(base, names, count: int, seed: int) -> dict:
             assign(base, {k: values.reshape((-1,) + np.shape(start[k]))}, False), (k,)
         )
         out[k] = np.concatenate([np.asarray(start[k])[None], drawn[k]])[:count]
-    return out
+    grid, labels = textbook.candidates(base, names)
+    if grid is not None:
+        out = {k: np.concatenate([v[:1], grid[k], v[1:]]) for k, v in out.items()}
+    return out, labels
 
 
 def exact_costs(summary, soft, obj: Objective) -> jnp.ndarray:
@@ -213,7 +227,8 @@ def search(
     """Score candidates on the batch ``x0s`` (with its scenario ``world``, as the objective
     takes it) and return a :class:`GlobalPhase`.
 
-    Screening: ``count`` Latin-hypercube candidates (the start first) are simulated on a
+    Screening: the start, a baseline's textbook grid and ``count - 1`` Latin-hypercube
+    candidates (:func:`candidates`) are simulated on a
     quarter of the states over half the horizon, ranked by the exact cost (those that
     settle nothing by their log-distance); each of the ``rounds - 1`` further rounds draws
     ``count`` more around the best eighth so far (a cross-entropy step) and screens them
@@ -224,11 +239,11 @@ def search(
     """
     started = time.perf_counter()
     obj = obj.replace(checkpoint="none")
-    zs = candidates(base, names, count, seed)
+    zs, grid = candidates(base, names, count, seed)
     states = np.asarray(x0s)
     keep = max(2, -(-count // 4))
     evaluations = 0
-    if count > keep:
+    if count + len(grid) > keep:
         n_steps = obj.sim.n_steps
         short = obj.replace(sim=obj.sim.replace(t1=obj.sim.t0 + max(1, n_steps // 2) * obj.sim.dt))
         few = np.arange(min(len(states), max(4, len(states) // 4)))
@@ -246,7 +261,7 @@ def search(
         order = np.argsort(screen, kind="stable")
         chosen = np.concatenate([[0], [i for i in order if i != 0][: keep - 1]])
     else:
-        chosen = np.arange(count)
+        chosen = np.arange(count + len(grid))
     finalists = {k: v[chosen] for k, v in zs.items()}
     final, settled = scores(base, names, obj, finalists, states, world, keep_ratio)
     evaluations += chosen.size * len(states)
@@ -261,4 +276,5 @@ def search(
         settled=settled,
         evaluations=int(round(evaluations)),
         seconds=time.perf_counter() - started,
+        textbook=grid,
     )

@@ -9,7 +9,9 @@ too) over the training horizon:
 
 * the gradient phase's best step (candidate 0), its last step and the stage's start;
 * Gaussian perturbations of the best step in the tuner's unconstrained space (standard
-  deviation :data:`SPREAD`, about 20% on the log-scaled keys).
+  deviation :data:`SPREAD`, about 20% on the log-scaled keys);
+* for a baseline, every point of its textbook grid (``tuning.textbook``), so that what the
+  tuner returns ranks on this batch at least as high as the best an engineer's table gives.
 
 They are ranked by what the held-out check judges first: the number of validation states
 that settle, more first; then by the global phase's exact cost
@@ -70,9 +72,10 @@ class Selection(NamedTuple):
         }
 
 
-def candidates(best: dict, last: dict, start: dict, count: int, seed: int) -> tuple:
+def candidates(best: dict, last: dict, start: dict, count: int, seed: int, grid=(None, ())):
     """(unconstrained parameters with a leading candidate axis, labels): the module
-    docstring's list, ``count`` in all (at least the three fixed ones)."""
+    docstring's list, ``count`` in all (at least the three fixed ones), then the textbook
+    grid ``grid`` (``tuning.textbook.candidates``: stacked parameters and their labels)."""
     rng = np.random.default_rng([seed, 5])
     extra = max(0, count - len(FIXED))
     out = {}
@@ -82,6 +85,10 @@ def candidates(best: dict, last: dict, start: dict, count: int, seed: int) -> tu
         fixed = [v, np.asarray(last[k], np.float64), np.asarray(start[k], np.float64)]
         out[k] = np.concatenate([np.stack(fixed), np.clip(draws, -30.0, 30.0)])
     labels = FIXED + tuple(f"perturbation {i + 1}" for i in range(extra))
+    points, names = grid
+    if points is not None:
+        out = {k: np.concatenate([v, np.asarray(points[k], np.float64)]) for k, v in out.items()}
+        labels += tuple(names)
     return out, labels
 
 

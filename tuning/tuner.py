@@ -28,7 +28,7 @@ from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.resources import gradient_bytes, require_memory
 from fxt_jax.sim.scenario import batch_inputs, draw, spec_key, worlds
-from tuning import global_phase, selection
+from tuning import global_phase, selection, textbook
 from tuning.checkpoint import fingerprint as _fingerprint
 from tuning.checkpoint import load as _load_checkpoint
 from tuning.checkpoint import save as _save_checkpoint
@@ -177,6 +177,7 @@ def _selection(start_set, cfg: TuneConfig, obj, best_z, last_z, drawn, progress)
         to_unconstrained(start_set, cfg.tune),
         cfg.selection,
         cfg.seed,
+        textbook.candidates(start_set, cfg.tune),
     )
     world = None if world is None else (cfg.scenario, *world)
     x0s = jnp.asarray(x0s, jnp.dtype(obj.sim.resolved_dtype))
@@ -257,9 +258,11 @@ def tune(
     phase = None
     start_set = base
     if cfg.population > 1:  # the global phase: where gradient descent begins
+        grid = len(textbook.grid(base.controller))
         progress(
-            f"global phase: {cfg.population} candidates (the start among them) on the first "
-            f"batch of {cfg.n + cfg.adversarial} states"
+            f"global phase: {cfg.population + grid} candidates (the start"
+            + (f" and a textbook grid of {grid}" if grid else "")
+            + f" among them) on the first batch of {cfg.n + cfg.adversarial} states"
         )
         x0s0, w0 = batch(0)
         phase = global_phase.search(

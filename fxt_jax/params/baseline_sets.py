@@ -35,6 +35,35 @@ OPTIONAL = ("plant_constants", "provenance", "name")
 BANDWIDTH = 5.0  # rad/s: the default pole location of every baseline
 
 
+def textbook_gains(controller: str, n: int, input_gain: float = 1.0, **family) -> dict:
+    """The gains of baseline ``controller`` for order ``n`` from its textbook family, the
+    pole-placement rules an engineer would grid over (g the plant's input gain):
+
+    * ``pid`` (``w``, ``r``): the coefficients of (s + w)^n (s + r w), the closed loop of the
+      nominal chain y_1^(n) = g u with the integral state: k_j is the coefficient of s^j over
+      g (k_1 = kp, k_2 = kd, ...), k_i the constant term over g; kb = 0 (conditional
+      integration, the clamping anti-windup);
+    * ``adrc`` (``w_c``, ``w_o``): the two bandwidths, b0 = g;
+    * ``sta`` (``w``, ``L``): c_i the coefficients of (s + w)^(n-1); k_1 = 1.5 sqrt(L) / g,
+      k_2 = 1.1 L / g for a perturbation whose rate is bounded by L.
+    """
+    g = float(input_gain)
+    if controller == "pid":
+        w, r = float(family["w"]), float(family["r"])
+        poly = np.poly1d([1.0, r * w]) * np.poly1d([1.0, w]) ** n  # degree n + 1, monic
+        low = poly.coeffs[::-1]  # low[j]: the coefficient of s^j
+        keys = [gain.key for gain in get_controller("pid").gains(n)][:n]
+        gains = {key: float(low[j + 1]) / g for j, key in enumerate(keys)}
+        return {**gains, "ki": float(low[0]) / g, "kb": 0.0}
+    if controller == "adrc":
+        return {"w_c": float(family["w_c"]), "w_o": float(family["w_o"]), "b0": g}
+    if controller == "sta":
+        w, lipschitz = float(family["w"]), float(family["L"])
+        surface = {f"c{i}": math.comb(n - 1, i - 1) * w ** (n - i) for i in range(1, n)}
+        return {**surface, "k1": 1.5 * math.sqrt(lipschitz) / g, "k2": 1.1 * lipschitz / g}
+    raise ParamError(f"controller = {controller!r}: not a baseline ({', '.join(BASELINES)})")
+
+
 def default_gains(controller: str, n: int, input_gain: float = 1.0, w: float = BANDWIDTH):
     """The default gains of baseline ``controller`` for order ``n`` (module docstring)."""
     g = float(input_gain)
@@ -45,9 +74,7 @@ def default_gains(controller: str, n: int, input_gain: float = 1.0, w: float = B
     if controller == "adrc":
         return {"w_c": w, "w_o": 5.0 * w, "b0": g}
     if controller == "sta":
-        lipschitz = 4.0 * w**2
-        surface = {f"c{i}": math.comb(n - 1, i - 1) * w ** (n - i) for i in range(1, n)}
-        return {**surface, "k1": 1.5 * math.sqrt(lipschitz) / g, "k2": 1.1 * lipschitz / g}
+        return textbook_gains("sta", n, g, w=w, L=4.0 * w**2)
     raise ParamError(f"controller = {controller!r}: not a baseline ({', '.join(BASELINES)})")
 
 
