@@ -20,6 +20,7 @@ from fxt_jax.params import presets, schema
 from fxt_jax.params.files import load_json
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
+from fxt_jax.sim.scenario import load_spec
 from tuning.gradient import gradient_mode, value_and_forward_grad
 from tuning.objective import Objective, aggregate, loss, per_sample
 from tuning.space import (
@@ -57,13 +58,21 @@ def test_reparameterisation_round_trip_and_constraints():
         assert -1 / 2 < float(r.b) < 0 and float(r.beta) > 1
     with pytest.raises(ValueError, match="choose from"):
         check_names(["psi", "zeta"])
-    with pytest.raises(ValueError, match="repeated"):
+    with pytest.raises(ValueError, match="psi named twice"):
         check_names(["psi", "psi"])
     assert check_names(["paper"]) == ("psi", "ell", "b", "delta")  # a name for a list
     assert check_names(["paper", "kappa"]) == ("psi", "ell", "b", "delta", "kappa")
     # the paper's laws tune eight keys unless told otherwise; a baseline all its gains but kb
     assert TuneConfig().resolved(p).tune == DEFAULT_TUNE and len(DEFAULT_TUNE) == 8
     assert TuneConfig().resolved(presets.get("pid")).tune == ("kp", "kd", "ki")
+    # the auto effort weight: the paper's laws' nominal and ranged ones, a baseline's in any world
+    ranged = TuneConfig(scenario=load_spec("robust-arm"))
+    weights = [
+        cfg.resolved(presets.get(name)).objective.effort_weight
+        for cfg in (TuneConfig(), ranged)
+        for name in ("paper-case1-damped", "pid")
+    ]
+    assert weights == [1e-2, 1e-3, 6e-3, 1e-3]
 
 
 def test_observer_damping_follows_delta_at_the_starting_ratio():

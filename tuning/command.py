@@ -72,9 +72,9 @@ def register(sub) -> None:
         "--effort-weight",
         type=weight,
         metavar="W|auto",
-        help="weight of the effort integral (default auto: "
-        f"{EFFORT_WEIGHTS['nominal']:g}, or {EFFORT_WEIGHTS['ranged']:g} under a scenario with "
-        "ranged knobs, where the worst draws need their effort; --sweep runs several)",
+        help="weight of the effort integral (default auto: {nominal:g}, or {ranged:g} under a "
+        "scenario with ranged knobs, where the worst draws need their effort; {baseline:g} for "
+        "a baseline; --sweep runs several)".format(**EFFORT_WEIGHTS),
     )
     p.add_argument(
         "--peak-weight",

@@ -6,11 +6,11 @@ import dataclasses
 
 from fxt_jax.analysis.initial_states import Sampling, check_below_blowup
 from fxt_jax.errors import InputError, choice, finite_number, require, whole_number
-from fxt_jax.model.registry import BASELINES
+from fxt_jax.model.registry import BASELINES, get_controller
 from fxt_jax.sim.options import ANALYSIS_OPTIONS, SimOptions
 from fxt_jax.sim.scenario import ScenarioSpec
 from tuning.gradient import GRADIENT_MODES
-from tuning.objective import EFFORT_WEIGHTS, Objective
+from tuning.objective import Objective, auto_effort_weight
 from tuning.space import check_names, keys_for
 
 
@@ -122,14 +122,14 @@ class TuneConfig:
         """This config with its choices made for start ``base``: the keys to tune (the
         controller's defaults when None, ``tuning.space.keys_for``), the ``auto``
         aggregate (CVaR under a scenario with ranged knobs, else the mean) and the ``auto``
-        effort weight (``tuning.objective.EFFORT_WEIGHTS``)."""
+        effort weight (``tuning.objective.auto_effort_weight``)."""
         objective = self.objective
         ranged = self.scenario is not None and self.scenario.ranged
         if objective.aggregate == "auto":
             objective = objective.replace(aggregate="cvar" if ranged else "mean")
         if objective.effort_weight == "auto":
-            weight = EFFORT_WEIGHTS["ranged" if ranged else "nominal"]
-            objective = objective.replace(effort_weight=weight)
+            paper = get_controller(base.controller).paper
+            objective = objective.replace(effort_weight=auto_effort_weight(paper, ranged))
         tune = keys_for(base, self.tune)
         acting = self.scenario is not None and self.scenario.limited and self.scenario.anti_windup
         require(

@@ -24,9 +24,21 @@ from fxt_jax.sim.options import SimOptions
 from tuning.space import from_unconstrained
 
 AGGREGATES = ("auto", "mean", "softmax", "cvar")
-# the ``auto`` effort weight: on the nominal plant (the default run: median effort 54.8 at a
-# worst settling time of 2.02 s, against 84.1 at 1.75 s with 6e-3), and under ranged draws
-EFFORT_WEIGHTS = {"nominal": 1e-2, "ranged": 6e-3}
+# the ``auto`` effort weight of the paper's laws on the nominal plant (the default run:
+# median effort 54.8 at a worst settling time of 2.02 s, against 84.1 at 1.75 s with 6e-3)
+# and under ranged draws; and of a baseline, whatever the world: tuned for speed as an
+# engineer tunes it, so that it is no worse than its textbook grid (under robust-arm, PID at
+# 6e-3 kept p95 1.82 s at effort 144 where the grid's best gives 1.53 s at 229; at 1e-3 it
+# gives 1.50 s at 234, ADRC and super-twisting beat their grids at both weights)
+EFFORT_WEIGHTS = {"nominal": 1e-2, "ranged": 6e-3, "baseline": 1e-3}
+
+
+def auto_effort_weight(paper: bool, ranged: bool) -> float:
+    """The ``auto`` effort weight (:data:`EFFORT_WEIGHTS`) of the paper's laws (``paper``)
+    or a baseline, under a scenario with ranged knobs (``ranged``) or not."""
+    if not paper:
+        return EFFORT_WEIGHTS["baseline"]
+    return EFFORT_WEIGHTS["ranged" if ranged else "nominal"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +51,8 @@ class Objective:
         :data:`EFFORT_WEIGHTS` ``["ranged"]`` under a scenario with ranged knobs (the worst
         draws need their effort to settle at all; measured: the fixed-time law under
         robust-arm from the defaults settles 400 / 400 held-out draws at 6e-3 and 305 / 400
-        at 1e-2), ``["nominal"]`` otherwise (``TuneConfig`` resolves it; outside one,
+        at 1e-2), ``["nominal"]`` otherwise, and ``["baseline"]`` for a baseline
+        (:func:`auto_effort_weight`; ``TuneConfig`` resolves it; outside one,
         :attr:`w_effort` is the nominal weight).
       peak_weight: w_u >= 0, weight of the soft peak |u|.
       distance_weight: w_d >= 0, weight of the mean log-distance to the band
