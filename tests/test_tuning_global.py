@@ -11,7 +11,7 @@ from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.metrics import Status
 from fxt_jax.sim.options import SimOptions
 from fxt_jax.sim.scenario import load_spec
-from tuning import curriculum, global_phase, selection
+from tuning import curriculum, global_phase, selection, textbook
 from tuning.config import TuneConfig
 from tuning.gradient import value_and_forward_grad
 from tuning.objective import Objective, loss
@@ -46,7 +46,6 @@ def test_latin_hypercube_has_one_point_per_stratum_and_the_start_comes_first():
 
 def test_a_baseline_population_holds_its_textbook_grid_after_the_start():
     from fxt_jax.params.baseline_sets import textbook_gains
-    from tuning import textbook
 
     base = presets.get("pid")
     names = keys_for(base, None)
@@ -218,3 +217,12 @@ def test_the_selection_phase_ranks_by_settled_states_first_and_keeps_the_gradien
     same = {k: np.repeat(np.asarray(v)[None], 3, axis=0) for k, v in start.items()}
     tie = selection.select(base, names, obj, same, selection.FIXED, STATES / 3, None, True)
     assert tie.index == 0
+    # a baseline's textbook grid joins whole: from a start that settles too slowly, its best
+    # point wins (most settled, then the lowest cost of those)
+    grid = textbook.candidates(base, names)
+    zs, labels = selection.candidates(slow, slow, slow, 3, seed=0, grid=grid)
+    assert labels[3:] == grid[1] and len(labels) == 3 + 30
+    out = selection.select(base, names, obj, zs, labels, STATES / 3, None, True)
+    assert out.labels[out.index].startswith("textbook w_c=")
+    best = out.settled == out.settled.max()
+    assert out.settled[out.index] == len(STATES) and out.scores[out.index] == out.scores[best].min()
