@@ -117,7 +117,8 @@ DESCRIPTIONS = {
     "motor-arm": "fxt tune for plant motor-arm (DC-motor-driven arm, n = 3) over [-1, 1]^3",
     "duffing": "fxt tune for plant duffing (forced double-well Duffing oscillator) over [-3, 3]^2",
     "van-der-pol": "fxt tune for plant van-der-pol (forced van der Pol oscillator) over [-3, 3]^2",
-    "tuned-robust-arm-defaults": "fxt tune --scenario robust-arm, from the defaults (no recipe)",
+    "tuned-robust-arm-defaults": "fxt tune --scenario robust-arm --tune paper: the defaults "
+    "of then, the paper's four keys (no recipe)",
     "tuned-robust-arm-more-keys": "fxt tune --scenario robust-arm --tune "
     "psi,ell,b,delta,gamma,mu,beta,kappa: the paper's law under robust-arm, eight keys",
     "tuned-finite-time": "fxt tune --preset paper-case1-damped --controller finite-time",
