@@ -75,9 +75,8 @@ def check_names(names) -> tuple | None:
         )
     repeated = sorted({k for k in names if names.count(k) > 1})
     if repeated:
-        raise InputError(
-            "TuneConfig.tune", given, f"{', '.join(repeated)} named twice (a named set included)"
-        )
+        named = " (a named set included)" if any(k in NAMED_TUNES for k in given.split(",")) else ""
+        raise InputError("TuneConfig.tune", given, f"{', '.join(repeated)} named twice{named}")
     return names
 
 
@@ -97,7 +96,8 @@ def keys_for(params, names) -> tuple:
         raise InputError(
             "TuneConfig.tune",
             ",".join(names),
-            f"{', '.join(wrong)} is not a key of the {controller.name} controller; "
+            f"{', '.join(wrong)} {'is not a key' if len(wrong) == 1 else 'are not keys'} of "
+            f"the {controller.name} controller; "
             f"choose from {', '.join(allowed)}",
         )
     return tuple(names)
