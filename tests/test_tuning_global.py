@@ -1,6 +1,8 @@
 """The tuner from its defaults: the cost's direction where nothing settles, the global phase,
 and the curricula (tuning.global_phase, tuning.curriculum)."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -45,7 +47,7 @@ def test_latin_hypercube_has_one_point_per_stratum_and_the_start_comes_first():
 
 
 def test_a_baseline_population_holds_its_textbook_grid_after_the_start():
-    from fxt_jax.params.baseline_sets import textbook_gains
+    from fxt_jax.params.baseline_sets import default_gains, textbook_gains
 
     base = presets.get("pid")
     names = keys_for(base, None)
@@ -60,6 +62,10 @@ def test_a_baseline_population_holds_its_textbook_grid_after_the_start():
     got = from_unconstrained(base, {k: v[i] for k, v in zs.items()})
     for k in names:
         assert float(got.gains[k]) == pytest.approx(want[k], rel=1e-12), k
+    # at r = 1 (PID) and L = 4 w^2 (super-twisting) the family is the default gains, any order
+    for n, name, family in itertools.product((1, 3, 4), ("pid", "sta"), ({"w": 5.0},)):
+        family = family | ({"r": 1.0} if name == "pid" else {"L": 100.0})
+        assert textbook_gains(name, n, 2.0, **family) == pytest.approx(default_gains(name, n, 2.0))
     # super-twisting: k1 = 1.5 sqrt(L)/g, k2 = 1.1 L/g over its Lipschitz bound L
     sta = textbook_gains("sta", 2, 2.0, w=5.0, L=100.0)
     assert sta == pytest.approx({"c1": 5.0, "k1": 7.5, "k2": 55.0})
