@@ -1,8 +1,6 @@
 """The tuner from its defaults: the cost's direction where nothing settles, the global phase,
 and the curricula (tuning.global_phase, tuning.curriculum)."""
 
-import itertools
-
 import numpy as np
 import pytest
 
@@ -63,9 +61,10 @@ def test_a_baseline_population_holds_its_textbook_grid_after_the_start():
     for k in names:
         assert float(got.gains[k]) == pytest.approx(want[k], rel=1e-12), k
     # at r = 1 (PID) and L = 4 w^2 (super-twisting) the family is the default gains, any order
-    for n, name, family in itertools.product((1, 3, 4), ("pid", "sta"), ({"w": 5.0},)):
-        family = family | ({"r": 1.0} if name == "pid" else {"L": 100.0})
-        assert textbook_gains(name, n, 2.0, **family) == pytest.approx(default_gains(name, n, 2.0))
+    for n in (1, 3, 4):
+        pid, sta = default_gains("pid", n, 2.0), default_gains("sta", n, 2.0)
+        assert textbook_gains("pid", n, 2.0, w=5.0, r=1.0) == pytest.approx(pid)
+        assert textbook_gains("sta", n, 2.0, w=5.0, L=100.0) == pytest.approx(sta)
     # super-twisting: k1 = 1.5 sqrt(L)/g, k2 = 1.1 L/g over its Lipschitz bound L
     sta = textbook_gains("sta", 2, 2.0, w=5.0, L=100.0)
     assert sta == pytest.approx({"c1": 5.0, "k1": 7.5, "k2": 55.0})
