@@ -20,16 +20,6 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
         + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     ).strip()
 
-# XLA's backend (LLVM) at its lowest optimisation level: the suite is compile-bound (hundreds
-# of small programs, each run briefly), and at level 0 every test measured took less time
-# (a quarter less over test_simulate and test_adaptive's slow tests); the semantics are those
-# of the optimised program (no fast-math either way). The commands' subprocesses inherit it.
-# Set XLA_FLAGS with an --xla_backend_optimization_level of your own to test another level.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
-    ).strip()
-
 # the command line keeps compiled programs (fxt_jax.hostconfig.enable_compilation_cache): the
 # suite, and every process it starts, shares one fresh folder instead of the user's cache
 _CACHE = tempfile.mkdtemp(prefix="fxt-test-xla-cache-")

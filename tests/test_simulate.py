@@ -194,23 +194,26 @@ def test_third_order_plant_runs_and_differentiates():
 
 
 def test_checkpoint_placements_give_the_same_value_and_gradient():
+    """Where the rollout's scan keeps its carries is the engine's, whatever the controller:
+    PID (with its integrator state) compiles each reverse pass in a second, where the
+    paper's law takes about twenty; its reverse-mode gradients are checked elsewhere here."""
     from fxt_jax.sim.engine import CHECKPOINTS, rollout
     from fxt_jax.sim.metrics import SoftSettings
 
-    p = BASE.replace(x0=jnp.array([0.7, -1.2]))
+    p = presets.get("pid").replace(x0=jnp.array([0.7, -1.2]))
 
-    def objective(psi, checkpoint):
+    def objective(kp, checkpoint):
         r = rollout(
-            p.replace(psi=psi),
+            p.replace(gains={**p.gains, "kp": kp}),
             SimOptions(t1=0.666, dt=2e-3),
             soft=SoftSettings(),
             checkpoint=checkpoint,
         )
         return r.soft.last_outside + 1e-3 * r.summary.effort
 
-    ref = jax.value_and_grad(objective)(jnp.float64(0.3), "none")
+    ref = jax.value_and_grad(objective)(jnp.float64(75.0), "none")
     for checkpoint in CHECKPOINTS[1:]:  # 333 steps: 18 blocks of 18 and a tail of 9 for "nested"
-        got = jax.value_and_grad(objective)(jnp.float64(0.3), checkpoint)
+        got = jax.value_and_grad(objective)(jnp.float64(75.0), checkpoint)
         np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-12)
     assert float(ref[1]) != 0.0
 
