@@ -399,7 +399,7 @@ def test_check_without_a_compiler_exits_2_with_a_clear_message(tmp_path, capsys,
         ),
         (
             ["--preset", "tuned-case1", "--control-period", "0.01", "--u-max", "1e300"],
-            "--u-max 1e+300: must be in [1.175e-38, 3.403e+38] for --real float",
+            "--u-max 1e300: must be in [1.175e-38, 3.403e+38] for --real float",
         ),
         (
             ["--preset", "tuned-case1", "--control-period", "0.01", "--set", "psi=1e-50"],

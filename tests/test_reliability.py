@@ -87,7 +87,7 @@ def test_any_bytes_as_a_parameter_file_give_one_line(tmp_path, capsys, name):
 BAD_FLAGS = [
     (["simulate", "--preset", "paper-case1", "--t1", "inf"], "--t1"),
     (["simulate", "--preset", "paper-case1", "--dt", "1e-300"], "--dt"),
-    (["simulate", "--preset", "paper-case1", "--t1", "1e9"], "--t1 1000000000.0: must be in"),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e9"], "--t1 1e9: must be in"),
     (["simulate", "--preset", "paper-case1", "--t1", "1e9", "--dt", "1e-3"], "--dt"),
     (["simulate", "--preset", "paper-case1", "--eps", "nan"], "--eps"),
     (["simulate", "--preset", "paper-case1", "--set", "x0=1,,2"], "x0"),
@@ -117,15 +117,15 @@ BAD_FLAGS = [
     (["bound", "--preset", "paper-case1", "--eta0", "nan"], "--eta0"),
     # the second pass: the flag that was typed, the rule that applies
     (["region", "--preset", "paper-case1", "--r-max", "inf"], "--r-max inf: must be finite"),
-    (["region", "--preset", "paper-case1", "--tol", "0"], "--tol 0.0: must be > 0"),
+    (["region", "--preset", "paper-case1", "--tol", "0"], "--tol 0: must be > 0"),
     (["region", "--preset", "paper-case1", "--r-max", "1e300", "--tol", "1"], "bisection"),
-    (["region", "--preset", "paper-case1", "--tol", "10"], "--tol 10.0: must be < r_max = 10"),
+    (["region", "--preset", "paper-case1", "--tol", "10"], "--tol 10: must be < r_max = 10"),
     (["tune", "--sweep", "1e-3,nan"], "--sweep 1e-3,nan: weight nan"),
     (["tune", "--sweep", "1e-3,-1"], "--sweep 1e-3,-1: weight -1"),
     (["tune", "--sweep", "1e-3,1e-2", "--effort-weight", "1"], "give one"),
-    (["simulate", "--preset", "paper-case1", "--control-period", "0"], "0.0: must be > 0"),
+    (["simulate", "--preset", "paper-case1", "--control-period", "0"], "--control-period 0: must be > 0"),
     (["simulate", "--preset", "paper-case1", "--no-anti-windup"], "--no-anti-windup: has no"),
-    (["simulate", "--preset", "paper-case1", "--u-max", "-1"], "--u-max -1.0: must be > 0"),
+    (["simulate", "--preset", "paper-case1", "--u-max", "-1"], "--u-max -1: must be > 0"),
     (
         ["montecarlo", "--preset", "paper-case1", "--scenario", "robust-arm", "--u-max", "0"],
         "--u-max",
@@ -187,12 +187,12 @@ BAD_FLAGS = [
         ["export", "--preset", "tuned-case1", "--control-period", "0.01", "--steps", "5"],
         "--steps: only",
     ),
-    (["simulate", "--preset", "paper-case1", "--t1", "1e300"], "--t1 1e+300: must be in (0, "),
+    (["simulate", "--preset", "paper-case1", "--t1", "1e300"], "--t1 1e300: must be in (0, "),
     (
         ["simulate", "--preset", "paper-case1", "--control-period", "1e300"],
-        "--control-period 1e+300: must be in (0, t1 = 20] s",
+        "--control-period 1e300: must be in (0, t1 = 20] s",
     ),
-    (["region", "--preset", "paper-case1", "--r-max", "1e300"], "--r-max 1e+300: must be in"),
+    (["region", "--preset", "paper-case1", "--r-max", "1e300"], "--r-max 1e300: must be in"),
     (
         ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--set", "x0=1e39,0"],
         "--set x0=1e39,0: x0 holds 1e+39, beyond float32's range",
@@ -200,7 +200,7 @@ BAD_FLAGS = [
     (["simulate", "--preset", "paper-case1", "--set", "psi=-1"], "--set psi=-1: psi = -1.0"),
     (
         ["simulate", "--preset", "paper-case1", "--dtype", "float32", "--u-max", "1e39"],
-        "--u-max 1e+39: beyond float32's range",
+        "--u-max 1e39: beyond float32's range",
     ),
     (
         ["simulate", "--preset", "paper-case1", "--set", "controller=finite-time"]
@@ -222,21 +222,21 @@ BAD_FLAGS = [
     # the fourth pass: numbers that mean nothing, and rules that relate values to each other
     (
         ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "1e300"],
-        "--rtol 1e+300: must be in [",
+        "--rtol 1e300: must be in [",
     ),
-    (["montecarlo", "--preset", "paper-case1", "--atol", "1"], "--atol 1.0: must be in (0, 1)"),
+    (["montecarlo", "--preset", "paper-case1", "--atol", "1"], "--atol 1: must be in (0, 1)"),
     (
         ["simulate", "--preset", "paper-case1", "--eps", "1e300"],
-        "--eps 1e+300: must be < the blow-up level 1e+06 (eps < blowup)",
+        "--eps 1e300: must be < the blow-up level 1e+06 (eps < blowup)",
     ),
     (
         ["montecarlo", "--preset", "paper-case1", "--ball", "1e200"],
-        "--ball 1e+200: must be < the blow-up level 1e+06",
+        "--ball 1e200: must be < the blow-up level 1e+06",
     ),
-    (["falsify", "--preset", "paper-case1", "--box", "2e6"], "--box 2000000.0: must be < the"),
-    (["region", "--preset", "paper-case1", "--r-max", "1e7"], "--r-max 10000000.0: must be <"),
-    (["compare", "tuned-case1", "--box", "1e6"], "--box 1000000.0: must be < the blow-up"),
-    (["tune", "--box", "1e9"], "--box 1000000000.0: must be < the blow-up level"),
+    (["falsify", "--preset", "paper-case1", "--box", "2e6"], "--box 2e6: must be < the"),
+    (["region", "--preset", "paper-case1", "--r-max", "1e7"], "--r-max 1e7: must be <"),
+    (["compare", "tuned-case1", "--box", "1e6"], "--box 1e6: must be < the blow-up"),
+    (["tune", "--box", "1e9"], "--box 1e9: must be < the blow-up level"),
     # the fourth pass's hostile pass
     (["montecarlo", "--preset", "paper-case1", "--grid", "3,inf"], "--grid 3,inf: expected 2"),
     (["montecarlo", "--preset", "paper-case1", "--ball", ""], "--ball '': expected 1 or 2"),
@@ -246,10 +246,13 @@ BAD_FLAGS = [
         ["simulate", "--preset", "paper-case1", "--controller", "pid", "--set", "psi=1"],
         "--set psi=1: a pid set has no psi",
     ),
-    (["tune", "--t1", "1e9"], "--t1 1000000000.0: must be in (0, 100000] s at dt = 0.002"),
+    (["tune", "--t1", "1e9"], "--t1 1e9: must be in (0, 100000] s at dt = 0.002"),
+    # a number is echoed as it was typed, not as argparse's float of it (-1.0, inf)
+    (["tune", "--effort-weight=1e400"], "--effort-weight 1e400: must be finite"),
+    (["tune", "--effort-weight", "-1"], "--effort-weight -1: must be >= 0"),
     (
         ["montecarlo", "--preset", "paper-case1", "--integrator", "adaptive", "--rtol", "0"],
-        "--rtol 0.0: must be in [1.1e-14, 1)",
+        "--rtol 0: must be in [1.1e-14, 1)",
     ),
     (["simulate", "--preset", "paper-case1", "--set", "=1"], "--set '=1': expected KEY=VALUE"),
     (
@@ -727,7 +730,7 @@ def test_a_knob_from_its_own_flag_names_the_flag_one_from_the_file_names_the_fil
     rc, _, err = call([*base, "--scenario", str(f)], capsys)
     assert rc == 2 and f'--scenario {f}: key "u_max" = -3' in err, err
     rc, _, err = call([*base, "--scenario", str(f), "--u-max", "-1"], capsys)  # the flag wins
-    assert rc == 2 and err.count("--u-max -1.0: must be > 0") == 1, err
+    assert rc == 2 and err.count("--u-max -1: must be > 0") == 1, err
     rc, _, err = call([*base, "--control-period", "0.0015"], capsys)
     assert rc == 2 and "--control-period 0.0015: must be a whole multiple" in err, err
 

@@ -217,7 +217,7 @@ def test_bad_rig_knobs_are_refused_naming_the_knob_and_its_range(knobs, needle):
         (["--delay", "2"], "--delay 2: needs sampled-data control"),
         (["--control-period", "0.01", "--delay", "0.5"], "--delay 0.5: must be a whole"),
         (["--control-period", "0.01", "--quantization", "1e-3,x"], "--quantization 1e-3,x"),
-        (["--control-period", "0.01", "--actuator-lag", "-1"], "--actuator-lag -1.0"),
+        (["--control-period", "0.01", "--actuator-lag", "-1"], "--actuator-lag -1"),
     ],
 )
 def test_bad_rig_flags_are_one_line_naming_the_flag(tmp_path, capsys, argv, needle):

@@ -43,6 +43,7 @@ from fxt_jax.cli.common import (
     CommandFailed,
     flag_message,
 )
+from fxt_jax.cli.flags import typed_values
 from fxt_jax.io import hostconfig
 
 CORE_COMMANDS = (simulate, reproduce, bound, montecarlo, falsify, compare, export)
@@ -177,6 +178,7 @@ def main(argv=None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.typed = typed_values(sys.argv[1:] if argv is None else list(argv))
     try:
         distributed.check(args)  # before any JAX initialisation
     except CLIError as exc:

@@ -82,7 +82,36 @@ def flag_message(exc: InputError, args=None) -> str:
     if head == "scenario" and dot and flag == "--scenario":  # a key of the file, even ""
         source = getattr(args, "scenario", None) or "(the scenario)"
         return f"--scenario {source}: key {json.dumps(knob)} = {_short(exc.value)}: {exc.allowed}"
-    return f"{flag} {exc.value if exc.value != '' else repr('')}: {exc.allowed}"
+    value = as_typed(exc.value, getattr(args, "typed", {}).get(flag))
+    return f"{flag} {value if value != '' else repr('')}: {exc.allowed}"
+
+
+def typed_values(tokens) -> dict:
+    """``--flag`` -> the text typed for it (``--flag V`` or ``--flag=V``; the last one given),
+    which a message echoes instead of the number argparse made of it."""
+    typed = {}
+    for i, token in enumerate(tokens):
+        name, eq, value = token.partition("=")
+        if not token.startswith("--"):
+            continue
+        if eq:
+            typed[name] = value
+        elif i + 1 < len(tokens):
+            typed[name] = tokens[i + 1]
+    return typed
+
+
+def as_typed(value, text: str | None):
+    """``text`` where it is what the number ``value`` was read from (``-1`` rather than
+    ``-1.0``, ``1e400`` rather than ``inf``, ``0`` rather than ``0.0``), else ``value``."""
+    if text is None or not isinstance(value, float):
+        return value
+    try:
+        number = float(text)
+    except ValueError:
+        return value
+    same = number == value or (math.isnan(number) and math.isnan(value))
+    return text.strip() if same else value
 
 
 def _short(value) -> str:
