@@ -226,6 +226,38 @@ if _CPU_LOG:
             log.write(f"{cpu:.2f}\t{item.nodeid}\n")
 
 
+# FXT_TEST_COMPILE_LOG=path: each test's wall time beside the part of it this process spent
+# tracing, lowering and compiling programs (JAX's own compile events; commands the test ran in
+# a new Python are not counted), appended to path: what sharing compiled programs could save
+_COMPILE_LOG = os.environ.get("FXT_TEST_COMPILE_LOG")
+if _COMPILE_LOG:
+    import time
+
+    from jax import monitoring
+
+    _COMPILE_EVENTS = (
+        "/jax/core/compile/jaxpr_trace_duration",
+        "/jax/core/compile/jaxpr_to_mlir_module_duration",
+        "/jax/core/compile/backend_compile_duration",
+    )
+    _compile_seconds = [0.0]
+
+    def _count_compile(event, seconds, **_):
+        if event in _COMPILE_EVENTS:
+            _compile_seconds[0] += seconds
+
+    monitoring.register_event_duration_secs_listener(_count_compile)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        _compile_seconds[0] = 0.0
+        start = time.perf_counter()
+        yield
+        wall = time.perf_counter() - start
+        with open(_COMPILE_LOG, "a") as log:
+            log.write(f"{wall:.2f}\t{_compile_seconds[0]:.2f}\t{item.nodeid}\n")
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _free_compiled_programs():
     """Drop every compiled program after each test module: a tier keeps hundreds alive
