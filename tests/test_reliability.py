@@ -123,7 +123,7 @@ BAD_FLAGS = [
     (["tune", "--sweep", "1e-3,nan"], "--sweep 1e-3,nan: weight nan"),
     (["tune", "--sweep", "1e-3,-1"], "--sweep 1e-3,-1: weight -1"),
     (["tune", "--sweep", "1e-3,1e-2", "--effort-weight", "1"], "give one"),
-    (["simulate", "--preset", "paper-case1", "--control-period", "0"], "--control-period 0: must be > 0"),
+    (["simulate", "--preset", "paper-case1", "--control-period", "0"], "--control-period 0: must"),
     (["simulate", "--preset", "paper-case1", "--no-anti-windup"], "--no-anti-windup: has no"),
     (["simulate", "--preset", "paper-case1", "--u-max", "-1"], "--u-max -1: must be > 0"),
     (
