@@ -214,20 +214,20 @@ def test_the_selection_phase_ranks_by_settled_states_first_and_keeps_the_gradien
     np.testing.assert_array_equal(zs["w_c"][2], start["w_c"])
     assert np.all(np.abs(zs["w_c"][3:] - slow["w_c"]) < 5 * selection.SPREAD)
     obj = Objective(sim=SimOptions(t1=3.0, dt=2e-3))
-    out = selection.select(base, names, obj, zs, labels, STATES / 3, None, True)
+    out = selection.select(base, obj, zs, labels, STATES / 3, None, True)
     assert out.labels[out.index] == "the stage's start" and out.settled[out.index] == len(STATES)
     assert out.settled[0] < len(STATES) and out.evaluations == 5 * len(STATES)
     assert out.record()["chosen_settled"] == f"{len(STATES)}/{len(STATES)}"
     # identical candidates: the gradient phase's best (index 0) is kept
     same = {k: np.repeat(np.asarray(v)[None], 3, axis=0) for k, v in start.items()}
-    tie = selection.select(base, names, obj, same, selection.FIXED, STATES / 3, None, True)
+    tie = selection.select(base, obj, same, selection.FIXED, STATES / 3, None, True)
     assert tie.index == 0
     # a baseline's textbook grid joins whole: from a start that settles too slowly, its best
     # point wins (most settled, then the lowest cost of those)
     grid = textbook.candidates(base, names)
     zs, labels = selection.candidates(slow, slow, slow, 3, seed=0, grid=grid)
     assert labels[3:] == grid[1] and len(labels) == 3 + 30
-    out = selection.select(base, names, obj, zs, labels, STATES / 3, None, True)
+    out = selection.select(base, obj, zs, labels, STATES / 3, None, True)
     assert out.labels[out.index].startswith("textbook w_c=")
     best = out.settled == out.settled.max()
     assert out.settled[out.index] == len(STATES) and out.scores[out.index] == out.scores[best].min()

@@ -176,7 +176,7 @@ def _scores_program(obj: Objective, keep_ratio: bool, scenario: str | None):
     return scores_of
 
 
-def scores(base, names, obj, zs, x0s, world, keep_ratio):
+def scores(base, obj, zs, x0s, world, keep_ratio):
     """(scores (P,), settled counts (P,)) of the candidates ``zs`` on the states ``x0s``."""
     count = next(iter(zs.values())).shape[0]
     devices = jax.local_devices() if jax.process_count() == 1 else jax.local_devices()[:1]
@@ -250,7 +250,7 @@ def search(
         rng = np.random.default_rng([seed, 4])
 
         def screened(z):
-            return scores(base, names, short, z, states[few], _subset(world, few), keep_ratio)[0]
+            return scores(base, short, z, states[few], _subset(world, few), keep_ratio)[0]
 
         screen = screened(zs)
         for _ in range(rounds - 1):
@@ -263,7 +263,7 @@ def search(
     else:
         chosen = np.arange(count + len(grid))
     finalists = {k: v[chosen] for k, v in zs.items()}
-    final, settled = scores(base, names, obj, finalists, states, world, keep_ratio)
+    final, settled = scores(base, obj, finalists, states, world, keep_ratio)
     evaluations += chosen.size * len(states)
     # most states settled first, then the lowest score; ties go to the lowest index (the start)
     best = int(np.lexsort((np.arange(final.size), final, -settled))[0])

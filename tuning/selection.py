@@ -92,12 +92,12 @@ def candidates(best: dict, last: dict, start: dict, count: int, seed: int, grid=
     return out, labels
 
 
-def select(base, names, obj, zs: dict, labels: tuple, x0s, world, keep_ratio) -> Selection:
+def select(base, obj, zs: dict, labels: tuple, x0s, world, keep_ratio) -> Selection:
     """Score the candidates ``zs`` (unconstrained, relative to ``base``) on the validation
     states ``x0s`` with their scenario ``world`` and return the :class:`Selection` (ranking
     in the module docstring)."""
     started = time.perf_counter()
-    cost, settled = scores(base, names, obj.replace(checkpoint="none"), zs, x0s, world, keep_ratio)
+    cost, settled = scores(base, obj.replace(checkpoint="none"), zs, x0s, world, keep_ratio)
     index = int(np.lexsort((np.arange(cost.size), cost, -settled))[0])
     return Selection(
         best={k: np.asarray(v[index]) for k, v in zs.items()},

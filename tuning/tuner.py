@@ -181,7 +181,7 @@ def _selection(start_set, cfg: TuneConfig, obj, best_z, last_z, drawn, progress)
     )
     world = None if world is None else (cfg.scenario, *world)
     x0s = jnp.asarray(x0s, jnp.dtype(obj.sim.resolved_dtype))
-    out = selection.select(start_set, cfg.tune, obj, zs, labels, x0s, world, cfg.keep_damping_ratio)
+    out = selection.select(start_set, obj, zs, labels, x0s, world, cfg.keep_damping_ratio)
     r = out.record()
     progress(
         f"selection: {r['chosen']} of {r['candidates']} candidates (settles {r['chosen_settled']}"

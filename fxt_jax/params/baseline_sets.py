@@ -66,16 +66,10 @@ def textbook_gains(controller: str, n: int, input_gain: float = 1.0, **family) -
 
 def default_gains(controller: str, n: int, input_gain: float = 1.0, w: float = BANDWIDTH):
     """The default gains of baseline ``controller`` for order ``n`` (module docstring)."""
-    g = float(input_gain)
-    if controller == "pid":
-        keys = [gain.key for gain in get_controller("pid").gains(n)][:n]
-        gains = {key: math.comb(n + 1, j + 1) * w ** (n - j) / g for j, key in enumerate(keys)}
-        return {**gains, "ki": w ** (n + 1) / g, "kb": 0.0}
-    if controller == "adrc":
-        return {"w_c": w, "w_o": 5.0 * w, "b0": g}
-    if controller == "sta":
-        return textbook_gains("sta", n, g, w=w, L=4.0 * w**2)
-    raise ParamError(f"controller = {controller!r}: not a baseline ({', '.join(BASELINES)})")
+    family = {"pid": {"w": w, "r": 1.0}, "adrc": {"w_c": w, "w_o": 5.0 * w}}
+    return textbook_gains(
+        controller, n, input_gain, **family.get(controller, {"w": w, "L": 4 * w**2})
+    )
 
 
 def build(d: dict, plant, constants: dict, x0) -> ParamSet:
