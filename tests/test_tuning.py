@@ -332,13 +332,61 @@ def test_cli_tune_writes_a_parameter_set_simulate_accepts(tmp_path, capsys):
         (["--sweep", "a,b"], "--sweep"),
         (["--x0-file", "/none.csv"], "cannot read"),
         (["--dt", "0.3"], "does not divide"),
+        (["--preset", "pid", "--tune", "paper"], "--tune paper: psi, ell, b, delta are not keys"),
+        (["--x0-file", "BIG"], "row 2 lies beyond the blow-up level 1e+06"),
+        (["--x0-file", "BIG", "--fixed-batch"], "--fixed-batch with --x0-file: a no-op"),
+        (["--no-curriculum"], "--no-curriculum: a no-op (this run is one stage"),
+        (["--preset", "paper-case1", "--free-damping"], "observer is undamped"),
+        # the larger share of the batch is blamed, before the run's first line
+        (["--adversarial", "100000", "--n", "4"], "--adversarial 100000: would need about"),
     ],
 )
 def test_cli_tune_bad_input(tmp_path, capsys, argv, message):
-    out = tmp_path / "never.json"
+    (tmp_path / "big.csv").write_text("0.5,0\n1e7,0\n")
+    argv = [str(tmp_path / "big.csv") if a == "BIG" else a for a in argv]
+    out = tmp_path / "new" / "never.json"
     assert main(["tune", *argv, "--steps", "1", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert message in err and err.count("\n") == 1 and not out.exists()
+    captured = capsys.readouterr()
+    assert message in captured.err and captured.err.count("\n") == 1, captured.err
+    assert not (tmp_path / "new").exists() and not captured.out  # no folder, no work begun
+
+
+def test_a_checkpoint_of_another_run_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    """A corrupt checkpoint, one of more steps than asked for, and one that the other kind of
+    run (one stage, or a curriculum in stages) left: each refused before the global phase
+    or the first step, and the output it would replace is kept."""
+    from tuning import checkpoint, command, global_phase
+    from tuning.gradient import optimiser
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work began")
+
+    monkeypatch.setattr(global_phase, "search", no_work)
+    cfg = CFG.replace(population=4, steps=2)
+    ckpt = str(tmp_path / "run.ckpt.npz")
+    pathlib.Path(ckpt).write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="cannot be read as a tuner checkpoint"):
+        tune(BASE, cfg, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
+    resolved = cfg.resolved(BASE)
+    z = {k: jnp.asarray(v) for k, v in to_unconstrained(BASE, resolved.tune).items()}
+    state = optimiser(resolved.clip, resolved.lr).init(z)
+    history = [{"step": k} for k in range(3)]
+    best = {"loss": 1.0, "step": 0, "z": z}
+    checkpoint.save(ckpt, checkpoint.fingerprint(BASE, resolved), 3, z, state, history, best, 0)
+    with pytest.raises(InputError, match="must be >= the 3 steps") as exc:
+        tune(BASE, cfg, checkpoint_path=ckpt, resume=True, progress=lambda s: None)
+    assert exc.value.field == "TuneConfig.steps"
+    # the command line: a single stage's checkpoint for a run in stages, and the reverse
+    monkeypatch.setattr(command, "tune_each", no_work)
+    out = tmp_path / "t.json"
+    out.write_text("{}")
+    for left, flags in ((".ckpt.npz", ["--scenario", "robust-arm"]), (".ckpt.npz.stage1", [])):
+        pathlib.Path(f"{out}{left}").write_bytes(b"x")
+        argv = ["tune", "--preset", "pid", *flags, "--resume", "--out", str(out)]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "--resume:" in err and "start afresh" in err and out.read_text() == "{}", err
+        os.unlink(f"{out}{left}")
 
 
 def test_tune_runs_with_worst_case_aggregates():

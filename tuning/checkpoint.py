@@ -20,8 +20,10 @@ from fxt_jax.io.reading import FileFormatError, check_fields
 
 
 def fingerprint(base, cfg) -> dict:
-    """What a checkpoint must have been written for to be resumed: the start and every setting
-    of the optimisation loop (not the number of steps, which a resumed run may extend, nor the
+    """What a checkpoint must have been written for to be resumed: the start (the set the run
+    begins from, before its global phase, which is a function of the start and the settings:
+    so a checkpoint is checked before any work) and every setting of the optimisation loop
+    (not the number of steps, which a resumed run may extend but not cut, nor the
     selection phase and the held-out check, which come after the loop, nor the gradient mode,
     which gives the same gradient to rounding)."""
     from fxt_jax.io.files import finite_or_none

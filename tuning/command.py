@@ -11,7 +11,6 @@ import warnings
 
 from fxt_jax.cli.common import (
     CLIError,
-    CommandFailed,
     add_param_source,
     add_scenario_flags,
     add_sim_options,
@@ -19,20 +18,27 @@ from fxt_jax.cli.common import (
     load_params,
     scenario_of,
     sim_options,
-    source_changes,
-    source_label,
 )
 from fxt_jax.cli.montecarlo import add_sampling_flags, sampling_of
-from tuning.command_checks import effort_weights, holdout_options, refuse_no_ops, weight
-from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES
+from tuning.command_checks import (
+    check_rows,
+    effort_weights,
+    holdout_options,
+    refuse_no_ops,
+    resume_mismatch,
+    weight,
+)
+from tuning.command_runs import tune_each
+from tuning.gradient import FORWARD_MAX_SCALARS, GRADIENT_MODES, affordable_mode
 from tuning.objective import AGGREGATES, EFFORT_WEIGHTS, Objective
 from tuning.space import DEFAULT_TUNE, PAPER_TUNE, TUNABLE
 from tuning.tuner import TuneConfig
 
 D = TuneConfig()
-HELP = "gradient-based tuning of psi, ell, b, delta (the main job)"
+HELP = "gradient-based tuning of the controller's gains (the main job)"
 DESCRIPTION = (
-    "Tune the controller's gains (default psi, ell, b, delta) for every initial state of a box: "
+    f"Tune the controller's gains (default {', '.join(DEFAULT_TUNE)} of the paper's laws; a "
+    "baseline's gains but kb) for every initial state of a box: "
     "Adam (optax) on a smooth surrogate of settling time plus weighted control effort, "
     "differentiated through the simulated closed loop. With no arguments: from "
     "paper-case1-damped over [-3, 3]^2, writing tuned.json (with provenance and exact "
@@ -101,12 +107,13 @@ def register(sub) -> None:
         default=o.cvar_alpha,
         help=f"CVaR fraction of worst samples (default {o.cvar_alpha:g})",
     )
-    keys = f"of the paper's laws {','.join(TUNABLE)} (default {','.join(DEFAULT_TUNE)}; 'paper'"
+    keys = f"of the paper's laws {','.join(TUNABLE)} (default {','.join(DEFAULT_TUNE)}; named "
     p.add_argument(
         "--tune",
         default=None,
-        help=f"keys to tune: {keys}: {','.join(PAPER_TUNE)});"
-        " of a baseline its gains (default all but kb)",
+        help=f"keys to tune: {keys}sets: 'paper' = {','.join(PAPER_TUNE)}, 'default', 'all' = "
+        "every key; names and keys combine, e.g. paper,mu); of a baseline its gains (default "
+        "all but kb)",
     )
     p.add_argument(
         "--seed",
@@ -288,9 +295,8 @@ def run(args) -> None:
     from fxt_jax.analysis.initial_states import sample_initial_states
     from fxt_jax.errors import InputError
     from fxt_jax.sim.engine import plan_for
-    from tuning.curriculum import stage_files, tune_curriculum
-    from tuning.outputs import side_paths, tried, write_front, write_tuned
-    from tuning.tuner import check_states
+    from tuning.curriculum import stage_files, stages
+    from tuning.outputs import side_paths
 
     weights = effort_weights(args)
     outs = _out_paths(args, weights)
@@ -300,7 +306,7 @@ def run(args) -> None:
     protected = [q for p in kept for k, q in side_paths(p).items() if k != "checkpoint"]
     if args.sweep is not None:
         protected += [f"{args.out[:-5]}_front.csv", f"{args.out[:-5]}_front.png"]
-    resuming = args.resume and any(os.path.exists(c) for c in resumable)
+    resuming = args.resume and any(os.path.exists(c) or stage_files(c) for c in resumable)
     again = "or --resume to continue an interrupted run"
     hint = f" (--resume: no checkpoint {resumable[0]})" if args.resume else f" ({again})"
     guard_output_files(protected, force=args.force or resuming, hint=hint)
@@ -313,88 +319,33 @@ def run(args) -> None:
         plan_for(configs[0].holdout, spec)
     except InputError as exc:
         raise CLIError(f"--holdout-integrator {args.holdout_integrator}: {exc.allowed}") from None
+    staged = len(stages(configs[0])) > 1
+    if args.no_curriculum and len(stages(configs[0].replace(curriculum=True))) == 1:
+        raise CLIError(
+            "--no-curriculum: a no-op (this run is one stage: no box wider than 4.5 "
+            "and no ranged scenario)"
+        )
+    for path in resumable if args.resume else ():
+        resume_mismatch(path, staged)
+    for cfg in configs[:1]:  # the gradient's memory, refused before the first line of work
+        affordable_mode(params, cfg)
     batch = f"batch {configs[0].n} from box {configs[0].sampling.r1:g}"
     if configs[0].sampling.kind == "file":  # read and checked once
-        rows = len(sample_initial_states(configs[0].sampling, params.n, 1, 0))
-        batch = f"batch: the {rows} row{'s' * (rows != 1)} of {configs[0].sampling.path}"
+        rows = sample_initial_states(configs[0].sampling, params.n, 1, 0)
+        check_rows(rows, configs[0].sampling.path, configs[0].objective.sim.blowup)
+        batch = f"batch: the {len(rows)} row{'s' * (len(rows) != 1)} of {args.x0_file}"
+    if configs[0].adversarial:
+        batch += f" and {configs[0].adversarial} adversarial states"
     if args.resume and not resuming:
         warnings.warn(
             f"--resume: no checkpoint {resumable[0]} to continue; starting from step 1",
             stacklevel=1,
         )
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    front, failures = [], []
-    for w, cfg, path in zip(weights, configs, outs):
-        ckpt = side_paths(path)["checkpoint"]
-        print(
-            f"tuning {', '.join(cfg.tune)} of {args.preset or args.params}: {cfg.steps} steps, "
-            f"{batch}, {cfg.objective.sim.t1:g} s at dt = {cfg.objective.sim.dt:g}, effort weight "
-            f"{cfg.objective.effort_weight:g}, "
-            f"aggregate {cfg.objective.aggregate}"
-        )
-        if not front:  # later weights reuse the compiled step
-            print(
-                "compiling the closed loop and its gradient (first step; about 30 s on 2 cores, "
-                "less with a warm compilation cache)..."
-            )
-        try:
-            result = tune_curriculum(params, cfg, checkpoint_path=ckpt, resume=args.resume)
-        except KeyboardInterrupt:
-            if os.path.exists(ckpt):
-                again = "the same command" + ("" if args.resume else " with --resume")
-                print(f"interrupted: the run so far is in {ckpt}; {again} continues it")
-            raise
-        judged = (
-            (result.before_scenario, result.after_scenario)
-            if spec is not None
-            else (result.before, result.after)
-        )
-        failure = failure_of(*judged, states=check_states(cfg.sampling, len(result.holdout)))
-        if failure and not args.accept_rejected:
-            path = f"{path[:-5]}.rejected.json"
-            failures.append(
-                f"{failure}; the set is in {path}, not presented as a result. Tried: "
-                f"{tried(result)}. Next: see 'When a tuned set is refused' in docs/tuning.md"
-            )
-        elif failure:
-            warnings.warn(
-                f"{failure}; written to {path} anyway because of --accept-rejected", stacklevel=1
-            )
-        written = write_tuned(result, path, source_label(args), source_changes(args))
-        for leftover in [ckpt, *stage_files(ckpt)]:
-            if os.path.exists(leftover):
-                os.unlink(leftover)
-        for label in ("before", "after", "before_scenario", "after_scenario"):
-            m = getattr(result, label)
-            if m is None:
-                continue
-            num = lambda v, unit="": "none" if v is None else f"{v:.4g}{unit}"  # noqa: E731
-            print(
-                f"{label.replace('_scenario', f' ({spec.name})') if spec else label}: settled "
-                f"{m['settled']}/{m['count']} (diverged {m['diverged']}), worst settling "
-                f"{num(m['worst_settling_time'], ' s')}, p95 "
-                f"{num(m['p95_settling_time'], ' s')}, median effort {num(m['median_effort'])}"
-            )
-        print(f"wrote {', '.join(written)}")
-        front.append((w, result.after, path))
-    if args.sweep:
-        from tuning.outputs import front_csv
-
-        written = write_front(args.out[:-5], front)
-        print(front_csv(front).rstrip())
-        print(f"wrote {', '.join(written)}")
-    if failures:
-        raise CommandFailed("; ".join(failures))
-
-
-def failure_of(before: dict, after: dict, states: str) -> str | None:
-    """Why a tuned set is not a result (none settled, or fewer than the start), else None;
-    ``states`` says what the check ran on (:func:`tuning.tuner.check_states`)."""
-    if after["settled"] == 0:
-        return f"the tuned set settles none of {states}"
-    if after["settled"] < before["settled"]:
-        return (
-            f"the tuned set settles fewer of {states} than the start "
-            f"({after['settled']} < {before['settled']} of {after['count']})"
-        )
-    return None
+    folder = os.path.dirname(os.path.abspath(args.out))
+    made = not os.path.isdir(folder)
+    os.makedirs(folder, exist_ok=True)
+    try:
+        tune_each(args, params, spec, weights, configs, outs, batch)
+    finally:  # a refusal or an interrupt before anything was written leaves no folder behind
+        if made and os.path.isdir(folder) and not os.listdir(folder):
+            os.rmdir(folder)

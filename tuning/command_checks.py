@@ -1,8 +1,11 @@
-"""Checks of ``fxt tune``'s flags that need no plant: effort weights and no-op flags."""
+"""Checks of ``fxt tune``'s flags: effort weights, no-op flags, the files --resume reads."""
 
 from __future__ import annotations
 
 import math
+import os
+
+import numpy as np
 
 from fxt_jax.cli.common import CLIError, given
 from fxt_jax.errors import InputError
@@ -70,6 +73,10 @@ def refuse_no_ops(args, scenario=None) -> None:
             raise CLIError(f"{flag}: only with --aggregate {aggregate} (a no-op with {used})")
     if given(args, "n") and getattr(args, "x0_file", None):
         raise CLIError("--n with --x0-file: give one (the file's rows are the batch)")
+    if args.fixed_batch and getattr(args, "x0_file", None):
+        raise CLIError(
+            "--fixed-batch with --x0-file: a no-op (the file's rows are every step's batch)"
+        )
     if given(args, "holdout_n") and getattr(args, "x0_file", None):
         raise CLIError(
             "--holdout-n with --x0-file: give one (the check runs on the file's rows, the "
@@ -78,3 +85,36 @@ def refuse_no_ops(args, scenario=None) -> None:
     tuned = [t.strip() for t in args.tune.split(",")] if args.tune else None
     if args.free_damping and tuned is not None and "delta" not in tuned:
         raise CLIError(f"--free-damping: {free_damping_rule()}")
+
+
+def resume_mismatch(ckpt: str, staged: bool) -> None:
+    """CLIError where ``--resume`` finds only what the other kind of run leaves: a single
+    stage's checkpoint ``ckpt`` for a run in stages (a curriculum, tuning.curriculum), or a
+    curriculum's stage files for a single-stage run. Such a file would be ignored, the run
+    would start afresh, and the output it replaces would not be guarded."""
+    from tuning.curriculum import stage_files
+
+    own, other = (stage_files(ckpt), [ckpt]) if staged else ([ckpt], stage_files(ckpt))
+    other = [f for f in other if os.path.exists(f)]
+    if other and not any(os.path.exists(f) for f in own):
+        left = "a single-stage run" if staged else "a run in stages"
+        this = (
+            "runs in stages (a box wider than 4.5 or a ranged scenario; --no-curriculum runs one)"
+            if staged
+            else "runs in one stage"
+        )
+        raise CLIError(
+            f"--resume: {other[0]} was left by {left}, and this run {this}: rerun with the "
+            "original options, or delete it to start afresh"
+        )
+
+
+def check_rows(rows, path: str, blowup: float) -> None:
+    """CLIError naming --x0-file when a training state lies beyond the blow-up level: it
+    counts as diverged at t0, and there is nothing to tune on."""
+    big = np.flatnonzero(np.max(np.abs(rows), axis=1) >= blowup)
+    if big.size:
+        raise CLIError(
+            f"--x0-file {path}: row {big[0] + 1} lies beyond the blow-up level {blowup:g} (it "
+            f"counts as diverged at t0; {big.size} of {len(rows)} rows do): nothing to tune on"
+        )

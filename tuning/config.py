@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from fxt_jax.analysis.initial_states import Sampling, check_below_blowup
 from fxt_jax.errors import InputError, choice, finite_number, require, whole_number
 from fxt_jax.model.registry import BASELINES, get_controller
@@ -139,12 +141,18 @@ class TuneConfig:
             "kb (back-calculation) acts only with an actuator limit and anti-windup: its "
             "gradient would be 0 (give --u-max or a --scenario with one)",
         )
-        if not self.keep_damping_ratio and "delta" not in tune:
-            raise InputError(
-                "TuneConfig.keep_damping_ratio",
-                False,
-                free_damping_rule(base.controller if base.controller in BASELINES else None),
-            )
+        if not self.keep_damping_ratio:
+            why = None
+            if "delta" not in tune:
+                why = free_damping_rule(base.controller if base.controller in BASELINES else None)
+            elif "observer_damping" in tune:
+                why = "a no-op: observer_damping is tuned itself, so it follows nothing"
+            elif not np.any(np.asarray(base.observer_damping)):
+                why = (
+                    "a no-op: this set's observer is undamped (observer_damping = 0), and 0 stays 0"
+                )
+            if why:
+                raise InputError("TuneConfig.keep_damping_ratio", False, why)
         return self.replace(tune=tune, objective=objective)
 
     def record(self) -> dict:

@@ -221,8 +221,19 @@ def _refined(zs: dict, screen: np.ndarray, count: int, rng) -> dict:
     return out
 
 
+ROUNDS = 3  # screening rounds: the first population, then cross-entropy steps around its best
+
+
+def total_candidates(count: int, grid: int, rounds: int = ROUNDS) -> int:
+    """How many candidates :func:`search` scores: the start, ``count - 1`` Latin-hypercube
+    ones and a ``grid`` of textbook points, and ``count`` more per further round where there is
+    a screening at all (more of them than the final meets)."""
+    screening = count + grid > max(2, -(-count // 4))
+    return count + grid + (rounds - 1) * count * screening
+
+
 def search(
-    base, names, obj: Objective, x0s, world, count: int, seed: int, keep_ratio=True, rounds=3
+    base, names, obj: Objective, x0s, world, count: int, seed: int, keep_ratio=True, rounds=ROUNDS
 ):
     """Score candidates on the batch ``x0s`` (with its scenario ``world``, as the objective
     takes it) and return a :class:`GlobalPhase`.

@@ -19,8 +19,10 @@ import optax
 from jax.flatten_util import ravel_pytree
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from fxt_jax.sim.resources import gradient_bytes, require_memory
 from fxt_jax.sim.scenario import spec_of_key
 from tuning.objective import loss
+from tuning.space import to_unconstrained
 
 GRADIENT_MODES = ("auto", "forward", "reverse")
 FORWARD_MAX_SCALARS = 16  # forward mode costs one tangent per tuned scalar
@@ -108,3 +110,20 @@ def step_programs(mode: str, with_states: bool, obj, keep_ratio: bool, scenario,
         return optax.apply_updates(zz, updates), state
 
     return value_and_gradient(objective, mode, with_states), apply
+
+
+def affordable_mode(base, cfg) -> str:
+    """The gradient mode of ``cfg`` (resolved) for ``base``; InputError naming the larger
+    share of the batch (``--n`` or ``--adversarial``) where reverse mode's stored carries
+    would not fit in memory."""
+    mode = gradient_mode(cfg, to_unconstrained(base, cfg.tune))
+    if mode == "reverse":
+        blamed = "adversarial" if cfg.adversarial > cfg.n else "n"
+        require_memory(
+            gradient_bytes(cfg.n + cfg.adversarial, cfg.objective.sim.n_steps, base.n),
+            f"TuneConfig.{blamed}",
+            getattr(cfg, blamed),
+            "a smaller batch, a shorter training horizon, a larger dt"
+            + ("" if cfg.adversarial else " or --gradient forward (nothing stored per step)"),
+        )
+    return mode

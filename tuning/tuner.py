@@ -22,11 +22,11 @@ from jax.sharding import PartitionSpec
 from fxt_jax.analysis.batch import run_batch
 from fxt_jax.analysis.initial_states import Sampling, sample_initial_states
 from fxt_jax.analysis.statistics import settled_statistics
+from fxt_jax.errors import require
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim.choice import choose
 from fxt_jax.sim.engine import plan_for
 from fxt_jax.sim.metrics import Status
-from fxt_jax.sim.resources import gradient_bytes, require_memory
 from fxt_jax.sim.scenario import batch_inputs, draw, spec_key, worlds
 from tuning import global_phase, selection, textbook
 from tuning.checkpoint import fingerprint as _fingerprint
@@ -34,8 +34,8 @@ from tuning.checkpoint import load as _load_checkpoint
 from tuning.checkpoint import save as _save_checkpoint
 from tuning.config import TuneConfig
 from tuning.gradient import (
+    affordable_mode,
     batch_mesh,
-    gradient_mode,
     optimiser,
     placed,
     scalar_count,
@@ -239,30 +239,41 @@ def tune(
         return drawn(x0s, int(np.random.SeedSequence([cfg.seed, step, 2]).generate_state(1)[0]))
 
     # what the gradient will cost is refused or settled before any work (the global phase too)
-    mode = gradient_mode(cfg, to_unconstrained(base, cfg.tune))
-    if mode == "reverse":
-        require_memory(
-            gradient_bytes(cfg.n + cfg.adversarial, obj.sim.n_steps, base.n),
-            "TuneConfig.n",
-            cfg.n,
-            "a smaller batch, a shorter training horizon, a larger dt"
-            + ("" if cfg.adversarial else " or --gradient forward (nothing stored per step)"),
-        )
-    else:  # nothing is stored for a backward pass
+    mode = affordable_mode(base, cfg)
+    if mode == "forward":  # nothing is stored for a backward pass
         obj = obj.replace(checkpoint="none")
     adversaries = None
     if cfg.adversarial:
         adversaries = sample_initial_states(
             cfg.sampling, base.n, cfg.adversarial, cfg.seed + 20_000
         )
+    # a checkpoint is read before any work: one written for another start or config (the
+    # global phase is a function of both) or of fewer steps than it took is refused at once
+    mesh = batch_mesh(len(_batch(cfg, base.n, 0)) + cfg.adversarial)  # a file has its own rows
+    fingerprint = _fingerprint(base, cfg)
+    resumed = None
+    if resume and checkpoint_path and os.path.exists(checkpoint_path):
+        z0 = {k: jnp.asarray(v) for k, v in to_unconstrained(base, cfg.tune).items()}
+        resumed = _load_checkpoint(
+            checkpoint_path, fingerprint, z0, optimiser(cfg.clip, cfg.lr).init(z0)
+        )
+        require(
+            resumed[0] <= cfg.steps,
+            "TuneConfig.steps",
+            cfg.steps,
+            f"must be >= the {resumed[0]} steps {checkpoint_path} has taken (or delete it to "
+            "start afresh)",
+        )
     phase = None
     start_set = base
     if cfg.population > 1:  # the global phase: where gradient descent begins
         grid = len(textbook.grid(base.controller))
+        total = global_phase.total_candidates(cfg.population, grid)
         progress(
-            f"global phase: {cfg.population + grid} candidates (the start"
+            f"global phase: {total} candidates (the start"
             + (f" and a textbook grid of {grid}" if grid else "")
-            + f" among them) on the first batch of {cfg.n + cfg.adversarial} states"
+            + f" among them; {total - cfg.population - grid} drawn around the best as it goes) on "
+            f"the first batch of {cfg.n + cfg.adversarial} states"
         )
         x0s0, w0 = batch(0)
         phase = global_phase.search(
@@ -285,16 +296,12 @@ def tune(
             f"{r['evaluations']} trajectories in {r['seconds']:.1f} s"
         )
     z = {k: jnp.asarray(v) for k, v in to_unconstrained(start_set, cfg.tune).items()}
-    mesh = batch_mesh(len(_batch(cfg, base.n, 0)) + cfg.adversarial)  # a file has its own rows
     z = placed(z, mesh)
     opt_state = placed(optimiser(cfg.clip, cfg.lr).init(z), mesh)
     history, start, stale = [], 0, 0
     best = {"loss": float("inf"), "step": -1, "z": z}
-    fingerprint = _fingerprint(start_set, cfg)
-    if resume and checkpoint_path and os.path.exists(checkpoint_path):
-        start, z, opt_state, history, best, stale = _load_checkpoint(
-            checkpoint_path, fingerprint, z, opt_state
-        )
+    if resumed is not None:
+        start, z, opt_state, history, best, stale = resumed
         z, opt_state = placed((z, opt_state), mesh)
         progress(f"resumed from {checkpoint_path} at step {start}")
 

@@ -96,14 +96,17 @@ def typed_values(tokens) -> dict:
             continue
         if eq:
             typed[name] = value
-        elif i + 1 < len(tokens):
+        elif i + 1 < len(tokens) and not tokens[i + 1].startswith("--"):  # not a switch
             typed[name] = tokens[i + 1]
     return typed
 
 
 def as_typed(value, text: str | None):
     """``text`` where it is what the number ``value`` was read from (``-1`` rather than
-    ``-1.0``, ``1e400`` rather than ``inf``, ``0`` rather than ``0.0``), else ``value``."""
+    ``-1.0``, ``1e400`` rather than ``inf``, ``0`` rather than ``0.0``) or what the text
+    ``value`` was made of (``--tune paper``, not the keys it stands for), else ``value``."""
+    if text is not None and isinstance(value, str):
+        return text
     if text is None or not isinstance(value, float):
         return value
     try:
