@@ -1020,25 +1020,24 @@ def test_seeds_beyond_64_bits_and_huge_gains_are_refused_or_reported(capsys):
     assert rc == 0 and "T <=" in out and "Traceback" not in err
 
 
-def test_falsify_announces_its_budget_before_the_work(tmp_path, capsys):
-    argv = [
-        "falsify",
-        "--preset",
-        "paper-case1-damped",
-        "--t1",
-        "0.2",
-        "--budget",
-        "16",
-        "--starts",
-        "2",
-        "--out",
-        str(tmp_path / "f"),
-    ]
-    rc, out, _ = call(argv, capsys)
-    first = out.splitlines()[0]
-    assert (
-        rc == 0 and first.startswith("falsify: 16 trajectory evaluations") and "2 starts" in first
-    )
+def test_falsify_announces_its_budget_before_the_work(tmp_path, capsys, monkeypatch):
+    """The budget line is out before the search starts: the search is replaced by one that
+    reads what was printed by then (the search itself is tested in tests/test_falsify.py)."""
+    from fxt_jax.search import falsify
+
+    printed = []
+
+    def search(*args, **kwargs):
+        printed.append(capsys.readouterr().out)
+        raise KeyboardInterrupt  # the work stops here: nothing else is computed
+
+    monkeypatch.setattr(falsify, "falsify", search)
+    argv = ["falsify", "--preset", "paper-case1-damped", "--t1", "0.2", "--budget", "16"]
+    rc, _, err = call([*argv, "--starts", "2", "--out", str(tmp_path / "f")], capsys)
+    assert rc == 130 and err.strip() == "fxt falsify: interrupted" and len(printed) == 1
+    first = printed[0].splitlines()[0]
+    assert first.startswith("falsify: 16 trajectory evaluations") and "2 starts" in first
+    assert not (tmp_path / "f").exists()
 
 
 # --- the third pass ----------------------------------------------------------------------------
