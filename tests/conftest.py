@@ -187,9 +187,8 @@ SLOW = {
         "test_resume_with_patience_equals_an_uninterrupted_run",
         "test_soft_settling_tracks_exact_settling_at_the_shipped_band",
         "test_truncated_checkpoint_is_refused",
-        "test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once",
+        "test_tune_takes_the_same_steps_on_two_devices_and_in_reverse_mode_and_traces_once",
         "test_tune_runs_with_worst_case_aggregates",
-        "test_tune_takes_the_same_steps_in_forward_and_reverse_mode",
     ),
 }
 

@@ -273,8 +273,8 @@ def test_a_user_plant_file_runs_through_simulate_montecarlo_and_tune(tmp_path, c
     summary = json.loads((tmp_path / "mc" / "summary.json").read_text())
     assert summary["fixed-time"]["count"] == 8
     out = tmp_path / "tuned.json"
-    argv = ["tune", *common, "--box", "1", "--n", "4", "--steps", "2", "--t1", "3"]
-    argv += ["--population", "0"]
+    argv = ["tune", *common, "--box", "1", "--n", "4", "--steps", "2", "--t1", "2"]
+    argv += ["--population", "0", "--selection", "0"]  # every run here at t1 = 2: one program
     # a 2-step run may settle none of its 4 held-out states: it is the file's plant name that
     # is checked here, so the set is accepted whatever the held-out check says
     rc = main([*argv, "--holdout-n", "4", "--out", str(out), "--accept-rejected"])
@@ -282,9 +282,9 @@ def test_a_user_plant_file_runs_through_simulate_montecarlo_and_tune(tmp_path, c
     capsys.readouterr()
     # the tuned set names its plant: without the file it is refused, with it accepted
     plant_module.PLANTS.pop("file-swing")
-    assert main(["simulate", "--params", str(out), "--t1", "1", "--out", str(tmp_path / "s2")]) == 2
+    assert main(["simulate", "--params", str(out), "--t1", "2", "--out", str(tmp_path / "s2")]) == 2
     assert "--plant-file" in capsys.readouterr().err
-    argv = ["simulate", "--plant-file", str(path), "--params", str(out), "--t1", "1"]
+    argv = ["simulate", "--plant-file", str(path), "--params", str(out), "--t1", "2"]
     assert main([*argv, "--out", str(tmp_path / "s3")]) == 0
 
 

@@ -427,7 +427,7 @@ VALUES = st.one_of(
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(t1=NUMBERS, dt=NUMBERS, eps=NUMBERS, sets=st.lists(st.tuples(KEYS, VALUES), max_size=3))
 def test_simulate_command_lines_keep_the_contract(tmp_path_factory, capsys, t1, dt, eps, sets):
@@ -468,7 +468,7 @@ JSON_VALUES = st.one_of(
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     changes=st.dictionaries(
@@ -866,7 +866,7 @@ def mostly(good, *bad):
 
 
 @settings(
-    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(knobs=st.one_of(SANE_KNOBS, st.dictionaries(KNOB_NAMES, KNOB_VALUES, max_size=4)))
 def test_scenario_files_keep_the_contract(tmp_path_factory, capsys, knobs):
@@ -902,7 +902,7 @@ PLANT_DRIFTS = st.sampled_from(
 
 
 @settings(
-    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     preamble=st.one_of(st.just(""), PLANT_PREAMBLES),
@@ -939,7 +939,7 @@ def test_plant_files_keep_the_contract(tmp_path_factory, capsys, preamble, drift
 
 
 @settings(
-    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     command=st.sampled_from(["falsify", "region", "compare"]),

@@ -93,9 +93,10 @@ def test_vmap_over_parameters_equals_loop():
 
 
 def test_jit_equals_no_jit():
-    jitted = sim.simulate(BASE, 0.03, 1e-3, integrator="rk4")
+    # ten steps: op by op, each costs a fraction of a second
+    jitted = sim.simulate(BASE, 0.01, 1e-3, integrator="rk4")
     with jax.disable_jit():
-        plain = sim.simulate(BASE, 0.03, 1e-3, integrator="rk4")
+        plain = sim.simulate(BASE, 0.01, 1e-3, integrator="rk4")
     np.testing.assert_allclose(np.asarray(plain.x), np.asarray(jitted.x), rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(np.asarray(plain.u), np.asarray(jitted.u), rtol=1e-12, atol=1e-14)
 
@@ -151,22 +152,21 @@ def test_bad_horizon_is_an_error():
 
 
 def test_divergence_is_detected_reported_and_kept_out_of_gradients():
+    """Over 0.1 s, the horizon of the gradient tests above (their compiled programs serve);
+    a diverged sample inside a vmapped batch's gradient is the tuner's loss in
+    tests/test_tuning.py (test_forward_mode_gradient_equals_reverse_mode)."""
     p = BASE.replace(x0=np.array([2.0, 2.0]))  # chi_hat runs away: finite-time escape near 0.03 s
-    tr = sim.simulate(p, 1.0, 1e-3)
+    tr = sim.simulate(p, 0.1, 1e-3, integrator="rk4")
     s = summary_to_dict(tr.summary)
     assert s["status"] == "diverged" and 0.0 < s["diverged_at"] < 0.1
     assert np.all(np.isfinite(np.asarray(tr.x))) and not bool(tr.alive[-1]) and bool(tr.alive[0])
     assert all(np.isfinite(v) for v in (s["effort"], s["peak_u"], s["settling_time"]))
-    # a batch with a diverged sample: the gradient with respect to the whole set is finite
-    # (the diverged sample's part included) and the live sample's part is not lost
-    x0s = jnp.array([[2.0, 2.0], [0.5, -1.5]])
-    g = jax.grad(
-        lambda q: jnp.sum(
-            jax.vmap(lambda x0: sim.summarize(q.replace(x0=x0), 1.0, 1e-3).effort)(x0s)
-        )
-    )(p)
+    # the gradient through the diverged trajectory is finite and not all zero (its part before
+    # the escape), beside a live trajectory's
+    g = jax.grad(_scalar_of)(p)
     assert _all_finite(g) and float(g.psi) != 0.0
-    assert int(sim.summarize(p, 1.0, 1e-3).status) == Status.DIVERGED
+    assert float(jax.grad(_scalar_of)(BASE.replace(x0=np.array([0.5, -1.5]))).psi) != 0.0
+    assert int(sim.summarize(p, 0.1, 1e-3, integrator="rk4").status) == Status.DIVERGED
 
 
 def test_in_scan_metrics_match_stored_trajectory():
@@ -188,8 +188,13 @@ def test_not_settled_reports_horizon():
 
 
 def test_third_order_plant_runs_and_differentiates():
+    """Forward mode through the order-3 loop, in x0 and a gain (reverse mode at order 3 is
+    the falsifier's ascent on motor-arm, tests/test_plants.py, whose worst case would be NaN
+    otherwise; at order 2 it is checked above)."""
     p = presets.get("chain3")
-    assert _all_finite(jax.grad(lambda q: sim.summarize(q, 0.2, 1e-3).effort)(p))
+    effort = lambda x0, psi: sim.summarize(p.replace(x0=x0, psi=psi), 0.2, 1e-3).effort  # noqa: E731
+    d_x0, d_psi = jax.jacfwd(effort, argnums=(0, 1))(jnp.asarray(p.x0), jnp.asarray(p.psi))
+    assert d_x0.shape == (3,) and _all_finite((d_x0, d_psi)) and float(jnp.abs(d_x0).sum()) > 0
     assert sim.simulate(p, 0.2, 1e-3).x.shape == (201, 3)
 
 

@@ -1,6 +1,7 @@
 """The tuner: reparameterisation, surrogate vs exact, finite gradients, resume, CLI."""
 
 import csv
+import functools
 import json
 import os
 import pathlib
@@ -133,6 +134,20 @@ def test_aggregates():
     assert float(aggregate(c, Objective(aggregate="cvar", cvar_alpha=0.25))) == pytest.approx(10.0)
 
 
+@functools.lru_cache(maxsize=1)
+def _both_gradients():
+    """Reverse and forward mode of the tuner's loss, each compiled once for a batch of three
+    states (both cases of the test below run on it)."""
+
+    def f(z, x0s):
+        return loss(z, BASE, x0s, SMALL)
+
+    return (
+        jax.jit(jax.value_and_grad(f, has_aux=True)),
+        jax.jit(value_and_forward_grad(f)),
+    )
+
+
 @pytest.mark.parametrize(
     "x0s,z",
     [
@@ -141,9 +156,9 @@ def test_aggregates():
         ([[2.5, 2.5], [0.5, -1.5], [0.0, 0.0]], None),
         # regression: this sample blows up at t = 0.018 s; without clipping the RK4 stage
         # inputs, the discarded step's intermediates overflowed and d loss / d ell was
-        # 0 * inf = NaN
+        # 0 * inf = NaN (with two plain states beside it: one batch shape, one compilation)
         (
-            [[2.7586708156255764, 1.5495781036179146]],
+            [[2.7586708156255764, 1.5495781036179146], [0.5, -1.5], [0.0, 0.0]],
             {
                 "b": 0.2376820738257888,
                 "delta": [0.643149935192055, 0.7431469748243194],
@@ -158,9 +173,9 @@ def test_forward_mode_gradient_equals_reverse_mode(x0s, z):
     x0s = jnp.asarray(x0s)
     z = to_unconstrained(BASE, ("psi", "ell", "b", "delta")) if z is None else z
     z = {k: jnp.asarray(v, jnp.float64) for k, v in z.items()}
-    f = lambda zz: loss(zz, BASE, x0s, SMALL)  # noqa: E731
-    (v_r, (s_r, _)), g_r = jax.value_and_grad(f, has_aux=True)(z)
-    (v_f, (s_f, _)), g_f = jax.jit(value_and_forward_grad(f))(z)
+    reverse, forward = _both_gradients()
+    (v_r, (s_r, _)), g_r = reverse(z, x0s)
+    (v_f, (s_f, _)), g_f = forward(z, x0s)
     assert int(s_r.status[0]) == Status.DIVERGED and np.isfinite(float(v_r))
     assert any(float(jnp.abs(v).sum()) > 0 for v in g_r.values())
     assert float(v_f) == pytest.approx(float(v_r), rel=1e-12)
@@ -196,18 +211,6 @@ CFG = TuneConfig(
 )
 
 
-def test_tune_takes_the_same_steps_in_forward_and_reverse_mode():
-    runs = [
-        tune(BASE, CFG.replace(steps=3, gradient=g), progress=lambda s: None)
-        for g in ("forward", "reverse")
-    ]
-    for key in ("loss", "grad_norm"):
-        np.testing.assert_allclose(*[[h[key] for h in r.history] for r in runs], rtol=1e-8)
-    for k in ("psi", "ell", "b", "delta"):
-        np.testing.assert_allclose(*[np.asarray(getattr(r.params, k)) for r in runs], rtol=1e-8)
-    assert [r.gradient_mode for r in runs] == ["forward", "reverse"]
-
-
 TWO_DEVICES = """
 import json, jax
 jax.config.update("jax_enable_x64", True)
@@ -222,12 +225,15 @@ jax.monitoring.register_event_duration_secs_listener(on_event)
 progress = lambda line: marks.append(len(compiles)) if line.startswith("step") else None
 out = tune(BASE, CFG.replace(steps=3), progress=progress)
 # programs compiled after the first step's line and before the last one's: none
-print(json.dumps({"loss": [h["loss"] for h in out.history], "psi": float(out.params.psi),
+tuned = {k: getattr(out.params, k).tolist() for k in ("psi", "ell", "b", "delta")}
+print(json.dumps({"history": out.history, "mode": out.gradient_mode, "params": tuned,
                   "later_compiles": marks[-1] - marks[0]}))
 """
 
 
-def test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once():
+def test_tune_takes_the_same_steps_on_two_devices_and_in_reverse_mode_and_traces_once():
+    """The batch split over two host devices in forward mode (a new Python), and one device
+    in reverse mode (here): the same steps to the modes' rounding."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
     done = subprocess.run(
@@ -235,9 +241,14 @@ def test_tune_batch_split_over_two_devices_takes_the_same_steps_and_traces_once(
     )
     assert done.returncode == 0, done.stderr
     two = json.loads(done.stdout.strip().splitlines()[-1])
-    one = tune(BASE, CFG.replace(steps=3), progress=lambda s: None)
-    np.testing.assert_allclose(two["loss"], [h["loss"] for h in one.history], rtol=1e-10)
-    assert two["psi"] == pytest.approx(float(one.params.psi), rel=1e-10)
+    one = tune(BASE, CFG.replace(steps=3, gradient="reverse"), progress=lambda s: None)
+    assert (two["mode"], one.gradient_mode) == ("forward", "reverse")
+    for key in ("loss", "grad_norm"):
+        np.testing.assert_allclose(
+            [h[key] for h in two["history"]], [h[key] for h in one.history], rtol=1e-8
+        )
+    for k, v in two["params"].items():
+        np.testing.assert_allclose(v, np.asarray(getattr(one.params, k)), rtol=1e-8)
     # z and the optimiser state keep one placement: the gradient is traced once, not per step
     assert two["later_compiles"] == 0  # steps 2 and 3 reuse step 1's programs
 
@@ -517,6 +528,8 @@ TUNE_FAILS = [
     "--holdout-n",
     "3",
     "--population",
+    "0",
+    "--selection",  # a phase of its own elsewhere: not what these runs are about
     "0",
 ]
 
