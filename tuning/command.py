@@ -295,7 +295,7 @@ def run(args) -> None:
     from fxt_jax.analysis.initial_states import sample_initial_states
     from fxt_jax.errors import InputError
     from fxt_jax.sim.engine import plan_for
-    from tuning.curriculum import stage_files, stages
+    from tuning.curriculum import ONE_STAGE_BOX, stage_files, stages
     from tuning.outputs import side_paths
 
     weights = effort_weights(args)
@@ -322,13 +322,12 @@ def run(args) -> None:
     staged = len(stages(configs[0])) > 1
     if args.no_curriculum and len(stages(configs[0].replace(curriculum=True))) == 1:
         raise CLIError(
-            "--no-curriculum: a no-op (this run is one stage: no box wider than 4.5 "
+            f"--no-curriculum: a no-op (this run is one stage: no box wider than {ONE_STAGE_BOX:g} "
             "and no ranged scenario)"
         )
     for path in resumable if args.resume else ():
         resume_mismatch(path, staged)
-    for cfg in configs[:1]:  # the gradient's memory, refused before the first line of work
-        affordable_mode(params, cfg)
+    affordable_mode(params, configs[0])  # the gradient's memory, before the first line of work
     batch = f"batch {configs[0].n} from box {configs[0].sampling.r1:g}"
     if configs[0].sampling.kind == "file":  # read and checked once
         rows = sample_initial_states(configs[0].sampling, params.n, 1, 0)

@@ -92,14 +92,15 @@ def resume_mismatch(ckpt: str, staged: bool) -> None:
     stage's checkpoint ``ckpt`` for a run in stages (a curriculum, tuning.curriculum), or a
     curriculum's stage files for a single-stage run. Such a file would be ignored, the run
     would start afresh, and the output it replaces would not be guarded."""
-    from tuning.curriculum import stage_files
+    from tuning.curriculum import ONE_STAGE_BOX, stage_files
 
     own, other = (stage_files(ckpt), [ckpt]) if staged else ([ckpt], stage_files(ckpt))
     other = [f for f in other if os.path.exists(f)]
     if other and not any(os.path.exists(f) for f in own):
         left = "a single-stage run" if staged else "a run in stages"
         this = (
-            "runs in stages (a box wider than 4.5 or a ranged scenario; --no-curriculum runs one)"
+            f"runs in stages (a box wider than {ONE_STAGE_BOX:g} or a ranged scenario; "
+            "--no-curriculum runs one)"
             if staged
             else "runs in one stage"
         )

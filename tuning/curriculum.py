@@ -38,6 +38,7 @@ from tuning.tuner import TuneResult, tune
 
 FIRST_RADIUS = 3.0  # a box wider than this grows from here
 GROWTH = 3.0  # each stage's box is this many times wider
+ONE_STAGE_BOX = FIRST_RADIUS * 1.5  # a box up to this half-width is one stage (radii)
 GATE = 0.99  # fraction of held-out states a stage must settle to let the box grow on
 RAMP = (0.5, 1.0)  # scenario range strengths of the hardening stages
 MAX_HORIZON = 10.0  # longest training horizon a stage picks for itself [s]
@@ -56,7 +57,7 @@ class Stage:
 
 def radii(target: float) -> list:
     """FIRST_RADIUS, FIRST_RADIUS * GROWTH, ..., target (just target when it is small)."""
-    if target <= FIRST_RADIUS * 1.5:
+    if target <= ONE_STAGE_BOX:
         return [target]
     out = [FIRST_RADIUS]
     while out[-1] * GROWTH < target:
