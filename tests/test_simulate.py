@@ -144,6 +144,25 @@ def test_integrators_converge_at_their_order():
         sim.simulate(BASE, 1.0, 1e-3, integrator="rk45")
 
 
+def test_looped_rk4_step_is_the_written_out_step():
+    """rk4_looped (one rollout's step) against rk4_step (a batch's) on a pytree state with a
+    time-varying field: the same numbers to rounding, and the first stage's aux."""
+    from fxt_jax.sim.integrators import rk4_looped, rk4_step
+
+    def f(t, y):
+        dy = {"a": -y["a"] * jnp.sin(3.0 * t) + y["b"][0], "b": jnp.tanh(y["b"]) * y["a"]}
+        return dy, {"u": y["a"] * t, "t": t}
+
+    y = {"a": jnp.asarray(0.7), "b": jnp.asarray([-1.3, 2.1])}
+    written, looped = (
+        jax.jit(step, static_argnums=0)(f, 0.3, y, 0.05) for step in (rk4_step, rk4_looped)
+    )
+    for a, b in zip(jax.tree_util.tree_leaves(written), jax.tree_util.tree_leaves(looped)):
+        np.testing.assert_array_max_ulp(np.asarray(a), np.asarray(b), maxulp=4)
+    assert float(looped[1]["t"]) == 0.3 and float(looped[1]["u"]) == pytest.approx(0.21)
+    assert abs(float(looped[0]["a"]) - 0.7) > 1e-3  # a real step was taken
+
+
 def test_bad_horizon_is_an_error():
     with pytest.raises(ValueError, match="does not divide"):
         n_steps_for(1.0, 0.3)

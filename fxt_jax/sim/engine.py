@@ -26,7 +26,7 @@ from fxt_jax.sim import adaptive, adaptive_sampled, adaptive_solve, metrics, rig
 from fxt_jax.sim import sampled_data as sampled
 from fxt_jax.sim.choice import FALLBACK, choose, differentiated, traced
 from fxt_jax.sim.diagnostics import component_magnitudes, runaway_magnitude
-from fxt_jax.sim.integrators import INTEGRATORS, checkpointed_scan
+from fxt_jax.sim.integrators import checkpointed_scan, stepper
 from fxt_jax.sim.loop import dynamics, initial_state
 from fxt_jax.sim.options import ADAPTIVE, Clock, SimOptions, clock
 from fxt_jax.sim.plans import CHECKPOINTS, Plan, plan_for
@@ -107,7 +107,7 @@ def engine(plan: Plan) -> Engine:
     if isinstance(plan, adaptive.AdaptivePlan):
         return Engine(*adaptive.make(plan)[:3])
     dtype = jnp.dtype(plan.dtype)
-    step = INTEGRATORS[plan.integrator]
+    step = stepper(plan.integrator, plan.looped)
 
     def flat_initial(p):
         """(z0, unravel): the flat initial state (loop state, effort = 0) and its inverse."""
@@ -269,7 +269,7 @@ def rollout(
     chosen = choose(options, scenario, save=save, gradient=gradient)
     options = chosen.options
     record = None if is_traced else chosen.record()
-    plan = plan_for(options, scenario, save=save, checkpoint=checkpoint)
+    plan = plan_for(options, scenario, save=save, checkpoint=checkpoint, looped=True)
     if options.integrator == ADAPTIVE:
         require(soft is None, "SimOptions.integrator", ADAPTIVE, "no smooth surrogates; use rk4")
         require(
@@ -284,7 +284,7 @@ def rollout(
             return out._replace(integrator=record)
         # auto, and the step budget ran out: the trajectory on fixed steps instead
         options = options.replace(integrator=FALLBACK)
-        plan = plan_for(options, scenario, save=save)
+        plan = plan_for(options, scenario, save=save, looped=True)
         record = {**record, "integrator": FALLBACK, "reason": "the adaptive step budget ran out"}
     if world is None:
         world = nominal_world(params.n, options.resolved_dtype)

@@ -34,7 +34,35 @@ def rk4_step(f, t, y, dt):
     return _axpy(dt / 6.0, incr, y), aux
 
 
+def rk4_looped(f, t, y, dt):
+    """:func:`rk4_step` with its four stages in one ``lax.scan``: one copy of ``f`` in the
+    compiled program instead of four. The same operations in the same order (stage s at
+    t + c_s dt from y + c_s dt k_(s-1), the sum k1 + 2 k2 + 2 k3 + k4 accumulated left to
+    right), so the same numbers; it compiles 1.7-2.4 times faster, and a wide vmapped batch
+    of it runs slower (docs/numerics.md, "Compiled size")."""
+    dtype = jax.tree_util.tree_leaves(y)[0].dtype
+    nodes = jnp.asarray([0.0, 0.5, 0.5, 1.0], dtype)
+    weights = jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype)
+    zero = jax.tree_util.tree_map(jnp.zeros_like, y)
+
+    def stage(carry, node_weight):
+        k, incr = carry
+        c, w = node_weight
+        k, aux = f(t + c * dt, _axpy(c * dt, k, y))
+        return (k, _axpy(w, k, incr)), aux
+
+    (_, incr), aux = jax.lax.scan(stage, (zero, zero), (nodes, weights))
+    return _axpy(dt / 6.0, incr, y), jax.tree_util.tree_map(lambda a: a[0], aux)
+
+
 INTEGRATORS = {"rk4": rk4_step, "euler": euler_step}
+_LOOPED = {"rk4": rk4_looped, "euler": euler_step}
+
+
+def stepper(integrator: str, looped: bool):
+    """The step function of ``integrator`` (a key of INTEGRATORS), its stages in a loop where
+    ``looped`` (:func:`rk4_looped`; Euler has one stage)."""
+    return (_LOOPED if looped else INTEGRATORS)[integrator]
 
 
 def checkpointed_scan(body, carry, ks):

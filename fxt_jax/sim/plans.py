@@ -34,6 +34,11 @@ class Plan:
         periods, ``World.delay`` may take; 0: no delay), ``fxt_jax.sim.rig``.
       quantized: the samples are quantized by ``World.quantization``.
       lagged: the actuator lags with time constant ``World.actuator_lag``.
+      looped: the integrator's stages in a loop (``fxt_jax.sim.integrators.rk4_looped``):
+        the same numbers from a program that compiles 1.7-2.4 times faster and runs a wide
+        vmapped batch about 1.2 times slower (docs/numerics.md, "Compiled size"). One
+        rollout (``rollout``, ``simulate``, what the tuner and the falsifier differentiate)
+        is looped; a batch (``run_batch``) is not.
     """
 
     integrator: str = "rk4"
@@ -46,6 +51,7 @@ class Plan:
     delay_slots: int = 0
     quantized: bool = False
     lagged: bool = False
+    looped: bool = False
 
     def __post_init__(self):
         choice("Plan.integrator", self.integrator, INTEGRATORS)

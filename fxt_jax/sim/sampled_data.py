@@ -25,7 +25,7 @@ from fxt_jax.model.registry import get_controller
 from fxt_jax.plants.plant import plant_rhs
 from fxt_jax.plants.registry import get_plant
 from fxt_jax.sim import metrics, rig
-from fxt_jax.sim.integrators import INTEGRATORS
+from fxt_jax.sim.integrators import stepper
 from fxt_jax.sim.loop import actuate
 
 
@@ -97,7 +97,7 @@ def advance(plan, p, carry, k0, clk, soft, world, unravel, *, n_steps: int, reco
     dtype = jnp.dtype(plan.dtype)
     plant = get_plant(p.plant)
     controller = get_controller(p.controller)
-    step = INTEGRATORS[plan.integrator]
+    step = stepper(plan.integrator, plan.looped)
 
     rig.check_world(plan, world)
     tau = world.actuator_lag if plan.lagged else None
