@@ -1477,6 +1477,10 @@ def test_an_edited_file_the_tool_reads_is_one_line_naming_the_file_and_the_field
 
 _MC = "benchmarks/results/montecarlo_1e5_box3_float64_summary.json"
 _TUNED = "fxt_jax/params/data/tuned-case1.json"
+_DEFAULT = "fxt_jax/params/data/tuned-default.json"
+_DEFAULT_RA_NAME = "tuned-default-robust-arm"
+_DEFAULT_RA = f"fxt_jax/params/data/{_DEFAULT_RA_NAME}.json"
+_VERIFY = "benchmarks/results/bench_verify_independent.json"
 _BASELINES = "benchmarks/results/bench_baselines.json"
 _FRONT = "benchmarks/results/tuned_front.csv"
 _TUNE_WALL = "benchmarks/results/bench_tune_wall.json"
@@ -1489,6 +1493,33 @@ def _row(controller: str, condition: str, key: str) -> tuple:
 
 # (markdown file, the text quoted with {} for each number, [(source, path in it, format)])
 QUOTES = [
+    (
+        "README.md",
+        "**`fxt tune --scenario robust-arm`, nothing else, settles {} / 400 held-out robust-arm "
+        "draws, worst {} s, p95 {} s** (3.5 minutes on 2 cores; the shipped preset "
+        "`tuned-default-robust-arm`), and {} / 64 states and draws of an unseen seed in the "
+        "independent numpy/scipy loops of tests/ (worst {} s, p95 {} s; nominal plant under the "
+        "same limit, period and noise, worst {} s;",
+        [
+            (_DEFAULT_RA, ("provenance", "holdout_after_scenario", "settled"), "d"),
+            (_DEFAULT_RA, ("provenance", "holdout_after_scenario", "worst_settling_time"), ".2f"),
+            (_DEFAULT_RA, ("provenance", "holdout_after_scenario", "p95_settling_time"), ".2f"),
+            (_VERIFY, ("results", _DEFAULT_RA_NAME, "scenario", "settled"), "d"),
+            (_VERIFY, ("results", _DEFAULT_RA_NAME, "scenario", "worst_settling_time"), ".2f"),
+            (_VERIFY, ("results", _DEFAULT_RA_NAME, "scenario", "p95_settling_time"), ".2f"),
+            (_VERIFY, ("results", _DEFAULT_RA_NAME, "nominal", "worst_settling_time"), ".2f"),
+        ],
+    ),
+    (
+        "README.md",
+        "**`fxt tune` settles {} / 400 held-out states of [-3, 3]^2, worst {} s**, median "
+        "effort {} (the shipped preset `tuned-default`), where the paper's gains",
+        [
+            (_DEFAULT, ("provenance", "holdout_after", "settled"), "d"),
+            (_DEFAULT, ("provenance", "holdout_after", "worst_settling_time"), ".2f"),
+            (_DEFAULT, ("provenance", "holdout_after", "median_effort"), ".1f"),
+        ],
+    ),
     (
         "README.md",
         "{} on 10^5 states of the box",

@@ -84,6 +84,8 @@ _TUNED_FILES = {
     "tuned-robust-arm-defaults": "tuned-robust-arm-defaults.json",
     "tuned-robust-arm-more-keys": "tuned-robust-arm-more-keys.json",
     "tuned-finite-time": "tuned-finite-time.json",
+    "tuned-default": "tuned-default.json",
+    "tuned-default-robust-arm": "tuned-default-robust-arm.json",
     **{
         f"tuned-{c}{w}": f"tuned-{c}{w}.json"
         for c in ("pid", "adrc", "sta")
@@ -122,6 +124,8 @@ DESCRIPTIONS = {
     "tuned-robust-arm-more-keys": "fxt tune --scenario robust-arm --tune "
     "psi,ell,b,delta,gamma,mu,beta,kappa: the paper's law under robust-arm, eight keys",
     "tuned-finite-time": "fxt tune --preset paper-case1-damped --controller finite-time",
+    "tuned-default": "fxt tune, nothing else: the paper's law from its default start and keys",
+    "tuned-default-robust-arm": "fxt tune --scenario robust-arm, nothing else",
     "tuned-pid": "fxt tune --preset pid (nominal arm, no actuator limit)",
     "tuned-pid-robust-arm": "fxt tune --preset pid --scenario robust-arm",
     "tuned-adrc": "fxt tune --preset adrc (nominal arm, no actuator limit)",
