@@ -13,7 +13,8 @@ the two must agree to rounding; the script exits 1 where they do not.
 * one rollout, forward: the stored trajectory's sum of x^2;
 * its reverse-mode gradient in x0 (checkpoint ``none``: every step's intermediates kept;
   ``step``: one carry per step, what a differentiated ``rollout`` picks);
-* a vmapped batch of states, forward (the settling times), at 64 and 2048 states;
+* a vmapped batch of states, forward (the settling times), at 64, 512 and 2048 states
+  (``run_batch`` loops below ``LOOPED_STEP_SAMPLES`` step-samples: 512 x 2000 is 1e6);
 * the tuner's mode: ``jax.jacfwd`` over three gains (psi, ell, b) of the batch's efforts, at
   64 states.
 """
@@ -75,6 +76,7 @@ def programs(looped: bool) -> dict:
             1,
         ),
         "64 states vmapped, forward": (settling, 64),
+        "512 states vmapped, forward": (settling, 512),
         "2048 states vmapped, forward": (settling, 2048),
         "64 states, jacfwd over 3 gains": (effort_jacobian, 64),
     }

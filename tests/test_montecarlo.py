@@ -295,6 +295,28 @@ def test_run_batch_compiles_once_per_shape():
     ] == sizes
 
 
+def test_a_small_fixed_step_batch_loops_rk4s_stages_and_a_large_one_writes_them_out(monkeypatch):
+    """run_batch's rule (batch.LOOPED_STEP_SAMPLES): the plan it builds, caught before any
+    compilation, loops the stages up to that many step-samples per device and not past it."""
+    import jax
+
+    from fxt_jax.analysis import batch as mc
+
+    plans, real = [], mc.plan_for
+
+    def caught(*args, **kw):
+        plans.append(real(*args, **kw))
+        raise KeyboardInterrupt  # (stops the batch before it compiles)
+
+    monkeypatch.setattr(mc, "plan_for", caught)
+    options = SimOptions(t1=1.0, integrator="rk4")
+    edge = mc.LOOPED_STEP_SAMPLES * len(jax.devices()) // options.n_steps
+    for count in (20, edge, edge + 1):
+        with pytest.raises(KeyboardInterrupt):
+            run_batch(P, np.zeros((count, 2)), options)
+    assert [p.looped for p in plans] == [True, True, False]
+
+
 def test_float32_run_batch_matches_float64_statuses():
     x0s = sample_initial_states(Sampling("box", 2.0), 2, 12, seed=21)
     r64 = run_batch(P, x0s, SimOptions(t1=4.0))

@@ -72,6 +72,11 @@ SAMPLED_SEGMENT = 256  # the same under sampled-data control (about a step per p
 # on CPU an adaptive batch of at most this many straggler-sized chunks runs in them from the
 # start: one compilation, not two (docs/numerics.md; accelerators keep the two shapes)
 ONE_SHAPE_CALLS = 32
+# a fixed-step batch of at most this many step-samples per device (trajectories x t1 / dt)
+# runs RK4's stages in a loop (``Plan.looped``, the same numbers): on one CPU core its program
+# compiles about 1.4 s sooner and runs 0.1-0.24 s longer per 10^6 step-samples, so below
+# 6e6-1.3e7 the batch is over sooner (docs/numerics.md, "Compiled size")
+LOOPED_STEP_SAMPLES = 4_000_000
 
 
 def _sample_params(params, x0, values, value_keys, dtype):
@@ -249,7 +254,8 @@ def run_batch(
         return BatchResult(**fields, integrator=chosen.record())
     devices = list(devices or jax.devices())
     dtype = jnp.dtype(options.resolved_dtype)
-    plan = plan_for(options, scenario)
+    looped = count * options.n_steps <= LOOPED_STEP_SAMPLES * len(devices)
+    plan = plan_for(options, scenario, looped=looped)  # (adaptive plans have their own stages)
     if plan.substeps:  # segments of whole control periods
         segment = max(plan.substeps, segment // plan.substeps * plan.substeps)
     n_steps = options.n_steps

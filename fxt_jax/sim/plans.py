@@ -36,9 +36,10 @@ class Plan:
       lagged: the actuator lags with time constant ``World.actuator_lag``.
       looped: the integrator's stages in a loop (``fxt_jax.sim.integrators.rk4_looped``):
         the same numbers from a program that compiles 1.7-2.4 times faster and runs a wide
-        vmapped batch about 1.2 times slower (docs/numerics.md, "Compiled size"). One
+        vmapped batch about 1.4 times slower (docs/numerics.md, "Compiled size"). One
         rollout (``rollout``, ``simulate``, what the tuner and the falsifier differentiate)
-        is looped; a batch (``run_batch``) is not.
+        is looped; a batch (``run_batch``) is looped when it is small enough to be over
+        sooner so (``fxt_jax.analysis.batch.LOOPED_STEP_SAMPLES``).
     """
 
     integrator: str = "rk4"
