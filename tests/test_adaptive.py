@@ -127,6 +127,30 @@ def test_every_pair_converges_on_a_smooth_problem():
         assert 2 ** (tab.order + 1) * 0.7 < errs[0] / errs[1] < 2 ** (tab.order + 1) * 1.4
 
 
+def test_looped_stages_are_the_written_out_attempt_with_the_controllers_record():
+    """AdaptivePlan.looped's attempt (embedded.attempt_looped) against the written-out one, on
+    a field whose report is a record of arrays as the closed loop's is: the same step, error,
+    last stage and last report, to the order of the sums."""
+    import collections
+
+    import jax
+    import jax.numpy as jnp
+
+    Report = collections.namedtuple("Report", "u s")
+
+    def f(t, z):
+        return jnp.stack([z[1], -jnp.sin(z[0]) * (1.0 + t)]), Report(z[0] * t, jnp.stack([t, -t]))
+
+    z0 = jnp.array([0.9, -0.4])
+    for tab in embedded.PAIRS.values():
+        args = (0.2, z0, f(0.2, z0)[0], 0.05)
+        written = embedded.attempt(tab, f, *args)
+        looped = jax.jit(lambda *a, tab=tab: embedded.attempt_looped(tab, f, *a))(*args)
+        for a, b in zip(jax.tree_util.tree_leaves(written), jax.tree_util.tree_leaves(looped)):
+            np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-13, atol=1e-16)
+        assert float(looped[3].s[0]) == pytest.approx(0.25)  # the report at t + h
+
+
 def test_refused_where_it_does_not_apply():
     options = SimOptions(t1=1.0, integrator="adaptive")
     sampled = ScenarioSpec("sampled", {"u_max": 5.0, "control_period": 0.01})

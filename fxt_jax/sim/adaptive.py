@@ -53,8 +53,9 @@ class AdaptivePlan:
       max_steps: most attempted steps of one trajectory (``rollout``; the batch driver
         counts segments); also the rows of the stored accepted steps.
       looped: the Runge-Kutta stages in a ``fori_loop``: one copy of the vector field to
-        compile instead of one per stage (4.7 s against 8.6 s for Tsit5 on 4096 lanes), but
-        twice the time per attempt, so off by default.
+        compile instead of one per stage (4.7 s against 8.6 s for Tsit5 on 4096 lanes; one
+        20 s rollout of paper-case1-damped, DP5: 3.2 against 5.4 s), but nearly twice the
+        time per attempt (that rollout: 4.9 against 2.7 ms), so off by default.
       limited: continuous control with the actuator limit ``World.u_max`` (the saturation's
         kink is a switching point, as the controller's own are).
       anti_windup: with a limit, the controller's anti-windup acts (docs/scenarios.md).

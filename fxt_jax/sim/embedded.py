@@ -170,7 +170,7 @@ def attempt_looped(tableau: Tableau, f, t, z, k1, h):
         k, aux = f(t + c[i] * h, zi)
         return ks.at[i].set(k), zi, aux
 
-    aux0 = jnp.zeros(aux0.shape, aux0.dtype)
+    aux0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux0)
     ks, z_new, aux = jax.lax.fori_loop(1, s, stage, (ks, z, aux0))
     err = h * (jnp.asarray(tableau.e, z.dtype) @ ks)
     return z_new, err, ks[-1], aux
