@@ -54,10 +54,12 @@ def test_falsifier_beats_its_random_phase_and_its_worst_case_is_real():
     assert out.evaluations <= cfg.budget and len(out.history) == cfg.ascent_steps
     w, random_phase, baseline = out.worst, out.random_phase, out.random_baseline
     assert np.all(np.abs(w["x0"]) <= 3.0 + 1e-12) and baseline["evaluations"] == cfg.budget
-    # the worst settling time over a 31 x 31 grid of the box: the random phase alone (40
-    # states) does not reach it, so the ascent has something to find
+    # the worst settling time over a 31 x 31 grid of the box, on the falsifier's own RK4 (auto
+    # would take adaptive steps for a batch this size): the random phase alone (40 states)
+    # does not reach it, so the ascent has something to find
+    assert out.integrator["integrator"] == "rk4"
     grid = sample_initial_states(Sampling("grid", 3.0, per_axis=31), 2, 0, 0)
-    g = run_batch(TUNED, grid, SimOptions(t1=t1)).summary
+    g = run_batch(TUNED, grid, SimOptions(t1=t1, integrator="rk4")).summary
     grid_worst = float(np.max(exact_score(g.status, g.settling_time, g.t_fail, t1)))
     assert random_phase["score"] < grid_worst - 0.05
     # the ascent climbs above its random phase to the grid's worst (within a step), and
