@@ -550,13 +550,21 @@ def test_a_peer_that_never_comes_is_one_line_after_the_join_timeout(tmp_path, pr
 def test_ctrl_c_while_joining_exits_130_with_one_line(tmp_path):
     argv = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
     argv += ["--process-id", "1", "bound", "--preset", "paper-case1"]
+    # the join announces itself on stdout (the command's stderr must stay one line): Ctrl-C
+    # a second after it, while it waits for the coordinator (default deadline 60 s)
+    marked = (
+        "import jax.distributed as d\nreal = d.initialize\n"
+        "def initialize(*a, **k):\n    print('joining', flush=True)\n    return real(*a, **k)\n"
+        "d.initialize = initialize\n"
+    )
     proc = subprocess.Popen(
-        [sys.executable, "-c", LAUNCH, *argv],
+        [sys.executable, "-c", marked + LAUNCH, *argv],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(15)  # JAX imported, waiting for the coordinator (default deadline 60 s)
+    assert proc.stdout.readline() == "joining\n"
+    time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "interrupted" in err and err.count("\n") == 1, err
