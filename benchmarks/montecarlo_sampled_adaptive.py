@@ -5,12 +5,13 @@
 
 Robust-arm (|u| <= 20, Tc = 10 ms, noise 1e-3, drawn plant constants and disturbances), the
 same ``--n`` states of [-3, 3]^2 and draws for both solvers, 10 s: ``fxt_jax.run_batch``
-with RK4 at dt = 1e-3 (what ``fxt montecarlo --scenario robust-arm`` runs) and with
-``integrator="adaptive"`` (DP5, rtol = atol = 1e-7; every control instant a step boundary),
-for the shipped robust-arm sets of the fixed-time law, PID and ADRC. Each time includes its
-compilation (a fresh one per solver and set). Exits non-zero when a status differs or a
-settling time moves by more than the fixed grid's dt (the fixed loop reports the first
-sample after the last exit, the adaptive one the exit itself).
+with RK4 at dt = 1e-3 (``--integrator rk4``) and with ``integrator="adaptive"`` (DP5,
+rtol = atol = 1e-7, every control instant a step boundary; what ``fxt montecarlo
+--scenario robust-arm`` runs under ``auto`` at this size), for the shipped robust-arm sets
+of the fixed-time law, PID and ADRC. Each time includes its compilation (a fresh one per
+solver and set). Exits non-zero when a status differs or a settling time moves by more
+than the fixed grid's dt (the fixed loop reports the first sample after the last exit, the
+adaptive one the exit itself).
 """
 
 from __future__ import annotations
