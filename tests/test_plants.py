@@ -108,7 +108,7 @@ def test_register_plant_makes_it_usable_by_name(registry):
     assert registry["test-pendulum"] is first
     d = {**presets.as_dict("paper-case1-damped"), "plant": "test-pendulum", "plant_constants": {}}
     p = schema.from_dict(d)
-    traj = fxt_jax.simulate(p, t1=1.0)
+    traj = fxt_jax.simulate(p, t1=1.0, integrator="rk4")  # the plant is under test, not auto
     assert traj.x.shape == (1001, 2) and np.all(np.isfinite(np.asarray(traj.x)))
 
 
@@ -240,7 +240,7 @@ def test_the_worked_example_file_registers_and_settles(registry):
     (plant,) = fxt_jax.load_plant_file(str(DOCS / "user-plant.py"))
     assert plant.name == "damped-pendulum"
     d = {**presets.as_dict("paper-case1-damped"), "plant": plant.name, "plant_constants": {}}
-    s = fxt_jax.summarize(schema.from_dict(d), t1=10.0)
+    s = fxt_jax.summarize(schema.from_dict(d), t1=10.0, integrator="rk4")
     assert int(s.status) == int(fxt_jax.Status.SETTLED)
 
 
@@ -305,6 +305,7 @@ def test_switching_plant_drops_the_old_plants_constants(tmp_path, capsys):
     """tuned-case1 carries the arm's constants (N, M, m, g, L): they must not reach duffing."""
     assert "N" in presets.as_dict("tuned-case1")["plant_constants"]
     argv = ["simulate", "--preset", "tuned-case1", "--set", "plant=duffing", "--t1", "1"]
+    argv += ["--integrator", "rk4"]  # (what reaches the plant is under test, not auto)
     assert main([*argv, "--set", "plant_constants.F=0", "--out", str(tmp_path / "d")]) == 0
     constants = json.loads((tmp_path / "d" / "metrics.json").read_text())["params"][
         "plant_constants"
