@@ -1504,8 +1504,8 @@ QUOTES = [
     (
         "README.md",
         "**`fxt tune --scenario robust-arm`, nothing else, settles {} / 400 held-out robust-arm "
-        "draws, worst {} s, p95 {} s** (3.5 minutes on 2 cores; the shipped preset "
-        "`tuned-default-robust-arm`), and {} / 64 states and draws of an unseen seed in the "
+        "draws, worst {} s, p95 {} s** (3.5 minutes on 2 cores, 1.5 on a faster host; the shipped "
+        "preset `tuned-default-robust-arm`), and {} / 64 states and draws of an unseen seed in the "
         "independent numpy/scipy loops of tests/ (worst {} s, p95 {} s; nominal plant under the "
         "same limit, period and noise, worst {} s;",
         [
