@@ -124,11 +124,12 @@ def flat_vector_field(t, z, p):
     return jnp.concatenate([dx, dth1, dth2, p.delta * e, dphi, dchi[None]])
 
 
-def diffrax_tsit5(t1: float, rtol: float, flat: bool):
-    """x on the grid from diffrax Tsit5 + PID on the flat or the pytree vector field."""
+def diffrax_tsit5(t1: float, rtol: float, flat: bool, grid: float = GRID):
+    """x on the grid (every ``grid`` s) from diffrax Tsit5 + PID on the flat or the pytree
+    vector field."""
     import diffrax
 
-    ts = jnp.arange(round(t1 / GRID) + 1) * GRID
+    ts = jnp.arange(round(t1 / grid) + 1) * grid
 
     def run(p):
         p = cast_params(p, jnp.float64)
@@ -194,7 +195,7 @@ def main() -> int:
 
     for dt in (1e-2, 5e-3, 2e-3, 1e-3, 5e-4):
         every = round(GRID / dt)
-        run = jax.jit(lambda q, dt=dt: simulate(q, args.t1, dt).x)
+        run = jax.jit(lambda q, dt=dt: simulate(q, args.t1, dt, integrator="rk4").x)
         add(
             "fxt simulate (RK4)",
             f"dt={dt:g}",
