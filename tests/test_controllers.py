@@ -150,14 +150,16 @@ def test_adrc_zero_order_hold_keeps_its_fixed_point_at_high_observer_bandwidth(w
     observer that diverges in its first period)."""
     from fxt_jax.model.baselines import eso_matrices, eso_zoh, zoh_matrices
 
+    balanced = jax.jit(eso_zoh, static_argnums=0)  # op by op, expm alone compiled for 7 s
     for n in (1, 2, 3):
-        ad, bd = (np.asarray(a) for a in eso_zoh(n, jnp.float64(w_o), jnp.float64(1.3), 0.01))
+        ad, bd = (np.asarray(a) for a in balanced(n, jnp.float64(w_o), jnp.float64(1.3), 0.01))
         rest, scale = np.eye(n + 1)[0] * 0.7, w_o ** np.arange(n + 1)  # zhat_i ~ w_o^(i-1)
         miss = (ad @ rest + bd @ np.array([0.0, 0.7]) - rest) / scale
         assert np.max(np.abs(miss)) < 1e-12
         assert np.all(np.abs(np.linalg.eigvals(ad)) < 1)  # every pole at exp(-w_o Tc)
     if w_o >= 700:
-        raw_ad, raw_bd = zoh_matrices(*eso_matrices(2, jnp.float64(w_o), 1.3), 0.01)
+        raw = jax.jit(lambda w: zoh_matrices(*eso_matrices(2, w, 1.3), 0.01))
+        raw_ad, raw_bd = raw(jnp.float64(w_o))
         miss = np.asarray(raw_ad) @ np.eye(3)[0] + np.asarray(raw_bd)[:, 1] - np.eye(3)[0]
         # what the balance avoids: raw, the map misses its fixed point or is NaN altogether
         assert not np.all(np.abs(miss / w_o ** np.arange(3)) < 1e-6)

@@ -37,7 +37,7 @@ def test_sig_gradient_away_from_zero_matches_analytic():
     assert float(jax.grad(sig, argnums=1)(x, a)) == pytest.approx(
         np.sign(x) * abs(x) ** a * np.log(abs(x))
     )
-    check_grads(lambda z: sig(z, 0.6), (x,), order=2, modes=("fwd", "rev"))
+    check_grads(jax.jit(lambda z: sig(z, 0.6)), (x,), order=2, modes=("fwd", "rev"))
 
 
 CENTERS = jnp.array([-2.0, -1.0, 0.0, 1.0, 2.0])
@@ -59,11 +59,12 @@ def test_basis_equals_printed_ratio_of_products(rules):
 
 
 def test_basis_finite_far_from_centres_and_sums_to_one():
+    basis = jax.jit(lambda x: fuzzy.basis(x, CENTERS, 1.0, "shared"))  # op by op: 1.6 s
     for x in ([1e3], [-1e4, 5e3], [0.0, 0.0]):
-        phi = fuzzy.basis(jnp.array(x), CENTERS, 1.0, "shared")
+        phi = basis(jnp.array(x))
         assert np.all(np.isfinite(phi)) and float(jnp.sum(phi)) == pytest.approx(1.0)
         assert float(jnp.dot(phi, phi)) <= 1.0  # the property phi^T phi <= 1 used in (26)
-    g = jax.grad(lambda x: fuzzy.output(jnp.arange(5.0), x, CENTERS, 1.0, "shared"))(
+    g = jax.jit(jax.grad(lambda x: fuzzy.output(jnp.arange(5.0), x, CENTERS, 1.0, "shared")))(
         jnp.array([1e3, -2e3])
     )
     assert np.all(np.isfinite(g))

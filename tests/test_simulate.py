@@ -22,6 +22,11 @@ def _scalar_of(p, t1=0.1, dt=1e-3):
     return jnp.sum(tr.x[-1] ** 2) + 0.1 * tr.effort[-1] + tr.chi_hat[-1]
 
 
+# one compiled gradient for every test that takes it: an eager jax.grad compiles its own
+# forward and backward programs at each call (about 4 s each here)
+_grad_of_scalar = jax.jit(jax.grad(_scalar_of))
+
+
 def test_check_grads_fwd_rev_finite_differences_on_short_horizon():
     def f(psi, ell, b, delta, x0):
         return _scalar_of(BASE.replace(psi=psi, ell=ell, b=b, delta=delta, x0=x0))
@@ -37,7 +42,7 @@ def test_check_grads_fwd_rev_finite_differences_on_short_horizon():
 
 
 def test_grad_of_whole_param_set_is_finite_and_nonzero():
-    g = jax.grad(_scalar_of)(BASE)
+    g = _grad_of_scalar(BASE)
     leaves = jax.tree_util.tree_leaves(g)
     assert all(np.all(np.isfinite(np.asarray(leaf))) for leaf in leaves)
     assert (
@@ -51,7 +56,7 @@ def _all_finite(tree):
 
 def test_gradients_finite_at_state_exactly_zero():
     p = BASE.replace(x0=np.zeros(2))
-    assert _all_finite(jax.grad(_scalar_of)(p))
+    assert _all_finite(_grad_of_scalar(p))
     assert _all_finite(
         jax.jacfwd(lambda x0: sim.simulate(BASE.replace(x0=x0), 0.05, 1e-3).x[-1])(jnp.zeros(2))
     )
@@ -59,12 +64,13 @@ def test_gradients_finite_at_state_exactly_zero():
 
 def test_gradients_finite_when_an_error_variable_is_exactly_zero():
     # choose x_2(0) = sigma_2(0) so that vartheta_2(0) == 0 exactly
+    law = jax.jit(lambda p: control(initial_state(p), p))  # op by op it compiled for 9 s
     start = BASE.replace(x0=np.array([0.5, 0.0]))
-    s2 = float(control(initial_state(start), start).sigma[1])
+    s2 = float(law(start).sigma[1])
     p = BASE.replace(x0=np.array([0.5, s2]))
-    v = control(initial_state(p), p).vartheta
+    v = law(p).vartheta
     assert float(v[1]) == 0.0
-    assert _all_finite(jax.grad(_scalar_of)(p))
+    assert _all_finite(_grad_of_scalar(p))
 
 
 def test_vmap_over_x0_equals_loop():
@@ -102,8 +108,10 @@ def test_jit_equals_no_jit():
 
 
 def test_float32_close_to_float64_and_dtype_preserved():
-    t64 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float64)
-    t32 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float32)
+    # both on RK4 (auto would run float32 there anyway, its tolerance being below float32's
+    # resolution, and compile the adaptive solver for float64 alone)
+    t64 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float64, integrator="rk4")
+    t32 = sim.simulate(BASE, 5.0, 1e-3, dtype=jnp.float32, integrator="rk4")
     assert (
         t32.x.dtype == jnp.float32
         and t64.x.dtype == jnp.float64
@@ -182,9 +190,9 @@ def test_divergence_is_detected_reported_and_kept_out_of_gradients():
     assert all(np.isfinite(v) for v in (s["effort"], s["peak_u"], s["settling_time"]))
     # the gradient through the diverged trajectory is finite and not all zero (its part before
     # the escape), beside a live trajectory's
-    g = jax.grad(_scalar_of)(p)
+    g = _grad_of_scalar(p)
     assert _all_finite(g) and float(g.psi) != 0.0
-    assert float(jax.grad(_scalar_of)(BASE.replace(x0=np.array([0.5, -1.5]))).psi) != 0.0
+    assert float(_grad_of_scalar(BASE.replace(x0=np.array([0.5, -1.5]))).psi) != 0.0
     assert int(sim.summarize(p, 0.1, 1e-3, integrator="rk4").status) == Status.DIVERGED
 
 
