@@ -61,10 +61,11 @@ def test_gradients_through_each_baseline_are_finite_even_from_rest(name):
         out = sim.rollout(p.replace(gains=gains, x0=x0), SimOptions(t1=0.3))
         return out.summary.effort + jnp.sum(out.summary.final_abs)
 
-    g_gains, g_x0 = jax.grad(cost, argnums=(0, 1))(p.gains, jnp.zeros(2))
+    grad = jax.jit(jax.grad(cost, argnums=(0, 1)))  # one compilation for both points
+    g_gains, g_x0 = grad(p.gains, jnp.zeros(2))
     leaves = jax.tree_util.tree_leaves((g_gains, g_x0))
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in leaves)
-    g_far = jax.grad(cost)(p.gains, jnp.array([1.0, -0.5]))
+    g_far, _ = grad(p.gains, jnp.array([1.0, -0.5]))
     assert any(float(jnp.abs(v)) > 0 for v in jax.tree_util.tree_leaves(g_far))
 
 
