@@ -61,10 +61,10 @@ def main(argv=None) -> int:
             res = run_batch(p, x0s, options)
         return res, {k: np.asarray(v) for k, v in res.summary._asdict().items()}
 
-    fine, ref = run(SimOptions(t1=10.0, dt=1e-4))
+    fine, ref = run(SimOptions(t1=10.0, dt=1e-4, integrator="rk4"))
     print(f"reference RK4 dt = 1e-4: {fine.seconds:.0f} s", flush=True)
-    configs = [("RK4 dt=1e-3", SimOptions(t1=10.0)), ("RK4 dt=1e-3 crossing",
-               SimOptions(t1=10.0, settle="crossing"))]  # fmt: skip
+    configs = [("RK4 dt=1e-3", SimOptions(t1=10.0, integrator="rk4")), ("RK4 dt=1e-3 crossing",
+               SimOptions(t1=10.0, settle="crossing", integrator="rk4"))]  # fmt: skip
     for pair in args.pairs.split(","):
         for rtol, atol in ((1e-7, 1e-7), (1e-6, 1e-7), (1e-6, 1e-6)):
             o = SimOptions(t1=10.0, integrator="adaptive", pair=pair, rtol=rtol, atol=atol)

@@ -3,10 +3,11 @@
     python benchmarks/baselines.py [--n 400] [--budget 256] [--reproduce 64]
         [--json benchmarks/results/bench_baselines.json] [--figures docs]
 
-Every controller (the paper's fixed-time law tuned nominally and under robust-arm, its
-finite-time law, PID, ADRC and super-twisting, each a shipped preset made by ``fxt tune``
-with its default budget from its default start; ``tuned-robust-arm`` alone came from a
-hand-run recipe, docs/findings.md), and the best point of each baseline's textbook grid
+Every controller (the paper's fixed-time law tuned nominally and under robust-arm by ``fxt
+tune`` with nothing else, and on the paper's four keys (``--tune paper``, the defaults
+before), and on eight keys by hand; its finite-time law; PID, ADRC and super-twisting, each a
+shipped preset made by ``fxt tune`` with its default budget from its default start), and
+the best point of each baseline's textbook grid
 (``tuning.textbook``: PID by pole placement, ADRC by its bandwidths, super-twisting by k1, k2
 over L; the best per condition, most settled then the lowest worst case) runs from the same
 ``--n`` initial states in [-3, 3]^2 and, under a scenario, the same draws, under three
@@ -52,10 +53,11 @@ from tuning import textbook  # noqa: E402
 from tuning.space import assign  # noqa: E402
 
 CONTROLLERS = {
-    "fixed-time, tuned nominally": "tuned-case1",
-    "fixed-time, tuned under robust-arm (recipe)": "tuned-robust-arm",
-    "fixed-time, tuned under robust-arm (defaults)": "tuned-robust-arm-defaults",
-    "fixed-time, tuned under robust-arm, 8 keys": "tuned-robust-arm-more-keys",
+    "fixed-time, default tune": "tuned-default",
+    "fixed-time, default tune under robust-arm": "tuned-default-robust-arm",
+    "fixed-time, paper's four keys, nominal": "tuned-case1",
+    "fixed-time, paper's four keys, robust-arm": "tuned-robust-arm-defaults",
+    "fixed-time, eight keys by hand, robust-arm": "tuned-robust-arm-more-keys",
     "finite-time (Section 4), tuned": "tuned-finite-time",
     "PID, tuned": "tuned-pid",
     "PID, tuned under robust-arm": "tuned-pid-robust-arm",

@@ -70,9 +70,9 @@ def settle_from_grid(xs, ts, ok):
 if mode == "fxt":
     dt = jnp.float64 if dtype_name == "float64" else jnp.float32
     # compile the chunk shapes apart? shapes differ; warm caches
-    run_batch(p, x0s[:256], SimOptions(t1=0.5, dt=DT, dtype=dt))
+    run_batch(p, x0s[:256], SimOptions(t1=0.5, dt=DT, dtype=dt, integrator="rk4"))
     t = time.perf_counter()
-    res = run_batch(p, x0s, SimOptions(t1=T1, dt=DT, dtype=dt))
+    res = run_batch(p, x0s, SimOptions(t1=T1, dt=DT, dtype=dt, integrator="rk4"))
     seconds = time.perf_counter() - t
     status, settle = res.summary.status.tolist(), res.summary.settling_time.tolist()
 elif mode == "plain":

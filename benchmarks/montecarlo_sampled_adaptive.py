@@ -32,9 +32,9 @@ from fxt_jax.params import presets  # noqa: E402
 from fxt_jax.sim.options import SimOptions  # noqa: E402
 from fxt_jax.sim.scenario import batch_inputs, load_spec  # noqa: E402
 
-SETS = ("tuned-robust-arm-defaults", "tuned-pid-robust-arm", "tuned-adrc-robust-arm")
+SETS = ("tuned-default-robust-arm", "tuned-pid-robust-arm", "tuned-adrc-robust-arm")
 SOLVERS = {
-    "rk4": SimOptions(t1=10.0, dt=1e-3),
+    "rk4": SimOptions(t1=10.0, dt=1e-3, integrator="rk4"),  # auto would take adaptive steps
     "adaptive": SimOptions(t1=10.0, dt=1e-3, integrator="adaptive"),
 }
 

@@ -48,14 +48,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     p = presets.get("paper-case1-damped")
     x0s = sample_initial_states(Sampling("box", 3.0), 2, args.subset, seed=0)
-    ref = run_batch(p, x0s, SimOptions(t1=10.0, dt=1e-3))
+    ref = run_batch(p, x0s, SimOptions(t1=10.0, dt=1e-3, integrator="rk4"))
     ref_s = ref.summary
     settled = ref_s.status == 0
     rows = [["1e-3 (reference)", "sample", "-", "-", "-", "-", "-", f"{ref.seconds:.1f}"]]
     records = [{"dt": 1e-3, "settle": "sample", "seconds": ref.seconds}]
     refined = None  # the statuses at dt = 5e-4, the first candidate
     for dt, settle in CANDIDATES:
-        run = run_batch(p, x0s, SimOptions(t1=10.0, dt=dt, settle=settle))
+        run = run_batch(p, x0s, SimOptions(t1=10.0, dt=dt, settle=settle, integrator="rk4"))
         r = run.summary
         refined = r.status if refined is None else refined
         same = bool(np.array_equal(r.status, ref_s.status))
@@ -109,8 +109,8 @@ def main(argv=None) -> int:
         ok = [r for r in records[1:] if r.get("statuses_identical") and r["dt"] > 1e-3]
         dt, settle = (ok[-1]["dt"], ok[-1]["settle"]) if ok else (1e-3, "sample")
         for label, options in (
-            ("default dt = 1e-3", SimOptions(t1=10.0)),
-            (f"dt = {dt:g}, {settle}", SimOptions(t1=10.0, dt=dt, settle=settle)),
+            ("default dt = 1e-3", SimOptions(t1=10.0, integrator="rk4")),
+            (f"dt = {dt:g}, {settle}", SimOptions(t1=10.0, dt=dt, settle=settle, integrator="rk4")),
         ):
             t = time.perf_counter()
             out = montecarlo(p, Sampling("box", 3.0), count=args.full, options=options)

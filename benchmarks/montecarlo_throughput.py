@@ -38,10 +38,10 @@ p = presets.get("paper-case1-damped")
 x0s = sample_initial_states(Sampling("box", 3.0), 2, count, 0)
 dt = jnp.float64 if dtype == "float64" else jnp.float32
 t = time.perf_counter()
-run_batch(p, x0s, SimOptions(t1=t1, dtype=dt), chunk=chunk)
+run_batch(p, x0s, SimOptions(t1=t1, dtype=dt, integrator="rk4"), chunk=chunk)
 warm = time.perf_counter() - t
 t = time.perf_counter()
-res = run_batch(p, x0s, SimOptions(t1=t1, dtype=dt), chunk=chunk)
+res = run_batch(p, x0s, SimOptions(t1=t1, dtype=dt, integrator="rk4"), chunk=chunk)
 run = time.perf_counter() - t
 steps = count * res.n_steps
 print(json.dumps({"count": count, "t1": t1, "dtype": dtype, "devices": len(jax.devices()),

@@ -126,9 +126,9 @@ def throughput(kind: str, dtype, size=4096, chain=16, iters=2000) -> float:
 def achieved(dtype) -> float:
     p = presets.get("paper-case1-damped")
     x0s = sample_initial_states(Sampling("box", 0.5), 2, 4096, 0)
-    run_batch(p, x0s, SimOptions(t1=0.25, dtype=dtype))
+    run_batch(p, x0s, SimOptions(t1=0.25, dtype=dtype, integrator="rk4"))
     t = time.perf_counter()
-    res = run_batch(p, x0s, SimOptions(t1=1.0, dtype=dtype))
+    res = run_batch(p, x0s, SimOptions(t1=1.0, dtype=dtype, integrator="rk4"))
     seconds = time.perf_counter() - t
     assert res.steps_simulated == x0s.shape[0] * 1000, "every sample should stay alive"
     return res.steps_simulated / seconds

@@ -31,7 +31,7 @@ from fxt_jax.search.region import region  # noqa: E402
 from fxt_jax.sim.options import SimOptions  # noqa: E402
 
 SOLVERS = {
-    "RK4, dt = 1e-3": SimOptions(t1=10.0, dt=1e-3),
+    "RK4, dt = 1e-3": SimOptions(t1=10.0, dt=1e-3, integrator="rk4"),
     "adaptive (DP5, rtol = atol = 1e-7)": SimOptions(t1=10.0, dt=1e-3, integrator="adaptive"),
 }
 TOL = 0.02  # the region's bisection tolerance

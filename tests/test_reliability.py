@@ -554,7 +554,7 @@ def test_ctrl_c_while_joining_exits_130_with_one_line(tmp_path):
     # a second after it, while it waits for the coordinator (default deadline 60 s)
     marked = (
         "import jax.distributed as d\nreal = d.initialize\n"
-        "def initialize(*a, **k):\n    print('joining', flush=True)\n    return real(*a, **k)\n"
+        "def initialize(*a, **k):   print('joining', flush=True)   return real(*a, **k)\n"
         "d.initialize = initialize\n"
     )
     proc = subprocess.Popen(
@@ -1490,6 +1490,11 @@ _DEFAULT_RA_NAME = "tuned-default-robust-arm"
 _DEFAULT_RA = f"fxt_jax/params/data/{_DEFAULT_RA_NAME}.json"
 _VERIFY = "benchmarks/results/bench_verify_independent.json"
 _BASELINES = "benchmarks/results/bench_baselines.json"
+# rows of the side-by-side benchmark (benchmarks/baselines.py's CONTROLLERS)
+_RA_DEFAULT = "fixed-time, default tune under robust-arm"
+_NOMINAL_DEFAULT = "fixed-time, default tune"
+_PID_RA = "PID, tuned under robust-arm"
+_STA_RA = "super-twisting, tuned under robust-arm"
 _FRONT = "benchmarks/results/tuned_front.csv"
 _TUNE_WALL = "benchmarks/results/bench_tune_wall.json"
 
@@ -1547,43 +1552,35 @@ QUOTES = [
     ),
     (
         "README.md",
-        "{} / 400 robust-arm draws with worst {} s (super-twisting {} / 400, {} s; PID {} / 400; "
-        "ADRC {} / 400), and fastest nominally ({} s; PID {} s)",
+        "400 / 400 draws with worst {} s, p95 {} s (super-twisting {} / 400, {} s, p95 {} s; PID "
+        "  {} / 400, {} s, p95 {} s; ADRC {} / 400), and the same set is the fastest nominally "
+        "  ({} s; PID {} s) at a higher median effort ({} against PID's {}).",
         [
-            (
-                _BASELINES,
-                _row("fixed-time, tuned under robust-arm, 8 keys", "robust-arm", "settled"),
-                "d",
-            ),
-            (
-                _BASELINES,
-                _row(
-                    "fixed-time, tuned under robust-arm, 8 keys",
-                    "robust-arm",
-                    "worst_settling_time",
-                ),
-                ".2f",
-            ),
-            (
-                _BASELINES,
-                _row("super-twisting, tuned under robust-arm", "robust-arm", "settled"),
-                "d",
-            ),
-            (
-                _BASELINES,
-                _row("super-twisting, tuned under robust-arm", "robust-arm", "worst_settling_time"),
-                ".2f",
-            ),
-            (_BASELINES, _row("PID, tuned under robust-arm", "robust-arm", "settled"), "d"),
+            (_BASELINES, _row(_RA_DEFAULT, "robust-arm", "worst_settling_time"), ".2f"),
+            (_BASELINES, _row(_RA_DEFAULT, "robust-arm", "p95_settling_time"), ".2f"),
+            (_BASELINES, _row(_STA_RA, "robust-arm", "settled"), "d"),
+            (_BASELINES, _row(_STA_RA, "robust-arm", "worst_settling_time"), ".2f"),
+            (_BASELINES, _row(_STA_RA, "robust-arm", "p95_settling_time"), ".2f"),
+            (_BASELINES, _row(_PID_RA, "robust-arm", "settled"), "d"),
+            (_BASELINES, _row(_PID_RA, "robust-arm", "worst_settling_time"), ".2f"),
+            (_BASELINES, _row(_PID_RA, "robust-arm", "p95_settling_time"), ".2f"),
             (_BASELINES, _row("ADRC, tuned under robust-arm", "robust-arm", "settled"), "d"),
-            (
-                _BASELINES,
-                _row(
-                    "fixed-time, tuned under robust-arm, 8 keys", "nominal", "worst_settling_time"
-                ),
-                ".2f",
-            ),
+            (_BASELINES, _row(_RA_DEFAULT, "nominal", "worst_settling_time"), ".2f"),
             (_BASELINES, _row("PID, tuned", "nominal", "worst_settling_time"), ".2f"),
+            (_BASELINES, _row(_RA_DEFAULT, "nominal", "median_effort"), ".0f"),
+            (_BASELINES, _row("PID, tuned", "nominal", "median_effort"), ".0f"),
+        ],
+    ),
+    (
+        "README.md",
+        "nothing else, loses nominally**: worst {} s at median effort {}, slower than every "
+        "  nominally tuned baseline (PID {} s at {}), and it settles {} / 400 robust-arm draws.",
+        [
+            (_BASELINES, _row(_NOMINAL_DEFAULT, "nominal", "worst_settling_time"), ".2f"),
+            (_BASELINES, _row(_NOMINAL_DEFAULT, "nominal", "median_effort"), ".1f"),
+            (_BASELINES, _row("PID, tuned", "nominal", "worst_settling_time"), ".2f"),
+            (_BASELINES, _row("PID, tuned", "nominal", "median_effort"), ".0f"),
+            (_BASELINES, _row(_NOMINAL_DEFAULT, "robust-arm", "settled"), "d"),
         ],
     ),
     (
