@@ -554,7 +554,7 @@ def test_ctrl_c_while_joining_exits_130_with_one_line(tmp_path):
     # a second after it, while it waits for the coordinator (default deadline 60 s)
     marked = (
         "import jax.distributed as d\nreal = d.initialize\n"
-        "def initialize(*a, **k):   print('joining', flush=True)   return real(*a, **k)\n"
+        "def initialize(*a, **k):\n    print('joining', flush=True)\n    return real(*a, **k)\n"
         "d.initialize = initialize\n"
     )
     proc = subprocess.Popen(
@@ -1553,8 +1553,8 @@ QUOTES = [
     (
         "README.md",
         "400 / 400 draws with worst {} s, p95 {} s (super-twisting {} / 400, {} s, p95 {} s; PID "
-        "  {} / 400, {} s, p95 {} s; ADRC {} / 400), and the same set is the fastest nominally "
-        "  ({} s; PID {} s) at a higher median effort ({} against PID's {}).",
+        "{} / 400, {} s, p95 {} s; ADRC {} / 400), and the same set is the fastest nominally "
+        "({} s; PID {} s) at a higher median effort ({} against PID's {}).",
         [
             (_BASELINES, _row(_RA_DEFAULT, "robust-arm", "worst_settling_time"), ".2f"),
             (_BASELINES, _row(_RA_DEFAULT, "robust-arm", "p95_settling_time"), ".2f"),
@@ -1574,7 +1574,7 @@ QUOTES = [
     (
         "README.md",
         "nothing else, loses nominally**: worst {} s at median effort {}, slower than every "
-        "  nominally tuned baseline (PID {} s at {}), and it settles {} / 400 robust-arm draws.",
+        "nominally tuned baseline (PID {} s at {}), and it settles {} / 400 robust-arm draws.",
         [
             (_BASELINES, _row(_NOMINAL_DEFAULT, "nominal", "worst_settling_time"), ".2f"),
             (_BASELINES, _row(_NOMINAL_DEFAULT, "nominal", "median_effort"), ".1f"),
