@@ -22,8 +22,9 @@ def _scalar_of(p, t1=0.1, dt=1e-3):
     return jnp.sum(tr.x[-1] ** 2) + 0.1 * tr.effort[-1] + tr.chi_hat[-1]
 
 
-# one compiled gradient for every test that takes it: an eager jax.grad compiles its own
-# forward and backward programs at each call (about 4 s each here)
+# one jitted gradient for every test that takes it: jitted, the gradient is one program,
+# where an eager jax.grad's first call compiles a forward and a backward one (8.6 s against
+# 4.3 s for a 1 s rollout here)
 _grad_of_scalar = jax.jit(jax.grad(_scalar_of))
 
 
