@@ -66,6 +66,17 @@ def round_robin(calls: dict, repeats: int) -> dict:
     return {name: float(np.median(ts)) for name, ts in times.items()}
 
 
+def diffrax_rows(p, t1: float, method: str, rtols, grid: float) -> dict:
+    """Rows of flat diffrax Tsit5 + PID (``work_precision.diffrax_tsit5``) saving x every
+    ``grid`` s, one per rtol."""
+    rows = {}
+    for rtol in rtols:
+        run = diffrax_tsit5(t1, rtol, True, grid)
+        counted = {"steps": int(run(p)[1])}
+        rows[method, f"rtol={rtol:g}"] = (lambda run=run: run(p), lambda o: o[0], counted)
+    return rows
+
+
 def rows_at_grid(p, t1: float, pairs, rtols, have_diffrax: bool) -> dict:
     """(method, setting) -> (call, x on the 10 ms grid from its result, step counts)."""
     rows = {}
@@ -89,14 +100,7 @@ def rows_at_grid(p, t1: float, pairs, rtols, have_diffrax: bool) -> dict:
             counted,
         )
     if have_diffrax:
-        for rtol in (1e-6, 1e-7, 1e-8):
-            run = diffrax_tsit5(t1, rtol, True)
-            counted = {"steps": int(run(p)[1])}
-            rows["diffrax Tsit5 PID, flat", f"rtol={rtol:g}"] = (
-                lambda run=run: run(p),
-                lambda o: o[0],
-                counted,
-            )
+        rows |= diffrax_rows(p, t1, "diffrax Tsit5 PID, flat", (1e-6, 1e-7, 1e-8), GRID)
     return rows
 
 
@@ -111,14 +115,7 @@ def rows_default_call(p, t1: float, have_diffrax: bool) -> dict:
         ("fxt simulate(p, t1), jit x", setting): (lambda: jitted(p), lambda o: o, counted),
     }
     if have_diffrax:
-        for rtol in (1e-6, 1e-7):
-            run = diffrax_tsit5(t1, rtol, True, DEFAULT_DT)
-            counted = {"steps": int(run(p)[1])}
-            rows["diffrax Tsit5 PID, 1 ms", f"rtol={rtol:g}"] = (
-                lambda run=run: run(p),
-                lambda o: o[0],
-                counted,
-            )
+        rows |= diffrax_rows(p, t1, "diffrax Tsit5 PID, 1 ms", (1e-6, 1e-7), DEFAULT_DT)
     return rows
 
 
