@@ -12,7 +12,8 @@ new process (compile time in the number):
 * the plain scan: the simplest vmapped fixed-step RK4 ``lax.scan`` of the same vector field
   at dt = 1e-3 (``montecarlo_compare.py``'s ``plain`` child: no divergence handling, no
   compaction) on the first ``--anchor`` states; the speed goal is the first run's time <= 0.3
-  of this one's;
+  of this one's. The two alternate for ``--rounds`` rounds (default 2) and the fastest of
+  each is compared, since this host's speed drifts by up to 2x within minutes;
 * ``fxt montecarlo --integrator rk4`` on the same first ``--anchor`` states (``--x0-file``):
   the statuses and settling times the default must agree with (>= 99.99% identical statuses,
   settling within 2 ms at p99 over samples settled in both; RK4 reads it at the first sample
@@ -80,18 +81,35 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100_000)
     ap.add_argument("--anchor", type=int, default=10_000)
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=2,
+        help="rounds of (default command, plain scan), alternated; the ratio is "
+        "of the two minima (this host's speed drifts by up to 2x within minutes)",
+    )
     ap.add_argument("--json", default="benchmarks/results/bench_montecarlo_adaptive.json")
     args = ap.parse_args(argv)
     common = ["--preset", "paper-case1-damped", "--t1", "10"]
     work = tempfile.mkdtemp(prefix="fxt-bench-adaptive-")
-    sec_a, a, sum_a, cmd_a = fxt(
-        [*common, "--box", "3", "--n", str(args.n)],
-        os.path.join(work, "default"),
-        os.path.join(work, "cache-a"),
-    )
     m = min(args.anchor, args.n)
-    plain = plain_scan(m)
-    sec_p = plain["seconds_end_to_end"]
+    rounds = []
+    for k in range(max(1, args.rounds)):  # each default run on a fresh compilation cache
+        sec_a, a, sum_a, cmd_a = fxt(
+            [*common, "--box", "3", "--n", str(args.n)],
+            os.path.join(work, f"default-{k}"),
+            os.path.join(work, f"cache-a-{k}"),
+        )
+        plain = plain_scan(m)
+        row = {
+            "default_seconds": sec_a,
+            "plain_scan_seconds": plain["seconds_end_to_end"],
+            "plain_scan_solve_seconds": plain["seconds"],
+        }
+        rounds.append(row)
+        print(f"round {k + 1}: default {sec_a:.1f} s, plain scan {row['plain_scan_seconds']:.1f} s")
+    sec_a = min(r["default_seconds"] for r in rounds)
+    sec_p = min(r["plain_scan_seconds"] for r in rounds)
     x0_file = os.path.join(work, "x0.npy")
     np.save(x0_file, a["x0"][:m])
     sec_r, r, _, cmd_r = fxt(
@@ -117,8 +135,8 @@ def main(argv=None) -> int:
         "integrator": run["integrator"],
         "default_seconds": sec_a,
         "plain_scan_seconds": sec_p,
-        "plain_scan_solve_seconds": plain["seconds"],
         "ratio_to_plain_scan": sec_a / sec_p,
+        "rounds": rounds,
         "rk4_command": " ".join(cmd_r[1:]),
         "rk4_seconds": sec_r,
         "statuses_identical": same,

@@ -178,10 +178,12 @@ def test_refused_where_it_does_not_apply():
 
 
 def test_float32_takes_floor_steps_to_t1():
-    """A high-gain state that rests on the step floor (t + h - t rounds in float32)."""
+    """A high-gain state that rests on the step floor (t + h - t rounds in float32) and that
+    RK4 at dt = 1e-3 settles too. (Not x0 = (-1.774, 1.458), where RK4 at 1e-3 diverges and
+    at 1e-4 settles: there the floor steps chatter, and rounding decides between the two.)"""
     options = SimOptions(t1=2.0, integrator="adaptive", dtype="float32", rtol=1e-5, atol=1e-6)
-    out = rollout(P.replace(x0=np.array([-1.77383765, 1.45752894])), options)
-    assert int(out.summary.status) == Status.SETTLED and int(out.steps["accepted"]) > 100
+    out = rollout(P.replace(x0=np.array([1.32470672, 2.00034722])), options)
+    assert int(out.summary.status) == Status.SETTLED and int(out.steps["accepted"]) > 1000
     with pytest.raises(InputError, match="SimOptions.rtol"):
         options.replace(rtol=1e-7)
 

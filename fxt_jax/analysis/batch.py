@@ -69,9 +69,11 @@ class BatchResult(NamedTuple):
 
 ADAPTIVE_SEGMENT = 48  # attempted steps per segment with integrator="adaptive"
 SAMPLED_SEGMENT = 256  # the same under sampled-data control (about a step per period)
-# on CPU an adaptive batch of at most this many straggler-sized chunks runs in them from the
-# start: one compilation, not two (docs/numerics.md; accelerators keep the two shapes)
-ONE_SHAPE_CALLS = 32
+# on CPU an adaptive batch runs in chunks of chunk / CPU_ADAPTIVE_DIVISOR lanes from start to
+# end: one compilation, not a second for the stragglers (docs/numerics.md; accelerators keep
+# the two shapes). Measured on the 10^5-state box-3 command: 1024 lanes 25.1 s end to end,
+# 4096 then 256 for the stragglers 28.5 s, 2048 27.0 s, 512 28.0 s, 4096 alone 32.9 s
+CPU_ADAPTIVE_DIVISOR = 4
 # a fixed-step batch of at most this many step-samples per device (trajectories x t1 / dt)
 # runs RK4's stages in a loop (``Plan.looped``, the same numbers): on one CPU core its program
 # compiles about 1.4 s sooner and runs 0.1-0.24 s longer per 10^6 step-samples, so below
@@ -262,11 +264,10 @@ def run_batch(
     adaptive = options.integrator == ADAPTIVE
     clk = adaptive_clock(options) if adaptive else clock(options)
     chunk = balanced_chunk(count, chunk, len(devices))
-    small, cpu = straggler_chunk(0, chunk, len(devices)), devices[0].platform == "cpu"
     sampled = isinstance(plan, SampledPlan)  # a step per period, all done together: no stragglers
-    one_shape = adaptive and cpu and not sampled and -(-count // small) <= ONE_SHAPE_CALLS
-    if one_shape:  # a small batch runs in straggler-sized chunks throughout: one compilation
-        chunk = balanced_chunk(count, small, len(devices))
+    one_shape = adaptive and not sampled and devices[0].platform == "cpu"
+    if one_shape:  # on CPU one chunk size from start to end: one compilation
+        chunk = balanced_chunk(count, max(chunk // CPU_ADAPTIVE_DIVISOR, 1), len(devices))
     keys, values = _value_table(params, plant_values, count)
     if worlds is None:
         one = nominal_world(n, dtype)

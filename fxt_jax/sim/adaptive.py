@@ -127,6 +127,7 @@ class Lane(NamedTuple):
     s: jnp.ndarray
     saturated: jnp.ndarray
     t_saturated: jnp.ndarray
+    near_zero: jnp.ndarray
 
 
 class Aux(NamedTuple):
@@ -159,6 +160,15 @@ def _field(p, blowup, unravel, u_max=None, anti_windup: bool = True):
 def crosses(s0, s1):
     """Whether a switching value changed sign over a step (a zero at either end counts)."""
     return jnp.any(jnp.sign(s0) != jnp.sign(s1))
+
+
+def first_zero(s0, s1):
+    """The fraction of a step at which the first switching value that changed sign reaches
+    0, on the straight line between its values at the step's ends (1 where none changed)."""
+    changed = jnp.sign(s0) != jnp.sign(s1)
+    gap = jnp.where(changed, s0 - s1, 1.0)
+    frac = jnp.where(changed, jnp.clip(s0 / jnp.where(gap == 0, 1.0, gap), 0.0, 1.0), 1.0)
+    return jnp.min(frac, initial=1.0)
 
 
 def _flat(p, dtype):
@@ -199,7 +209,7 @@ def make(plan: AdaptivePlan):
         s = jax.eval_shape(_switching_count(p, dtype, plan.limited))
         return Lane(z0, zero, zero, jnp.zeros_like(z0), zero, jnp.ones((), dtype),
                     jnp.asarray(False), jnp.asarray(False), acc, jnp.zeros(s.shape, dtype),
-                    jnp.asarray(False), zero)  # fmt: skip
+                    jnp.asarray(False), zero, jnp.asarray(False))  # fmt: skip
 
     def first(f, c: Lane, clk) -> Lane:
         """The state at t0 observed and the first step chosen (where not yet started)."""
@@ -266,8 +276,14 @@ def make(plan: AdaptivePlan):
             rejected=a.rejected + reject.astype(jnp.int32),
         )
         h_next = jnp.maximum(h * embedded.step_factor(ctrl, tab.order, r, c.err_prev), clk.h_min)
-        # a step across a zero is retried at the floor (then the controller grows it again)
-        h_next = jnp.where(kink, clk.h_min, h_next)
+        # a step across a zero is retried up to half a floor short of where the line between
+        # its ends puts the zero (at the floor when that is closer): the next step, grown by
+        # the controller, crosses again that near the zero and is retried at the floor
+        h_zero = h * first_zero(c.s, aux.s) - 0.5 * clk.h_min
+        h_next = jnp.where(
+            kink, jnp.maximum(h_zero, clk.h_min), jnp.where(take & c.near_zero, clk.h_min, h_next)
+        )
+        near_zero = jnp.where(kink, h_zero > clk.h_min, c.near_zero & ~take)
         t = jnp.where(take, t_new, c.t)
         # saturated time: the trapezoid of the indicator at the step's ends
         sat_time = 0.5 * h * (c.saturated.astype(dtype) + aux.saturated.astype(dtype))
@@ -284,6 +300,7 @@ def make(plan: AdaptivePlan):
             s=jnp.where(take, aux.s, c.s),
             saturated=jnp.where(take, aux.saturated, c.saturated),
             t_saturated=c.t_saturated + jnp.where(take, sat_time, 0.0),
+            near_zero=jnp.where(active, near_zero, c.near_zero),
         )
         q = None if ks is None or tab.dense is None else embedded.dense_coefficients(tab, ks, h)
         return lane, q

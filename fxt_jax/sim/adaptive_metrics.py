@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from fxt_jax.sim import embedded, metrics
 
@@ -67,10 +68,15 @@ def grid_band(grid: int, dtype):
     its ``grid + 1`` dense points outside the band, if any (the crossing is located by
     :func:`crossing_time` once, at the end), and the tail maximum (the interpolant's exact
     maximum over the step's part in the tail)."""
-    frac = jnp.arange(grid + 1, dtype=dtype) / grid
+    frac = np.arange(grid + 1) / grid
+    # the Hermite basis (h00, h10, h01, h11) at the grid's fractions, one constant matrix
+    weights = np.stack(
+        [2 * frac**3 - 3 * frac**2 + 1, frac**3 - 2 * frac**2 + frac, -2 * frac**3 + 3 * frac**2,
+         frac**3 - frac**2], axis=1,
+    ).astype(dtype)  # fmt: skip
 
     def band(acc, t, h, x0, x1, d0, d1, clk):
-        xs = jax.vmap(lambda s: embedded.hermite(x0, x1, d0, d1, h, s))(frac)  # (grid + 1, n)
+        xs = weights @ jnp.stack([x0, h * d0, x1, h * d1])  # (grid + 1, n)
         outside = jnp.max(jnp.abs(xs), axis=1) > clk.eps
         j = jnp.max(jnp.where(outside, jnp.arange(grid + 1), -1))
         here = Cross(t, h, x0, x1, d0, d1, j.astype(dtype) / grid)
