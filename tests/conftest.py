@@ -57,6 +57,7 @@ SLOW = {
         "test_a_small_batch_compiles_one_shape_whatever_its_stragglers",
         "test_accepted_and_rejected_steps_are_reported_per_sample",
         "test_divergence_is_detected_per_lane",
+        "test_every_accepted_step_across_a_zero_is_on_the_floor_and_bracketed",
         "test_float32_takes_floor_steps_to_t1",
         "test_no_retracing_for_other_numbers",
         "test_refused_where_it_does_not_apply",

@@ -295,3 +295,45 @@ def test_auto_takes_adaptive_steps_where_they_pay_and_says_why_not_elsewhere():
     asked = choose(o.replace(integrator="adaptive"), batch=True, samples=1)
     assert (asked.integrator, asked.reason) == ("adaptive", "as asked")
     assert "auto" not in asked.describe() and "dopri5" in asked.describe()
+
+
+def test_first_zero_is_the_straight_line_estimate_of_the_first_sign_change():
+    from fxt_jax.sim.adaptive import first_zero
+
+    assert float(first_zero(np.array([1.0, -2.0]), np.array([-3.0, -1.0]))) == 0.25
+    # the earlier of two zeros; a value that keeps its sign does not count
+    assert float(first_zero(np.array([1.0, 4.0, 2.0]), np.array([-1.0, -4.0, 1.0]))) == 0.5
+    assert float(first_zero(np.array([0.0, 1.0]), np.array([1.0, 1.0]))) == 0.0  # zero at start
+    assert float(first_zero(np.array([1.0, 2.0]), np.array([3.0, 4.0]))) == 1.0  # none
+    assert float(first_zero(np.zeros((0,)), np.zeros((0,)))) == 1.0  # no switching values
+
+
+def test_every_accepted_step_across_a_zero_is_on_the_floor_and_bracketed():
+    """The solve's accepted steps (its stored rows) of a settling state whose vartheta_i
+    cross 0 eight times: each step over which one changes sign is a floor step, and the
+    bracket spends few floor steps elsewhere (retrying at the floor from a rejected step's
+    start took 30 floor steps across no zero here, the bracket 12)."""
+    import jax
+    import jax.numpy as jnp
+
+    from fxt_jax.params.paramset import cast_params
+    from fxt_jax.sim.adaptive import _field, _flat, clock, make, plan_for
+
+    options = SimOptions(t1=3.0, integrator="adaptive")
+    plan = plan_for(options)
+    start, _, _, solve = make(plan)
+    p = cast_params(P.replace(x0=np.array([1.2, -0.4])), jnp.float64)
+    z0, unravel, _ = _flat(p, jnp.float64)
+    rows = plan.max_steps + 1
+    buf = (jnp.full((rows,), jnp.inf), jnp.zeros((rows,) + z0.shape),
+           jnp.zeros((rows, 4) + z0.shape))  # fmt: skip
+    carry, (T, Z, _) = jax.jit(lambda p: solve(p, clock(options), buf))(p)
+    n = int(carry.acc.accepted) + 1
+    f = _field(p, jnp.asarray(options.blowup), unravel)
+    s = np.asarray(jax.vmap(lambda t, z: f(t, z)[1].s)(T[:n], Z[:n]))
+    h = np.diff(np.asarray(T[:n]))
+    across = np.any(np.sign(s[:-1]) != np.sign(s[1:]), axis=1)
+    floor = h <= options.h_min * (1 + 1e-6)
+    assert bool(carry.done) and float(T[n - 1]) == options.t1 and across.sum() >= 6
+    assert np.all(floor[across])
+    assert np.sum(floor & ~across) <= 2 * across.sum()

@@ -113,7 +113,8 @@ class Lane(NamedTuple):
     at t, f(t, z) (first-same-as-last), the applied control at t, the next step h, the
     previous accepted error (PI memory), whether it started and whether it is done, the
     switching values at t (:meth:`~fxt_jax.model.controller.Controller.switching`), whether
-    the actuator saturates at t and the time it spent saturated."""
+    the actuator saturates at t, the time it spent saturated, and whether the next accepted
+    step ends just short of a bracketed zero (the one after it is then taken at the floor)."""
 
     z: jnp.ndarray
     t: jnp.ndarray
@@ -256,7 +257,7 @@ def make(plan: AdaptivePlan):
         r = embedded.error_norm(err, c.z, z1, clk.rtol, clk.atol)
         # across a switching value's zero the field is not smooth and the error estimate does
         # not hold (it undershoots the true error a hundredfold there): such a step is taken
-        # at the floor, a longer one is rejected and retried there
+        # at the floor, a longer one is rejected and the zero bracketed (below)
         kink = crosses(c.s, aux.s) & ~floor
         accept = active & ((r <= 1.0) | floor) & ~kink
         reject = active & ~accept
@@ -277,8 +278,8 @@ def make(plan: AdaptivePlan):
         )
         h_next = jnp.maximum(h * embedded.step_factor(ctrl, tab.order, r, c.err_prev), clk.h_min)
         # a step across a zero is retried up to half a floor short of where the line between
-        # its ends puts the zero (at the floor when that is closer): the next step, grown by
-        # the controller, crosses again that near the zero and is retried at the floor
+        # the switching values at its ends puts the zero (at the floor when that is closer),
+        # and the step after that approach, across the zero, is taken at the floor
         h_zero = h * first_zero(c.s, aux.s) - 0.5 * clk.h_min
         h_next = jnp.where(
             kink, jnp.maximum(h_zero, clk.h_min), jnp.where(take & c.near_zero, clk.h_min, h_next)
