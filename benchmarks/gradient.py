@@ -192,53 +192,22 @@ def main() -> None:
                 records["memory"].append({"dt": dt, "mode": mode, "bytes": mem})
                 print(f"  dt {dt:g} {mode:26s} {mem / 2**30:.2f} GiB", flush=True)
 
-    print()
-    print(
-        table(
-            [
-                [
-                    r["mode"],
-                    f"{r['forward_s']:.3f}",
-                    f"{r['gradient_s']:.3f}",
-                    f"{r['ratio']:.2f}",
-                    f"{r['compile_forward_s']:.1f}",
-                    f"{r['compile_gradient_s']:.1f}",
-                ]
-                for r in records["ratio"]
-            ],
-            [
-                "tuner gradient",
-                "forward s",
-                "gradient s",
-                "ratio",
-                "compile fwd s",
-                "compile grad s",
-            ],
-        )
-    )
-    print()
-    print(
-        table(
-            [
-                [
-                    r["call"],
-                    f"{r['seconds']:.3f}",
-                    f"{r['ratio']:.2f}",
-                    f"{r['compile_s']:.1f}",
-                    f"{r['first_call_s']:.1f}",
-                ]
-                for r in records["simulate"]
-            ],
-            ["one trajectory, 20 s at 1e-3", "s", "ratio", "compile s", "first call s"],
-        )
-    )
-    print()
-    print(
-        table(
-            [[f"{r['dt']:g}", r["mode"], f"{r['bytes'] / 2**30:.2f}"] for r in records["memory"]],
-            ["dt", "mode", "GiB (10^3 samples, 20 s)"],
-        )
-    )
+    tables = (
+        ("ratio", ["tuner gradient", "forward s", "gradient s", "ratio", "compile fwd s",
+                   "compile grad s"],
+         lambda r: [r["mode"], f"{r['forward_s']:.3f}", f"{r['gradient_s']:.3f}",
+                    f"{r['ratio']:.2f}", f"{r['compile_forward_s']:.1f}",
+                    f"{r['compile_gradient_s']:.1f}"]),
+        ("simulate", ["one trajectory, 20 s at 1e-3", "s", "ratio", "compile s", "first call s"],
+         lambda r: [r["call"], f"{r['seconds']:.3f}", f"{r['ratio']:.2f}",
+                    f"{r['compile_s']:.1f}", f"{r['first_call_s']:.1f}"]),
+        ("memory", ["dt", "mode", "GiB (10^3 samples, 20 s)"],
+         lambda r: [f"{r['dt']:g}", r["mode"], f"{r['bytes'] / 2**30:.2f}"]),
+    )  # fmt: skip
+    for key, heads, row in tables:  # the sections that ran
+        if records[key]:
+            print()
+            print(table([row(r) for r in records[key]], heads))
     write_json(args.json, {"benchmark": "gradient", "batch": args.batch, **records})
 
 

@@ -372,19 +372,32 @@ GRADIENT_CASES = [
 ]
 
 
+GRADIENT_OPTIONS = SimOptions(t1=1.0, dt=1e-3)
+
+
+def _gains_loss(gains, q, world, spec):
+    """|x(t1)|_1 + effort of ``q`` with ``gains``: the set and its world are arguments, so
+    the cases of one controller and scenario share one compiled program."""
+    r = rollout(q.replace(gains=gains), GRADIENT_OPTIONS, save=True, scenario=spec, world=world)
+    return jnp.sum(jnp.abs(r.trajectory.x[-1])) + r.summary.effort
+
+
+_gains_value_and_grad = jax.jit(jax.value_and_grad(_gains_loss), static_argnums=3)
+_gains_value = jax.jit(_gains_loss, static_argnums=3)
+
+
 @pytest.mark.parametrize("controller,x0,knobs", GRADIENT_CASES)
 def test_gradients_with_respect_to_the_gains_are_finite(controller, x0, knobs):
     d, p = _sets(controller, x0)
     assert controller != "sta" or ref.controller_for(d).surface(x0) == 0.0
     spec = ScenarioSpec("g", knobs) if knobs else None
     q, world = fixed(spec, p, seed=1) if knobs else (p, None)
-    options = SimOptions(t1=1.0, dt=1e-3)
-
-    def loss(gains):
-        r = rollout(q.replace(gains=gains), options, save=True, scenario=spec, world=world)
-        return jnp.sum(jnp.abs(r.trajectory.x[-1])) + r.summary.effort
-
-    value, grad = jax.value_and_grad(loss)(q.gains)
+    if spec is None:
+        value, grad = _gains_value_and_grad(q.gains, q, world, None)
+    else:  # (a scenario's knobs are a dict, no static argument: a program of its own)
+        value, grad = jax.jit(jax.value_and_grad(lambda g, q, w: _gains_loss(g, q, w, spec)))(
+            q.gains, q, world
+        )
     assert np.isfinite(float(value))
     g = {k: float(v) for k, v in grad.items()}
     assert set(g) == set(d["gains"])
@@ -396,5 +409,7 @@ def test_gradients_with_respect_to_the_gains_are_finite(controller, x0, knobs):
         h = 1e-4
         plus = {k: q.gains[k] + h * direction[k] for k in q.gains}
         minus = {k: q.gains[k] - h * direction[k] for k in q.gains}
-        fd = (float(loss(plus)) - float(loss(minus))) / (2 * h)
+        fd = (
+            float(_gains_value(plus, q, None, None)) - float(_gains_value(minus, q, None, None))
+        ) / (2 * h)
         assert sum(g[k] * direction[k] for k in g) == pytest.approx(fd, rel=1e-5)
