@@ -138,7 +138,7 @@ def test_no_retracing_for_same_shape_new_values():
 def test_integrators_converge_at_their_order():
     # over the first 0.2 s, against RK4 at 1.25e-4. RK4 measures ~2.8, not 4: the fractional
     # powers sig^a with a < 2 limit the vector field's smoothness (docs/paper-notes.md)
-    ref = np.asarray(sim.simulate(BASE, 0.2, 1.25e-4).x[-1])
+    ref = np.asarray(sim.simulate(BASE, 0.2, 1.25e-4, integrator="rk4").x[-1])
 
     def error(integrator, dt):
         return np.max(
