@@ -8,6 +8,7 @@ equations from the integrator. Sampled-data loop: the robust-arm knobs (|u| <= 2
 noise 1e-3) with the library's noise rows. Then gradients and the documented default gains.
 """
 
+import functools
 import math
 import types
 
@@ -382,8 +383,13 @@ def _gains_loss(gains, q, world, spec):
     return jnp.sum(jnp.abs(r.trajectory.x[-1])) + r.summary.effort
 
 
-_gains_value_and_grad = jax.jit(jax.value_and_grad(_gains_loss), static_argnums=3)
-_gains_value = jax.jit(_gains_loss, static_argnums=3)
+@functools.cache
+def _gains_programs(knobs: tuple):
+    """(value and gradient, value) of :func:`_gains_loss`, jitted, one pair per scenario
+    (its knobs as sorted items; () for none): the cases of one controller share them."""
+    spec = ScenarioSpec("g", dict(knobs)) if knobs else None
+    loss = functools.partial(_gains_loss, spec=spec)
+    return jax.jit(jax.value_and_grad(loss)), jax.jit(loss)
 
 
 @pytest.mark.parametrize("controller,x0,knobs", GRADIENT_CASES)
@@ -392,12 +398,8 @@ def test_gradients_with_respect_to_the_gains_are_finite(controller, x0, knobs):
     assert controller != "sta" or ref.controller_for(d).surface(x0) == 0.0
     spec = ScenarioSpec("g", knobs) if knobs else None
     q, world = fixed(spec, p, seed=1) if knobs else (p, None)
-    if spec is None:
-        value, grad = _gains_value_and_grad(q.gains, q, world, None)
-    else:  # (a scenario's knobs are a dict, no static argument: a program of its own)
-        value, grad = jax.jit(jax.value_and_grad(lambda g, q, w: _gains_loss(g, q, w, spec)))(
-            q.gains, q, world
-        )
+    value_and_grad, value_of = _gains_programs(tuple(sorted((knobs or {}).items())))
+    value, grad = value_and_grad(q.gains, q, world)
     assert np.isfinite(float(value))
     g = {k: float(v) for k, v in grad.items()}
     assert set(g) == set(d["gains"])
@@ -409,7 +411,5 @@ def test_gradients_with_respect_to_the_gains_are_finite(controller, x0, knobs):
         h = 1e-4
         plus = {k: q.gains[k] + h * direction[k] for k in q.gains}
         minus = {k: q.gains[k] - h * direction[k] for k in q.gains}
-        fd = (
-            float(_gains_value(plus, q, None, None)) - float(_gains_value(minus, q, None, None))
-        ) / (2 * h)
+        fd = (float(value_of(plus, q, None)) - float(value_of(minus, q, None))) / (2 * h)
         assert sum(g[k] * direction[k] for k in g) == pytest.approx(fd, rel=1e-5)

@@ -69,10 +69,12 @@ class BatchResult(NamedTuple):
 
 ADAPTIVE_SEGMENT = 48  # attempted steps per segment with integrator="adaptive"
 SAMPLED_SEGMENT = 256  # the same under sampled-data control (about a step per period)
-# on CPU an adaptive batch runs in chunks of chunk / CPU_ADAPTIVE_DIVISOR lanes from start to
-# end: one compilation, not a second for the stragglers (docs/numerics.md; accelerators keep
-# the two shapes). Measured on the 10^5-state box-3 command: 1024 lanes 25.1 s end to end,
-# 4096 then 256 for the stragglers 28.5 s, 2048 27.0 s, 512 28.0 s, 4096 alone 32.9 s
+# on CPU an adaptive batch runs in one chunk size from start to end: one compilation, not a
+# second for the stragglers (docs/numerics.md; accelerators keep the two shapes). A batch of
+# at most ONE_SHAPE_CALLS straggler-sized chunks runs in them; a larger one in chunks of
+# chunk / CPU_ADAPTIVE_DIVISOR lanes (measured on the 10^5-state box-3 command: 1024 lanes
+# 25.1 s end to end, 4096 then 256 for the stragglers 28.5 s, 2048 27.0 s, 512 28.0 s)
+ONE_SHAPE_CALLS = 32
 CPU_ADAPTIVE_DIVISOR = 4
 # a fixed-step batch of at most this many step-samples per device (trajectories x t1 / dt)
 # runs RK4's stages in a loop (``Plan.looped``, the same numbers): on one CPU core its program
@@ -267,7 +269,9 @@ def run_batch(
     sampled = isinstance(plan, SampledPlan)  # a step per period, all done together: no stragglers
     one_shape = adaptive and not sampled and devices[0].platform == "cpu"
     if one_shape:  # on CPU one chunk size from start to end: one compilation
-        chunk = balanced_chunk(count, max(chunk // CPU_ADAPTIVE_DIVISOR, 1), len(devices))
+        small = straggler_chunk(0, chunk, len(devices))
+        wide = small if -(-count // small) <= ONE_SHAPE_CALLS else chunk // CPU_ADAPTIVE_DIVISOR
+        chunk = balanced_chunk(count, max(wide, 1), len(devices))
     keys, values = _value_table(params, plant_values, count)
     if worlds is None:
         one = nominal_world(n, dtype)

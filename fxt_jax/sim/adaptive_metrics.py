@@ -68,12 +68,8 @@ def grid_band(grid: int, dtype):
     its ``grid + 1`` dense points outside the band, if any (the crossing is located by
     :func:`crossing_time` once, at the end), and the tail maximum (the interpolant's exact
     maximum over the step's part in the tail)."""
-    frac = np.arange(grid + 1) / grid
-    # the Hermite basis (h00, h10, h01, h11) at the grid's fractions, one constant matrix
-    weights = np.stack(
-        [2 * frac**3 - 3 * frac**2 + 1, frac**3 - 2 * frac**2 + frac, -2 * frac**3 + 3 * frac**2,
-         frac**3 - frac**2], axis=1,
-    ).astype(dtype)  # fmt: skip
+    # the Hermite basis at the grid's fractions, one constant matrix (grid + 1, 4)
+    weights = np.stack(embedded.hermite_basis(np.arange(grid + 1) / grid), axis=1).astype(dtype)
 
     def band(acc, t, h, x0, x1, d0, d1, clk):
         xs = weights @ jnp.stack([x0, h * d0, x1, h * d1])  # (grid + 1, n)

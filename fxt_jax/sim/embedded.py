@@ -217,14 +217,17 @@ def initial_step(z0, k0, rtol, atol, h_max):
     return jnp.where(jnp.isfinite(h0) & (h0 > 0), jnp.minimum(h0, h_max), 1e-6 * h_max)
 
 
+def hermite_basis(s):
+    """The cubic Hermite basis (h00, h10, h01, h11) at fraction ``s`` in [0, 1], for the
+    values z0, h f0, z1, h f1 (plain arithmetic: numpy in, numpy out)."""
+    s2, s3 = s * s, s * s * s
+    return 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+
+
 def hermite(z0, z1, f0, f1, h, s):
     """The cubic Hermite interpolant of a step at fraction ``s`` in [0, 1] (broadcasts over a
     leading axis of ``s`` when the endpoint values have one more axis on the right)."""
-    s2, s3 = s * s, s * s * s
-    h00 = 2 * s3 - 3 * s2 + 1
-    h10 = s3 - 2 * s2 + s
-    h01 = -2 * s3 + 3 * s2
-    h11 = s3 - s2
+    h00, h10, h01, h11 = hermite_basis(s)
     return h00 * z0 + h10 * h * f0 + h01 * z1 + h11 * h * f1
 
 
