@@ -14,6 +14,8 @@ from matplotlib.figure import Figure
 from fxt_jax.analysis.initial_states import norms as row_norms
 from fxt_jax.sim.metrics import Status
 
+BEST_LEGEND_POINTS = 5000  # above this many points a legend goes in a fixed corner
+
 
 def _alive_mask(traj, values):
     """``values`` with samples after a divergence set to NaN (so they are not drawn)."""
@@ -161,7 +163,8 @@ def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
     ax.set_ylabel("settling time [s]")
     ax.set_title("settling time against initial-state norm")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    # matplotlib's "best" legend place is a search over every point drawn: 0.4 s at 10^5
+    ax.legend(fontsize=8, loc="best" if norms.size <= BEST_LEGEND_POINTS else "upper right")
     fig.tight_layout()
     return fig
 
@@ -204,7 +207,18 @@ def region_figure(x0s, runs: dict, t1: float, per_axis: int = 0):
             ax.set_xlabel("$x_2(0)$")
             ax.set_ylabel("$x_1(0)$")
         else:
-            img = ax.scatter(x0s[:, 0], x0s[:, 1], c=st, s=8, cmap="viridis", vmin=0, vmax=t1)
+            # squares without edges: a third of the drawing time of 10^5 edged circles
+            img = ax.scatter(
+                x0s[:, 0],
+                x0s[:, 1],
+                c=st,
+                s=10,
+                marker="s",
+                linewidths=0,
+                cmap="viridis",
+                vmin=0,
+                vmax=t1,
+            )
             dead = status == Status.DIVERGED
             ax.scatter(x0s[dead, 0], x0s[dead, 1], s=10, marker="x", color="r", label="diverged")
             ax.set_xlabel("$x_1(0)$" + projected)
