@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from fxt_jax.analysis.initial_states import norms as row_norms
 from fxt_jax.sim.metrics import Status
 
-BEST_LEGEND_POINTS = 5000  # above this many points a legend goes in a fixed corner
+BEST_LEGEND_POINTS = 5000  # above this many points a legend goes in a fixed place
 
 
 def _alive_mask(traj, values):
@@ -163,8 +163,9 @@ def settling_vs_norm_figure(x0s, runs: dict, t1: float, bound=None):
     ax.set_ylabel("settling time [s]")
     ax.set_title("settling time against initial-state norm")
     ax.grid(alpha=0.3)
-    # matplotlib's "best" legend place is a search over every point drawn: 0.4 s at 10^5
-    ax.legend(fontsize=8, loc="best" if norms.size <= BEST_LEGEND_POINTS else "upper right")
+    # matplotlib's "best" legend place is a search over every point drawn (0.4 s at 10^5);
+    # the fixed place is clear of the not-settled markers, drawn along the top
+    ax.legend(fontsize=8, loc="best" if norms.size <= BEST_LEGEND_POINTS else "center right")
     fig.tight_layout()
     return fig
 
