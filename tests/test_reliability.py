@@ -1595,7 +1595,7 @@ QUOTES = [
     (
         "docs/benchmarks.md",
         "**{} s** from a cold start, **{} s** when the compiled programs are cached from an "
-        "earlier run; {}/400, worst {} s, median effort {} (the defaults of then",
+        "earlier run; {}/400, worst {} s, median effort {}. Measured on a slow spell",
         [
             (_TUNE_WALL, ("records", 0, "seconds"), ".1f"),
             (_TUNE_WALL, ("records", 1, "seconds"), ".1f"),
