@@ -82,9 +82,10 @@ def test_falsifier_beats_its_random_phase_and_its_worst_case_is_real():
 
 def test_with_adaptive_steps_each_ascent_step_is_rescored_by_the_adaptive_solver():
     t1 = 3.0
-    fixed = FalsifyConfig(budget=96, starts=4, options=SimOptions(t1=t1))
+    # the previous test's search, so the RK4 run reuses its compiled programs
+    fixed = FalsifyConfig(budget=160, starts=4, options=SimOptions(t1=t1))
     adaptive = fixed.options.replace(integrator="adaptive")
-    cfg = FalsifyConfig(budget=96, starts=4, options=adaptive)
+    cfg = FalsifyConfig(budget=160, starts=4, options=adaptive)
     out, ref = falsify(TUNED, cfg, baseline=False), falsify(TUNED, fixed, baseline=False)
     assert out.rescored == cfg.ascent_steps and ref.rescored == 0  # each step's worst
     assert out.evaluations == ref.evaluations  # the re-scoring is outside the budget
