@@ -158,17 +158,22 @@ def _field(p, blowup, unravel, u_max=None, anti_windup: bool = True):
     return f
 
 
+def _changed_sign(s0, s1):
+    """Per switching value: whether it changed sign over a step (a zero at either end counts)."""
+    return jnp.sign(s0) != jnp.sign(s1)
+
+
 def crosses(s0, s1):
     """Whether a switching value changed sign over a step (a zero at either end counts)."""
-    return jnp.any(jnp.sign(s0) != jnp.sign(s1))
+    return jnp.any(_changed_sign(s0, s1))
 
 
 def first_zero(s0, s1):
     """The fraction of a step at which the first switching value that changed sign reaches
-    0, on the straight line between its values at the step's ends (1 where none changed)."""
-    changed = jnp.sign(s0) != jnp.sign(s1)
-    gap = jnp.where(changed, s0 - s1, 1.0)
-    frac = jnp.where(changed, jnp.clip(s0 / jnp.where(gap == 0, 1.0, gap), 0.0, 1.0), 1.0)
+    0, on the straight line between its values at the step's ends (1 where none changed).
+    A value that changed sign has s0 != s1, so the division is safe where it is selected."""
+    changed = _changed_sign(s0, s1)
+    frac = jnp.where(changed, jnp.clip(s0 / jnp.where(changed, s0 - s1, 1.0), 0.0, 1.0), 1.0)
     return jnp.min(frac, initial=1.0)
 
 
